@@ -1,0 +1,29 @@
+"""auv-marl: a PettingZoo environment of cooperative AUVs under poor communication.
+
+import auv_marl
+env = auv_marl.parallel_env("paper")          # or parallel_env(config=auv_marl.scenarios.make(...))
+obs, infos = env.reset(seed=0)
+"""
+
+from __future__ import annotations
+
+from auv_marl import scenarios
+from auv_marl.config import EnvConfig
+from auv_marl.env import ActionError, MultiAUVEnv
+
+__all__ = ["ActionError", "EnvConfig", "MultiAUVEnv", "parallel_env", "scenarios"]
+__version__ = "0.1.0"
+
+
+def parallel_env(
+    scenario: str | None = None, *, config: EnvConfig | None = None, render_mode: str | None = None
+) -> MultiAUVEnv:
+    """A :class:`MultiAUVEnv` for a registered scenario name or an explicit config (not both).
+
+    With neither, the ``paper`` scenario.
+    """
+    if scenario is not None and config is not None:
+        raise ValueError("pass a scenario name or a config, not both")
+    if config is None:
+        config = scenarios.make(scenario if scenario is not None else "paper")
+    return MultiAUVEnv(config, render_mode=render_mode)

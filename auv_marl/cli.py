@@ -1,0 +1,109 @@
+"""The ``auv-marl`` command line.
+
+    auv-marl demo --out DIR        the nominal IET controller on paper_nominal: summary + figures
+    auv-marl scenarios             the registered scenarios
+    auv-marl run --scenario NAME   one episode of an analytic policy, its metrics (and figures)
+
+argparse (standard library) is enough for three flat sub-commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+import auv_marl
+from auv_marl.metrics import communication_reduction
+from auv_marl.policies import NominalIETPolicy
+from auv_marl.rollout import Run, rollout
+from auv_marl.scenarios import UnknownScenarioError
+
+POLICIES = ("nominal", "zero", "random")
+
+
+def _policy(name: str, env: auv_marl.MultiAUVEnv, seed: int):  # type: ignore[no-untyped-def]
+    if name == "nominal":
+        return NominalIETPolicy(env)
+    if name == "zero":
+        return lambda obs: {a: np.zeros(env.action_dim, np.float32) for a in obs}
+    rng = np.random.default_rng(seed)
+    return lambda obs: {a: rng.uniform(-1, 1, env.action_dim).astype(np.float32) for a in obs}
+
+
+def _summary(run: Run, name: str) -> str:
+    m = run.metrics
+    counts = run.trigger_counts[-1]
+    n = len(counts)
+    every_step = round(run.duration / run.dt)
+    reduction = communication_reduction(counts, run.duration, run.dt)
+    lines = [
+        f"scenario {name}: {n} AUVs, {run.duration:.2f} s, h = {run.dt} s"
+        + (", COLLISION" if run.collided else ""),
+        f"broadcasts per AUV at t = {run.duration:g} s: "
+        + " ".join(f"AUV{i + 1}={c}" for i, c in enumerate(counts)),
+        f"every-step broadcasting would send {every_step} per AUV: reduction "
+        + " ".join(f"{100 * r:.1f}%" for r in reduction)
+        + f" (mean {100 * reduction.mean():.1f}%)",
+        "consensus error (max over AUVs of ||p_i - p_0||): "
+        + ", ".join(f"{t:g} s: {e:.3f} m" for t, e in m["position_error_at"].items()),
+        f"final velocity error: {m['final_velocity_error']:.3f} m/s; "
+        f"shortest inter-event time: {m['min_inter_event_time']:.2f} s",
+    ]
+    return "\n".join(lines)
+
+
+def _write(run: Run, env: auv_marl.MultiAUVEnv, out: Path) -> list[Path]:
+    from auv_marl.plots import save_run_figures
+
+    obstacles = env.snapshot().obstacle_positions
+    paths = save_run_figures(run, out, obstacles if len(obstacles) else None)
+    metrics = out / "metrics.json"
+    metrics.write_text(json.dumps(run.metrics, indent=2, default=float))
+    return [*paths, metrics]
+
+
+def _run(scenario: str, policy: str, seed: int, out: Path | None) -> int:
+    env = auv_marl.parallel_env(scenario)
+    run = rollout(env, _policy(policy, env, seed), seed=seed)
+    print(_summary(run, scenario))
+    if out is not None:
+        written = _write(run, env, out)
+        print(f"wrote {len(written)} files to {out}/: " + ", ".join(p.name for p in written))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="auv-marl", description="auv-marl command line")
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser(
+        "demo", help="nominal IET controller on paper_nominal: summary and figures"
+    )
+    demo.add_argument("--out", type=Path, default=Path("demo_out"), help="folder for the figures")
+    demo.add_argument("--seed", type=int, default=0, help="seed of the initial states")
+    sub.add_parser("scenarios", help="list the registered scenarios")
+    run = sub.add_parser("run", help="one episode of an analytic policy")
+    run.add_argument("--scenario", default="paper_nominal", help="a name from `auv-marl scenarios`")
+    run.add_argument("--policy", default="nominal", choices=POLICIES, help="the policy to run")
+    run.add_argument("--seed", type=int, default=0, help="episode seed")
+    run.add_argument("--out", type=Path, default=None, help="folder for figures and metrics.json")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "scenarios":
+            for name, text in auv_marl.scenarios.describe().items():
+                print(f"{name:<18} {text}")
+            return 0
+        if args.command == "demo":
+            return _run("paper_nominal", "nominal", args.seed, args.out)
+        return _run(args.scenario, args.policy, args.seed, args.out)
+    except (UnknownScenarioError, ValueError) as err:
+        print(f"auv-marl: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,494 @@
+"""Frozen configuration dataclasses, one per concern, composed into :class:`EnvConfig`.
+
+Every field documents its unit. ``__post_init__`` validates eagerly and raises
+:class:`ConfigError` (a ``ValueError``) naming the field, the value and the valid
+range, so a bad configuration fails where it is built, not mid-episode.
+Derived quantities (steps per period, delay in steps, ...) are properties, never
+stored defaults. Variants are made with :func:`dataclasses.replace`, which
+re-runs the validation.
+
+The defaults are the paper's values (Sun & Lin 2025, Table 3) and the project's
+decisions where the paper is silent (``shared/paper/DIGEST.md`` section 9).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = [
+    "CommsConfig",
+    "ConfigError",
+    "DynamicsConfig",
+    "EnvConfig",
+    "InitialStateConfig",
+    "ObstacleConfig",
+    "ObstacleSpec",
+    "RandomObstacleFieldConfig",
+    "RewardConfig",
+    "TopologyConfig",
+    "TrajectoryConfig",
+]
+
+_STEP_TOL = 1e-9
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of its valid range."""
+
+
+def _fail(owner: str, name: str, value: Any, valid: str) -> None:
+    raise ConfigError(f"{owner}.{name} = {value!r} is invalid: expected {valid}")
+
+
+def _finite(owner: str, name: str, value: float) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        _fail(owner, name, value, "a finite number")
+
+
+def _positive(owner: str, name: str, value: float) -> None:
+    _finite(owner, name, value)
+    if value <= 0:
+        _fail(owner, name, value, "a value > 0")
+
+
+def _non_negative(owner: str, name: str, value: float) -> None:
+    _finite(owner, name, value)
+    if value < 0:
+        _fail(owner, name, value, "a value >= 0")
+
+
+def _choice(owner: str, name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        _fail(owner, name, value, f"one of {choices}")
+
+
+def _whole_steps(owner: str, name: str, value: float, step: float) -> int:
+    """Return ``value / step`` as an int, or fail if it is not a whole number."""
+    ratio = value / step
+    steps = round(ratio)
+    if abs(ratio - steps) > _STEP_TOL * max(1.0, abs(ratio)):
+        _fail(owner, name, value, f"a whole multiple of the physics step {step} s")
+    return int(steps)
+
+
+def _vector(owner: str, name: str, value: Any, length: int) -> None:
+    if len(value) != length:
+        _fail(owner, name, value, f"a sequence of {length} numbers")
+    for item in value:
+        _finite(owner, name, item)
+
+
+RESIDUALS = ("zero", "damping", "nonlinear")
+
+
+@dataclass(frozen=True)
+class DynamicsConfig:
+    """Feedback-linearised 5-DOF model (23)/(25): dx/dt = v, dv/dt = f(x(t-tau), v(t-tau)) + h(t) u.
+
+    The state of each AUV is x = [x, y, z, theta, psi] (m, m, m, rad, rad) and
+    v = [u, v, w, q, r] (m/s, m/s, m/s, rad/s, rad/s).
+    """
+
+    dt: float = 0.01
+    """Physics (integration) step h, s. Paper: 0.01."""
+    delay: float = 0.03
+    """Inner state delay tau of the residual f, s; a whole number of steps. Paper: 0.03."""
+    v_max: float = 20.0
+    """Velocity bound v_m, applied per component to v, (m/s or rad/s). Paper: 20."""
+    u_max: float = 10.0
+    """Actuator bound u_m, applied per component to u, (m/s^2 or rad/s^2). Paper: 10."""
+    residual: str = "zero"
+    """The residual f: "zero", "damping" (-c v(t-tau)) or "nonlinear" (see dynamics.py)."""
+    damping: float = 0.1
+    """Linear damping coefficient c of the "damping" and "nonlinear" residuals, 1/s."""
+    drag: float = 0.2
+    """Saturating drag gain of the "nonlinear" residual (-drag * tanh(v(t-tau))), m/s^2."""
+    restoring: float = 0.5
+    """Pitch restoring gain of the "nonlinear" residual (-restoring * sin(theta(t-tau))), 1/s^2."""
+
+    def __post_init__(self) -> None:
+        owner = "DynamicsConfig"
+        _positive(owner, "dt", self.dt)
+        _positive(owner, "delay", self.delay)
+        _whole_steps(owner, "delay", self.delay, self.dt)
+        _positive(owner, "v_max", self.v_max)
+        _positive(owner, "u_max", self.u_max)
+        _choice(owner, "residual", self.residual, RESIDUALS)
+        _non_negative(owner, "damping", self.damping)
+        _non_negative(owner, "drag", self.drag)
+        _non_negative(owner, "restoring", self.restoring)
+
+    @property
+    def delay_steps(self) -> int:
+        """tau / h, the delay in physics steps."""
+        return round(self.delay / self.dt)
+
+    @property
+    def lipschitz(self) -> tuple[float, float]:
+        """(alpha_f, beta_f) of Assumption 2 for the configured residual."""
+        if self.residual == "zero":
+            return 0.0, 0.0
+        if self.residual == "damping":
+            return 0.0, self.damping
+        return self.restoring, self.damping + self.drag
+
+
+TRAJECTORIES = ("helix", "transect", "lawnmower", "figure_eight")
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """The virtual leader's reference trajectory; its pitch and yaw follow its velocity."""
+
+    kind: str = "helix"
+    """"helix" (57), "transect", "lawnmower" or "figure_eight"."""
+    radius: float = 320.0
+    """Helix radius, m; figure-eight half-width; lawnmower leg length. Paper: 320."""
+    period: float = 500.0
+    """Helix period, s; figure-eight period. Paper: 500."""
+    speed: float = 4.0
+    """Along-track speed of the transect and lawnmower, m/s."""
+    climb_rate: float = 0.06
+    """dz/dt of the helix and transect, m/s. Paper: 0.06."""
+    depth_offset: float = 10.0
+    """z(0) of the trajectory, m (the paper's sign was lost; +10 puts the obstacles on the path)."""
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Helix centre / start point of the other trajectories, m."""
+    heading: float = 0.0
+    """Initial heading of the transect and lawnmower legs, rad."""
+    lane_spacing: float = 40.0
+    """Lawnmower distance between legs, m."""
+
+    def __post_init__(self) -> None:
+        owner = "TrajectoryConfig"
+        _choice(owner, "kind", self.kind, TRAJECTORIES)
+        _positive(owner, "radius", self.radius)
+        _positive(owner, "period", self.period)
+        _positive(owner, "speed", self.speed)
+        _finite(owner, "climb_rate", self.climb_rate)
+        _finite(owner, "depth_offset", self.depth_offset)
+        _vector(owner, "origin", self.origin, 3)
+        _finite(owner, "heading", self.heading)
+        _positive(owner, "lane_spacing", self.lane_spacing)
+
+
+TOPOLOGIES = ("all_pinned", "chain", "mixed_tree", "ring_one_pin", "custom")
+
+
+@dataclass(frozen=True)
+class TopologyConfig:
+    """Directed communication graph of the followers plus the leader's pinning.
+
+    ``adjacency[i][j] = 1`` when follower i receives follower j's broadcasts;
+    ``pinning[i] = 1`` when follower i receives the leader. Presets build both;
+    "custom" uses the two fields as given.
+    """
+
+    preset: str = "mixed_tree"
+    """"all_pinned", "chain", "mixed_tree", "ring_one_pin" or "custom"."""
+    adjacency: tuple[tuple[float, ...], ...] | None = None
+    """(n, n) adjacency a_ij, only with preset "custom"; a_ii must be 0."""
+    pinning: tuple[float, ...] | None = None
+    """(n,) pinning gains c_i in {0, 1}, only with preset "custom"."""
+
+    def __post_init__(self) -> None:
+        owner = "TopologyConfig"
+        _choice(owner, "preset", self.preset, TOPOLOGIES)
+        custom_given = self.adjacency is not None or self.pinning is not None
+        if self.preset == "custom":
+            if self.adjacency is None or self.pinning is None:
+                _fail(owner, "preset", self.preset, "adjacency and pinning both given")
+        elif custom_given:
+            _fail(owner, "adjacency", self.adjacency, 'None unless preset == "custom"')
+
+
+COMM_MODES = ("event", "periodic", "continuous", "learned")
+
+
+@dataclass(frozen=True)
+class CommsConfig:
+    """Intermittent windows (T, omega) and the broadcast rule (28)."""
+
+    mode: str = "event"
+    """"event" (trigger (28)), "periodic" (every k steps in windows), "continuous" or "learned"."""
+    period: float = 1.0
+    """Window period T, s (project decision: the paper does not state it)."""
+    window: float = 0.8
+    """Active part omega of each period, s; tau < omega <= T. Paper: 0.8."""
+    beta1: float = 1e-6
+    """Weight beta_1 of Theta_i in (28), dimensionless. Paper: 1e-6."""
+    beta2: float = 400.0
+    """Threshold scale beta_2 of (28), (m^2 + (m/s)^2). Paper: 400."""
+    sigma: float = 0.1
+    """Threshold decay rate sigma of (28), 1/s. Paper: 0.1."""
+    threshold_divisor: float | None = None
+    """Divisor of beta_2 in (28); None means n (the number of followers, literal reading)."""
+    periodic_interval: int = 10
+    """Broadcast interval of mode "periodic", physics steps, counted from each window start."""
+    force_window_start: bool = True
+    """Sample and broadcast at each window start kT (the paper's t_{i,0}^k = kT)."""
+    near_obstacle_radius: float = 30.0
+    """Within this distance of an obstacle centre, off-windows are suppressed, m (about 2 D_s)."""
+
+    def __post_init__(self) -> None:
+        owner = "CommsConfig"
+        _choice(owner, "mode", self.mode, COMM_MODES)
+        _positive(owner, "period", self.period)
+        _positive(owner, "window", self.window)
+        if self.window > self.period:
+            _fail(owner, "window", self.window, f"omega <= T = {self.period} s")
+        _non_negative(owner, "beta1", self.beta1)
+        _non_negative(owner, "beta2", self.beta2)
+        _non_negative(owner, "sigma", self.sigma)
+        if self.threshold_divisor is not None:
+            _positive(owner, "threshold_divisor", self.threshold_divisor)
+        if (
+            isinstance(self.periodic_interval, bool)
+            or not isinstance(self.periodic_interval, int)
+            or self.periodic_interval < 1
+        ):
+            _fail(owner, "periodic_interval", self.periodic_interval, "an integer >= 1")
+        _non_negative(owner, "near_obstacle_radius", self.near_obstacle_radius)
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A spherical obstacle: p(t) = centre + velocity t + amplitude sin(2 pi t / period + phase)."""
+
+    centre: tuple[float, float, float]
+    """Centre at t = 0, m."""
+    safety_distance: float = 15.0
+    """D_s = R_0 + R_o: the AUV-centre to obstacle-centre contact distance, m. Paper: 15."""
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Constant drift velocity, m/s."""
+    amplitude: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Amplitude of a sinusoidal oscillation, m."""
+    period: float = 60.0
+    """Oscillation period, s."""
+    phase: float = 0.0
+    """Oscillation phase, rad."""
+
+    def __post_init__(self) -> None:
+        owner = "ObstacleSpec"
+        _vector(owner, "centre", self.centre, 3)
+        _positive(owner, "safety_distance", self.safety_distance)
+        _vector(owner, "velocity", self.velocity, 3)
+        _vector(owner, "amplitude", self.amplitude, 3)
+        _positive(owner, "period", self.period)
+        _finite(owner, "phase", self.phase)
+
+    @property
+    def speed_bound(self) -> float:
+        """v_mo: an upper bound on the obstacle's speed, m/s."""
+        omega = 2.0 * math.pi / self.period
+        return math.hypot(*self.velocity) + omega * math.hypot(*self.amplitude)
+
+    @property
+    def acceleration_bound(self) -> float:
+        """u_mo: an upper bound on the obstacle's acceleration, m/s^2."""
+        omega = 2.0 * math.pi / self.period
+        return omega**2 * math.hypot(*self.amplitude)
+
+
+@dataclass(frozen=True)
+class RandomObstacleFieldConfig:
+    """Seeded random obstacles placed along the leader's path at each reset."""
+
+    count: int = 5
+    """Number of obstacles (fixed, so the spaces are fixed)."""
+    time_range: tuple[float, float] = (8.0, 40.0)
+    """Leader times whose positions anchor the obstacles, s."""
+    lateral_spread: float = 8.0
+    """Standard deviation of the offset from the path, m."""
+    safety_distance_range: tuple[float, float] = (8.0, 15.0)
+    """Range of D_s, m."""
+    max_speed: float = 0.0
+    """Maximum drift speed of each obstacle, m/s (0 = static)."""
+
+    def __post_init__(self) -> None:
+        owner = "RandomObstacleFieldConfig"
+        if isinstance(self.count, bool) or not isinstance(self.count, int) or self.count < 1:
+            _fail(owner, "count", self.count, "an integer >= 1")
+        _vector(owner, "time_range", self.time_range, 2)
+        if not 0 <= self.time_range[0] <= self.time_range[1]:
+            _fail(owner, "time_range", self.time_range, "0 <= start <= end")
+        _non_negative(owner, "lateral_spread", self.lateral_spread)
+        _vector(owner, "safety_distance_range", self.safety_distance_range, 2)
+        if not 0 < self.safety_distance_range[0] <= self.safety_distance_range[1]:
+            _fail(owner, "safety_distance_range", self.safety_distance_range, "0 < low <= high")
+        _non_negative(owner, "max_speed", self.max_speed)
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """Fixed obstacles, a random field, or both."""
+
+    obstacles: tuple[ObstacleSpec, ...] = ()
+    """Fixed obstacles."""
+    random_field: RandomObstacleFieldConfig | None = None
+    """If set, this many random obstacles are added at each reset."""
+    sensing_range: float = 60.0
+    """An agent observes obstacles whose centre is within this distance, m."""
+    max_observed: int = 3
+    """Obstacle slots in each observation (nearest first, padded with a mask)."""
+
+    def __post_init__(self) -> None:
+        owner = "ObstacleConfig"
+        for spec in self.obstacles:
+            if not isinstance(spec, ObstacleSpec):
+                _fail(owner, "obstacles", spec, "ObstacleSpec items")
+        _positive(owner, "sensing_range", self.sensing_range)
+        if (
+            isinstance(self.max_observed, bool)
+            or not isinstance(self.max_observed, int)
+            or self.max_observed < 0
+        ):
+            _fail(owner, "max_observed", self.max_observed, "an integer >= 0")
+
+    @property
+    def count(self) -> int:
+        """Total number of obstacles m."""
+        extra = self.random_field.count if self.random_field is not None else 0
+        return len(self.obstacles) + extra
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the per-agent reward terms; each term is reported in infos["reward_terms"].
+
+    Running terms are integrated over the decision interval (rate x seconds);
+    the broadcast cost is per broadcast and the collision penalty per event.
+    """
+
+    tracking: float = 1.0
+    """Weight of -||x_i - delta_i - x_0|| - ||v_i - v_0||, per (m or m/s) per second."""
+    control_effort: float = 0.01
+    """Weight of -||u_i / u_m||^2, per second."""
+    broadcast: float = 0.05
+    """Cost of one broadcast."""
+    collision: float = 100.0
+    """Penalty for a collision (d < D_s), once."""
+    safety_margin: float = 1.0
+    """Weight of -(1 - (d - D_s) / margin) inside the margin, per second."""
+    margin: float = 5.0
+    """Width of the safety margin beyond D_s, m."""
+
+    def __post_init__(self) -> None:
+        owner = "RewardConfig"
+        for name in ("tracking", "control_effort", "broadcast", "collision", "safety_margin"):
+            _non_negative(owner, name, getattr(self, name))
+        _positive(owner, "margin", self.margin)
+
+
+@dataclass(frozen=True)
+class InitialStateConfig:
+    """Uniform ranges of the followers' initial states (paper Table 2), drawn at each reset."""
+
+    low: tuple[float, ...] = (315.0, -5.0, -1.0, -math.pi / 4, 0.0, 0.0, 0.0, -0.5, -0.2, -0.2)
+    """Lower bounds of [x, y, z, theta, psi, u, v, w, q, r] (SI units)."""
+    high: tuple[float, ...] = (325.0, 5.0, 0.0, math.pi / 4, math.pi, 5.0, 5.0, 0.0, 0.2, 0.2)
+    """Upper bounds of the same (SI units)."""
+    relative_to_leader: bool = False
+    """If True the bounds are offsets from the leader's state at t = 0."""
+
+    def __post_init__(self) -> None:
+        owner = "InitialStateConfig"
+        _vector(owner, "low", self.low, 10)
+        _vector(owner, "high", self.high, 10)
+        for k, (lo, hi) in enumerate(zip(self.low, self.high, strict=True)):
+            if lo > hi:
+                _fail(owner, f"low[{k}]", lo, f"<= high[{k}] = {hi}")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The whole environment: one config per concern plus the episode's shape."""
+
+    n_agents: int = 5
+    """Number of followers n. Paper: 5."""
+    max_time: float = 40.0
+    """Episode length, s; the episode is truncated at this time."""
+    decision_interval: int = 1
+    """Physics steps per env step (the action is held over them)."""
+    dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    topology: TopologyConfig = field(default_factory=TopologyConfig)
+    comms: CommsConfig = field(default_factory=CommsConfig)
+    obstacles: ObstacleConfig = field(default_factory=ObstacleConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
+    formation_offsets: tuple[tuple[float, ...], ...] | None = None
+    """(n, 5) offsets delta_i: consensus drives x_i - delta_i to x_0. None = all zero (paper)."""
+    agent_collision_distance: float = 0.0
+    """AUV-AUV contact distance, m; 0 disables AUV-AUV collisions (paper)."""
+    terminate_on_collision: bool = True
+    """End the episode for every agent at the first collision."""
+    position_scale: float = 10.0
+    """Observations divide positions by this, m."""
+    velocity_scale: float = 5.0
+    """Observations divide velocities by this, m/s."""
+
+    def __post_init__(self) -> None:
+        owner = "EnvConfig"
+        if (
+            isinstance(self.n_agents, bool)
+            or not isinstance(self.n_agents, int)
+            or self.n_agents < 1
+        ):
+            _fail(owner, "n_agents", self.n_agents, "an integer >= 1")
+        _positive(owner, "max_time", self.max_time)
+        if (
+            isinstance(self.decision_interval, bool)
+            or not isinstance(self.decision_interval, int)
+            or self.decision_interval < 1
+        ):
+            _fail(owner, "decision_interval", self.decision_interval, "an integer >= 1")
+        dt = self.dynamics.dt
+        _whole_steps(owner, "max_time", self.max_time, dt)
+        _whole_steps("CommsConfig", "period", self.comms.period, dt)
+        _whole_steps("CommsConfig", "window", self.comms.window, dt)
+        if self.dynamics.delay >= self.comms.window:
+            _fail(
+                "CommsConfig",
+                "window",
+                self.comms.window,
+                f"omega > tau = {self.dynamics.delay} s (the paper requires tau < omega)",
+            )
+        if self.formation_offsets is not None:
+            if len(self.formation_offsets) != self.n_agents:
+                _fail(owner, "formation_offsets", self.formation_offsets, f"{self.n_agents} rows")
+            for row in self.formation_offsets:
+                _vector(owner, "formation_offsets", row, 5)
+        _non_negative(owner, "agent_collision_distance", self.agent_collision_distance)
+        _positive(owner, "position_scale", self.position_scale)
+        _positive(owner, "velocity_scale", self.velocity_scale)
+        if self.topology.preset == "custom":
+            # Shape checks here, graph checks (spanning tree) in topology.py.
+            adjacency, pinning = self.topology.adjacency, self.topology.pinning
+            assert adjacency is not None and pinning is not None
+            if len(adjacency) != self.n_agents or any(len(r) != self.n_agents for r in adjacency):
+                _fail(
+                    "TopologyConfig",
+                    "adjacency",
+                    adjacency,
+                    f"a {self.n_agents}x{self.n_agents} matrix",
+                )
+            if len(pinning) != self.n_agents:
+                _fail("TopologyConfig", "pinning", pinning, f"{self.n_agents} values")
+
+    @property
+    def steps_per_episode(self) -> int:
+        """Physics steps in an episode."""
+        return round(self.max_time / self.dynamics.dt)
+
+    @property
+    def decision_time(self) -> float:
+        """Seconds per env step."""
+        return self.decision_interval * self.dynamics.dt
+
+    @property
+    def max_env_steps(self) -> int:
+        """Env steps in an episode (the last may be shorter if the interval does not divide it)."""
+        return -(-self.steps_per_episode // self.decision_interval)

@@ -1,0 +1,361 @@
+"""The PettingZoo parallel environment: a thin face over a batch of one of the core."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from auv_marl.config import EnvConfig
+from auv_marl.observations import (
+    ObservationBuilder,
+    ObservationLayout,
+    build_state,
+    state_size,
+)
+from auv_marl.simulation import Simulation, Snapshot
+
+__all__ = ["ActionError", "MultiAUVEnv"]
+
+RENDER_MODES = ("rgb_array", "human")
+RESET_OPTIONS = ("initial_state",)
+
+
+class ActionError(ValueError):
+    """An action dict that cannot be applied (unknown or missing agent, bad shape, NaN)."""
+
+
+class MultiAUVEnv(ParallelEnv):
+    """n AUVs follow a virtual leader under intermittent, event-triggered communication.
+
+    Leader-following consensus of the feedback-linearised 5-DOF AUV model with an
+    inner state delay (Sun & Lin 2025, eq. (23)): dx_i/dt = v_i,
+    dv_i/dt = f(x_i(t - tau), v_i(t - tau)) + h_i(t) u_i, with x_i = [x, y, z, theta, psi]
+    (m, m, m, rad, rad). Control and communication are possible only inside the
+    windows [kT, kT + omega) (h_i = 1; off-windows are suppressed near obstacles);
+    followers broadcast their sampled state to their out-neighbours when the
+    communication rule fires. Spherical obstacles, static or moving, may lie on the path.
+
+    ## Agents
+    ``auv_1 .. auv_n`` (the leader is node 0 and is not an agent).
+
+    ## Action Space
+    ``Box(-1, 1, (5,), float32)`` per agent: the commanded acceleration
+    [u_x, u_y, u_z, u_theta, u_psi] divided by u_m (m/s^2, rad/s^2). Values outside
+    [-1, 1] are clipped (``infos[agent]["action_clipped"]`` says so); NaN or infinite
+    values, a wrong shape, an unknown or a missing agent raise :class:`ActionError`
+    and leave the environment unchanged. In ``learned`` communication mode the
+    space is ``(6,)`` and component 5 > 0 asks to broadcast now (possible only in an
+    active window). In off-windows the actuators are off and the action has no
+    effect (``infos[agent]["window_active"]`` is False). The action is held for
+    ``decision_interval`` physics steps of h = ``dynamics.dt`` seconds.
+
+    ## Observation Space
+    ``Box(-inf, inf, (size,), float32)``, decentralised: own velocity and attitude,
+    own measurement errors, own delayed drift, the leader's state relative to the
+    own broadcast (pinned followers only), the in-neighbours' latest broadcasts
+    relative to the own, the nearest obstacles within sensing range, the window
+    phase and the time since the own last broadcast. The layout, with units and
+    scales, is ``env.observation_layout`` (``describe()`` prints it;
+    ``decode(obs)`` returns SI values by name); see :mod:`auv_marl.observations`.
+    ``env.state()`` / ``env.state_space`` give the global state for centralised critics.
+
+    ## Rewards
+    Per agent, the sum of the terms in ``infos[agent]["reward_terms"]``, weighted by
+    :class:`~auv_marl.config.RewardConfig`:
+
+    ================  ==============================================================
+    tracking          -(position + velocity + attitude error), integrated over the step
+    control_effort    -||u_applied / u_m||^2, integrated over the step
+    broadcast         -1 per broadcast
+    collision         -1 at a collision
+    safety_margin     -(1 - (d - D_s) / margin) while d < D_s + margin, integrated
+    ================  ==============================================================
+
+    ## Episode End
+    Termination (all agents) at the first collision: an AUV centre closer than D_s
+    to an obstacle centre (or than ``agent_collision_distance`` to another AUV),
+    when ``terminate_on_collision``. Truncation (all agents) at ``max_time``.
+
+    ## Infos (per agent, every step)
+    ``triggered`` (broadcast during this step), ``trigger_count`` (this episode),
+    ``window_active``, ``position_error`` (m), ``velocity_error`` (m/s),
+    ``attitude_error`` (rad) to the formation slot, ``min_obstacle_distance`` (m, to
+    centres; inf without obstacles), ``collision``, ``action_clipped``, ``time`` (s),
+    ``reward_terms``.
+
+    ## Arguments
+    - ``config``: an :class:`~auv_marl.config.EnvConfig` (default: the paper's values).
+    - ``render_mode``: None, ``"rgb_array"`` (a 3-D view as an (H, W, 3) uint8 image)
+      or ``"human"`` (a matplotlib window).
+
+    ``reset(seed=None, options=None)``: ``options={"initial_state": array (n, 10)}``
+    replaces the random initial states [x (5), v (5)] (SI units).
+
+    ## Version History
+    - v0: first release.
+    """
+
+    metadata: dict[str, Any] = {  # noqa: RUF012 - PettingZoo reads a plain class dict
+        "render_modes": list(RENDER_MODES),
+        "name": "auv_marl_v0",
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(
+                f"render_mode = {render_mode!r} is invalid: expected None or one of {RENDER_MODES}"
+            )
+        self.config = config if config is not None else EnvConfig()
+        if not isinstance(self.config, EnvConfig):
+            raise TypeError(f"config must be an EnvConfig, got {type(self.config).__name__}")
+        self.render_mode = render_mode
+        self._sim = Simulation(self.config, num_envs=1)
+        n = self.config.n_agents
+        self.possible_agents = [f"auv_{i + 1}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
+        self.observation_layout = ObservationLayout(self.config, self._sim.graph.max_in_degree)
+        self._observer = ObservationBuilder(self._sim, self.observation_layout)
+        self.action_dim = 6 if self.config.comms.mode == "learned" else 5
+        self._observation_spaces = {
+            agent: spaces.Box(-np.inf, np.inf, (self.observation_layout.size,), np.float32)
+            for agent in self.possible_agents
+        }
+        self._action_spaces = {
+            agent: spaces.Box(-1.0, 1.0, (self.action_dim,), np.float32)
+            for agent in self.possible_agents
+        }
+        self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.config),), np.float32)
+        self._rng: np.random.Generator | None = None
+        self._renderer: Any = None
+        self._trail: list[np.ndarray] = []
+
+    # ----------------------------------------------------------------- spaces
+    def _check_agent(self, agent: str) -> None:
+        if agent not in self._index:
+            raise ActionError(f"unknown agent {agent!r}: expected one of {self.possible_agents}")
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        self._check_agent(agent)
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        self._check_agent(agent)
+        return self._action_spaces[agent]
+
+    # ------------------------------------------------------------------ reset
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        initial_state = None
+        for key in options or {}:
+            if key not in RESET_OPTIONS:
+                warnings.warn(
+                    f"reset option {key!r} is not used by {type(self).__name__}: "
+                    f"known options are {RESET_OPTIONS}",
+                    stacklevel=2,
+                )
+        if options and "initial_state" in options:
+            initial_state = np.asarray(options["initial_state"], dtype=float)
+            expected = (self.config.n_agents, 10)
+            if initial_state.shape != expected or not np.all(np.isfinite(initial_state)):
+                raise ValueError(
+                    f"options['initial_state'] has shape {initial_state.shape}: "
+                    f"expected finite values of shape {expected} ([x (5), v (5)] per AUV)"
+                )
+        self._sim.reset(
+            [self._rng], initial_state=None if initial_state is None else initial_state[None]
+        )
+        self.agents = self.possible_agents[:]
+        self._trail = [self._sim.x[0, :, :3].copy()]
+        observations = self._observations()
+        infos = self._infos(self._sim.broadcast[0], {}, np.zeros(self.config.n_agents, bool))
+        return observations, infos
+
+    # ------------------------------------------------------------------- step
+    def _parse_actions(
+        self, actions: dict[str, Any]
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        if not isinstance(actions, dict):
+            raise ActionError(
+                f"actions must be a dict agent -> action, got {type(actions).__name__}"
+            )
+        unknown = [a for a in actions if a not in self._index]
+        if unknown:
+            raise ActionError(f"unknown agents {unknown}: expected agents among {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ActionError(f"missing actions for agents {missing}: every live agent must act")
+        n, dim = self.config.n_agents, self.action_dim
+        stacked = np.zeros((n, dim))
+        for agent, action in actions.items():
+            try:
+                value = np.asarray(action, dtype=float)
+            except (TypeError, ValueError) as err:
+                raise ActionError(f"action of {agent} is not numeric: {action!r}") from err
+            if value.shape != (dim,):
+                raise ActionError(
+                    f"action of {agent} has shape {value.shape}: expected ({dim},) in [-1, 1]"
+                )
+            stacked[self._index[agent]] = value
+        if not np.all(np.isfinite(stacked)):
+            bad = [a for a in actions if not np.all(np.isfinite(stacked[self._index[a]]))]
+            raise ActionError(
+                f"actions of {bad} contain NaN or infinite values: "
+                "expected finite values in [-1, 1]"
+            )
+        clipped = np.any(np.abs(stacked) > 1.0, axis=1)
+        np.clip(stacked, -1.0, 1.0, out=stacked)
+        u = stacked[None, :, :5] * self.config.dynamics.u_max
+        request = stacked[None, :, 5] > 0 if dim == 6 else None
+        return u, request, clipped
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        if not self.agents:
+            raise RuntimeError(
+                "step() called before reset() or after the episode ended: call reset()"
+            )
+        u, request, clipped = self._parse_actions(actions)
+        cfg, sim = self.config, self._sim
+        weights = cfg.reward
+        dt = cfg.dynamics.dt
+        n = cfg.n_agents
+        tracking = np.zeros(n)
+        effort = np.zeros(n)
+        margin = np.zeros(n)
+        broadcasts = np.zeros(n, dtype=np.int64)
+        collided = np.zeros(n, dtype=bool)
+        for substep in range(cfg.decision_interval):
+            if sim.step_index[0] >= cfg.steps_per_episode:
+                break
+            sim.step(u, request if substep == 0 else None)
+            broadcasts += sim.broadcast[0]
+            pos_err, vel_err, att_err = sim.tracking_errors()
+            tracking += (pos_err[0] + vel_err[0] + att_err[0]) * dt
+            effort += np.einsum("ij,ij->i", sim.applied_u[0], sim.applied_u[0]) * (
+                dt / cfg.dynamics.u_max**2
+            )
+            if sim.obstacles.count:
+                gap = (sim.obstacle_distances[0] - sim.obstacles.safety_distances[0]).min(axis=1)
+                margin += np.clip(1.0 - gap / weights.margin, 0.0, 1.0) * dt
+            collided = sim.collided[0].copy()
+            if collided.any():
+                break
+        terms = {
+            "tracking": -weights.tracking * tracking,
+            "control_effort": -weights.control_effort * effort,
+            "broadcast": -weights.broadcast * broadcasts,
+            "collision": -weights.collision * collided,
+            "safety_margin": -weights.safety_margin * margin,
+        }
+        reward = sum(terms.values())
+        terminated = bool(collided.any() and cfg.terminate_on_collision)
+        truncated = bool(not terminated and sim.step_index[0] >= cfg.steps_per_episode)
+        observations = self._observations()
+        infos = self._infos(broadcasts > 0, terms, clipped)
+        agents = self.agents
+        rewards = dict(zip(agents, reward.tolist(), strict=True))
+        terminations = dict.fromkeys(agents, terminated)
+        truncations = dict.fromkeys(agents, truncated)
+        if terminated or truncated:
+            self.agents = []
+        if self.render_mode is not None:
+            self._trail.append(sim.x[0, :, :3].copy())
+            if self.render_mode == "human":
+                self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    # ---------------------------------------------------------------- readouts
+    def _observations(self) -> dict[str, np.ndarray]:
+        obs = self._observer.build()[0]
+        return dict(zip(self.possible_agents, obs, strict=True))
+
+    def _infos(
+        self,
+        triggered: np.ndarray,
+        terms: dict[str, np.ndarray],
+        clipped: np.ndarray,
+    ) -> dict[str, dict[str, Any]]:
+        sim = self._sim
+        pos_err, vel_err, att_err = (e[0].tolist() for e in sim.tracking_errors())
+        if sim.obstacles.count:
+            min_distance = sim.obstacle_distances[0].min(axis=1).tolist()
+        else:
+            min_distance = [float("inf")] * self.config.n_agents
+        fired = triggered.tolist()
+        counts = sim.trigger_counts[0].tolist()
+        active = sim.window_active[0].tolist()
+        collision = sim.collided[0].tolist()
+        clip = clipped.tolist()
+        term_lists = {name: value.tolist() for name, value in terms.items()}
+        time = float(sim.time[0])
+        infos = {}
+        for agent in self.possible_agents:
+            i = self._index[agent]
+            infos[agent] = {
+                "triggered": fired[i],
+                "trigger_count": counts[i],
+                "window_active": active[i],
+                "position_error": pos_err[i],
+                "velocity_error": vel_err[i],
+                "attitude_error": att_err[i],
+                "min_obstacle_distance": min_distance[i],
+                "collision": collision[i],
+                "action_clipped": clip[i],
+                "time": time,
+                "reward_terms": {name: values[i] for name, values in term_lists.items()},
+            }
+        return infos
+
+    def state(self) -> np.ndarray:
+        """The global state (see :func:`auv_marl.observations.build_state`), float32."""
+        return build_state(self._sim, self.observation_layout)[0]
+
+    def snapshot(self) -> Snapshot:
+        """A privileged, read-only copy of the current state, for analysis (world frame, SI)."""
+        return self._sim.snapshot(0)
+
+    @property
+    def simulation(self) -> Simulation:
+        """The core (a batch of one), for analysis and the analytic policies' tests."""
+        return self._sim
+
+    # --------------------------------------------------------------- rendering
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            warnings.warn(
+                "render() called with render_mode=None: pass render_mode='rgb_array' or 'human'",
+                stacklevel=2,
+            )
+            return None
+        from auv_marl.render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(
+                self.config, self._sim.graph, human=self.render_mode == "human"
+            )
+        frame = self._renderer.draw(
+            self._sim.snapshot(0), np.array(self._trail), self._sim.broadcast[0]
+        )
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

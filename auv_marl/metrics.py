@@ -1,0 +1,64 @@
+"""Metrics of a recorded run, as pure functions of arrays (SI units).
+
+Conventions:
+- The consensus (tracking) error of follower i is ||p_i - delta_i - p_0|| (m), its
+  translational distance to its formation slot; the team's error is the maximum
+  over followers.
+- Communication reduction compares broadcasts with every-step broadcasting: one
+  message per follower per physics step, duration / h messages (the paper's
+  96.5 % at 40 s is 1 - 137 / 4000 for AUV 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "communication_reduction",
+    "error_at",
+    "first_time_below",
+    "min_clearance",
+]
+
+
+def error_at(times: np.ndarray, errors: np.ndarray, t: float) -> float:
+    """The largest follower error at the recorded instant nearest to t.
+
+    Args:
+        times: (T,) s.  errors: (T, n).  t: s, within the recorded span.
+    """
+    if not times[0] - 1e-9 <= t <= times[-1] + 1e-9:
+        raise ValueError(f"t = {t} is outside the recorded span [{times[0]}, {times[-1]}] s")
+    k = int(np.argmin(np.abs(times - t)))
+    return float(np.max(errors[k]))
+
+
+def communication_reduction(counts: np.ndarray, duration: float, dt: float) -> np.ndarray:
+    """1 - broadcasts / (duration / dt) per follower, against every-step broadcasting."""
+    if duration <= 0 or dt <= 0:
+        raise ValueError(f"duration = {duration}, dt = {dt}: both must be > 0")
+    return 1.0 - np.asarray(counts, dtype=float) / (duration / dt)
+
+
+def min_clearance(distances: np.ndarray, safety_distances: np.ndarray) -> float:
+    """min over time, followers and obstacles of d - D_s (m); inf without obstacles.
+
+    Args:
+        distances: (T, n, m) centre distances.  safety_distances: (m,) or (T, m).
+    """
+    if distances.shape[-1] == 0:
+        return float("inf")
+    ds = np.asarray(safety_distances)
+    ds = ds[None, None, :] if ds.ndim == 1 else ds[:, None, :]
+    return float(np.min(distances - ds))
+
+
+def first_time_below(times: np.ndarray, errors: np.ndarray, bound: float) -> float:
+    """The first time after which the team error stays below ``bound`` (s); nan if never."""
+    team = np.max(errors, axis=1)
+    above = np.flatnonzero(team >= bound)
+    if above.size == 0:
+        return float(times[0])
+    if above[-1] == len(times) - 1:
+        return float("nan")
+    return float(times[above[-1] + 1])

@@ -1,0 +1,140 @@
+"""Spherical obstacles, static or moving, with known velocity and acceleration.
+
+Each obstacle o moves as p_o(t) = c_o + nu_o t + A_o sin(w_o t + phi_o), so its
+velocity and acceleration are known in closed form and bounded by
+v_mo = |nu_o| + w_o |A_o| and u_mo = w_o^2 |A_o| (what the CBF of (75)-(77) needs).
+Static obstacles have nu_o = A_o = 0.
+
+An :class:`ObstacleField` holds ``(num_envs, m, ...)`` arrays so that every env
+of a batch can have its own random field. The paper's five obstacles
+(DIGEST section 8 and decisions): centres given by the columns of
+[314 291 250 105 68; 57 132 198 302 312; 10 22 28 15 18], the third row read as
+the centre's depth z, D_s = 15 m.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_marl.config import ObstacleConfig, ObstacleSpec, RandomObstacleFieldConfig
+from auv_marl.trajectories import Trajectory
+
+__all__ = ["PAPER_OBSTACLES", "ObstacleField", "ObstacleState"]
+
+PAPER_OBSTACLES: tuple[ObstacleSpec, ...] = tuple(
+    ObstacleSpec(centre=(float(x), float(y), float(z)), safety_distance=15.0)
+    for x, y, z in zip(
+        (314, 291, 250, 105, 68), (57, 132, 198, 302, 312), (10, 22, 28, 15, 18), strict=True
+    )
+)
+
+
+@dataclass(frozen=True)
+class ObstacleState:
+    """Obstacle kinematics at one instant: positions, velocities, accelerations (B, m, 3)."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+
+
+class ObstacleField:
+    """The obstacles of a batch of envs: centres, motions and safety distances (B, m, ...)."""
+
+    def __init__(self, config: ObstacleConfig, num_envs: int) -> None:
+        self.config = config
+        self.num_envs = num_envs
+        m = config.count
+        self.centres = np.zeros((num_envs, m, 3))
+        self.drift = np.zeros((num_envs, m, 3))
+        self.amplitude = np.zeros((num_envs, m, 3))
+        self.angular_rate = np.ones((num_envs, m))
+        self.phase = np.zeros((num_envs, m))
+        self.safety_distances = np.zeros((num_envs, m))
+        for k, spec in enumerate(config.obstacles):
+            self._set(slice(None), k, spec)
+        self.is_moving = bool(np.any(self.drift) or np.any(self.amplitude))
+
+    @property
+    def count(self) -> int:
+        return self.centres.shape[1]
+
+    def _set(self, env: slice | int, k: int, spec: ObstacleSpec) -> None:
+        self.centres[env, k] = spec.centre
+        self.drift[env, k] = spec.velocity
+        self.amplitude[env, k] = spec.amplitude
+        self.angular_rate[env, k] = 2.0 * np.pi / spec.period
+        self.phase[env, k] = spec.phase
+        self.safety_distances[env, k] = spec.safety_distance
+
+    def randomise_envs(
+        self,
+        rngs: Sequence[np.random.Generator],
+        trajectory: Trajectory,
+        env_mask: np.ndarray,
+    ) -> None:
+        """Draw the random part of the field for each env in ``env_mask`` from its generator."""
+        field = self.config.random_field
+        if field is None:
+            return
+        first = len(self.config.obstacles)
+        for env in np.flatnonzero(env_mask):
+            for spec_index, spec in enumerate(random_obstacles(field, trajectory, rngs[env])):
+                self._set(int(env), first + spec_index, spec)
+        self.is_moving = bool(np.any(self.drift) or np.any(self.amplitude))
+
+    def state(self, t: np.ndarray) -> ObstacleState:
+        """Kinematics at times t (B,), each (B, m, 3)."""
+        t = np.asarray(t, dtype=float)[:, None]
+        if not self.is_moving:
+            zeros = np.zeros_like(self.centres)
+            return ObstacleState(self.centres, zeros, zeros)
+        arg = (self.angular_rate * t + self.phase)[..., None]
+        w = self.angular_rate[..., None]
+        positions = self.centres + self.drift * t[..., None] + self.amplitude * np.sin(arg)
+        velocities = self.drift + self.amplitude * w * np.cos(arg)
+        accelerations = -self.amplitude * w * w * np.sin(arg)
+        return ObstacleState(positions, velocities, accelerations)
+
+    @property
+    def speed_bounds(self) -> np.ndarray:
+        """v_mo per obstacle, (B, m), m/s."""
+        return np.linalg.norm(self.drift, axis=-1) + self.angular_rate * np.linalg.norm(
+            self.amplitude, axis=-1
+        )
+
+    @property
+    def acceleration_bounds(self) -> np.ndarray:
+        """u_mo per obstacle, (B, m), m/s^2."""
+        return self.angular_rate**2 * np.linalg.norm(self.amplitude, axis=-1)
+
+
+def random_obstacles(
+    field: RandomObstacleFieldConfig, trajectory: Trajectory, rng: np.random.Generator
+) -> list[ObstacleSpec]:
+    """Obstacles scattered along the leader's path, all randomness from ``rng``.
+
+    Anchors are the leader's positions at sorted uniform times in ``time_range``;
+    each centre is offset from its anchor by an isotropic normal of
+    ``lateral_spread`` metres, D_s is uniform in ``safety_distance_range``, and a
+    moving obstacle drifts in a uniform random direction at a uniform speed up
+    to ``max_speed``.
+    """
+    times = np.sort(rng.uniform(*field.time_range, size=field.count))
+    anchors = trajectory.translational(times)[0]
+    offsets = rng.normal(0.0, field.lateral_spread, size=(field.count, 3))
+    distances = rng.uniform(*field.safety_distance_range, size=field.count)
+    directions = rng.normal(size=(field.count, 3))
+    directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-12)
+    speeds = rng.uniform(0.0, field.max_speed, size=field.count)
+    return [
+        ObstacleSpec(
+            centre=tuple(float(c) for c in anchors[k] + offsets[k]),  # type: ignore[arg-type]
+            safety_distance=float(distances[k]),
+            velocity=tuple(float(c) for c in directions[k] * speeds[k]),  # type: ignore[arg-type]
+        )
+        for k in range(field.count)
+    ]

@@ -1,0 +1,100 @@
+"""Figures of a recorded run (PNG), drawn off-screen with matplotlib's Agg canvas."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from auv_marl.rollout import Run
+
+__all__ = ["plot_positions", "plot_rates", "plot_trajectories_3d", "save_run_figures"]
+
+POSITION_LABELS = ("x (m)", "y (m)", "z (m)", "theta (rad)", "psi (rad)")
+RATE_LABELS = ("u (m/s)", "v (m/s)", "w (m/s)", "q (rad/s)", "r (rad/s)")
+
+
+def _save(figure: Figure, path: Path) -> Path:
+    FigureCanvasAgg(figure)
+    figure.savefig(path, dpi=110)
+    return path
+
+
+def plot_trajectories_3d(
+    run: Run, path: Path, obstacle_positions: np.ndarray | None = None
+) -> Path:
+    """3-D paths of the followers and the leader (depth down), with obstacle spheres."""
+    figure = Figure(figsize=(7, 6))
+    ax = figure.add_subplot(projection="3d")
+    lead = run.leader_states
+    ax.plot(lead[:, 0], lead[:, 1], lead[:, 2], "k--", lw=1.5, label="leader")
+    for i in range(run.states.shape[1]):
+        s = run.states[:, i]
+        ax.plot(s[:, 0], s[:, 1], s[:, 2], lw=1.0, label=f"AUV {i + 1}")
+    if obstacle_positions is not None:
+        u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 20), np.linspace(0, np.pi, 10))
+        for centre, radius in zip(obstacle_positions, run.safety_distances, strict=True):
+            ax.plot_wireframe(
+                centre[0] + radius * np.cos(u) * np.sin(v),
+                centre[1] + radius * np.sin(u) * np.sin(v),
+                centre[2] + radius * np.cos(v),
+                color="tab:red",
+                lw=0.4,
+                alpha=0.5,
+            )
+    ax.invert_zaxis()
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m, down)")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title("Trajectories")
+    return _save(figure, path)
+
+
+def _plot_states(
+    run: Run,
+    values: np.ndarray,
+    leader: np.ndarray,
+    labels: tuple[str, ...],
+    path: Path,
+    title: str,
+) -> Path:
+    figure = Figure(figsize=(11, 9))
+    axes = figure.subplots(5, 1, sharex=True)
+    for k, ax in enumerate(axes):
+        for i in range(values.shape[1]):
+            ax.plot(run.times, values[:, i, k], lw=0.9, label=f"AUV {i + 1}")
+        ax.plot(run.times, leader[:, k], "k--", lw=1.2, label="leader")
+        ax.set_ylabel(labels[k])
+        ax.grid(alpha=0.3)
+    axes[0].legend(ncol=values.shape[1] + 1, fontsize=8, loc="upper right")
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t (s)")
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_positions(run: Run, path: Path) -> Path:
+    """The five position states of every follower and the leader over time."""
+    return _plot_states(
+        run, run.states, run.leader_states, POSITION_LABELS, path, "Position states"
+    )
+
+
+def plot_rates(run: Run, path: Path) -> Path:
+    """The five velocity states of every follower and the leader over time."""
+    return _plot_states(run, run.rates, run.leader_rates, RATE_LABELS, path, "Velocity states")
+
+
+def save_run_figures(
+    run: Run, out: Path, obstacle_positions: np.ndarray | None = None
+) -> list[Path]:
+    """Write trajectories_3d.png, positions.png and rates.png into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    return [
+        plot_trajectories_3d(run, out / "trajectories_3d.png", obstacle_positions),
+        plot_positions(run, out / "positions.png"),
+        plot_rates(run, out / "rates.png"),
+    ]

@@ -1,0 +1,5 @@
+"""Analytic policies: the nominal IET consensus controller (and, later, the CBF-QP expert)."""
+
+from auv_marl.policies.nominal import PAPER_GAIN, NominalIETPolicy, iet_consensus_control
+
+__all__ = ["PAPER_GAIN", "NominalIETPolicy", "iet_consensus_control"]

@@ -1,0 +1,185 @@
+"""Run a policy through an environment and record what happened.
+
+``rollout(env, policy, seed=0)`` returns a :class:`Run` with the privileged
+trajectory, sampled at every env step (every physics step when the decision
+interval is 1), and ``run.metrics``. The policy is any callable mapping the
+observation dict to an action dict, e.g. :class:`~auv_marl.policies.NominalIETPolicy`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from auv_marl.env import MultiAUVEnv
+from auv_marl.metrics import communication_reduction, error_at, first_time_below, min_clearance
+from auv_marl.simulation import NO_GAP
+
+__all__ = ["Run", "rollout"]
+
+Policy = Callable[[dict[str, np.ndarray]], dict[str, Any]]
+
+
+@dataclass
+class Run:
+    """A recorded episode. T = number of recorded instants (reset + every env step).
+
+    Attributes:
+        times: (T,) s.
+        states, rates: (T, n, 5) followers' x and v (m, rad; m/s, rad/s).
+        leader_states, leader_rates: (T, 5).
+        broadcast_states: (T, n, 5) latest broadcasts hat x.
+        actions: (T - 1, n, action_dim) as given to the env (before clipping).
+        triggered: (T, n) broadcast during the step ending at that instant (at reset: t = 0).
+        trigger_counts: (T, n) cumulative broadcasts.
+        window_active: (T, n).
+        position_errors, velocity_errors: (T, n) to the formation slot, m and m/s.
+        obstacle_distances: (T, n, m) to obstacle centres, m.
+        safety_distances: (m,) D_s.
+        trigger_error_sq, trigger_threshold, trigger_theta: (T, n) the parts of g_i (28)
+            (event mode; nan otherwise).
+        rewards: (T - 1, n).
+        collided: whether the episode ended in a collision.
+        dt: physics step, s.
+        min_inter_event_time: (n,) shortest gap between two broadcasts, s (inf if < 2).
+        metrics: summary figures (see :func:`rollout`).
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    rates: np.ndarray
+    leader_states: np.ndarray
+    leader_rates: np.ndarray
+    broadcast_states: np.ndarray
+    actions: np.ndarray
+    triggered: np.ndarray
+    trigger_counts: np.ndarray
+    window_active: np.ndarray
+    position_errors: np.ndarray
+    velocity_errors: np.ndarray
+    obstacle_distances: np.ndarray
+    safety_distances: np.ndarray
+    trigger_error_sq: np.ndarray
+    trigger_threshold: np.ndarray
+    trigger_theta: np.ndarray
+    rewards: np.ndarray
+    collided: bool
+    dt: float
+    min_inter_event_time: np.ndarray
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1] - self.times[0])
+
+
+def rollout(
+    env: MultiAUVEnv,
+    policy: Policy,
+    seed: int | None = 0,
+    max_steps: int | None = None,
+    options: dict[str, Any] | None = None,
+) -> Run:
+    """Run one episode (or ``max_steps`` env steps) of ``policy`` in ``env`` and record it.
+
+    ``run.metrics`` holds: ``duration`` (s), ``trigger_counts`` (per follower),
+    ``communication_reduction`` (per follower, against every-step broadcasting),
+    ``final_position_error`` and ``final_velocity_error`` (team maxima at the end),
+    ``position_error_at`` (team maxima at 5, 10, 20, 40 s and so on within the run),
+    ``settling_time_1m`` (s after which the team error stays below 1 m),
+    ``min_clearance`` (m, d - D_s), ``collided``, ``min_inter_event_time`` (s).
+    """
+    sim = env.simulation
+    obs, infos = env.reset(seed=seed, options=options)
+    records: dict[str, list[np.ndarray]] = {
+        key: []
+        for key in (
+            "times",
+            "states",
+            "rates",
+            "leader_states",
+            "leader_rates",
+            "broadcast_states",
+            "triggered",
+            "trigger_counts",
+            "window_active",
+            "position_errors",
+            "velocity_errors",
+            "obstacle_distances",
+            "trigger_error_sq",
+            "trigger_threshold",
+            "trigger_theta",
+        )
+    }
+    actions_log: list[np.ndarray] = []
+    rewards_log: list[np.ndarray] = []
+    agents = list(env.possible_agents)
+    nan = np.full(env.config.n_agents, np.nan)
+
+    def record(triggered: np.ndarray) -> None:
+        pos_err, vel_err, _ = sim.tracking_errors()
+        terms = sim.trigger_terms
+        records["times"].append(np.array(sim.time[0]))
+        records["states"].append(sim.x[0].copy())
+        records["rates"].append(sim.v[0].copy())
+        records["leader_states"].append(sim.leader_x[0].copy())
+        records["leader_rates"].append(sim.leader_v[0].copy())
+        records["broadcast_states"].append(sim.hat_x[0].copy())
+        records["triggered"].append(triggered)
+        records["trigger_counts"].append(sim.trigger_counts[0].copy())
+        records["window_active"].append(sim.window_active[0].copy())
+        records["position_errors"].append(pos_err[0].copy())
+        records["velocity_errors"].append(vel_err[0].copy())
+        records["obstacle_distances"].append(sim.obstacle_distances[0].copy())
+        records["trigger_error_sq"].append(nan if terms is None else terms.error_sq[0].copy())
+        records["trigger_threshold"].append(nan if terms is None else terms.threshold[0].copy())
+        records["trigger_theta"].append(nan if terms is None else terms.theta[0].copy())
+
+    record(sim.broadcast[0].copy())
+    collided = False
+    steps = 0
+    while env.agents and (max_steps is None or steps < max_steps):
+        actions = policy(obs)
+        actions_log.append(np.stack([np.asarray(actions[a], dtype=float) for a in agents]))
+        obs, rewards, _, _, infos = env.step(actions)
+        rewards_log.append(np.array([rewards[a] for a in agents]))
+        record(np.array([infos[a]["triggered"] for a in agents]))
+        collided = collided or any(infos[a]["collision"] for a in agents)
+        steps += 1
+    stacked = {key: np.stack(values) for key, values in records.items()}
+    gaps = sim.min_inter_event_steps[0]
+    run = Run(
+        **stacked,
+        actions=np.array(actions_log).reshape(steps, len(agents), env.action_dim),
+        safety_distances=sim.obstacles.safety_distances[0].copy(),
+        rewards=np.array(rewards_log).reshape(steps, len(agents)),
+        collided=collided,
+        dt=sim.dt,
+        min_inter_event_time=np.where(gaps == NO_GAP, np.inf, gaps * sim.dt),
+    )
+    run.metrics = summarise(run)
+    return run
+
+
+def summarise(run: Run) -> dict[str, Any]:
+    """The summary figures of a run (see :func:`rollout`)."""
+    duration = run.duration
+    counts = run.trigger_counts[-1]
+    checkpoints = [t for t in (5.0, 10.0, 20.0, 40.0, 60.0, 120.0) if t <= run.times[-1] + 1e-9]
+    return {
+        "duration": duration,
+        "trigger_counts": counts.tolist(),
+        "communication_reduction": (
+            communication_reduction(counts, duration, run.dt).tolist() if duration > 0 else []
+        ),
+        "final_position_error": float(run.position_errors[-1].max()),
+        "final_velocity_error": float(run.velocity_errors[-1].max()),
+        "position_error_at": {t: error_at(run.times, run.position_errors, t) for t in checkpoints},
+        "settling_time_1m": first_time_below(run.times, run.position_errors, 1.0),
+        "min_clearance": min_clearance(run.obstacle_distances, run.safety_distances),
+        "collided": run.collided,
+        "min_inter_event_time": float(np.min(run.min_inter_event_time)),
+    }

@@ -1,0 +1,148 @@
+"""Named scenarios: small factories of frozen :class:`~auv_marl.config.EnvConfig` objects.
+
+``make(name)`` returns the config; variants come from :func:`dataclasses.replace`.
+Users may add their own with :func:`register`.
+
+=================  ====  =====  ========  =========================================================
+name               n     T_max  decision  what
+=================  ====  =====  ========  =========================================================
+paper              5     120 s  0.01 s    the paper's CBF experiment: helix (57), the five obstacles
+paper_nominal      5     40 s   0.01 s    the paper's nominal experiment: helix, no obstacles
+consensus_rl       5     20 s   0.1 s     RL: random starts around the leader, damped residual
+obstacles_rl       5     30 s   0.1 s     RL: as consensus_rl plus a seeded random obstacle field
+moving_obstacles   5     60 s   0.01 s    transect through drifting and oscillating obstacles
+=================  ====  =====  ========  =========================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+from auv_marl.config import (
+    DynamicsConfig,
+    EnvConfig,
+    InitialStateConfig,
+    ObstacleConfig,
+    ObstacleSpec,
+    RandomObstacleFieldConfig,
+    TrajectoryConfig,
+)
+from auv_marl.obstacles import PAPER_OBSTACLES
+
+__all__ = ["UnknownScenarioError", "describe", "make", "names", "register"]
+
+
+class UnknownScenarioError(KeyError):
+    """No scenario of that name is registered."""
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return str(self.args[0])
+
+
+_REGISTRY: dict[str, tuple[Callable[[], EnvConfig], str]] = {}
+
+
+def register(name: str, factory: Callable[[], EnvConfig], description: str) -> None:
+    """Register ``factory`` (no arguments, returns an EnvConfig) under ``name``."""
+    if not name or not isinstance(name, str):
+        raise ValueError(f"scenario name = {name!r} is invalid: expected a non-empty string")
+    if name in _REGISTRY:
+        raise ValueError(f"scenario {name!r} is already registered")
+    _REGISTRY[name] = (factory, description)
+
+
+def names() -> list[str]:
+    """Registered scenario names, in registration order."""
+    return list(_REGISTRY)
+
+
+def make(name: str, **overrides: object) -> EnvConfig:
+    """The config of scenario ``name``; keyword overrides are applied with dataclasses.replace."""
+    if name not in _REGISTRY:
+        raise UnknownScenarioError(f"unknown scenario {name!r}: expected one of {names()}")
+    config = _REGISTRY[name][0]()
+    return dataclasses.replace(config, **overrides) if overrides else config
+
+
+def describe() -> dict[str, str]:
+    """name -> one-line description."""
+    return {name: description for name, (_, description) in _REGISTRY.items()}
+
+
+def _paper() -> EnvConfig:
+    return EnvConfig(max_time=120.0, obstacles=ObstacleConfig(obstacles=PAPER_OBSTACLES))
+
+
+def _paper_nominal() -> EnvConfig:
+    return EnvConfig(max_time=40.0)
+
+
+# RL starts: within a few metres and m/s of the leader, attitude close to its own.
+_RL_START = InitialStateConfig(
+    low=(-6.0, -6.0, -3.0, -0.2, -math.pi / 4, -1.0, -1.0, -0.3, -0.1, -0.1),
+    high=(6.0, 6.0, 3.0, 0.2, math.pi / 4, 1.0, 1.0, 0.3, 0.1, 0.1),
+    relative_to_leader=True,
+)
+
+
+def _consensus_rl() -> EnvConfig:
+    return EnvConfig(
+        max_time=20.0,
+        decision_interval=10,
+        initial_state=_RL_START,
+        dynamics=DynamicsConfig(residual="damping"),
+    )
+
+
+def _obstacles_rl() -> EnvConfig:
+    return EnvConfig(
+        max_time=30.0,
+        decision_interval=10,
+        initial_state=_RL_START,
+        dynamics=DynamicsConfig(residual="damping"),
+        obstacles=ObstacleConfig(
+            random_field=RandomObstacleFieldConfig(count=4, time_range=(6.0, 26.0)),
+        ),
+    )
+
+
+def _moving_obstacles() -> EnvConfig:
+    moving = (
+        ObstacleSpec(centre=(60.0, 25.0, 10.0), safety_distance=10.0, velocity=(0.0, -0.5, 0.0)),
+        ObstacleSpec(
+            centre=(120.0, 0.0, 11.0),
+            safety_distance=12.0,
+            amplitude=(0.0, 15.0, 0.0),
+            period=40.0,
+        ),
+        ObstacleSpec(centre=(180.0, -3.0, 20.0), safety_distance=10.0, velocity=(0.0, 0.0, -0.15)),
+    )
+    return EnvConfig(
+        max_time=60.0,
+        trajectory=TrajectoryConfig(kind="transect", speed=4.0, climb_rate=0.0, depth_offset=10.0),
+        initial_state=_RL_START,
+        obstacles=ObstacleConfig(obstacles=moving),
+    )
+
+
+register("paper", _paper, "the paper's CBF experiment: 5 AUVs, helix (57), five obstacles, 120 s")
+register(
+    "paper_nominal", _paper_nominal, "the paper's nominal experiment: helix, no obstacles, 40 s"
+)
+register(
+    "consensus_rl",
+    _consensus_rl,
+    "RL: 20 s, decisions every 0.1 s, random starts around the leader, damped residual",
+)
+register(
+    "obstacles_rl",
+    _obstacles_rl,
+    "RL: as consensus_rl, 30 s, with four seeded random obstacles on the path",
+)
+register(
+    "moving_obstacles",
+    _moving_obstacles,
+    "straight transect through drifting and oscillating obstacles, 60 s",
+)

@@ -1,0 +1,401 @@
+"""The simulation core: a batch of multi-AUV systems stepped on stacked arrays.
+
+Every array has a leading batch axis: positions and velocities are
+``(num_envs, n_agents, 5)``. The PettingZoo environment is a thin face over a
+batch of one; a batched vector env is another face over the same core. Nothing
+here imports gymnasium or pettingzoo.
+
+One physics step of length h (:meth:`Simulation.step`), from instant t_k to t_{k+1}:
+
+1. In ``learned`` mode, agents that asked to broadcast (and are in an active
+   window) sample and broadcast their state at t_k.
+2. The acceleration a = f(x(t_k - tau), v(t_k - tau)) + h_i(t_k) u is held over
+   the step and integrated exactly (dynamics.py); h_i(t_k) = 1 inside an active
+   window (or near an obstacle), else 0: the actuators are off.
+3. At the new instant t_{k+1} (:meth:`_sample_instant`): the leader's and the
+   obstacles' states, each agent's window flag, the broadcasts of this instant
+   (event trigger (28), periodic, continuous, or the forced sample at a window
+   start), and collisions. Broadcasts of one instant are decided simultaneously
+   from the buffer as it was, then delivered at once (no transmission delay).
+
+So an observation at t_k already contains the broadcasts made at t_k, as the
+continuous-time controller (27) assumes. :meth:`reset` places the initial state
+at t_0 = 0 and runs step 3 there (every follower's forced first broadcast).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_marl.comms import TriggerTerms, consensus_disagreement, event_trigger, window_phase
+from auv_marl.config import EnvConfig
+from auv_marl.dynamics import DelayBuffer, integrate_held_acceleration, make_residual
+from auv_marl.obstacles import ObstacleField
+from auv_marl.topology import build_graph
+from auv_marl.trajectories import Trajectory
+
+__all__ = ["Simulation", "Snapshot"]
+
+NO_GAP = np.iinfo(np.int64).max
+"""min_inter_event_steps of a follower with fewer than two broadcasts."""
+TRANSLATION = slice(0, 3)
+ATTITUDE = slice(3, 5)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A privileged, read-only view of one env of the batch (world frame; m, m/s, rad).
+
+    Attributes:
+        time: s.
+        positions, velocities: (n, 3) translational states of the followers.
+        leader_position, leader_velocity: (3,).
+        obstacle_positions, obstacle_velocities, obstacle_accelerations: (m, 3).
+        safety_distances: (m,) D_s per obstacle.
+        states, rates: (n, 5) full generalised positions and velocities.
+        leader_state, leader_rate: (5,).
+        broadcast_states, broadcast_rates: (n, 5) latest broadcasts hat x, hat v.
+        trigger_counts: (n,) broadcasts so far this episode.
+        window_active: (n,) whether each follower's actuators are on.
+    """
+
+    time: float
+    positions: np.ndarray
+    velocities: np.ndarray
+    leader_position: np.ndarray
+    leader_velocity: np.ndarray
+    obstacle_positions: np.ndarray
+    obstacle_velocities: np.ndarray
+    obstacle_accelerations: np.ndarray
+    safety_distances: np.ndarray
+    states: np.ndarray
+    rates: np.ndarray
+    leader_state: np.ndarray
+    leader_rate: np.ndarray
+    broadcast_states: np.ndarray
+    broadcast_rates: np.ndarray
+    trigger_counts: np.ndarray
+    window_active: np.ndarray
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    out = np.array(array, dtype=float, copy=True)
+    out.flags.writeable = False
+    return out
+
+
+class Simulation:
+    """A batch of ``num_envs`` independent multi-AUV systems sharing one configuration.
+
+    Public arrays (read them, do not write them):
+        step_index: (B,) physics step of each env; time = step_index * h.
+        x, v: (B, n, 5) follower states.
+        hat_x, hat_v: (B, n, 5) latest broadcasts.
+        leader_x, leader_v, leader_a: (B, 5) the leader at the current instant.
+        window_active: (B, n) actuators on over the next step.
+        broadcast: (B, n) broadcasts made during the last physics step (or at reset).
+        trigger_counts: (B, n) broadcasts this episode.
+        last_broadcast_step: (B, n) physics step of each follower's latest broadcast.
+        min_inter_event_steps: (B, n) shortest gap between two broadcasts this episode,
+            physics steps (NO_GAP before the second broadcast).
+        obstacle_distances: (B, n, m) follower to obstacle-centre distances, m.
+        collided: (B, n) follower closer than D_s to an obstacle (or another follower).
+        trigger_terms: the parts of g_i (28) at the current instant (event mode), or None.
+    """
+
+    def __init__(self, config: EnvConfig, num_envs: int = 1) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs = {num_envs!r} is invalid: expected an integer >= 1")
+        self.config = config
+        self.num_envs = num_envs
+        n = config.n_agents
+        self.n_agents = n
+        dyn, comms = config.dynamics, config.comms
+        self.dt = dyn.dt
+        self.graph = build_graph(config.topology, n)
+        self.laplacian = self.graph.laplacian
+        self.pinning = self.graph.pinning
+        self.trajectory = Trajectory(config.trajectory)
+        self.residual = make_residual(dyn)
+        self.obstacles = ObstacleField(config.obstacles, num_envs)
+        self.offsets = (
+            np.zeros((n, 5))
+            if config.formation_offsets is None
+            else np.asarray(config.formation_offsets, dtype=float)
+        )
+        self.steps_per_period = round(comms.period / dyn.dt)
+        self.window_steps = round(comms.window / dyn.dt)
+        self.threshold_divisor = float(comms.threshold_divisor or n)
+        # The leader depends on time only: tabulate it on the episode's grid once.
+        grid = np.arange(config.steps_per_episode + 1) * dyn.dt
+        self._leader_table = self.trajectory.leader_state(grid)
+        shape = (num_envs, n, 5)
+        self.step_index = np.zeros(num_envs, dtype=np.int64)
+        self.x = np.zeros(shape)
+        self.v = np.zeros(shape)
+        self.hat_x = np.zeros(shape)
+        self.hat_v = np.zeros(shape)
+        self.buffer = DelayBuffer(dyn.delay_steps, shape)
+        self.window_active = np.ones((num_envs, n), dtype=bool)
+        self.broadcast = np.zeros((num_envs, n), dtype=bool)
+        self.trigger_counts = np.zeros((num_envs, n), dtype=np.int64)
+        self.last_broadcast_step = np.zeros((num_envs, n), dtype=np.int64)
+        self.min_inter_event_steps = np.full((num_envs, n), NO_GAP, dtype=np.int64)
+        self.collided = np.zeros((num_envs, n), dtype=bool)
+        self._has_broadcast = np.zeros((num_envs, n), dtype=bool)
+        self.applied_u = np.zeros(shape)
+        self.trigger_terms: TriggerTerms | None = None
+        # Tracking errors of the current instant, computed on first use (rewards and infos).
+        self._errors: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._obstacle_positions = self.obstacles.centres
+        self._obstacle_velocities = np.zeros_like(self.obstacles.centres)
+        self._obstacle_accelerations = np.zeros_like(self.obstacles.centres)
+        self.obstacle_distances = np.zeros((num_envs, n, self.obstacles.count))
+        self._set_leader()
+
+    # ------------------------------------------------------------------ time
+    @property
+    def time(self) -> np.ndarray:
+        """(B,) current time, s."""
+        return self.step_index * self.dt
+
+    def _set_leader(self) -> None:
+        k = np.minimum(self.step_index, len(self._leader_table.position) - 1)
+        beyond = self.step_index >= len(self._leader_table.position)
+        if np.any(beyond):
+            state = self.trajectory.leader_state(self.time)
+            self.leader_x, self.leader_v, self.leader_a = state
+        else:
+            self.leader_x = self._leader_table.position[k]
+            self.leader_v = self._leader_table.velocity[k]
+            self.leader_a = self._leader_table.acceleration[k]
+
+    # ----------------------------------------------------------------- reset
+    def reset(
+        self,
+        rngs: Sequence[np.random.Generator],
+        env_mask: np.ndarray | None = None,
+        initial_state: np.ndarray | None = None,
+    ) -> None:
+        """Start new episodes at t = 0 for the envs in ``env_mask`` (all by default).
+
+        Args:
+            rngs: one generator per env of the batch; only those of reset envs are drawn from.
+            env_mask: (B,) bool.
+            initial_state: (B, n, 10) [x, v] replacing the random draw of the reset envs
+                (the generators are drawn from all the same, so the obstacle field does
+                not depend on it).
+        """
+        mask = np.ones(self.num_envs, dtype=bool) if env_mask is None else np.asarray(env_mask)
+        init = self.config.initial_state
+        low, high = np.asarray(init.low), np.asarray(init.high)
+        leader0 = self._leader_table
+        for env in np.flatnonzero(mask):
+            draw = rngs[env].uniform(low, high, size=(self.n_agents, 10))
+            if init.relative_to_leader:
+                draw[:, :5] += leader0.position[0]
+                draw[:, 5:] += leader0.velocity[0]
+            if initial_state is not None:
+                draw = np.asarray(initial_state[env], dtype=float)
+            self.x[env], self.v[env] = draw[:, :5], draw[:, 5:]
+        self.obstacles.randomise_envs(rngs, self.trajectory, mask)
+        np.clip(self.v, -self.config.dynamics.v_max, self.config.dynamics.v_max, out=self.v)
+        self.step_index[mask] = 0
+        self.buffer.reset(self.x, self.v, None if env_mask is None else mask)
+        self.hat_x[mask] = self.x[mask]
+        self.hat_v[mask] = self.v[mask]
+        self.trigger_counts[mask] = 0
+        self.last_broadcast_step[mask] = 0
+        self.min_inter_event_steps[mask] = NO_GAP
+        self._has_broadcast = np.where(mask[:, None], False, self._has_broadcast)
+        self.applied_u[mask] = 0.0
+        self.broadcast[mask] = False
+        self._sample_instant(mask)
+
+    # ------------------------------------------------------------------ step
+    def step(self, u: np.ndarray, broadcast_request: np.ndarray | None = None) -> None:
+        """Advance every env of the batch by one physics step.
+
+        Args:
+            u: (B, n, 5) commanded accelerations, already within +/- u_m.
+            broadcast_request: (B, n) bool, used in ``learned`` mode only.
+        """
+        requested = np.zeros_like(self.broadcast)
+        if self.config.comms.mode == "learned" and broadcast_request is not None:
+            requested = broadcast_request & self.window_active
+            self._deliver(requested)
+        x_delayed, v_delayed = self.buffer.delayed()
+        self.applied_u = u * self.window_active[..., None]
+        acceleration = self.residual(x_delayed, v_delayed) + self.applied_u
+        self.buffer.push(self.x, self.v)
+        self.x, self.v = integrate_held_acceleration(
+            self.x, self.v, acceleration, self.dt, self.config.dynamics.v_max
+        )
+        self.step_index += 1
+        self._sample_instant(None)
+        self.broadcast |= requested
+
+    def _deliver(self, fire: np.ndarray) -> None:
+        """Sample and broadcast the current state of the followers in ``fire`` (B, n)."""
+        if not fire.any():
+            return
+        gap = self.step_index[:, None] - self.last_broadcast_step
+        shortest = np.minimum(self.min_inter_event_steps, gap)
+        self.min_inter_event_steps = np.where(
+            fire & self._has_broadcast, shortest, self.min_inter_event_steps
+        )
+        self._has_broadcast = self._has_broadcast | fire
+        self.hat_x = np.where(fire[..., None], self.x, self.hat_x)
+        self.hat_v = np.where(fire[..., None], self.v, self.hat_v)
+        self.trigger_counts += fire
+        self.last_broadcast_step = np.where(
+            fire, self.step_index[:, None], self.last_broadcast_step
+        )
+
+    def _sample_instant(self, mask: np.ndarray | None) -> None:
+        """Leader, obstacles, windows, broadcasts and collisions at the current instant."""
+        cfg = self.config
+        comms = cfg.comms
+        self._errors = None
+        previous_terms = self.trigger_terms
+        self._set_leader()
+        if self.obstacles.count:
+            if self.obstacles.is_moving:
+                state = self.obstacles.state(self.time)
+                self._obstacle_positions = state.positions
+                self._obstacle_velocities = state.velocities
+                self._obstacle_accelerations = state.accelerations
+            else:
+                self._obstacle_positions = self.obstacles.centres
+            rel = self.x[:, :, None, TRANSLATION] - self._obstacle_positions[:, None]
+            self.obstacle_distances = np.sqrt(np.einsum("bnmk,bnmk->bnm", rel, rel))
+            near = (self.obstacle_distances < comms.near_obstacle_radius).any(axis=2)
+            collided = (self.obstacle_distances < self.obstacles.safety_distances[:, None]).any(
+                axis=2
+            )
+        else:
+            near = np.zeros((self.num_envs, self.n_agents), dtype=bool)
+            collided = near.copy()
+        if cfg.agent_collision_distance > 0 and self.n_agents > 1:
+            p = self.x[..., TRANSLATION]
+            gap = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+            gap[:, np.arange(self.n_agents), np.arange(self.n_agents)] = np.inf
+            collided |= (gap < cfg.agent_collision_distance).any(axis=2)
+        in_window, window_start = window_phase(
+            self.step_index, self.steps_per_period, self.window_steps
+        )
+        self.window_active = in_window[:, None] | near
+        forced = (window_start & comms.force_window_start)[:, None] & self.window_active
+        mode = comms.mode
+        if mode == "event":
+            s_x, s_v = consensus_disagreement(
+                self.laplacian,
+                self.pinning,
+                self.hat_x - self.offsets,
+                self.hat_v,
+                self.leader_x,
+                self.leader_v,
+            )
+            self.trigger_terms = event_trigger(
+                comms,
+                self.threshold_divisor,
+                self.time,
+                self.x,
+                self.v,
+                self.hat_x,
+                self.hat_v,
+                s_x,
+                s_v,
+            )
+            fire = forced | (self.window_active & (self.trigger_terms.value > 0))
+        elif mode == "periodic":
+            on_beat = (self.step_index % self.steps_per_period) % comms.periodic_interval == 0
+            fire = self.window_active & on_beat[:, None]
+        elif mode == "continuous":
+            fire = self.window_active.copy()
+        else:  # learned: the agents' requests are delivered in step()
+            fire = forced
+        if mask is None:
+            self.collided = collided
+            self._deliver(fire)
+            self.broadcast = fire
+            return
+        # A partial reset: the other envs already sampled this instant; keep what they have.
+        rows = mask[:, None]
+        fire &= rows
+        self.collided = np.where(rows, collided, self.collided)
+        self.broadcast = np.where(rows, fire, self.broadcast)
+        if previous_terms is not None and self.trigger_terms is not None:
+            new = self.trigger_terms
+            self.trigger_terms = TriggerTerms(
+                np.where(rows, new.error_sq, previous_terms.error_sq),
+                np.where(rows, new.theta, previous_terms.theta),
+                np.where(rows, new.threshold, previous_terms.threshold),
+                comms.beta1,
+            )
+        self._deliver(fire)
+
+    # -------------------------------------------------------------- readouts
+    def tracking_errors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position, velocity, attitude) errors to the formation slot, each (B, n).
+
+        Position: ||p_i - delta_i - p_0|| (m); velocity: ||v_i - v_0|| (translational, m/s);
+        attitude: ||[theta, psi]_i - delta_i - [theta, psi]_0|| (rad).
+        """
+        if self._errors is not None:
+            return self._errors
+        dx = self.x - self.offsets - self.leader_x[:, None]
+        dv = self.v[..., TRANSLATION] - self.leader_v[:, None, TRANSLATION]
+        sq = dx * dx
+        errors = (
+            np.sqrt(sq[..., TRANSLATION].sum(axis=-1)),
+            np.sqrt(np.einsum("bnk,bnk->bn", dv, dv)),
+            np.sqrt(sq[..., ATTITUDE].sum(axis=-1)),
+        )
+        self._errors = errors
+        return errors
+
+    def delayed_drift(self) -> np.ndarray:
+        """f(x(t - tau), v(t - tau)) that the next step will apply, (B, n, 5)."""
+        x_delayed, v_delayed = self.buffer.delayed()
+        return self.residual(x_delayed, v_delayed)
+
+    @property
+    def obstacle_positions(self) -> np.ndarray:
+        """(B, m, 3) obstacle centres now, m."""
+        return self._obstacle_positions
+
+    @property
+    def obstacle_velocities(self) -> np.ndarray:
+        """(B, m, 3) obstacle velocities now, m/s."""
+        return self._obstacle_velocities
+
+    @property
+    def obstacle_accelerations(self) -> np.ndarray:
+        """(B, m, 3) obstacle accelerations now, m/s^2."""
+        return self._obstacle_accelerations
+
+    def snapshot(self, env: int = 0) -> Snapshot:
+        """A read-only copy of env ``env``'s state."""
+        return Snapshot(
+            time=float(self.time[env]),
+            positions=_frozen(self.x[env, :, TRANSLATION]),
+            velocities=_frozen(self.v[env, :, TRANSLATION]),
+            leader_position=_frozen(self.leader_x[env, TRANSLATION]),
+            leader_velocity=_frozen(self.leader_v[env, TRANSLATION]),
+            obstacle_positions=_frozen(self._obstacle_positions[env]),
+            obstacle_velocities=_frozen(self._obstacle_velocities[env]),
+            obstacle_accelerations=_frozen(self._obstacle_accelerations[env]),
+            safety_distances=_frozen(self.obstacles.safety_distances[env]),
+            states=_frozen(self.x[env]),
+            rates=_frozen(self.v[env]),
+            leader_state=_frozen(self.leader_x[env]),
+            leader_rate=_frozen(self.leader_v[env]),
+            broadcast_states=_frozen(self.hat_x[env]),
+            broadcast_rates=_frozen(self.hat_v[env]),
+            trigger_counts=_frozen(self.trigger_counts[env]),
+            window_active=_frozen(self.window_active[env]),
+        )

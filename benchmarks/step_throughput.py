@@ -1,0 +1,74 @@
+"""Env-steps per second of parallel_env("paper_nominal") with random actions, beside mpe2.
+
+The peer is mpe2's simple_spread_v3 parallel env with N = 5 and continuous actions,
+a multi-agent env users know. Both get the same treatment: random actions drawn
+from their action spaces beforehand (so sampling is not timed), episodes reset
+when they end (reset time included), best of ``--repeats`` timed runs.
+
+    python benchmarks/step_throughput.py [--steps 5000] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+import auv_marl
+
+
+def _throughput(make_env: Callable[[], Any], steps: int, repeats: int, seed: int = 0) -> float:
+    env = make_env()
+    env.reset(seed=seed)
+    agents = list(env.possible_agents)
+    for agent in agents:
+        env.action_space(agent).seed(seed)
+    pool = [{a: env.action_space(a).sample() for a in agents} for _ in range(256)]
+    best = 0.0
+    for _ in range(repeats):
+        env.reset(seed=seed)
+        start = time.perf_counter()
+        for k in range(steps):
+            if not env.agents:
+                env.reset()
+            env.step(pool[k % len(pool)])
+        best = max(best, steps / (time.perf_counter() - start))
+    env.close()
+    return best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=5000, help="env steps per timed run")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs; the best is kept")
+    args = parser.parse_args()
+    ours = _throughput(lambda: auv_marl.parallel_env("paper_nominal"), args.steps, args.repeats)
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError:
+        print(
+            f"auv_marl paper_nominal: {ours:9.0f} env-steps/s "
+            "(mpe2 not installed: pip install mpe2)"
+        )
+        return
+
+    def make_peer() -> Any:
+        return simple_spread_v3.parallel_env(N=5, continuous_actions=True, max_cycles=10**9)
+
+    peer = _throughput(make_peer, args.steps, args.repeats)
+    print(
+        f"machine: {platform.processor() or platform.machine()}, "
+        f"Python {platform.python_version()}, "
+        f"numpy {np.__version__}"
+    )
+    print(f"auv_marl paper_nominal (5 AUVs): {ours:9.0f} env-steps/s")
+    print(f"mpe2 simple_spread_v3 (N=5)    : {peer:9.0f} env-steps/s")
+    print(f"ratio                          : {ours / peer:9.2f}x")
+
+
+if __name__ == "__main__":
+    main()
