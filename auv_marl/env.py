@@ -264,7 +264,7 @@ class MultiAUVEnv(ParallelEnv):
             "collision": -weights.collision * collided,
             "safety_margin": -weights.safety_margin * margin,
         }
-        reward = sum(terms.values())
+        reward: np.ndarray = np.sum(list(terms.values()), axis=0)
         terminated = bool(collided.any() and cfg.terminate_on_collision)
         truncated = bool(not terminated and sim.step_index[0] >= cfg.steps_per_episode)
         observations = self._observations()

@@ -81,9 +81,9 @@ class ObstacleField:
         if field is None:
             return
         first = len(self.config.obstacles)
-        for env in np.flatnonzero(env_mask):
+        for env in np.flatnonzero(env_mask).tolist():
             for spec_index, spec in enumerate(random_obstacles(field, trajectory, rngs[env])):
-                self._set(int(env), first + spec_index, spec)
+                self._set(env, first + spec_index, spec)
         self.is_moving = bool(np.any(self.drift) or np.any(self.amplitude))
 
     def state(self, t: np.ndarray) -> ObstacleState:

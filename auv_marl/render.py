@@ -82,8 +82,8 @@ class Renderer:
                 else {"color": "0.8", "lw": 0.5}
             )
             ax.plot(*np.stack([pos[j], pos[i]]).T, **style)
-        for i in np.flatnonzero(self.graph.pinning):
-            ax.plot(*np.stack([lead, pos[i]]).T, color="k", lw=0.4, ls=":")
+        for k in np.flatnonzero(self.graph.pinning):
+            ax.plot(*np.stack([lead, pos[k]]).T, color="k", lw=0.4, ls=":")
         for centre, radius in zip(snap.obstacle_positions, snap.safety_distances, strict=True):
             sphere = centre[:, None, None] + radius * _UNIT_SPHERE
             ax.plot_wireframe(*sphere, color="tab:red", lw=0.4, alpha=0.6)

@@ -149,7 +149,7 @@ def rollout(
         record(np.array([infos[a]["triggered"] for a in agents]))
         collided = collided or any(infos[a]["collision"] for a in agents)
         steps += 1
-    stacked = {key: np.stack(values) for key, values in records.items()}
+    stacked: dict[str, Any] = {key: np.stack(values) for key, values in records.items()}
     gaps = sim.min_inter_event_steps[0]
     run = Run(
         **stacked,

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import Any
 
 from auv_marl.config import (
     DynamicsConfig,
@@ -58,7 +59,7 @@ def names() -> list[str]:
     return list(_REGISTRY)
 
 
-def make(name: str, **overrides: object) -> EnvConfig:
+def make(name: str, **overrides: Any) -> EnvConfig:
     """The config of scenario ``name``; keyword overrides are applied with dataclasses.replace."""
     if name not in _REGISTRY:
         raise UnknownScenarioError(f"unknown scenario {name!r}: expected one of {names()}")

@@ -193,7 +193,7 @@ class Simulation:
         init = self.config.initial_state
         low, high = np.asarray(init.low), np.asarray(init.high)
         leader0 = self._leader_table
-        for env in np.flatnonzero(mask):
+        for env in np.flatnonzero(mask).tolist():
             draw = rngs[env].uniform(low, high, size=(self.n_agents, 10))
             if init.relative_to_leader:
                 draw[:, :5] += leader0.position[0]
@@ -290,6 +290,7 @@ class Simulation:
         self.window_active = in_window[:, None] | near
         forced = (window_start & comms.force_window_start)[:, None] & self.window_active
         mode = comms.mode
+        fire: np.ndarray
         if mode == "event":
             s_x, s_v = consensus_disagreement(
                 self.laplacian,
@@ -319,7 +320,7 @@ class Simulation:
         else:  # learned: the agents' requests are delivered in step()
             fire = forced
         if mask is None:
-            self.collided = collided
+            self.collided = np.asarray(collided)
             self._deliver(fire)
             self.broadcast = fire
             return

@@ -103,7 +103,7 @@ def unreachable_followers(adjacency: np.ndarray, pinning: np.ndarray) -> list[in
     """0-based followers with no directed path from the leader."""
     n = adjacency.shape[0]
     reached = pinning > 0
-    frontier = list(np.flatnonzero(reached))
+    frontier = [int(j) for j in np.flatnonzero(reached)]
     while frontier:
         j = frontier.pop()
         for i in np.flatnonzero(adjacency[:, j] > 0):

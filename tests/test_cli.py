@@ -1,0 +1,53 @@
+"""The command line, run as a user would."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+from matplotlib.image import imread
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "auv_marl.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+def test_demo_prints_the_summary_and_writes_figures(tmp_path):
+    out = tmp_path / "demo"
+    result = _cli("demo", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    text = result.stdout
+    assert "AUV1=" in text and "reduction" in text and "40 s:" in text
+    for name in ("trajectories_3d.png", "positions.png", "rates.png"):
+        image = imread(out / name)
+        assert image.shape[0] > 300 and np.std(image) > 0.01  # written and not blank
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert len(metrics["trigger_counts"]) == 5
+
+
+def test_scenarios_lists_the_registry():
+    result = _cli("scenarios")
+    assert result.returncode == 0
+    assert "paper " in result.stdout and "paper_nominal" in result.stdout
+
+
+def test_unknown_scenario_is_a_clear_error():
+    result = _cli("run", "--scenario", "atlantis")
+    assert result.returncode == 2
+    assert "unknown scenario 'atlantis'" in result.stderr
+    assert "paper_nominal" in result.stderr
+
+
+def test_console_script_is_installed():
+    import shutil
+
+    assert (
+        shutil.which("auv-marl")
+        or (__import__("pathlib").Path(sys.executable).parent / "auv-marl").exists()
+    )

@@ -1,0 +1,72 @@
+"""Obstacles: the paper's five, moving kinematics and bounds, seeded random fields."""
+
+import numpy as np
+
+import auv_marl
+from auv_marl.config import (
+    ObstacleConfig,
+    ObstacleSpec,
+    RandomObstacleFieldConfig,
+    TrajectoryConfig,
+)
+from auv_marl.obstacles import PAPER_OBSTACLES, ObstacleField, random_obstacles
+from auv_marl.trajectories import Trajectory
+
+
+def test_paper_obstacles_lie_on_the_leader_path():
+    centres = np.array([o.centre for o in PAPER_OBSTACLES])
+    np.testing.assert_allclose(centres[:, 0], [314, 291, 250, 105, 68])
+    np.testing.assert_allclose(np.hypot(centres[:, 0], centres[:, 1]), 320, atol=6)
+    path = Trajectory(TrajectoryConfig()).translational(np.linspace(0, 120, 12001))[0]
+    gaps = np.linalg.norm(path[:, None] - centres[None], axis=-1).min(axis=0)
+    assert np.all(gaps < 15.0)  # every one of them is within D_s of the path
+
+
+def test_moving_obstacle_kinematics_and_bounds():
+    spec = ObstacleSpec(
+        centre=(1.0, 2.0, 3.0), velocity=(0.5, 0.0, -0.2), amplitude=(4.0, 2.0, 0.0), period=20.0
+    )
+    field = ObstacleField(ObstacleConfig(obstacles=(spec,)), num_envs=1)
+    t = np.linspace(0, 60, 601)
+    h = 1e-5
+    states = [field.state(np.array([s])) for s in t]
+    ahead = [field.state(np.array([s + h])) for s in t]
+    behind = [field.state(np.array([s - h])) for s in t]
+    speed, accel = [], []
+    for now, a, b in zip(states, ahead, behind, strict=True):
+        np.testing.assert_allclose((a.positions - b.positions) / (2 * h), now.velocities, atol=1e-6)
+        np.testing.assert_allclose(
+            (a.velocities - b.velocities) / (2 * h), now.accelerations, atol=1e-6
+        )
+        speed.append(np.linalg.norm(now.velocities))
+        accel.append(np.linalg.norm(now.accelerations))
+    assert max(speed) <= spec.speed_bound + 1e-12
+    assert max(accel) <= spec.acceleration_bound + 1e-12
+    assert max(speed) > 0.9 * spec.speed_bound
+
+
+def test_random_field_is_seeded_and_on_the_path():
+    field = RandomObstacleFieldConfig(count=6, time_range=(5.0, 30.0), lateral_spread=3.0)
+    traj = Trajectory(TrajectoryConfig())
+    a = random_obstacles(field, traj, np.random.default_rng(1))
+    b = random_obstacles(field, traj, np.random.default_rng(1))
+    c = random_obstacles(field, traj, np.random.default_rng(2))
+    assert a == b and a != c
+    path = traj.translational(np.linspace(0, 35, 3501))[0]
+    centres = np.array([o.centre for o in a])
+    assert np.linalg.norm(path[:, None] - centres[None], axis=-1).min(axis=0).max() < 20
+    for o in a:
+        assert 8.0 <= o.safety_distance <= 15.0
+
+
+def test_env_random_field_changes_between_episodes():
+    env = auv_marl.parallel_env("obstacles_rl")
+    env.reset(seed=0)
+    first = env.snapshot().obstacle_positions
+    env.reset()
+    second = env.snapshot().obstacle_positions
+    env.reset(seed=0)
+    again = env.snapshot().obstacle_positions
+    assert first.shape == (4, 3)
+    assert not np.allclose(first, second)
+    np.testing.assert_array_equal(first, again)
