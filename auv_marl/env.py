@@ -184,18 +184,41 @@ class MultiAUVEnv(ParallelEnv):
     def _parse_actions(
         self, actions: dict[str, Any]
     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """Validate and stack: (u (1, n, 5), broadcast request (1, n) or None, clipped (n,))."""
         if not isinstance(actions, dict):
             raise ActionError(
                 f"actions must be a dict agent -> action, got {type(actions).__name__}"
             )
+        n, dim = self.config.n_agents, self.action_dim
+        stacked = None
+        if len(actions) == n:
+            # Fast path (all agents alive): one conversion; anything odd goes to the checks.
+            try:
+                stacked = np.array([actions[a] for a in self.possible_agents], dtype=float)
+            except (KeyError, TypeError, ValueError):
+                stacked = None
+            if stacked is not None and (
+                stacked.shape != (n, dim) or not np.isfinite(stacked).all()
+            ):
+                stacked = None
+        if stacked is None:
+            stacked = self._checked_actions(actions)
+        clipped = np.abs(stacked).max(axis=1) > 1.0
+        np.clip(stacked, -1.0, 1.0, out=stacked)
+        u = stacked[None, :, :5] * self.config.dynamics.u_max
+        request = stacked[None, :, 5] > 0 if dim == 6 else None
+        return u, request, clipped
+
+    def _checked_actions(self, actions: dict[str, Any]) -> np.ndarray:
+        """Stack the actions agent by agent, raising ActionError on the first problem."""
         unknown = [a for a in actions if a not in self._index]
         if unknown:
             raise ActionError(f"unknown agents {unknown}: expected agents among {self.agents}")
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ActionError(f"missing actions for agents {missing}: every live agent must act")
-        n, dim = self.config.n_agents, self.action_dim
-        stacked = np.zeros((n, dim))
+        dim = self.action_dim
+        stacked = np.zeros((self.config.n_agents, dim))
         for agent, action in actions.items():
             try:
                 value = np.asarray(action, dtype=float)
@@ -205,18 +228,13 @@ class MultiAUVEnv(ParallelEnv):
                 raise ActionError(
                     f"action of {agent} has shape {value.shape}: expected ({dim},) in [-1, 1]"
                 )
+            if not np.isfinite(value).all():
+                raise ActionError(
+                    f"action of {agent} contains NaN or infinite values: {value.tolist()}; "
+                    "expected finite values in [-1, 1]"
+                )
             stacked[self._index[agent]] = value
-        if not np.all(np.isfinite(stacked)):
-            bad = [a for a in actions if not np.all(np.isfinite(stacked[self._index[a]]))]
-            raise ActionError(
-                f"actions of {bad} contain NaN or infinite values: "
-                "expected finite values in [-1, 1]"
-            )
-        clipped = np.any(np.abs(stacked) > 1.0, axis=1)
-        np.clip(stacked, -1.0, 1.0, out=stacked)
-        u = stacked[None, :, :5] * self.config.dynamics.u_max
-        request = stacked[None, :, 5] > 0 if dim == 6 else None
-        return u, request, clipped
+        return stacked
 
     def step(
         self, actions: dict[str, Any]

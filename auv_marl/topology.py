@@ -10,10 +10,9 @@ Presets (followers are 0-based here, ``auv_{i+1}`` outside):
 - ``all_pinned``: every follower hears the leader; no follower links.
 - ``chain``: leader -> 1 -> 2 -> ... -> n.
 - ``mixed_tree`` (the ``paper`` scenario's default; the paper's Figure 3 is
-  missing): the leader pins followers 1 and 2 (0-based 0 and 1); follower 3
-  hears 1 and 2, follower 4 hears 3, follower 5 hears 2 and 4, and the pinned
-  followers also hear each other. With fewer or more followers the pattern
-  continues: follower k >= 3 hears k-1 and k-2.
+  missing): the leader pins AUV 1 and AUV 2, which also hear each other; every
+  later AUV k hears AUV k-1 and AUV k-2 (AUV 3 hears 1 and 2, AUV 4 hears 2 and
+  3, AUV 5 hears 3 and 4).
 - ``ring_one_pin``: a directed ring 1 -> 2 -> ... -> n -> 1 with the leader
   pinning follower 1 only.
 """

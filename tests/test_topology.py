@@ -55,3 +55,10 @@ def test_environment_rejects_a_bad_graph():
     topo = TopologyConfig(preset="custom", adjacency=((0, 1), (1, 0)), pinning=(0, 0))
     with pytest.raises(GraphError, match="auv_1, auv_2"):
         auv_marl.parallel_env(config=EnvConfig(n_agents=2, topology=topo))
+
+
+def test_mixed_tree_is_as_documented():
+    graph = build_graph(TopologyConfig(preset="mixed_tree"), 5)
+    assert graph.pinning.tolist() == [1, 1, 0, 0, 0]
+    heard = [sorted(np.flatnonzero(row).tolist()) for row in graph.adjacency]
+    assert heard == [[1], [0], [0, 1], [1, 2], [2, 3]]

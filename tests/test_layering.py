@@ -1,0 +1,34 @@
+"""Physics modules stay free of RL imports (the architecture's dependency rule)."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "auv_marl"
+PHYSICS = ["config", "dynamics", "trajectories", "topology", "comms", "obstacles", "simulation"]
+FORBIDDEN = ("gymnasium", "pettingzoo", "stable_baselines3", "torch")
+
+
+def _imports(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+@pytest.mark.parametrize("module", PHYSICS)
+def test_physics_modules_do_not_import_rl_libraries(module):
+    imported = _imports(PACKAGE / f"{module}.py")
+    for name in imported:
+        assert not name.startswith(FORBIDDEN), f"{module}.py imports {name}"
+        if name.startswith("auv_marl."):
+            assert name.split(".")[1] in PHYSICS, f"{module}.py imports {name}"
+
+
+def test_package_never_imports_stable_baselines3():
+    for path in PACKAGE.rglob("*.py"):
+        assert not any(n.startswith("stable_baselines3") for n in _imports(path)), path
