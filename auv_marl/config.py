@@ -306,6 +306,8 @@ class RandomObstacleFieldConfig:
     """Range of D_s, m."""
     max_speed: float = 0.0
     """Maximum drift speed of each obstacle, m/s (0 = static)."""
+    start_clearance: float = 12.0
+    """Each centre is at least D_s + this from the leader's start, m (AUVs start near it)."""
 
     def __post_init__(self) -> None:
         owner = "RandomObstacleFieldConfig"
@@ -319,6 +321,7 @@ class RandomObstacleFieldConfig:
         if not 0 < self.safety_distance_range[0] <= self.safety_distance_range[1]:
             _fail(owner, "safety_distance_range", self.safety_distance_range, "0 < low <= high")
         _non_negative(owner, "max_speed", self.max_speed)
+        _non_negative(owner, "start_clearance", self.start_clearance)
 
 
 @dataclass(frozen=True)

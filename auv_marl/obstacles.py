@@ -121,20 +121,38 @@ def random_obstacles(
     each centre is offset from its anchor by an isotropic normal of
     ``lateral_spread`` metres, D_s is uniform in ``safety_distance_range``, and a
     moving obstacle drifts in a uniform random direction at a uniform speed up
-    to ``max_speed``.
+    to ``max_speed``. An obstacle whose centre lies closer than
+    D_s + ``start_clearance`` to the leader's start (where the AUVs start) is
+    drawn again, so no episode starts in a collision.
+
+    Raises:
+        ValueError: if no admissible centre is found in 100 draws (the field's
+            time range and spread leave no room away from the start).
     """
-    times = np.sort(rng.uniform(*field.time_range, size=field.count))
-    anchors = trajectory.translational(times)[0]
-    offsets = rng.normal(0.0, field.lateral_spread, size=(field.count, 3))
-    distances = rng.uniform(*field.safety_distance_range, size=field.count)
-    directions = rng.normal(size=(field.count, 3))
-    directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-12)
-    speeds = rng.uniform(0.0, field.max_speed, size=field.count)
-    return [
-        ObstacleSpec(
-            centre=tuple(float(c) for c in anchors[k] + offsets[k]),  # type: ignore[arg-type]
-            safety_distance=float(distances[k]),
-            velocity=tuple(float(c) for c in directions[k] * speeds[k]),  # type: ignore[arg-type]
+    start = trajectory.translational(np.zeros(1))[0][0]
+    specs = []
+    for _ in range(field.count):
+        for _attempt in range(100):
+            t = rng.uniform(*field.time_range)
+            anchor = trajectory.translational(np.array([t]))[0][0]
+            centre = anchor + rng.normal(0.0, field.lateral_spread, size=3)
+            distance = rng.uniform(*field.safety_distance_range)
+            direction = rng.normal(size=3)
+            direction /= max(float(np.linalg.norm(direction)), 1e-12)
+            velocity = direction * rng.uniform(0.0, field.max_speed)
+            if np.linalg.norm(centre - start) >= distance + field.start_clearance:
+                break
+        else:
+            raise ValueError(
+                f"RandomObstacleFieldConfig: no obstacle centre at least D_s + start_clearance = "
+                f"{distance + field.start_clearance:.1f} m from the start in 100 draws; "
+                f"move time_range = {field.time_range} later or reduce start_clearance"
+            )
+        specs.append(
+            ObstacleSpec(
+                centre=(float(centre[0]), float(centre[1]), float(centre[2])),
+                safety_distance=float(distance),
+                velocity=(float(velocity[0]), float(velocity[1]), float(velocity[2])),
+            )
         )
-        for k in range(field.count)
-    ]
+    return specs

@@ -81,6 +81,7 @@ def test_no_actuation_off_window_but_near_obstacles():
     sim = Simulation(cfg)
     sim.reset([np.random.default_rng(0)])
     active_off_window = 0
+    sent_off_window = 0
     for _ in range(300):
         near = (sim.obstacle_distances[0] < 40.0).any(axis=1)
         in_window = sim.step_index[0] % 100 < 80
@@ -91,7 +92,11 @@ def test_no_actuation_off_window_but_near_obstacles():
             sim.applied_u[0], u[0] * (near | in_window)[:, None].astype(float)
         )
         active_off_window += int(np.sum(near & ~in_window))
+        # broadcasts only where the window is active (in a window, or near the obstacle)
+        assert not (sim.broadcast[0] & ~sim.window_active[0]).any()
+        sent_off_window += int(np.sum(sim.broadcast[0] & (sim.step_index[0] % 100 >= 80)))
     assert active_off_window > 0
+    assert sent_off_window > 0  # the trigger keeps running near the obstacle
 
 
 def test_minimum_inter_event_time_is_positive_over_a_run():

@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from auv_marl.config import DynamicsConfig, EnvConfig
 from auv_marl.dynamics import DelayBuffer, integrate_held_acceleration, make_residual
@@ -135,3 +137,23 @@ def test_actuators_off_outside_windows():
         assert not sim.window_active.any()
         sim.step(u)
     np.testing.assert_allclose(sim.v, v_window_end)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    v0=st.floats(-20.0, 20.0),
+    a=st.floats(-3000.0, 3000.0),
+    dt=st.floats(1e-3, 0.1),
+)
+def test_bounded_integration_equals_fine_substepping(v0, a, dt):
+    """Exactness under the bound: compare with the integral of the clipped velocity profile."""
+    v_max = 20.0
+    x1, v1 = integrate_held_acceleration(np.zeros(1), np.array([v0]), np.array([a]), dt, v_max)
+    assert abs(v1[0]) <= v_max + 1e-12
+    # velocity profile v(s) = clip(v0 + a s, -v_max, v_max) is exact for a held a;
+    # integrate it piecewise analytically at many points as an independent check
+    s = np.linspace(0.0, dt, 20001)
+    profile = np.clip(v0 + a * s, -v_max, v_max)
+    x_ref = np.trapezoid(profile, s)
+    assert v1[0] == pytest.approx(np.clip(v0 + a * dt, -v_max, v_max), abs=1e-9)
+    assert x1[0] == pytest.approx(x_ref, abs=1e-6 * max(1.0, abs(x_ref)))

@@ -70,3 +70,28 @@ def test_env_random_field_changes_between_episodes():
     assert first.shape == (4, 3)
     assert not np.allclose(first, second)
     np.testing.assert_array_equal(first, again)
+
+
+def test_random_field_keeps_clear_of_the_start():
+    field = RandomObstacleFieldConfig(count=8, time_range=(0.0, 10.0), start_clearance=12.0)
+    traj = Trajectory(TrajectoryConfig())
+    start = traj.translational(np.zeros(1))[0][0]
+    for seed in range(20):
+        for o in random_obstacles(field, traj, np.random.default_rng(seed)):
+            assert np.linalg.norm(np.array(o.centre) - start) >= o.safety_distance + 12.0
+
+
+def test_impossible_random_field_is_a_clear_error():
+    import pytest
+
+    field = RandomObstacleFieldConfig(count=1, time_range=(0.0, 0.0), lateral_spread=0.0)
+    with pytest.raises(ValueError, match="start_clearance"):
+        random_obstacles(field, Trajectory(TrajectoryConfig()), np.random.default_rng(0))
+
+
+def test_no_random_episode_starts_in_collision():
+    env = auv_marl.parallel_env("obstacles_rl")
+    for seed in range(30):
+        _, infos = env.reset(seed=seed)
+        assert not any(info["collision"] for info in infos.values())
+        assert min(info["min_obstacle_distance"] for info in infos.values()) > 15.0
