@@ -26,85 +26,59 @@ arrays; the simulation core calls them.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-from auv_marl.config import CommsConfig
-
-__all__ = ["TriggerTerms", "consensus_disagreement", "event_trigger", "window_phase"]
+__all__ = ["TriggerTerms", "consensus_disagreement", "event_trigger", "window_tables"]
 
 
-def window_phase(
-    step: np.ndarray, steps_per_period: int, window_steps: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """(in_window, window_start) booleans for integer physics steps ``step`` (B,)."""
-    phase = step % steps_per_period
+def window_tables(steps_per_period: int, window_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """(in_window, window_start) per phase 0 .. steps_per_period - 1 of a period, bool."""
+    phase = np.arange(steps_per_period)
     return phase < window_steps, phase == 0
 
 
 def consensus_disagreement(
-    laplacian: np.ndarray,
-    pinning: np.ndarray,
-    tx: np.ndarray,
-    hv: np.ndarray,
-    leader_x: np.ndarray,
-    leader_v: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The two sums of (27)/(28) for all followers at once.
+    laplacian: np.ndarray, pinning: np.ndarray, tz: np.ndarray, leader_z: np.ndarray
+) -> np.ndarray:
+    """The two sums of (27)/(28) for all followers at once, positions and velocities together.
 
     Args:
         laplacian: (n, n) L = D - A.
         pinning: (n,) c_i.
-        tx: (B, n, 5) broadcast positions minus formation offsets.
-        hv: (B, n, 5) broadcast velocities.
-        leader_x, leader_v: (B, 5) the leader's current state.
+        tz: (B, n, 10) broadcasts [hat x - delta, hat v].
+        leader_z: (B, 10) the leader's current [x_0, v_0].
 
     Returns:
-        (s_x, s_v), each (B, n, 5): sum_j a_ij (tx_i - tx_j) + c_i (tx_i - x_0), and the same in v.
+        (B, n, 10): [sum_j a_ij (tx_i - tx_j) + c_i (tx_i - x_0), the same in v].
     """
-    c = pinning[:, None]
-    s_x = laplacian @ tx + c * (tx - leader_x[:, None, :])
-    s_v = laplacian @ hv + c * (hv - leader_v[:, None, :])
-    return s_x, s_v
+    return laplacian @ tz + pinning[:, None] * (tz - leader_z[:, None, :])
 
 
-class TriggerTerms:
-    """The parts of g_i (28), each (B, n): g = error_sq - beta_1 Theta - threshold."""
+class TriggerTerms(NamedTuple):
+    """The parts of g_i (28), each (B, n): value = error_sq - beta_1 theta - threshold."""
 
-    __slots__ = ("error_sq", "theta", "threshold", "value")
-
-    def __init__(
-        self, error_sq: np.ndarray, theta: np.ndarray, threshold: np.ndarray, beta1: float
-    ):
-        self.error_sq = error_sq
-        self.theta = theta
-        self.threshold = threshold
-        self.value = error_sq - beta1 * theta - threshold
+    error_sq: np.ndarray
+    theta: np.ndarray
+    threshold: np.ndarray
+    value: np.ndarray
 
 
 def event_trigger(
-    config: CommsConfig,
-    divisor: float,
-    t: np.ndarray,
-    x: np.ndarray,
-    v: np.ndarray,
-    hat_x: np.ndarray,
-    hat_v: np.ndarray,
-    s_x: np.ndarray,
-    s_v: np.ndarray,
+    beta1: float, threshold: np.ndarray, z: np.ndarray, hat_z: np.ndarray, disagreement: np.ndarray
 ) -> TriggerTerms:
     """Evaluate g_i of (28) for every follower.
 
     Args:
-        config: beta_1, beta_2, sigma.
-        divisor: the divisor of beta_2 (n, literally).
-        t: (B,) time, s.
-        x, v: (B, n, 5) current states.
-        hat_x, hat_v: (B, n, 5) latest broadcasts (before this instant's events).
-        s_x, s_v: (B, n, 5) from :func:`consensus_disagreement` on the same broadcasts.
+        beta1: beta_1.
+        threshold: (B,) (beta_2 / divisor) exp(-sigma t).
+        z: (B, n, 10) current states [x, v].
+        hat_z: (B, n, 10) latest broadcasts (before this instant's events).
+        disagreement: (B, n, 10) :func:`consensus_disagreement` of the same broadcasts.
     """
-    e_x = hat_x - x
-    e_v = hat_v - v
-    error_sq = np.einsum("bnk,bnk->bn", e_x, e_x) + np.einsum("bnk,bnk->bn", e_v, e_v)
-    theta = np.einsum("bnk,bnk->bn", s_x, s_x) + np.einsum("bnk,bnk->bn", s_v, s_v)
-    threshold = (config.beta2 / divisor) * np.exp(-config.sigma * t)[:, None]
-    return TriggerTerms(error_sq, theta, np.broadcast_to(threshold, error_sq.shape), config.beta1)
+    error = hat_z - z
+    error_sq = np.einsum("bnk,bnk->bn", error, error)
+    theta = np.einsum("bnk,bnk->bn", disagreement, disagreement)
+    limit = np.broadcast_to(threshold[:, None], error_sq.shape)
+    return TriggerTerms(error_sq, theta, limit, error_sq - beta1 * theta - limit)

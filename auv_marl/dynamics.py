@@ -106,40 +106,32 @@ def integrate_held_acceleration(
 class DelayBuffer:
     """Ring buffer of the last ``delay_steps`` states, so f can read x(t - tau), v(t - tau).
 
-    Holds ``(delay_steps, num_envs, n_agents, 5)`` positions and velocities.
-    After :meth:`reset` every slot holds the initial state (constant history).
-    At physics step k, :meth:`delayed` returns the state of step k - delay_steps;
+    Holds ``(delay_steps, num_envs, n_agents, 10)`` stacked states [x, v]. After
+    :meth:`reset` every slot holds the initial state (constant history). At
+    physics step k, :meth:`delayed` returns the state of step k - delay_steps;
     :meth:`push` then stores the state of step k in that same slot.
     """
 
-    def __init__(self, delay_steps: int, shape: tuple[int, int, int]) -> None:
+    def __init__(self, delay_steps: int, shape: tuple[int, ...]) -> None:
         if delay_steps < 1:
             raise ValueError(f"delay_steps = {delay_steps} is invalid: expected an integer >= 1")
         self.delay_steps = delay_steps
-        self._x = np.zeros((delay_steps, *shape))
-        self._v = np.zeros((delay_steps, *shape))
+        self._z = np.zeros((delay_steps, *shape))
         self._head = 0
 
-    def reset(self, x: np.ndarray, v: np.ndarray, env_mask: np.ndarray | None = None) -> None:
-        """Fill the history with (x, v); with ``env_mask`` (num_envs,) only those envs."""
+    def reset(self, z: np.ndarray, env_mask: np.ndarray | None = None) -> None:
+        """Fill the history with z; with ``env_mask`` (num_envs,) only those envs."""
         if env_mask is None:
-            self._x[:] = x
-            self._v[:] = v
+            self._z[:] = z
             self._head = 0
         else:
-            self._x[:, env_mask] = x[env_mask]
-            self._v[:, env_mask] = v[env_mask]
+            self._z[:, env_mask] = z[env_mask]
 
-    def delayed(self) -> tuple[np.ndarray, np.ndarray]:
-        """(x(t - tau), v(t - tau)), views of shape (num_envs, n_agents, 5)."""
-        return self._x[self._head], self._v[self._head]
+    def delayed(self) -> np.ndarray:
+        """z(t - tau), a view of shape (num_envs, n_agents, 10)."""
+        return self._z[self._head]
 
-    def push(self, x: np.ndarray, v: np.ndarray) -> None:
+    def push(self, z: np.ndarray) -> None:
         """Store the current state (overwriting the oldest, already read) and advance."""
-        self._x[self._head] = x
-        self._v[self._head] = v
+        self._z[self._head] = z
         self._head = (self._head + 1) % self.delay_steps
-
-    def copy_state(self) -> tuple[np.ndarray, np.ndarray, int]:
-        """A copy of the buffer contents, for snapshots and tests."""
-        return self._x.copy(), self._v.copy(), self._head

@@ -31,6 +31,7 @@ d = the graph's maximum in-degree, k = ``ObstacleConfig.max_observed``.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -118,79 +119,106 @@ class ObservationLayout:
         return "\n".join(rows)
 
 
+# The per-agent 5-vectors lead the layout, in this order, so they are written as one block.
+_OWN_BLOCK = ("own_velocity", "own_attitude", "measurement_error", "own_drift", "leader_relative")
+
+
 class ObservationBuilder:
-    """Fills observations for a simulation; the constant parts are computed once."""
+    """Fills observations for a simulation; the constant parts are computed once.
+
+    Written for speed (it runs at every env step): few, large array operations.
+    """
 
     def __init__(self, sim: Simulation, layout: ObservationLayout) -> None:
         self.sim = sim
         self.layout = layout
         n = sim.n_agents
+        slots = [layout[name] for name in _OWN_BLOCK]
+        assert slots[0].start == 0 and all(
+            a.start + a.size == b.start for a, b in itertools.pairwise(slots)
+        ), "the own block must be contiguous at the front of the layout"
+        self.own_block = slice(0, slots[-1].start + slots[-1].size)
+        # 1 / scale per entry of the own block; the leader part is zero for unpinned followers.
+        inverse = np.concatenate([np.broadcast_to(1.0 / s.scale, s.shape).ravel() for s in slots])
+        self.own_inverse = np.tile(inverse, (n, 1))
+        self.own_inverse[:, layout["leader_relative"].slice] *= sim.pinning[:, None]
         neighbours = sim.graph.neighbours  # (n, d), -1 = padding
-        self.valid = neighbours >= 0
-        self.safe_neighbours = np.where(self.valid, neighbours, 0)
+        valid = neighbours >= 0
+        self.safe_neighbours = np.where(valid, neighbours, 0)
+        nb = layout["neighbour_relative"]
+        self.neighbour_slice = nb.slice
+        self.neighbour_inverse = valid[:, :, None] / nb.scale  # (n, d, 10), zero for padding
+        ob = layout["obstacles"]
+        self.obstacle_slice, self.obstacle_inverse = ob.slice, 1.0 / ob.scale
+        self.mask_slice = layout["obstacle_mask"].slice
+        self.window_slice = layout["window"].slice
         self.template = np.zeros((sim.num_envs, n, layout.size))
         self.template[..., layout["pinned"].slice] = sim.pinning[:, None]
-        self.template[..., layout["neighbour_mask"].slice] = self.valid.astype(float)
-        self.inverse = {name: 1.0 / slot.scale for name, slot in layout.slots.items()}
+        self.template[..., layout["neighbour_mask"].slice] = valid.astype(float)
+        self._env_index = np.arange(sim.num_envs)[:, None, None]
+        self._agent_index = np.arange(n)[None, :, None]
         self.period = sim.config.comms.period
-
-    def _put(self, out: np.ndarray, name: str, value: np.ndarray) -> None:
-        slot = self.layout[name]
-        B, n = out.shape[:2]
-        out[..., slot.slice] = (value * self.inverse[name]).reshape(B, n, slot.size)
+        self.max_observed = sim.config.obstacles.max_observed
+        self.sensing_range = sim.config.obstacles.sensing_range
 
     def build(self) -> np.ndarray:
         """Every follower's observation, (B, n, layout.size) float32."""
-        sim, put = self.sim, self._put
-        cfg = sim.config
+        sim = self.sim
         B, n = sim.num_envs, sim.n_agents
         out = self.template.copy()
-        tx = sim.hat_x - sim.offsets
-        put(out, "own_velocity", sim.v)
-        put(out, "own_attitude", sim.x[..., 3:5])
-        put(
-            out,
-            "measurement_error",
-            np.concatenate([sim.hat_x - sim.x, sim.hat_v - sim.v], axis=-1),
-        )
-        put(out, "own_drift", sim.delayed_drift())
-        c = sim.pinning[None, :, None]
-        leader_rel = np.concatenate(
-            [tx - sim.leader_x[:, None], sim.hat_v - sim.leader_v[:, None]], axis=-1
-        )
-        put(out, "leader_relative", leader_rel * c)
-        safe = self.safe_neighbours
-        rel = np.concatenate(
-            [tx[:, :, None, :] - tx[:, safe, :], sim.hat_v[:, :, None, :] - sim.hat_v[:, safe, :]],
+        broadcast = np.concatenate([sim.hat_x - sim.offsets, sim.hat_v], axis=-1)  # (B, n, 10)
+        leader = np.concatenate([sim.leader_x, sim.leader_v], axis=-1)[:, None]
+        own = np.concatenate(
+            [
+                sim.v,
+                sim.x[..., 3:5],
+                sim.hat_x - sim.x,
+                sim.hat_v - sim.v,
+                sim.delayed_drift(),
+                broadcast - leader,
+            ],
             axis=-1,
         )
-        put(out, "neighbour_relative", rel * self.valid[None, :, :, None])
-        k = cfg.obstacles.max_observed
+        out[..., self.own_block] = own * self.own_inverse
+        relative = broadcast[:, :, None, :] - broadcast[:, self.safe_neighbours, :]
+        out[..., self.neighbour_slice] = (relative * self.neighbour_inverse).reshape(B, n, -1)
+        k = self.max_observed
         if k and sim.obstacles.count:
-            distances = sim.obstacle_distances  # (B, n, m)
-            order = np.argsort(distances, axis=2)[..., :k]
-            take = order.shape[-1]
-            seen = np.take_along_axis(distances, order, axis=2) < cfg.obstacles.sensing_range
-            b_idx = np.arange(B)[:, None, None]
-            rel_p = sim.obstacle_positions[b_idx, order] - sim.x[:, :, None, TRANSLATION]
-            rel_v = sim.obstacle_velocities[b_idx, order] - sim.v[:, :, None, TRANSLATION]
-            acc = sim.obstacle_accelerations[b_idx, order]
-            ds = sim.obstacles.safety_distances[b_idx, order][..., None]
-            slots = np.zeros((B, n, k, 10))
-            slots[:, :, :take] = np.concatenate([rel_p, rel_v, acc, ds], axis=-1) * seen[..., None]
-            mask = np.zeros((B, n, k))
-            mask[:, :, :take] = seen
-            put(out, "obstacles", slots)
-            put(out, "obstacle_mask", mask)
-        window = out[..., self.layout["window"].slice]
+            self._put_obstacles(out, k)
+        window = out[..., self.window_slice]
         t = sim.time[:, None]
         window[..., 0] = sim.window_active
         window[..., 1] = (t % self.period) / self.period
         window[..., 2] = (sim.step_index[:, None] - sim.last_broadcast_step) * (
             sim.dt / self.period
         )
-        window[..., 3] = t / cfg.max_time
+        window[..., 3] = t / sim.config.max_time
         return out.astype(np.float32)
+
+    def _put_obstacles(self, out: np.ndarray, k: int) -> None:
+        sim = self.sim
+        B, n = sim.num_envs, sim.n_agents
+        features = np.concatenate(
+            [
+                sim.obstacle_positions,
+                sim.obstacle_velocities,
+                sim.obstacle_accelerations,
+                sim.obstacles.safety_distances[..., None],
+            ],
+            axis=-1,
+        )  # (B, m, 10)
+        distances = sim.obstacle_distances  # (B, n, m)
+        order = np.argsort(distances, axis=2)[..., :k]
+        take = order.shape[-1]
+        seen = distances[self._env_index, self._agent_index, order] < self.sensing_range
+        picked = features[self._env_index, order]  # (B, n, take, 10)
+        picked[..., :3] -= sim.x[:, :, None, TRANSLATION]
+        picked[..., 3:6] -= sim.v[:, :, None, TRANSLATION]
+        picked *= seen[..., None] * self.obstacle_inverse
+        block = out[..., self.obstacle_slice].reshape(B, n, k, 10)
+        block[:, :, :take] = picked
+        out[..., self.obstacle_slice] = block.reshape(B, n, -1)
+        out[..., self.mask_slice.start : self.mask_slice.start + take] = seen
 
 
 def state_size(config: EnvConfig) -> int:

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auv_marl.comms import TriggerTerms, consensus_disagreement, event_trigger, window_phase
+from auv_marl.comms import TriggerTerms, consensus_disagreement, event_trigger, window_tables
 from auv_marl.config import EnvConfig
 from auv_marl.dynamics import DelayBuffer, integrate_held_acceleration, make_residual
 from auv_marl.obstacles import ObstacleField
@@ -90,11 +90,16 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 class Simulation:
     """A batch of ``num_envs`` independent multi-AUV systems sharing one configuration.
 
+    The state of follower i is stored as one row z_i = [x_i, v_i] (10 numbers), so
+    that the trigger, the delay buffer and the broadcast buffer each work on one
+    array; ``x``, ``v``, ``hat_x``, ``hat_v`` are views of it. A step replaces the
+    arrays (it does not write into them), so a reference taken earlier keeps its values.
+
     Public arrays (read them, do not write them):
         step_index: (B,) physics step of each env; time = step_index * h.
-        x, v: (B, n, 5) follower states.
-        hat_x, hat_v: (B, n, 5) latest broadcasts.
-        leader_x, leader_v, leader_a: (B, 5) the leader at the current instant.
+        z, x, v: (B, n, 10), (B, n, 5), (B, n, 5) follower states.
+        hat_z, hat_x, hat_v: the same for the latest broadcasts.
+        leader_z, leader_x, leader_v, leader_a: (B, 10), (B, 5) x 3: the leader now.
         window_active: (B, n) actuators on over the next step.
         broadcast: (B, n) broadcasts made during the last physics step (or at reset).
         trigger_counts: (B, n) broadcasts this episode.
@@ -103,6 +108,7 @@ class Simulation:
             physics steps (NO_GAP before the second broadcast).
         obstacle_distances: (B, n, m) follower to obstacle-centre distances, m.
         collided: (B, n) follower closer than D_s to an obstacle (or another follower).
+        applied_u: (B, n, 5) the control applied over the last step (zero off-window).
         trigger_terms: the parts of g_i (28) at the current instant (event mode), or None.
     """
 
@@ -126,18 +132,22 @@ class Simulation:
             if config.formation_offsets is None
             else np.asarray(config.formation_offsets, dtype=float)
         )
+        self._offsets_z = np.concatenate([self.offsets, np.zeros((n, 5))], axis=1)
         self.steps_per_period = round(comms.period / dyn.dt)
         self.window_steps = round(comms.window / dyn.dt)
         self.threshold_divisor = float(comms.threshold_divisor or n)
-        # The leader depends on time only: tabulate it on the episode's grid once.
+        self._in_window, self._window_start = window_tables(
+            self.steps_per_period, self.window_steps
+        )
+        # The leader and the trigger threshold depend on time only: tabulate them once
+        # on the episode's grid ([x_0, v_0, a_0] per step; times beyond it are computed).
         grid = np.arange(config.steps_per_episode + 1) * dyn.dt
-        self._leader_table = self.trajectory.leader_state(grid)
-        shape = (num_envs, n, 5)
+        self._leader_table = np.concatenate(self.trajectory.leader_state(grid), axis=-1)
+        self._threshold_table = self._threshold(grid)
+        shape = (num_envs, n, 10)
         self.step_index = np.zeros(num_envs, dtype=np.int64)
-        self.x = np.zeros(shape)
-        self.v = np.zeros(shape)
-        self.hat_x = np.zeros(shape)
-        self.hat_v = np.zeros(shape)
+        self.z = np.zeros(shape)
+        self.hat_z = np.zeros(shape)
         self.buffer = DelayBuffer(dyn.delay_steps, shape)
         self.window_active = np.ones((num_envs, n), dtype=bool)
         self.broadcast = np.zeros((num_envs, n), dtype=bool)
@@ -146,7 +156,7 @@ class Simulation:
         self.min_inter_event_steps = np.full((num_envs, n), NO_GAP, dtype=np.int64)
         self.collided = np.zeros((num_envs, n), dtype=bool)
         self._has_broadcast = np.zeros((num_envs, n), dtype=bool)
-        self.applied_u = np.zeros(shape)
+        self.applied_u = np.zeros((num_envs, n, 5))
         self.trigger_terms: TriggerTerms | None = None
         # Tracking errors of the current instant, computed on first use (rewards and infos).
         self._errors: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -156,22 +166,57 @@ class Simulation:
         self.obstacle_distances = np.zeros((num_envs, n, self.obstacles.count))
         self._set_leader()
 
+    # ------------------------------------------------------------- state views
+    @property
+    def x(self) -> np.ndarray:
+        """(B, n, 5) generalised positions [x, y, z, theta, psi], m and rad."""
+        return self.z[..., :5]
+
+    @property
+    def v(self) -> np.ndarray:
+        """(B, n, 5) generalised velocities [u, v, w, q, r], m/s and rad/s."""
+        return self.z[..., 5:]
+
+    @property
+    def hat_x(self) -> np.ndarray:
+        """(B, n, 5) latest broadcast positions."""
+        return self.hat_z[..., :5]
+
+    @property
+    def hat_v(self) -> np.ndarray:
+        """(B, n, 5) latest broadcast velocities."""
+        return self.hat_z[..., 5:]
+
+    @property
+    def leader_x(self) -> np.ndarray:
+        """(B, 5) the leader's position now."""
+        return self.leader_z[:, :5]
+
+    @property
+    def leader_v(self) -> np.ndarray:
+        """(B, 5) the leader's velocity now."""
+        return self.leader_z[:, 5:]
+
     # ------------------------------------------------------------------ time
     @property
     def time(self) -> np.ndarray:
         """(B,) current time, s."""
         return self.step_index * self.dt
 
+    def _threshold(self, t: np.ndarray) -> np.ndarray:
+        comms = self.config.comms
+        return (comms.beta2 / self.threshold_divisor) * np.exp(-comms.sigma * t)
+
     def _set_leader(self) -> None:
-        k = np.minimum(self.step_index, len(self._leader_table.position) - 1)
-        beyond = self.step_index >= len(self._leader_table.position)
-        if np.any(beyond):
-            state = self.trajectory.leader_state(self.time)
-            self.leader_x, self.leader_v, self.leader_a = state
+        k = self.step_index
+        if k.max() < len(self._leader_table):
+            row = self._leader_table[k]
+            self._threshold_now = self._threshold_table[k]
         else:
-            self.leader_x = self._leader_table.position[k]
-            self.leader_v = self._leader_table.velocity[k]
-            self.leader_a = self._leader_table.acceleration[k]
+            row = np.concatenate(self.trajectory.leader_state(self.time), axis=-1)
+            self._threshold_now = self._threshold(self.time)
+        self.leader_z = row[:, :10]
+        self.leader_a = row[:, 10:]
 
     # ----------------------------------------------------------------- reset
     def reset(
@@ -192,25 +237,25 @@ class Simulation:
         mask = np.ones(self.num_envs, dtype=bool) if env_mask is None else np.asarray(env_mask)
         init = self.config.initial_state
         low, high = np.asarray(init.low), np.asarray(init.high)
-        leader0 = self._leader_table
+        z = self.z.copy()
         for env in np.flatnonzero(mask).tolist():
             draw = rngs[env].uniform(low, high, size=(self.n_agents, 10))
             if init.relative_to_leader:
-                draw[:, :5] += leader0.position[0]
-                draw[:, 5:] += leader0.velocity[0]
+                draw += self._leader_table[0, :10]
             if initial_state is not None:
                 draw = np.asarray(initial_state[env], dtype=float)
-            self.x[env], self.v[env] = draw[:, :5], draw[:, 5:]
+            z[env] = draw
+        v_max = self.config.dynamics.v_max
+        np.clip(z[..., 5:], -v_max, v_max, out=z[..., 5:])
+        self.z = z
         self.obstacles.randomise_envs(rngs, self.trajectory, mask)
-        np.clip(self.v, -self.config.dynamics.v_max, self.config.dynamics.v_max, out=self.v)
         self.step_index[mask] = 0
-        self.buffer.reset(self.x, self.v, None if env_mask is None else mask)
-        self.hat_x[mask] = self.x[mask]
-        self.hat_v[mask] = self.v[mask]
+        self.buffer.reset(self.z, None if env_mask is None else mask)
+        self.hat_z = np.where(mask[:, None, None], self.z, self.hat_z)
         self.trigger_counts[mask] = 0
         self.last_broadcast_step[mask] = 0
         self.min_inter_event_steps[mask] = NO_GAP
-        self._has_broadcast = np.where(mask[:, None], False, self._has_broadcast)
+        self._has_broadcast[mask] = False
         self.applied_u[mask] = 0.0
         self.broadcast[mask] = False
         self._sample_instant(mask)
@@ -223,20 +268,22 @@ class Simulation:
             u: (B, n, 5) commanded accelerations, already within +/- u_m.
             broadcast_request: (B, n) bool, used in ``learned`` mode only.
         """
-        requested = np.zeros_like(self.broadcast)
+        requested = None
         if self.config.comms.mode == "learned" and broadcast_request is not None:
             requested = broadcast_request & self.window_active
             self._deliver(requested)
-        x_delayed, v_delayed = self.buffer.delayed()
+        delayed = self.buffer.delayed()
         self.applied_u = u * self.window_active[..., None]
-        acceleration = self.residual(x_delayed, v_delayed) + self.applied_u
-        self.buffer.push(self.x, self.v)
-        self.x, self.v = integrate_held_acceleration(
-            self.x, self.v, acceleration, self.dt, self.config.dynamics.v_max
+        acceleration = self.residual(delayed[..., :5], delayed[..., 5:]) + self.applied_u
+        self.buffer.push(self.z)
+        x, v = integrate_held_acceleration(
+            self.z[..., :5], self.z[..., 5:], acceleration, self.dt, self.config.dynamics.v_max
         )
+        self.z = np.concatenate([x, v], axis=-1)
         self.step_index += 1
         self._sample_instant(None)
-        self.broadcast |= requested
+        if requested is not None:
+            self.broadcast |= requested
 
     def _deliver(self, fire: np.ndarray) -> None:
         """Sample and broadcast the current state of the followers in ``fire`` (B, n)."""
@@ -248,94 +295,87 @@ class Simulation:
             fire & self._has_broadcast, shortest, self.min_inter_event_steps
         )
         self._has_broadcast = self._has_broadcast | fire
-        self.hat_x = np.where(fire[..., None], self.x, self.hat_x)
-        self.hat_v = np.where(fire[..., None], self.v, self.hat_v)
+        self.hat_z = np.where(fire[..., None], self.z, self.hat_z)
         self.trigger_counts += fire
         self.last_broadcast_step = np.where(
             fire, self.step_index[:, None], self.last_broadcast_step
         )
 
+    def _update_obstacles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Obstacle kinematics and distances now; returns (near, collided), each (B, n)."""
+        if self.obstacles.is_moving:
+            state = self.obstacles.state(self.time)
+            self._obstacle_positions = state.positions
+            self._obstacle_velocities = state.velocities
+            self._obstacle_accelerations = state.accelerations
+        else:
+            self._obstacle_positions = self.obstacles.centres
+        rel = self.z[:, :, None, TRANSLATION] - self._obstacle_positions[:, None]
+        self.obstacle_distances = np.sqrt(np.einsum("bnmk,bnmk->bnm", rel, rel))
+        near = self.obstacle_distances < self.config.comms.near_obstacle_radius
+        collided = self.obstacle_distances < self.obstacles.safety_distances[:, None]
+        return np.asarray(near.any(axis=2)), np.asarray(collided.any(axis=2))
+
+    def _agent_collisions(self) -> np.ndarray:
+        """(B, n) followers closer than ``agent_collision_distance`` to another."""
+        p = self.z[..., TRANSLATION]
+        gap = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+        gap[:, np.arange(self.n_agents), np.arange(self.n_agents)] = np.inf
+        return (gap < self.config.agent_collision_distance).any(axis=2)
+
+    def _decide_broadcasts(self, window_start: np.ndarray) -> np.ndarray:
+        """(B, n) followers that broadcast at this instant, by the communication mode."""
+        comms = self.config.comms
+        forced = (window_start & comms.force_window_start)[:, None] & self.window_active
+        mode = comms.mode
+        if mode == "event":
+            tz = self.hat_z - self._offsets_z
+            disagreement = consensus_disagreement(self.laplacian, self.pinning, tz, self.leader_z)
+            self.trigger_terms = event_trigger(
+                comms.beta1, self._threshold_now, self.z, self.hat_z, disagreement
+            )
+            return forced | (self.window_active & (self.trigger_terms.value > 0))
+        if mode == "periodic":
+            on_beat = (self.step_index % self.steps_per_period) % comms.periodic_interval == 0
+            return self.window_active & on_beat[:, None]
+        if mode == "continuous":
+            return self.window_active.copy()
+        return forced  # learned: the agents' requests are delivered in step()
+
     def _sample_instant(self, mask: np.ndarray | None) -> None:
-        """Leader, obstacles, windows, broadcasts and collisions at the current instant."""
-        cfg = self.config
-        comms = cfg.comms
+        """Leader, obstacles, windows, broadcasts and collisions at the current instant.
+
+        With ``mask`` (a partial reset), only the masked envs take this instant's
+        broadcasts and collisions: the others already sampled it.
+        """
         self._errors = None
         previous_terms = self.trigger_terms
         self._set_leader()
         if self.obstacles.count:
-            if self.obstacles.is_moving:
-                state = self.obstacles.state(self.time)
-                self._obstacle_positions = state.positions
-                self._obstacle_velocities = state.velocities
-                self._obstacle_accelerations = state.accelerations
-            else:
-                self._obstacle_positions = self.obstacles.centres
-            rel = self.x[:, :, None, TRANSLATION] - self._obstacle_positions[:, None]
-            self.obstacle_distances = np.sqrt(np.einsum("bnmk,bnmk->bnm", rel, rel))
-            near = (self.obstacle_distances < comms.near_obstacle_radius).any(axis=2)
-            collided = (self.obstacle_distances < self.obstacles.safety_distances[:, None]).any(
-                axis=2
-            )
+            near, collided = self._update_obstacles()
         else:
             near = np.zeros((self.num_envs, self.n_agents), dtype=bool)
-            collided = near.copy()
-        if cfg.agent_collision_distance > 0 and self.n_agents > 1:
-            p = self.x[..., TRANSLATION]
-            gap = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
-            gap[:, np.arange(self.n_agents), np.arange(self.n_agents)] = np.inf
-            collided |= (gap < cfg.agent_collision_distance).any(axis=2)
-        in_window, window_start = window_phase(
-            self.step_index, self.steps_per_period, self.window_steps
-        )
-        self.window_active = in_window[:, None] | near
-        forced = (window_start & comms.force_window_start)[:, None] & self.window_active
-        mode = comms.mode
-        fire: np.ndarray
-        if mode == "event":
-            s_x, s_v = consensus_disagreement(
-                self.laplacian,
-                self.pinning,
-                self.hat_x - self.offsets,
-                self.hat_v,
-                self.leader_x,
-                self.leader_v,
-            )
-            self.trigger_terms = event_trigger(
-                comms,
-                self.threshold_divisor,
-                self.time,
-                self.x,
-                self.v,
-                self.hat_x,
-                self.hat_v,
-                s_x,
-                s_v,
-            )
-            fire = forced | (self.window_active & (self.trigger_terms.value > 0))
-        elif mode == "periodic":
-            on_beat = (self.step_index % self.steps_per_period) % comms.periodic_interval == 0
-            fire = self.window_active & on_beat[:, None]
-        elif mode == "continuous":
-            fire = self.window_active.copy()
-        else:  # learned: the agents' requests are delivered in step()
-            fire = forced
+            collided = near
+        if self.config.agent_collision_distance > 0 and self.n_agents > 1:
+            collided = collided | self._agent_collisions()
+        phase = self.step_index % self.steps_per_period
+        self.window_active = self._in_window[phase][:, None] | near
+        fire = self._decide_broadcasts(self._window_start[phase])
         if mask is None:
-            self.collided = np.asarray(collided)
+            self.collided = collided
             self._deliver(fire)
             self.broadcast = fire
             return
-        # A partial reset: the other envs already sampled this instant; keep what they have.
         rows = mask[:, None]
-        fire &= rows
+        fire = fire & rows
         self.collided = np.where(rows, collided, self.collided)
         self.broadcast = np.where(rows, fire, self.broadcast)
         if previous_terms is not None and self.trigger_terms is not None:
-            new = self.trigger_terms
             self.trigger_terms = TriggerTerms(
-                np.where(rows, new.error_sq, previous_terms.error_sq),
-                np.where(rows, new.theta, previous_terms.theta),
-                np.where(rows, new.threshold, previous_terms.threshold),
-                comms.beta1,
+                *(
+                    np.where(rows, new, old)
+                    for new, old in zip(self.trigger_terms, previous_terms, strict=True)
+                )
             )
         self._deliver(fire)
 
@@ -348,21 +388,19 @@ class Simulation:
         """
         if self._errors is not None:
             return self._errors
-        dx = self.x - self.offsets - self.leader_x[:, None]
-        dv = self.v[..., TRANSLATION] - self.leader_v[:, None, TRANSLATION]
-        sq = dx * dx
-        errors = (
-            np.sqrt(sq[..., TRANSLATION].sum(axis=-1)),
-            np.sqrt(np.einsum("bnk,bnk->bn", dv, dv)),
-            np.sqrt(sq[..., ATTITUDE].sum(axis=-1)),
+        error = self.z - self._offsets_z - self.leader_z[:, None]
+        sq = error * error
+        self._errors = (
+            np.sqrt(sq[..., 0:3].sum(axis=-1)),
+            np.sqrt(sq[..., 5:8].sum(axis=-1)),
+            np.sqrt(sq[..., 3:5].sum(axis=-1)),
         )
-        self._errors = errors
-        return errors
+        return self._errors
 
     def delayed_drift(self) -> np.ndarray:
         """f(x(t - tau), v(t - tau)) that the next step will apply, (B, n, 5)."""
-        x_delayed, v_delayed = self.buffer.delayed()
-        return self.residual(x_delayed, v_delayed)
+        delayed = self.buffer.delayed()
+        return self.residual(delayed[..., :5], delayed[..., 5:])
 
     @property
     def obstacle_positions(self) -> np.ndarray:

@@ -51,8 +51,10 @@ def iet_consensus_control(
     Returns:
         (B, n, 5) unsaturated control u, m/s^2 and rad/s^2.
     """
-    s_x, s_v = consensus_disagreement(laplacian, pinning, tx, hat_v, leader_x, leader_v)
-    return -np.asarray(gain) * (s_x + s_v)
+    tz = np.concatenate([tx, hat_v], axis=-1)
+    leader_z = np.concatenate([leader_x, leader_v], axis=-1)
+    s = consensus_disagreement(laplacian, pinning, tz, leader_z)
+    return -np.asarray(gain) * (s[..., :5] + s[..., 5:])
 
 
 class NominalIETPolicy:
