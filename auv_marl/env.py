@@ -16,6 +16,7 @@ from auv_marl.observations import (
     build_state,
     state_size,
 )
+from auv_marl.rewards import RewardAccumulator
 from auv_marl.simulation import Simulation, Snapshot
 
 __all__ = ["ActionError", "MultiAUVEnv"]
@@ -65,13 +66,13 @@ class MultiAUVEnv(ParallelEnv):
 
     ## Rewards
     Per agent, the sum of the terms in ``infos[agent]["reward_terms"]``, weighted by
-    :class:`~auv_marl.config.RewardConfig`:
+    :class:`~auv_marl.config.RewardConfig` (see :mod:`auv_marl.rewards`):
 
     ================  ==============================================================
     tracking          -(position + velocity + attitude error), integrated over the step
     control_effort    -||u_applied / u_m||^2, integrated over the step
     broadcast         -1 per broadcast
-    collision         -1 at a collision
+    collision         -1 for a step with a collision of this agent
     safety_margin     -(1 - (d - D_s) / margin) while d < D_s + margin, integrated
     ================  ==============================================================
 
@@ -122,6 +123,7 @@ class MultiAUVEnv(ParallelEnv):
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
         self.observation_layout = ObservationLayout(self.config, self._sim.graph.max_in_degree)
         self._observer = ObservationBuilder(self._sim, self.observation_layout)
+        self._rewards = RewardAccumulator(self.config.reward, self._sim)
         self.action_dim = 6 if self.config.comms.mode == "learned" else 5
         self._observation_spaces = {
             agent: spaces.Box(-np.inf, np.inf, (self.observation_layout.size,), np.float32)
@@ -250,43 +252,21 @@ class MultiAUVEnv(ParallelEnv):
                 "step() called before reset() or after the episode ended: call reset()"
             )
         u, request, clipped = self._parse_actions(actions)
-        cfg, sim = self.config, self._sim
-        weights = cfg.reward
-        dt = cfg.dynamics.dt
-        n = cfg.n_agents
-        tracking = np.zeros(n)
-        effort = np.zeros(n)
-        margin = np.zeros(n)
-        broadcasts = np.zeros(n, dtype=np.int64)
-        collided = np.zeros(n, dtype=bool)
+        cfg, sim, accumulator = self.config, self._sim, self._rewards
+        accumulator.start()
         for substep in range(cfg.decision_interval):
             if sim.step_index[0] >= cfg.steps_per_episode:
                 break
             sim.step(u, request if substep == 0 else None)
-            broadcasts += sim.broadcast[0]
-            pos_err, vel_err, att_err = sim.tracking_errors()
-            tracking += (pos_err[0] + vel_err[0] + att_err[0]) * dt
-            effort += np.einsum("ij,ij->i", sim.applied_u[0], sim.applied_u[0]) * (
-                dt / cfg.dynamics.u_max**2
-            )
-            if sim.obstacles.count:
-                gap = (sim.obstacle_distances[0] - sim.obstacles.safety_distances[0]).min(axis=1)
-                margin += np.clip(1.0 - gap / weights.margin, 0.0, 1.0) * dt
-            collided = sim.collided[0].copy()
-            if collided.any():
-                break
-        terms = {
-            "tracking": -weights.tracking * tracking,
-            "control_effort": -weights.control_effort * effort,
-            "broadcast": -weights.broadcast * broadcasts,
-            "collision": -weights.collision * collided,
-            "safety_margin": -weights.safety_margin * margin,
-        }
+            accumulator.add_physics_step()
+            if cfg.terminate_on_collision and sim.collided[0].any():
+                break  # the episode ends at the collision instant
+        terms = {name: value[0] for name, value in accumulator.terms().items()}
         reward: np.ndarray = np.sum(list(terms.values()), axis=0)
-        terminated = bool(collided.any() and cfg.terminate_on_collision)
+        terminated = bool(cfg.terminate_on_collision and accumulator.collided[0].any())
         truncated = bool(not terminated and sim.step_index[0] >= cfg.steps_per_episode)
         observations = self._observations()
-        infos = self._infos(broadcasts > 0, terms, clipped)
+        infos = self._infos(accumulator.broadcasts[0] > 0, terms, clipped)
         agents = self.agents
         rewards = dict(zip(agents, reward.tolist(), strict=True))
         terminations = dict.fromkeys(agents, terminated)

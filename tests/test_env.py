@@ -312,3 +312,38 @@ def test_formation_offsets_shift_the_consensus_target():
     assert run.metrics["final_position_error"] < 1.2
     spread = np.ptp(run.states[-1, :, 1] - np.array([o[1] for o in offsets]))
     assert spread < 2.0
+
+
+def test_reward_terms_match_their_definitions():
+    env = _env("consensus_rl")  # decision 0.1 s = 10 physics steps
+    env.reset(seed=0)
+    w = env.config.reward
+    full = {a: np.ones(5, np.float32) for a in env.agents}
+    for k in range(10):
+        _, _, _, _, infos = env.step(full)
+        active_steps = sum(((10 * k + j) % 100) < 80 for j in range(10))
+        expected = -w.control_effort * 5.0 * 0.01 * active_steps
+        assert infos["auv_1"]["reward_terms"]["control_effort"] == pytest.approx(expected)
+        count = infos["auv_1"]["trigger_count"]
+    assert infos["auv_1"]["reward_terms"]["collision"] == 0.0
+    assert count > 0
+
+
+def test_collisions_without_termination_keep_the_episode_going():
+    cfg = auv_marl.scenarios.make("paper", terminate_on_collision=False, max_time=20.0)
+    env = auv_marl.parallel_env(config=cfg)
+    from auv_marl.policies import NominalIETPolicy
+
+    policy = NominalIETPolicy(env)
+    obs, _ = env.reset(seed=0)
+    hits = 0
+    while env.agents:
+        obs, _, terms, truncs, infos = env.step(policy(obs))
+        assert not any(terms.values())
+        for info in infos.values():
+            if info["collision"]:
+                hits += 1
+                assert info["reward_terms"]["collision"] == -cfg.reward.collision
+    assert all(truncs.values())
+    assert hits > 1
+    assert infos["auv_1"]["time"] == pytest.approx(20.0)
