@@ -7,11 +7,13 @@ obs, infos = env.reset(seed=0)
 
 from __future__ import annotations
 
+from pettingzoo import AECEnv
+
 from auv_marl import scenarios
 from auv_marl.config import EnvConfig
 from auv_marl.env import ActionError, MultiAUVEnv
 
-__all__ = ["ActionError", "EnvConfig", "MultiAUVEnv", "parallel_env", "scenarios"]
+__all__ = ["ActionError", "EnvConfig", "MultiAUVEnv", "env", "parallel_env", "scenarios"]
 __version__ = "0.1.0"
 
 
@@ -27,3 +29,15 @@ def parallel_env(
     if config is None:
         config = scenarios.make(scenario if scenario is not None else "paper")
     return MultiAUVEnv(config, render_mode=render_mode)
+
+
+def env(
+    scenario: str | None = None, *, config: EnvConfig | None = None, render_mode: str | None = None
+) -> AECEnv:
+    """The same environment as an AEC (turn-based) PettingZoo env, for AEC-only tools.
+
+    Agents act one after another and the physics advances once all have acted.
+    """
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(scenario, config=config, render_mode=render_mode))

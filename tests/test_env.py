@@ -347,3 +347,12 @@ def test_collisions_without_termination_keep_the_episode_going():
     assert all(truncs.values())
     assert hits > 1
     assert infos["auv_1"]["time"] == pytest.approx(20.0)
+
+
+def test_pettingzoo_seed_test_and_aec_face():
+    from pettingzoo.test import api_test, parallel_seed_test
+
+    parallel_seed_test(lambda: auv_marl.parallel_env("obstacles_rl"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        api_test(auv_marl.env("consensus_rl"), num_cycles=200)
