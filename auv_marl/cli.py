@@ -20,13 +20,13 @@ import numpy as np
 import auv_marl
 from auv_marl.metrics import communication_reduction
 from auv_marl.policies import NominalIETPolicy
-from auv_marl.rollout import Run, rollout
+from auv_marl.rollout import Policy, Run, rollout
 from auv_marl.scenarios import UnknownScenarioError
 
 POLICIES = ("nominal", "zero", "random")
 
 
-def _policy(name: str, env: auv_marl.MultiAUVEnv, seed: int):  # type: ignore[no-untyped-def]
+def _policy(name: str, env: auv_marl.MultiAUVEnv, seed: int) -> Policy:
     if name == "nominal":
         return NominalIETPolicy(env)
     if name == "zero":

@@ -18,9 +18,10 @@ from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import communication_reduction, error_at, first_time_below, min_clearance
 from auv_marl.simulation import NO_GAP
 
-__all__ = ["Run", "rollout"]
+__all__ = ["Policy", "Run", "rollout", "summarise"]
 
 Policy = Callable[[dict[str, np.ndarray]], dict[str, Any]]
+"""A policy maps the observation dict to an action dict."""
 
 
 @dataclass
