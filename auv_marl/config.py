@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
+    "CBFConfig",
     "CommsConfig",
     "ConfigError",
     "DynamicsConfig",
@@ -231,6 +232,11 @@ class CommsConfig:
     """Sample and broadcast at each window start kT (the paper's t_{i,0}^k = kT)."""
     near_obstacle_radius: float = 30.0
     """Within this distance of an obstacle centre, off-windows are suppressed, m (about 2 D_s)."""
+    near_obstacle_braking: bool = True
+    """Also suppress them while an AUV approaching an obstacle could not stop (at u_m) after
+    coasting through an off-window: d - D_s < s (T - omega) + s^2 / (2 u_m), s the approach
+    speed. Keeps the CBF's braking assumption true at any speed; at the paper's speeds the
+    radius rule alone decides."""
 
     def __post_init__(self) -> None:
         owner = "CommsConfig"
@@ -405,6 +411,44 @@ class InitialStateConfig:
                 _fail(owner, f"low[{k}]", lo, f"<= high[{k}] = {hi}")
 
 
+INPUT_BOUNDS = ("box", "norm")
+
+
+@dataclass(frozen=True)
+class CBFConfig:
+    """The zeroing-CBF QP filter (75)-(78) of the expert and the shield."""
+
+    alpha: float = 0.1
+    """Gain of kappa(h) = alpha h^3 in the ZCBF condition, 1/(m^2/s^2) s^-1. Paper: 0.1."""
+    input_bound: str = "box"
+    """"box" (|u_k| <= u_m, linear, exact) or "norm" (||u|| <= u_m, by tangent cuts)."""
+    agent_share: float = 0.5
+    """Share of an AUV-AUV constraint each of the two AUVs takes (Wang-Ames-Egerstedt 2017)."""
+    tolerance: float = 1e-6
+    """A returned action satisfies every constraint to within this, m^2/s^2 (per unit |dp|)."""
+    slack_weight: float = 1e3
+    """Weight of the squared slack (m/s^2) in the relaxed QP, used when the QP is infeasible
+    (much larger weights leave OSQP's ADMM ill-conditioned: 1e4 took 15k iterations)."""
+    max_iter: int = 20000
+    """OSQP iteration limit per solve."""
+
+    def __post_init__(self) -> None:
+        owner = "CBFConfig"
+        _positive(owner, "alpha", self.alpha)
+        _choice(owner, "input_bound", self.input_bound, INPUT_BOUNDS)
+        _finite(owner, "agent_share", self.agent_share)
+        if not 0.0 < self.agent_share <= 1.0:
+            _fail(owner, "agent_share", self.agent_share, "a value in (0, 1]")
+        _positive(owner, "tolerance", self.tolerance)
+        _positive(owner, "slack_weight", self.slack_weight)
+        if (
+            isinstance(self.max_iter, bool)
+            or not isinstance(self.max_iter, int)
+            or self.max_iter < 1
+        ):
+            _fail(owner, "max_iter", self.max_iter, "an integer >= 1")
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """The whole environment: one config per concern plus the episode's shape."""
@@ -422,6 +466,7 @@ class EnvConfig:
     obstacles: ObstacleConfig = field(default_factory=ObstacleConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
+    cbf: CBFConfig = field(default_factory=CBFConfig)
     formation_offsets: tuple[tuple[float, ...], ...] | None = None
     """(n, 5) offsets delta_i: consensus drives x_i - delta_i to x_0. None = all zero (paper)."""
     agent_collision_distance: float = 0.0

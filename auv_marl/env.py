@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,10 @@ __all__ = ["ActionError", "MultiAUVEnv"]
 
 RENDER_MODES = ("rgb_array", "human")
 RESET_OPTIONS = ("initial_state",)
+
+
+ActionFilter = Callable[[Simulation, np.ndarray], np.ndarray]
+"""Maps the commanded u (1, n, 5), already bounded, to the u applied over the next physics step."""
 
 
 class ActionError(ValueError):
@@ -135,6 +140,7 @@ class MultiAUVEnv(ParallelEnv):
         }
         self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.config),), np.float32)
         self._rng: np.random.Generator | None = None
+        self._action_filters: list[ActionFilter] = []
         self._renderer: Any = None
         self._trail: list[np.ndarray] = []
 
@@ -257,7 +263,10 @@ class MultiAUVEnv(ParallelEnv):
         for substep in range(cfg.decision_interval):
             if sim.step_index[0] >= cfg.steps_per_episode:
                 break
-            sim.step(u, request if substep == 0 else None)
+            applied = u
+            for action_filter in self._action_filters:
+                applied = action_filter(sim, applied)
+            sim.step(applied, request if substep == 0 else None)
             accumulator.add_physics_step()
             if cfg.terminate_on_collision and sim.collided[0].any():
                 break  # the episode ends at the collision instant
@@ -278,6 +287,11 @@ class MultiAUVEnv(ParallelEnv):
             if self.render_mode == "human":
                 self.render()
         return observations, rewards, terminations, truncations, infos
+
+    def add_action_filter(self, action_filter: ActionFilter) -> None:
+        """Run ``action_filter(simulation, u)`` before every physics step (how the shield
+        filters at the physics rate, also inside a decision interval)."""
+        self._action_filters.append(action_filter)
 
     # ---------------------------------------------------------------- readouts
     def _observations(self) -> dict[str, np.ndarray]:

@@ -18,9 +18,10 @@ leader_relative        10         [tx_i - x_0(t), hat v_i - v_0(t)] if pinned, e
 pinned                 1          c_i
 neighbour_relative     10 * d     per in-neighbour slot: [tx_i - tx_j, hat v_i - hat v_j]
 neighbour_mask         d          1 for a real in-neighbour, 0 for padding
-obstacles              10 * k     per nearest obstacle within sensing range: centre minus own
+obstacles              11 * k     per nearest obstacle within sensing range: centre minus own
                                   position (m), its velocity minus own (m/s), its
-                                  acceleration / u_m, D_s (m); nearest first
+                                  acceleration / u_m, D_s (m), its acceleration bound
+                                  u_mo / u_m; nearest first
 obstacle_mask          k          1 for a real obstacle slot
 window                 4          [window active, phase (t mod T) / T, time since own last
                                   broadcast / T, t / max_time]
@@ -39,7 +40,17 @@ import numpy as np
 from auv_marl.config import EnvConfig
 from auv_marl.simulation import TRANSLATION, Simulation
 
-__all__ = ["ObservationBuilder", "ObservationLayout", "Slot", "build_state", "state_size"]
+__all__ = [
+    "OBSTACLE_FEATURES",
+    "ObservationBuilder",
+    "ObservationLayout",
+    "Slot",
+    "build_state",
+    "state_size",
+]
+
+OBSTACLE_FEATURES = 11
+"""Per obstacle slot: relative position (3), relative velocity (3), acceleration (3), D_s, u_mo."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +82,7 @@ class ObservationLayout:
         self.velocity_scale = np.array([s, s, s, 1.0, 1.0])
         state_scale = np.concatenate([self.position_scale, self.velocity_scale])
         k = config.obstacles.max_observed
-        obstacle_scale = np.array([p, p, p, s, s, s, u_m, u_m, u_m, p])
+        obstacle_scale = np.array([p, p, p, s, s, s, u_m, u_m, u_m, p, u_m])
         spec: list[tuple[str, tuple[int, ...], str, np.ndarray]] = [
             ("own_velocity", (5,), "m/s, rad/s", self.velocity_scale),
             ("own_attitude", (2,), "rad", np.ones(2)),
@@ -81,7 +92,7 @@ class ObservationLayout:
             ("pinned", (1,), "1", np.ones(1)),
             ("neighbour_relative", (max_in_degree, 10), "m, rad, m/s, rad/s", state_scale),
             ("neighbour_mask", (max_in_degree,), "1", np.ones(1)),
-            ("obstacles", (k, 10), "m, m/s, m/s^2, m", obstacle_scale),
+            ("obstacles", (k, OBSTACLE_FEATURES), "m, m/s, m/s^2, m, m/s^2", obstacle_scale),
             ("obstacle_mask", (k,), "1", np.ones(1)),
             (
                 "window",
@@ -204,18 +215,19 @@ class ObservationBuilder:
                 sim.obstacle_velocities,
                 sim.obstacle_accelerations,
                 sim.obstacles.safety_distances[..., None],
+                sim.obstacles.acceleration_bounds[..., None],
             ],
             axis=-1,
-        )  # (B, m, 10)
+        )  # (B, m, OBSTACLE_FEATURES)
         distances = sim.obstacle_distances  # (B, n, m)
         order = np.argsort(distances, axis=2)[..., :k]
         take = order.shape[-1]
         seen = distances[self._env_index, self._agent_index, order] < self.sensing_range
-        picked = features[self._env_index, order]  # (B, n, take, 10)
+        picked = features[self._env_index, order]  # (B, n, take, OBSTACLE_FEATURES)
         picked[..., :3] -= sim.x[:, :, None, TRANSLATION]
         picked[..., 3:6] -= sim.v[:, :, None, TRANSLATION]
         picked *= seen[..., None] * self.obstacle_inverse
-        block = out[..., self.obstacle_slice].reshape(B, n, k, 10)
+        block = out[..., self.obstacle_slice].reshape(B, n, k, OBSTACLE_FEATURES)
         block[:, :, :take] = picked
         out[..., self.obstacle_slice] = block.reshape(B, n, -1)
         out[..., self.mask_slice.start : self.mask_slice.start + take] = seen

@@ -312,9 +312,19 @@ class Simulation:
             self._obstacle_positions = self.obstacles.centres
         rel = self.z[:, :, None, TRANSLATION] - self._obstacle_positions[:, None]
         self.obstacle_distances = np.sqrt(np.einsum("bnmk,bnmk->bnm", rel, rel))
-        near = self.obstacle_distances < self.config.comms.near_obstacle_radius
-        collided = self.obstacle_distances < self.obstacles.safety_distances[:, None]
-        return np.asarray(near.any(axis=2)), np.asarray(collided.any(axis=2))
+        comms = self.config.comms
+        clearance = self.obstacle_distances - self.obstacles.safety_distances[:, None]
+        near = self.obstacle_distances < comms.near_obstacle_radius
+        if comms.near_obstacle_braking:
+            dv = self.z[:, :, None, 5:8] - self._obstacle_velocities[:, None]
+            approach = -np.einsum("bnmk,bnmk->bnm", rel, dv) / np.maximum(
+                self.obstacle_distances, 1e-12
+            )
+            approach = np.maximum(approach, 0.0)
+            coast = (comms.period - comms.window) * approach
+            stop = approach * approach / (2.0 * self.config.dynamics.u_max)
+            near |= clearance < coast + stop
+        return np.asarray(near.any(axis=2)), np.asarray((clearance < 0).any(axis=2))
 
     def _agent_collisions(self) -> np.ndarray:
         """(B, n) followers closer than ``agent_collision_distance`` to another."""

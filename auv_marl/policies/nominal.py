@@ -83,32 +83,37 @@ class NominalIETPolicy:
 
     def control(self, obs: np.ndarray) -> np.ndarray:
         """Unsaturated (27) from stacked observations (..., size) -> (..., 5)."""
-        decoded = self.layout.decode(obs)
-        s_x, s_v = self._disagreement(decoded)
-        return -self.gain * (s_x + s_v)
+        return self.control_and_trigger(obs)[0]
 
-    @staticmethod
-    def _disagreement(decoded: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def control_and_trigger(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(27) and whether the trigger (28) fires, from observations (..., size).
+
+        Returns:
+            (u, fire): (..., 5) unsaturated control, m/s^2 and rad/s^2; (...,) g_i > 0.
+        """
+        decoded = self.layout.decode(obs)
         neighbours = decoded["neighbour_relative"].sum(axis=-2)  # padding slots are zero
-        leader = decoded["leader_relative"]
-        return neighbours[..., :5] + leader[..., :5], neighbours[..., 5:] + leader[..., 5:]
+        s = neighbours + decoded["leader_relative"]
+        s_x, s_v = s[..., :5], s[..., 5:]
+        u = -self.gain * (s_x + s_v)
+        comms = self.config.comms
+        error = decoded["measurement_error"]
+        error_sq = np.einsum("...k,...k->...", error, error)
+        theta = np.einsum("...k,...k->...", s, s)
+        t = decoded["window"][..., 3]
+        threshold = comms.beta2 / self.threshold_divisor * np.exp(-comms.sigma * t)
+        return u, error_sq - comms.beta1 * theta - threshold > 0
+
+    def to_action(self, u: np.ndarray, fire: np.ndarray) -> np.ndarray:
+        """u / u_m clipped to [-1, 1], plus the broadcast component in ``learned`` mode."""
+        action = np.clip(u / self.config.dynamics.u_max, -1.0, 1.0)
+        if self.learned:
+            action = np.concatenate([action, np.where(fire, 1.0, -1.0)[..., None]], axis=-1)
+        return action.astype(np.float32)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for stacked observations (..., size) -> (..., action_dim), float32."""
-        decoded = self.layout.decode(obs)
-        s_x, s_v = self._disagreement(decoded)
-        u = -self.gain * (s_x + s_v)
-        action = np.clip(u / self.config.dynamics.u_max, -1.0, 1.0)
-        if self.learned:
-            comms = self.config.comms
-            error = decoded["measurement_error"]
-            error_sq = np.einsum("...k,...k->...", error, error)
-            theta = np.einsum("...k,...k->...", s_x, s_x) + np.einsum("...k,...k->...", s_v, s_v)
-            t = decoded["window"][..., 3]
-            threshold = comms.beta2 / self.threshold_divisor * np.exp(-comms.sigma * t)
-            fire = error_sq - comms.beta1 * theta - threshold > 0
-            action = np.concatenate([action, np.where(fire, 1.0, -1.0)[..., None]], axis=-1)
-        return action.astype(np.float32)
+        return self.to_action(*self.control_and_trigger(obs))
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         agents = [a for a in self.agents if a in observations]

@@ -1,0 +1,593 @@
+"""Zeroing control barrier functions and the minimally invasive QP filter, eqs. (75)-(78).
+
+Only the translational input u_T = [u_x, u_y, u_z] is filtered (the paper's
+Section 3.3). For an AUV i at p, with velocity nu and known translational drift
+f (the delayed residual of (23)), and an obstacle o at p_o with velocity nu_o,
+known acceleration u_o and acceleration bound u_mo::
+
+    dp = p - p_o,  dv = nu - nu_o,  d = ||dp||,  a = u_m + u_mo,  D_s = R_0 + R_o
+
+    h_io = sqrt(2 a (d - D_s)) + dp.dv / d                                        (75)
+
+h_io >= 0 says the AUV can still stop its approach in time with the relative
+braking a. Its time derivative along v' = f + u is
+
+    h' = a (dp.dv) / (d sqrt(2 a (d - D_s))) + (||dv||^2 + dp.(u + f - u_o)) / d
+         - (dp.dv)^2 / d^3,
+
+and the ZCBF condition h' >= -kappa(h), kappa(h) = alpha h^3 (6), is the linear
+constraint (77) on u, written here with unit rows n = dp / d (so its residual is
+in m/s^2):
+
+    -n.u <= [ alpha h^3 d + ||dv||^2 - (dp.dv)^2 / d^2 + a (dp.dv) / sqrt(2a(d - D_s)) ] / d
+            + n.(f - u_o)                                                          (77)
+
+For two AUVs i, j (relative dp = p_i - p_j, dv = nu_i - nu_j, a = 2 u_m) the
+constraint on u_i - u_j is split between them (Wang, Ames & Egerstedt 2017):
+AUV i takes ``agent_share`` (half by default) of the right-hand side and its
+own drift.
+
+The QP (78) per agent: u* = argmin ||u - u_nom||^2 subject to (77) for every
+object in the avoidance neighbourhood and the input bound (a box |u_k| <= u_m
+by default: linear and exact; or ||u|| <= u_m, enforced with tangent cuts).
+Objects whose constraint cannot bind anywhere in the box (its right-hand side
+exceeds u_m ||n||_1) satisfy it for every admissible input; they form no row
+(this is the avoidance neighbourhood N_ci, computed exactly instead of the
+paper's garbled bound D_t).
+
+Status of every filtered action, never dropped:
+- ``passthrough``: the (bounded) nominal action already satisfies every constraint;
+- ``solved``: the QP was solved with OSQP; the result meets every constraint to
+  ``tolerance``;
+- ``relaxed``: the QP was infeasible or did not converge; a slack-relaxed QP
+  (min ||u - u_nom||^2 + w ||s||^2, constraints relaxed by s >= 0) gave the action;
+- ``fallback``: the AUV is inside a barrier (d <= D_s, where the square root is
+  undefined) or the relaxed QP failed too: maximum push-out from the most
+  critical object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sparse
+
+from auv_marl.config import CBFConfig
+
+__all__ = [
+    "STATUSES",
+    "BarrierRows",
+    "FilterResult",
+    "QPFilter",
+    "SafetyResult",
+    "agent_rows",
+    "obstacle_rows",
+    "safety_filter",
+    "stack_rows",
+]
+
+STATUSES = ("passthrough", "solved", "relaxed", "fallback")
+PASSTHROUGH, SOLVED, RELAXED, FALLBACK = range(4)
+_INSIDE_EPS = 1e-9
+_ACTIVE_TOL = 1e-5
+_NORM_CUTS = 24
+
+
+@dataclass(frozen=True)
+class BarrierRows:
+    """Linear barrier constraints G u <= g on each agent's translational input.
+
+    Attributes:
+        G: (N, K, 3) unit rows -dp / d.
+        g: (N, K) right-hand sides, m/s^2.
+        h: (N, K) barrier values (75), m/s (nan inside the barrier).
+        clearance: (N, K) d - D_s, m.
+        valid: (N, K) a real row (not padding, inside the neighbourhood).
+        inside: (N, K) the agent is inside this barrier (d <= D_s).
+        direction: (N, K, 3) unit vector from the object to the agent (push-out direction).
+    """
+
+    G: np.ndarray
+    g: np.ndarray
+    h: np.ndarray
+    clearance: np.ndarray
+    valid: np.ndarray
+    inside: np.ndarray
+    direction: np.ndarray
+
+
+def _rows(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    relative_drift: np.ndarray,
+    safety: np.ndarray,
+    braking: np.ndarray,
+    share: float | np.ndarray,
+    alpha: float,
+    u_max: float,
+    valid: np.ndarray,
+) -> BarrierRows:
+    """(75)/(77) for pairs with leading shape S = (N, K); see the module docstring."""
+    d = np.sqrt(np.einsum("...k,...k->...", dp, dp))
+    clearance = d - safety
+    inside = valid & (clearance <= _INSIDE_EPS)
+    usable = valid & ~inside
+    d_safe = np.where(usable, d, 1.0)
+    n = dp / np.where(d > 0, d, 1.0)[..., None]
+    radial = np.einsum("...k,...k->...", dp, dv) / d_safe  # n . dv
+    root = np.sqrt(2.0 * braking * np.where(usable, clearance, 1.0))
+    h = np.where(usable, root + radial, np.nan)
+    speed_sq = np.einsum("...k,...k->...", dv, dv)
+    h_safe = np.where(usable, h, 0.0)
+    rhs = (
+        alpha * h_safe**3 * d_safe + speed_sq - radial**2 + braking * radial * d_safe / root
+    ) / d_safe
+    g = share * rhs + np.einsum("...k,...k->...", n, relative_drift)
+    G = -n
+    # Rows that cannot bind for any |u_k| <= u_m are dropped: max_u G.u = u_m ||G||_1.
+    binding = g < u_max * np.abs(G).sum(axis=-1)
+    return BarrierRows(
+        G=np.where(usable[..., None], G, 0.0),
+        g=np.where(usable, g, np.inf),
+        h=h,
+        clearance=np.where(valid, clearance, np.inf),
+        valid=usable & binding,
+        inside=inside,
+        direction=n,
+    )
+
+
+def obstacle_rows(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    drifts: np.ndarray,
+    obstacle_positions: np.ndarray,
+    obstacle_velocities: np.ndarray,
+    obstacle_accelerations: np.ndarray,
+    safety_distances: np.ndarray,
+    acceleration_bounds: np.ndarray,
+    u_max: float,
+    alpha: float,
+    valid: np.ndarray | None = None,
+) -> BarrierRows:
+    """Constraints (77) of N agents against K obstacles each.
+
+    Args:
+        positions, velocities, drifts: (N, 3) agent translational state and drift f_T.
+        obstacle_positions, obstacle_velocities, obstacle_accelerations: (N, K, 3)
+            the obstacles each agent considers (broadcast (K, 3) to all agents).
+        safety_distances, acceleration_bounds: (N, K) D_s and u_mo.
+        u_max: the agents' input bound u_m.  alpha: kappa gain.
+        valid: (N, K) which slots are real (default all).
+    """
+    dp = positions[:, None, :] - obstacle_positions
+    dv = velocities[:, None, :] - obstacle_velocities
+    relative_drift = drifts[:, None, :] - obstacle_accelerations
+    shape = dp.shape[:2]
+    mask = np.ones(shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    return _rows(
+        dp,
+        dv,
+        relative_drift,
+        np.broadcast_to(safety_distances, shape),
+        u_max + np.broadcast_to(acceleration_bounds, shape),
+        1.0,
+        alpha,
+        u_max,
+        mask,
+    )
+
+
+def agent_rows(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    drifts: np.ndarray,
+    distance: float,
+    u_max: float,
+    alpha: float,
+    share: float = 0.5,
+) -> BarrierRows:
+    """Constraints of every AUV against every other (N, N - 1 rows each), responsibility split.
+
+    Args:
+        positions, velocities, drifts: (N, 3).
+        distance: AUV-AUV safety distance, m.
+        share: the part of each pairwise constraint an AUV takes.
+    """
+    N = positions.shape[0]
+    others = np.array([[j for j in range(N) if j != i] for i in range(N)], dtype=np.int64)
+    others = others.reshape(N, max(N - 1, 0))
+    dp = positions[:, None, :] - positions[others]
+    dv = velocities[:, None, :] - velocities[others]
+    shape = dp.shape[:2]
+    return _rows(
+        dp,
+        dv,
+        np.broadcast_to(drifts[:, None, :], dp.shape),
+        np.full(shape, float(distance)),
+        np.full(shape, 2.0 * u_max),
+        share,
+        alpha,
+        u_max,
+        np.ones(shape, dtype=bool),
+    )
+
+
+def stack_rows(*parts: BarrierRows) -> BarrierRows:
+    """Concatenate the rows of several constraint sets along K."""
+    return BarrierRows(
+        *(
+            np.concatenate([getattr(p, f) for p in parts], axis=1)
+            for f in BarrierRows.__dataclass_fields__
+        )
+    )
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """Filtered actions of N agents.
+
+    Attributes:
+        u: (N, 3) filtered translational inputs, m/s^2.
+        status: (N,) int codes into STATUSES.
+        active: (N,) number of barrier rows active at the solution.
+        correction: (N,) ||u - u_nom||, m/s^2.
+        max_violation: (N,) max over rows of G u - g (<= tolerance unless relaxed/fallback).
+    """
+
+    u: np.ndarray
+    status: np.ndarray
+    active: np.ndarray
+    correction: np.ndarray
+    max_violation: np.ndarray
+
+    @property
+    def status_names(self) -> list[str]:
+        return [STATUSES[s] for s in self.status]
+
+
+def _bound(u: np.ndarray, u_max: float, input_bound: str) -> np.ndarray:
+    """The nearest point of the input set: a clip (box) or a radial scaling (norm)."""
+    if input_bound == "box":
+        return np.clip(u, -u_max, u_max)
+    norm = np.linalg.norm(u, axis=-1, keepdims=True)
+    return u * np.minimum(1.0, u_max / np.maximum(norm, 1e-300))
+
+
+def _violation(G: np.ndarray, g: np.ndarray, valid: np.ndarray, u: np.ndarray) -> np.ndarray:
+    residual = np.einsum("...kj,...j->...k", G, u) - g
+    return np.where(valid, residual, -np.inf).max(axis=-1, initial=-np.inf)
+
+
+def _csc_dense(rows: int, cols: int) -> sparse.csc_matrix:
+    """A CSC matrix with every entry in its pattern (so any values can be updated later)."""
+    data = np.ones(rows * cols)
+    indices = np.tile(np.arange(rows), cols)
+    indptr = np.arange(0, rows * cols + 1, rows)
+    return sparse.csc_matrix((data, indices, indptr), shape=(rows, cols))
+
+
+class _AgentSolvers:
+    """The exact and the relaxed QP of one agent, each an OSQP instance set up once."""
+
+    def __init__(self, rows: int, u_max: float, config: CBFConfig) -> None:
+        self.rows = rows
+        self.u_max = u_max
+        self.config = config
+        cuts = _NORM_CUTS if config.input_bound == "norm" else 0
+        self.cuts = cuts
+        settings = {
+            "verbose": False,
+            "eps_abs": 1e-10,
+            "eps_rel": 1e-10,
+            "polishing": True,
+            "max_iter": config.max_iter,
+            "warm_starting": True,
+        }
+        # exact: x = u (3); A = [G (rows); I3 (box); cuts]
+        self.exact = osqp.OSQP()
+        self._exact_rows = rows + 3 + cuts
+        self.exact.setup(
+            sparse.csc_matrix(np.eye(3)),
+            np.zeros(3),
+            _csc_dense(self._exact_rows, 3),
+            np.full(self._exact_rows, -np.inf),
+            np.full(self._exact_rows, np.inf),
+            **settings,
+        )
+        # relaxed: x = [u (3), s (rows)]; min |u - u_nom|^2 + w |s|^2 subject to
+        # G u - s <= g (rows), the box on u (3 rows), s >= 0 (rows)
+        self.relaxed = osqp.OSQP()
+        P = sparse.diags(np.concatenate([np.ones(3), np.full(rows, config.slack_weight)]))
+        self.relaxed.setup(
+            P.tocsc(),
+            np.zeros(3 + rows),
+            sparse.csc_matrix(
+                (self._relaxed_values(np.zeros((rows, 3))), *self._relaxed_structure(rows)),
+                shape=(2 * rows + 3, 3 + rows),
+            ),
+            np.full(2 * rows + 3, -np.inf),
+            np.full(2 * rows + 3, np.inf),
+            **settings,
+        )
+
+    @staticmethod
+    def _relaxed_structure(rows: int) -> tuple[np.ndarray, np.ndarray]:
+        """CSC (indices, indptr) of [[G, -I], [I3, 0], [0, I]], every G entry explicit."""
+        indices = [np.append(np.arange(rows), rows + j) for j in range(3)]
+        indices += [np.array([i, rows + 3 + i]) for i in range(rows)]
+        counts = [rows + 1] * 3 + [2] * rows
+        return np.concatenate(indices), np.concatenate([[0], np.cumsum(counts)])
+
+    @staticmethod
+    def _relaxed_values(G: np.ndarray) -> np.ndarray:
+        """CSC values of the relaxed constraint matrix, in :meth:`_relaxed_structure` order."""
+        rows = G.shape[0]
+        columns = [np.append(G[:, j], 1.0) for j in range(3)]
+        return np.concatenate([*columns, np.tile([-1.0, 1.0], rows)])
+
+    def _box_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        # the norm bound keeps the box too (the ball lies inside it), which bounds the cuts
+        return np.full(3, -self.u_max), np.full(3, self.u_max)
+
+    def solve_exact(self, u_nom: np.ndarray, G: np.ndarray, g: np.ndarray) -> np.ndarray | None:
+        """argmin ||u - u_nom||^2 s.t. G u <= g and the input bound; None if not solved."""
+        k = len(g)
+        tol = self.config.tolerance
+        A = np.zeros((self._exact_rows, 3))
+        upper = np.full(self._exact_rows, np.inf)
+        lower = np.full(self._exact_rows, -np.inf)
+        A[:k] = G
+        upper[:k] = g - 0.5 * tol  # aim inside, so the returned point meets g to tol
+        A[self.rows : self.rows + 3] = np.eye(3)
+        lower[self.rows : self.rows + 3], upper[self.rows : self.rows + 3] = self._box_bounds()
+        first_cut = self.rows + 3
+        for cut in range(self.cuts + 1):
+            self.exact.update(q=-u_nom, l=lower, u=upper, Ax=A.T.ravel())
+            result = self.exact.solve(raise_error=False)
+            if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
+                return None
+            u = np.asarray(result.x, dtype=float)
+            if self.config.input_bound == "box" or cut == self.cuts:
+                break
+            norm = float(np.linalg.norm(u))
+            if norm <= self.u_max * (1.0 + 1e-9):
+                break
+            # a tangent plane of the ball at the radial projection: valid for every admissible u
+            A[first_cut + cut] = u / norm
+            upper[first_cut + cut] = self.u_max
+        if self.config.input_bound == "norm" and np.linalg.norm(u) > self.u_max * (1 + 1e-7):
+            return None
+        if k and float((G @ u - g).max()) > tol:
+            return None
+        if np.abs(u).max() > self.u_max * (1 + 1e-9) + tol:
+            return None
+        return u
+
+    def solve_relaxed(self, u_nom: np.ndarray, G: np.ndarray, g: np.ndarray) -> np.ndarray | None:
+        """The slack-relaxed QP; None if OSQP fails on it too."""
+        k, rows = len(g), self.rows
+        G_full = np.zeros((rows, 3))
+        G_full[:k] = G
+        g_full = np.full(rows, np.inf)
+        g_full[:k] = g
+        low_box, high_box = self._box_bounds()
+        lower = np.concatenate([np.full(rows, -np.inf), low_box, np.zeros(rows)])
+        upper = np.concatenate([g_full, high_box, np.full(rows, np.inf)])
+        self.relaxed.update(
+            q=np.concatenate([-u_nom, np.zeros(rows)]),
+            l=lower,
+            u=upper,
+            Ax=self._relaxed_values(G_full),
+        )
+        result = self.relaxed.solve(raise_error=False)
+        if result.info.status_val not in (
+            osqp.SolverStatus.OSQP_SOLVED,
+            osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
+        ):
+            return None
+        u = np.asarray(result.x[:3], dtype=float)
+        return _bound(u, self.u_max, self.config.input_bound)
+
+
+def _push_out(direction: np.ndarray, u_max: float, input_bound: str) -> np.ndarray:
+    """The largest admissible acceleration along ``direction`` (away from the object)."""
+    norm = float(np.linalg.norm(direction))
+    if norm == 0.0:
+        return np.zeros(3)
+    unit = direction / norm
+    if input_bound == "box":
+        return unit * (u_max / np.abs(unit).max())
+    return unit * u_max
+
+
+class QPFilter:
+    """The QP (78) of N agents with one persistent OSQP set-up per agent (set up once).
+
+    Args:
+        n_agents: N.
+        max_rows: the most barrier rows an agent's QP can hold; beyond it, the rows
+            of the nearest objects are kept.
+        u_max: u_m, m/s^2.
+        config: tolerances, input bound, slack weight.
+    """
+
+    def __init__(self, n_agents: int, max_rows: int, u_max: float, config: CBFConfig) -> None:
+        if u_max <= 0 or not np.isfinite(u_max):
+            raise ValueError(f"u_max = {u_max!r} is invalid: expected a finite value > 0")
+        self.n_agents = n_agents
+        self.max_rows = max(int(max_rows), 1)
+        self.u_max = float(u_max)
+        self.config = config
+        self.solvers = [_AgentSolvers(self.max_rows, self.u_max, config) for _ in range(n_agents)]
+
+    def filter(self, u_nom: np.ndarray, rows: BarrierRows) -> FilterResult:
+        """Filter the nominal translational inputs (N, 3) against ``rows`` (N, K)."""
+        cfg = self.config
+        bound = cfg.input_bound
+        u = _bound(np.asarray(u_nom, dtype=float), self.u_max, bound)
+        violation = _violation(rows.G, rows.g, rows.valid, u)
+        inside = np.asarray(rows.inside.any(axis=1))
+        status = np.zeros(len(u), dtype=np.int64)
+        for i in np.flatnonzero((violation > cfg.tolerance) | inside).tolist():
+            u[i], status[i] = self._filter_one(i, u_nom[i], rows, bool(inside[i]))
+        residual = np.einsum("nkj,nj->nk", rows.G, u) - rows.g
+        active = (rows.valid & (residual > -_ACTIVE_TOL)).sum(axis=1)
+        return FilterResult(
+            u=u,
+            status=status,
+            active=active,
+            correction=np.linalg.norm(u - u_nom, axis=1),
+            max_violation=np.where(rows.valid, residual, -np.inf).max(axis=1, initial=-np.inf),
+        )
+
+    def _filter_one(
+        self, i: int, u_nom: np.ndarray, rows: BarrierRows, inside: bool
+    ) -> tuple[np.ndarray, int]:
+        bound = self.config.input_bound
+        if inside:
+            # the square root of (75) is undefined: push straight out of the deepest barrier
+            k = int(np.argmin(np.where(rows.inside[i], rows.clearance[i], np.inf)))
+            return _push_out(rows.direction[i, k], self.u_max, bound), FALLBACK
+        index = np.flatnonzero(rows.valid[i])
+        if len(index) > self.max_rows:
+            index = index[np.argsort(rows.clearance[i, index])[: self.max_rows]]
+        G, g = rows.G[i, index], rows.g[i, index]
+        solver = self.solvers[i]
+        u = solver.solve_exact(u_nom, G, g)
+        if u is not None:
+            return u, SOLVED
+        u = solver.solve_relaxed(u_nom, G, g)
+        if u is not None:
+            return u, RELAXED
+        worst = index[int(np.argmax(G @ _bound(u_nom, self.u_max, bound) - g))]
+        return _push_out(rows.direction[i, worst], self.u_max, bound), FALLBACK
+
+
+@dataclass(frozen=True)
+class SafetyResult:
+    """The filtered action of one agent.
+
+    Attributes:
+        u: (3,) filtered translational acceleration, m/s^2.
+        status: "passthrough" | "solved" | "relaxed" | "fallback".
+        active: number of barrier constraints active at the solution.
+        correction: ||u - u_nom||, m/s^2.
+        barrier: (m,) h of (75) per obstacle, m/s (nan inside the barrier).
+    """
+
+    u: np.ndarray
+    status: str
+    active: int
+    correction: float
+    barrier: np.ndarray
+
+
+def _array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} = {value!r} is not numeric: expected shape {shape}") from err
+    if array.shape != shape:
+        raise ValueError(f"{name} has shape {array.shape}: expected {shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} = {array.tolist()} contains NaN or infinite values")
+    return array
+
+
+_FILTERS: dict[tuple[int, float, CBFConfig], QPFilter] = {}
+
+
+def safety_filter(
+    u_nom: np.ndarray,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    obstacle_positions: np.ndarray,
+    obstacle_velocities: np.ndarray,
+    safety_distance: float | np.ndarray = 15.0,
+    u_max: float = 10.0,
+    alpha: float = 0.1,
+    *,
+    obstacle_accelerations: np.ndarray | None = None,
+    obstacle_acceleration_bounds: float | np.ndarray = 0.0,
+    drift: np.ndarray | None = None,
+    input_bound: str = "box",
+) -> SafetyResult:
+    """Filter one AUV's nominal translational acceleration with the CBF-QP (75)-(78).
+
+    For users with their own simulator: the AUV follows p'' = drift + u, obstacles
+    are spheres (centre distance D_s = R_0 + R_o).
+
+    Args:
+        u_nom: (3,) nominal acceleration, m/s^2.
+        position, velocity: (3,) of the AUV, m and m/s.
+        obstacle_positions, obstacle_velocities: (m, 3) centres and velocities.
+        safety_distance: D_s, m, a scalar or (m,).
+        u_max: input bound u_m (box per component, or norm), m/s^2.
+        alpha: the kappa(h) = alpha h^3 gain.
+        obstacle_accelerations: (m, 3) known obstacle accelerations (default zero).
+        obstacle_acceleration_bounds: u_mo, m/s^2, a scalar or (m,).
+        drift: (3,) known drift of the AUV's dynamics (default zero).
+        input_bound: "box" or "norm".
+
+    Raises:
+        ValueError: NaN or infinite values, wrong shapes, non-positive distances or
+            bounds, negative acceleration bounds, an unknown input bound.
+    """
+    u_nom = _array("u_nom", u_nom, (3,))
+    position = _array("position", position, (3,))
+    velocity = _array("velocity", velocity, (3,))
+    obstacles = np.asarray(obstacle_positions, dtype=float)
+    m = obstacles.shape[0] if obstacles.ndim == 2 else -1
+    if m < 0:
+        raise ValueError(f"obstacle_positions has shape {obstacles.shape}: expected (m, 3)")
+    obstacles = _array("obstacle_positions", obstacles, (m, 3))
+    obstacle_velocities = _array("obstacle_velocities", obstacle_velocities, (m, 3))
+    accelerations = (
+        np.zeros((m, 3))
+        if obstacle_accelerations is None
+        else _array("obstacle_accelerations", obstacle_accelerations, (m, 3))
+    )
+    distances = _array("safety_distance", np.broadcast_to(safety_distance, (m,)), (m,))
+    if np.any(distances <= 0):
+        raise ValueError(f"safety_distance = {safety_distance!r} is invalid: expected values > 0")
+    bounds = _array(
+        "obstacle_acceleration_bounds", np.broadcast_to(obstacle_acceleration_bounds, (m,)), (m,)
+    )
+    if np.any(bounds < 0):
+        raise ValueError(
+            f"obstacle_acceleration_bounds = {obstacle_acceleration_bounds!r} is invalid: "
+            "expected values >= 0"
+        )
+    drift = np.zeros(3) if drift is None else _array("drift", drift, (3,))
+    if not (isinstance(u_max, (int, float)) and np.isfinite(u_max) and u_max > 0):
+        raise ValueError(f"u_max = {u_max!r} is invalid: expected a finite value > 0")
+    if not (isinstance(alpha, (int, float)) and np.isfinite(alpha) and alpha > 0):
+        raise ValueError(f"alpha = {alpha!r} is invalid: expected a finite value > 0")
+    config = CBFConfig(alpha=float(alpha), input_bound=input_bound)
+    rows = obstacle_rows(
+        position[None],
+        velocity[None],
+        drift[None],
+        obstacles[None],
+        obstacle_velocities[None],
+        accelerations[None],
+        distances[None],
+        bounds[None],
+        float(u_max),
+        float(alpha),
+    )
+    key = (max(m, 1), float(u_max), config)
+    qp = _FILTERS.get(key)
+    if qp is None:
+        qp = _FILTERS[key] = QPFilter(1, max(m, 1), float(u_max), config)
+    result = qp.filter(u_nom[None], rows)
+    return SafetyResult(
+        u=result.u[0],
+        status=STATUSES[int(result.status[0])],
+        active=int(result.active[0]),
+        correction=float(result.correction[0]),
+        barrier=rows.h[0],
+    )
