@@ -239,7 +239,7 @@ class Simulation:
         low, high = np.asarray(init.low), np.asarray(init.high)
         z = self.z.copy()
         for env in np.flatnonzero(mask).tolist():
-            draw = rngs[env].uniform(low, high, size=(self.n_agents, 10))
+            draw = self._draw_initial_state(rngs[env], low, high)
             if init.relative_to_leader:
                 draw += self._leader_table[0, :10]
             if initial_state is not None:
@@ -259,6 +259,30 @@ class Simulation:
         self.applied_u[mask] = 0.0
         self.broadcast[mask] = False
         self._sample_instant(mask)
+
+    def _draw_initial_state(
+        self, rng: np.random.Generator, low: np.ndarray, high: np.ndarray
+    ) -> np.ndarray:
+        """Uniform initial states (n, 10); redrawn while two followers would start in contact.
+
+        Raises:
+            ValueError: if 100 draws all put two followers closer than
+                ``agent_collision_distance`` (the ranges are too narrow for it).
+        """
+        distance = self.config.agent_collision_distance
+        for _ in range(100):
+            draw = rng.uniform(low, high, size=(self.n_agents, 10))
+            if distance <= 0 or self.n_agents < 2:
+                return draw
+            p = draw[:, TRANSLATION]
+            gap = np.linalg.norm(p[:, None] - p[None], axis=-1)
+            np.fill_diagonal(gap, np.inf)
+            if gap.min() >= distance:
+                return draw
+        raise ValueError(
+            f"EnvConfig.agent_collision_distance = {distance} m: 100 draws of the initial "
+            "states all put two AUVs in contact; widen InitialStateConfig's position ranges"
+        )
 
     # ------------------------------------------------------------------ step
     def step(self, u: np.ndarray, broadcast_request: np.ndarray | None = None) -> None:
@@ -326,12 +350,26 @@ class Simulation:
             near |= clearance < coast + stop
         return np.asarray(near.any(axis=2)), np.asarray((clearance < 0).any(axis=2))
 
-    def _agent_collisions(self) -> np.ndarray:
-        """(B, n) followers closer than ``agent_collision_distance`` to another."""
-        p = self.z[..., TRANSLATION]
-        gap = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+    def _agent_proximity(self) -> tuple[np.ndarray, np.ndarray]:
+        """(near, collided), each (B, n), between followers (AUV-AUV avoidance on).
+
+        Collided: closer than ``agent_collision_distance`` to another follower. Near
+        (off-windows suppressed, as near an obstacle): within twice that distance, or
+        approaching one that it could not stop short of after coasting through an
+        off-window (the ``near_obstacle_braking`` rule with the relative braking 2 u_m).
+        """
+        comms, distance = self.config.comms, self.config.agent_collision_distance
+        rel = self.z[:, :, None, TRANSLATION] - self.z[:, None, :, TRANSLATION]
+        gap = np.sqrt(np.einsum("bijk,bijk->bij", rel, rel))
         gap[:, np.arange(self.n_agents), np.arange(self.n_agents)] = np.inf
-        return (gap < self.config.agent_collision_distance).any(axis=2)
+        clearance = gap - distance
+        near = clearance < distance
+        if comms.near_obstacle_braking:
+            dv = self.z[:, :, None, 5:8] - self.z[:, None, :, 5:8]
+            approach = np.maximum(-np.einsum("bijk,bijk->bij", rel, dv) / gap, 0.0)
+            coast = (comms.period - comms.window) * approach
+            near |= clearance < coast + approach * approach / (4.0 * self.config.dynamics.u_max)
+        return np.asarray(near.any(axis=2)), np.asarray((clearance < 0).any(axis=2))
 
     def _decide_broadcasts(self, window_start: np.ndarray) -> np.ndarray:
         """(B, n) followers that broadcast at this instant, by the communication mode."""
@@ -367,7 +405,9 @@ class Simulation:
             near = np.zeros((self.num_envs, self.n_agents), dtype=bool)
             collided = near
         if self.config.agent_collision_distance > 0 and self.n_agents > 1:
-            collided = collided | self._agent_collisions()
+            near_agent, collided_agent = self._agent_proximity()
+            near = near | near_agent
+            collided = collided | collided_agent
         phase = self.step_index % self.steps_per_period
         self.window_active = self._in_window[phase][:, None] | near
         fire = self._decide_broadcasts(self._window_start[phase])
