@@ -41,7 +41,7 @@ def test_shield_infos_and_statistics():
             k = int(np.argmin(sim.obstacle_distances[0, i]))
             d = sim.obstacle_positions[0, k] - sim.x[0, i, :3]
             toward[agent] = np.concatenate([d / np.abs(d).max(), [0, 0]]).astype(np.float32)
-        obs, _, _, _, infos = env.step(toward)
+        _obs, _, _, _, infos = env.step(toward)
         steps += 1
         for info in infos.values():
             assert info["shield_status"] in cbf.STATUSES
@@ -164,7 +164,7 @@ def test_fault_injection_in_an_episode(monkeypatch):
             monkeypatch.setattr(cbf._AgentSolvers, "solve_exact", lambda self, u, G, g: None)
         if step == 700:
             monkeypatch.setattr(cbf._AgentSolvers, "solve_relaxed", lambda self, u, G, g: None)
-        obs, _, terms, truncs, infos = env.step(policy(obs))
+        obs, _, _terms, _truncs, infos = env.step(policy(obs))
         seen |= {info["shield_status"] for info in infos.values()}
         if not env.agents:
             break
@@ -191,7 +191,7 @@ def test_agent_agent_constraints_keep_auvs_apart():
             actions[agent] = np.concatenate([d / max(np.abs(d).max(), 1e-9), [0, 0]]).astype(
                 np.float32
             )
-        obs, _, terms, _, infos = env.step(actions)
+        _obs, _, terms, _, _infos = env.step(actions)
         p = sim.x[0, :, :3]
         gaps = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(5) * 1e9
         closest = min(closest, gaps.min())
