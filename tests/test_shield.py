@@ -30,7 +30,7 @@ def test_shield_passes_the_parallel_api(name):
 
 def test_shield_infos_and_statistics():
     env = CBFShield(auv_marl.parallel_env("obstacles_rl"))
-    obs, infos = env.reset(seed=0)
+    _, infos = env.reset(seed=0)
     assert infos["auv_1"]["shield_status"] == "passthrough"
     statuses = set()
     steps = 0
@@ -180,7 +180,7 @@ def test_agent_agent_constraints_keep_auvs_apart():
     )
     env = CBFShield(auv_marl.parallel_env(config=cfg))
     sim = env.unwrapped.simulation
-    obs, _ = env.reset(seed=0)
+    env.reset(seed=0)
     closest = np.inf
     while env.agents:
         # everyone drives at the centroid of the team
