@@ -289,6 +289,11 @@ class _AgentSolvers:
         # exact: x = u (3); A = [G (rows); I3 (box); cuts]
         self.exact = osqp.OSQP()
         self._exact_rows = rows + 3 + cuts
+        self._A = np.zeros((self._exact_rows, 3))
+        self._A[rows : rows + 3] = np.eye(3)
+        self._lower = np.full(self._exact_rows, -np.inf)
+        self._upper = np.full(self._exact_rows, np.inf)
+        self._lower[rows : rows + 3], self._upper[rows : rows + 3] = -u_max, u_max
         self.exact.setup(
             sparse.csc_matrix(np.eye(3)),
             np.zeros(3),
@@ -336,13 +341,13 @@ class _AgentSolvers:
         """argmin ||u - u_nom||^2 s.t. G u <= g and the input bound; None if not solved."""
         k = len(g)
         tol = self.config.tolerance
-        A = np.zeros((self._exact_rows, 3))
-        upper = np.full(self._exact_rows, np.inf)
-        lower = np.full(self._exact_rows, -np.inf)
+        A, lower, upper = self._A, self._lower, self._upper
+        A[: self.rows] = 0.0
+        A[self.rows + 3 :] = 0.0
+        upper[: self.rows] = np.inf
+        upper[self.rows + 3 :] = np.inf
         A[:k] = G
         upper[:k] = g - 0.5 * tol  # aim inside, so the returned point meets g to tol
-        A[self.rows : self.rows + 3] = np.eye(3)
-        lower[self.rows : self.rows + 3], upper[self.rows : self.rows + 3] = self._box_bounds()
         first_cut = self.rows + 3
         for cut in range(self.cuts + 1):
             self.exact.update(q=-u_nom, l=lower, u=upper, Ax=A.T.ravel())

@@ -33,10 +33,14 @@ def rows_from_observations(
     Positions are relative, so the agent sits at the origin and each obstacle at
     its observed relative centre; velocities are made absolute with the own velocity.
     """
-    decoded = layout.decode(obs)
+    return rows_from_decoded(layout.decode(obs), u_max, alpha)
+
+
+def rows_from_decoded(decoded: dict[str, np.ndarray], u_max: float, alpha: float) -> BarrierRows:
+    """:func:`rows_from_observations` from observations already decoded by the layout."""
     features = decoded["obstacles"]  # (n, k, 11)
     own_velocity = decoded["own_velocity"][..., :3]
-    n = obs.shape[0]
+    n = features.shape[0]
     return obstacle_rows(
         np.zeros((n, 3)),
         own_velocity,
@@ -81,8 +85,9 @@ class ExpertPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for the stacked observations of all agents (n, size) -> (n, action_dim)."""
-        u, fire = self.nominal.control_and_trigger(obs)
-        rows = rows_from_observations(self.layout, obs, self.u_max, self.cbf.alpha)
+        decoded = self.layout.decode(obs)
+        u, fire = self.nominal.control_and_trigger_decoded(decoded)
+        rows = rows_from_decoded(decoded, self.u_max, self.cbf.alpha)
         result = self.qp.filter(u[:, :3], rows)
         self.last_result = result
         for code in result.status.tolist():

@@ -91,7 +91,12 @@ class NominalIETPolicy:
         Returns:
             (u, fire): (..., 5) unsaturated control, m/s^2 and rad/s^2; (...,) g_i > 0.
         """
-        decoded = self.layout.decode(obs)
+        return self.control_and_trigger_decoded(self.layout.decode(obs))
+
+    def control_and_trigger_decoded(
+        self, decoded: dict[str, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`control_and_trigger` from observations already decoded by the layout."""
         neighbours = decoded["neighbour_relative"].sum(axis=-2)  # padding slots are zero
         s = neighbours + decoded["leader_relative"]
         s_x, s_v = s[..., :5], s[..., 5:]

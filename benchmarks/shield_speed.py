@@ -1,0 +1,119 @@
+"""Speed of the CBF-QP: per QP solve, per shielded step, and a full `paper` run with the expert.
+
+    python benchmarks/shield_speed.py [--seed 0]
+
+1. QP solves with constraints active: every QP the expert solves (status "solved")
+   during a 120 s `paper` run is recorded and solved again with the same persistent
+   OSQP set-up; median and p90 of the solve time (update + solve + checks).
+2. Shielded steps (5 AUVs) with constraints active: CBFShield(paper) under a hostile
+   policy (full thrust at the nearest obstacle) for 15 s; median and p90 of the
+   filter alone and of the whole env.step, over the steps where the shield acted.
+3. The real-time factor of a full 120 s `paper` run with ExpertPolicy (reset and
+   every env.step + policy call; nothing recorded), on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import numpy as np
+
+import auv_marl
+from auv_marl import cbf
+from auv_marl.policies import ExpertPolicy
+from auv_marl.wrappers import CBFShield
+
+
+def _quantiles(seconds: list[float]) -> str:
+    us = np.array(seconds) * 1e6
+    return f"median {np.median(us):7.1f} us   p90 {np.percentile(us, 90):7.1f} us   (n = {len(us)})"
+
+
+def qp_solves(seed: int) -> list[float]:
+    recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    original = cbf._AgentSolvers.solve_exact
+
+    def record(self, u_nom, G, g):  # type: ignore[no-untyped-def]
+        recorded.append((u_nom.copy(), G.copy(), g.copy()))
+        return original(self, u_nom, G, g)
+
+    cbf._AgentSolvers.solve_exact = record  # type: ignore[method-assign]
+    try:
+        env = auv_marl.parallel_env("paper")
+        expert = ExpertPolicy(env)
+        obs, _ = env.reset(seed=seed)
+        while env.agents:
+            obs, *_ = env.step(expert(obs))
+    finally:
+        cbf._AgentSolvers.solve_exact = original  # type: ignore[method-assign]
+    solver = expert.qp.solvers[0]
+    times = []
+    for u_nom, G, g in recorded:
+        start = time.perf_counter()
+        solver.solve_exact(u_nom, G, g)
+        times.append(time.perf_counter() - start)
+    return times
+
+
+def shielded_steps(seed: int) -> tuple[list[float], list[float]]:
+    env = CBFShield(auv_marl.parallel_env(config=auv_marl.scenarios.make("paper", max_time=15.0)))
+    sim = env.unwrapped.simulation
+    filter_times: list[float] = []
+    inner = env._filter
+
+    def timed(simulation, u):  # type: ignore[no-untyped-def]
+        start = time.perf_counter()
+        out = inner(simulation, u)
+        filter_times.append(time.perf_counter() - start)
+        return out
+
+    env.unwrapped._action_filters = [timed]
+    obs, _ = env.reset(seed=seed)
+    step_times, active_filter = [], []
+    while env.agents:
+        actions = {}
+        for i, agent in enumerate(env.agents):
+            k = int(np.argmin(sim.obstacle_distances[0, i]))
+            d = sim.obstacle_positions[0, k] - sim.x[0, i, :3]
+            actions[agent] = np.concatenate([d / np.abs(d).max(), [0.0, 0.0]]).astype(np.float32)
+        start = time.perf_counter()
+        _obs, _, _, _, infos = env.step(actions)
+        elapsed = time.perf_counter() - start
+        if any(info["shield_active"] for info in infos.values()):
+            step_times.append(elapsed)
+            active_filter.append(filter_times[-1])
+    return active_filter, step_times
+
+
+def full_run(seed: int) -> float:
+    env = auv_marl.parallel_env("paper")
+    expert = ExpertPolicy(env)
+    start = time.perf_counter()
+    obs, _ = env.reset(seed=seed)
+    while env.agents:
+        obs, *_ = env.step(expert(obs))
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0, help="episode seed")
+    args = parser.parse_args()
+    print(
+        f"machine: {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}"
+    )
+    print("QP solve, constraints active      :", _quantiles(qp_solves(args.seed)))
+    filters, steps = shielded_steps(args.seed)
+    print("shield filter, 5 AUVs, active     :", _quantiles(filters))
+    print("shielded env.step, 5 AUVs, active :", _quantiles(steps))
+    wall = full_run(args.seed)
+    print(
+        f"paper, 120 s, ExpertPolicy        : {wall:.2f} s wall, "
+        f"real-time factor {120.0 / wall:.1f}x"
+    )
+
+
+if __name__ == "__main__":
+    main()
