@@ -70,7 +70,7 @@ def shielded_steps(seed: int) -> tuple[list[float], list[float]]:
         return out
 
     env.unwrapped._action_filters = [timed]
-    obs, _ = env.reset(seed=seed)
+    env.reset(seed=seed)
     step_times, active_filter = [], []
     while env.agents:
         actions = {}
