@@ -141,6 +141,7 @@ class MultiAUVEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.config),), np.float32)
         self._rng: np.random.Generator | None = None
         self._action_filters: list[ActionFilter] = []
+        self._shielded = False  # set by CBFShield, which may wrap an environment once
         self._renderer: Any = None
         self._trail: list[np.ndarray] = []
 

@@ -84,6 +84,7 @@ class CBFShield(BaseParallelWrapper):
 
     Raises:
         TypeError: if the innermost environment is not a MultiAUVEnv.
+        ValueError: if that environment is already shielded.
     """
 
     def __init__(self, env: ParallelEnv, cbf: CBFConfig | None = None) -> None:
@@ -91,6 +92,12 @@ class CBFShield(BaseParallelWrapper):
         base = env.unwrapped
         if not isinstance(base, MultiAUVEnv):
             raise TypeError(f"CBFShield wraps auv_marl environments; got {type(base).__name__}")
+        if base._shielded:
+            raise ValueError(
+                "this environment already has a CBFShield: wrap a new environment "
+                "(the shield filters inside the environment's physics steps)"
+            )
+        base._shielded = True
         self._base = base
         self.cbf = cbf if cbf is not None else base.config.cbf
         config = base.config

@@ -197,3 +197,10 @@ def test_agent_agent_constraints_keep_auvs_apart():
         closest = min(closest, gaps.min())
         assert not any(terms.values())
     assert closest >= 2.0 - 1e-3
+
+
+def test_an_environment_is_shielded_once():
+    env = auv_marl.parallel_env("paper")
+    CBFShield(env)
+    with pytest.raises(ValueError, match="already has a CBFShield"):
+        CBFShield(env)
