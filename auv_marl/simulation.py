@@ -341,14 +341,30 @@ class Simulation:
         near = self.obstacle_distances < comms.near_obstacle_radius
         if comms.near_obstacle_braking:
             dv = self.z[:, :, None, 5:8] - self._obstacle_velocities[:, None]
-            approach = -np.einsum("bnmk,bnmk->bnm", rel, dv) / np.maximum(
-                self.obstacle_distances, 1e-12
+            near |= self._cannot_stop(
+                rel, dv, self.obstacle_distances, clearance, self.config.dynamics.u_max
             )
-            approach = np.maximum(approach, 0.0)
-            coast = (comms.period - comms.window) * approach
-            stop = approach * approach / (2.0 * self.config.dynamics.u_max)
-            near |= clearance < coast + stop
         return np.asarray(near.any(axis=2)), np.asarray((clearance < 0).any(axis=2))
+
+    def _cannot_stop(
+        self,
+        rel: np.ndarray,
+        dv: np.ndarray,
+        distance: np.ndarray,
+        clearance: np.ndarray,
+        braking: float,
+    ) -> np.ndarray:
+        """Pairs whose approach could not be stopped after coasting through an off-window.
+
+        With s the approach speed: clearance < s (T - omega) + s^2 / (2 braking).
+        Args are (B, n, K, 3) relative positions and velocities, (B, n, K) distances
+        and clearances, and the relative braking acceleration.
+        """
+        comms = self.config.comms
+        approach = -np.einsum("...k,...k->...", rel, dv) / np.maximum(distance, 1e-12)
+        approach = np.maximum(approach, 0.0)
+        coast = (comms.period - comms.window) * approach
+        return np.asarray(clearance < coast + approach * approach / (2.0 * braking))
 
     def _agent_proximity(self) -> tuple[np.ndarray, np.ndarray]:
         """(near, collided), each (B, n), between followers (AUV-AUV avoidance on).
@@ -366,9 +382,7 @@ class Simulation:
         near = clearance < distance
         if comms.near_obstacle_braking:
             dv = self.z[:, :, None, 5:8] - self.z[:, None, :, 5:8]
-            approach = np.maximum(-np.einsum("bijk,bijk->bij", rel, dv) / gap, 0.0)
-            coast = (comms.period - comms.window) * approach
-            near |= clearance < coast + approach * approach / (4.0 * self.config.dynamics.u_max)
+            near |= self._cannot_stop(rel, dv, gap, clearance, 2.0 * self.config.dynamics.u_max)
         return np.asarray(near.any(axis=2)), np.asarray((clearance < 0).any(axis=2))
 
     def _decide_broadcasts(self, window_start: np.ndarray) -> np.ndarray:

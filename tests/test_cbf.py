@@ -112,23 +112,30 @@ def _scene(seed, n_obstacles, near):
     return u_nom, position, velocity, centres, obstacle_velocities, ds
 
 
-@settings(max_examples=150, deadline=None)
-@given(seed=st.integers(0, 10**6), n_obstacles=st.integers(1, 4))
-def test_filter_satisfies_constraints_and_is_optimal(seed, n_obstacles):
-    u_nom, p, v, centres, velocities, ds = _scene(seed, n_obstacles, near=True)
-    res = safety_filter(u_nom, p, v, centres, velocities, safety_distance=ds, u_max=U_MAX)
-    rows = obstacle_rows(
+def _static_rows(p, v, centres, velocities, ds):
+    """The rows of one AUV without drift against obstacles of zero acceleration."""
+    m = len(ds)
+    zeros = np.zeros((1, m))
+    return obstacle_rows(
         p[None],
         v[None],
         np.zeros((1, 3)),
         centres[None],
         velocities[None],
-        np.zeros((1, n_obstacles, 3)),
+        np.zeros((1, m, 3)),
         ds[None],
-        np.zeros((1, n_obstacles)),
+        zeros,
         U_MAX,
         0.1,
     )
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 10**6), n_obstacles=st.integers(1, 4))
+def test_filter_satisfies_constraints_and_is_optimal(seed, n_obstacles):
+    u_nom, p, v, centres, velocities, ds = _scene(seed, n_obstacles, near=True)
+    res = safety_filter(u_nom, p, v, centres, velocities, safety_distance=ds, u_max=U_MAX)
+    rows = _static_rows(p, v, centres, velocities, ds)
     G, g = rows.G[0][rows.valid[0]], rows.g[0][rows.valid[0]]
     assume(res.status in ("passthrough", "solved"))
     assert np.all(G @ res.u <= g + 1e-6)
@@ -143,18 +150,7 @@ def test_filter_satisfies_constraints_and_is_optimal(seed, n_obstacles):
 def test_safe_nominal_is_returned_unchanged(seed, n_obstacles):
     u_nom, p, v, centres, velocities, ds = _scene(seed, n_obstacles, near=False)
     u_nom = np.clip(u_nom, -U_MAX, U_MAX)
-    rows = obstacle_rows(
-        p[None],
-        v[None],
-        np.zeros((1, 3)),
-        centres[None],
-        velocities[None],
-        np.zeros((1, n_obstacles, 3)),
-        ds[None],
-        np.zeros((1, n_obstacles)),
-        U_MAX,
-        0.1,
-    )
+    rows = _static_rows(p, v, centres, velocities, ds)
     assume(np.all(rows.G[0] @ u_nom <= rows.g[0]) and not rows.inside.any())
     res = safety_filter(u_nom, p, v, centres, velocities, safety_distance=ds, u_max=U_MAX)
     assert res.status == "passthrough"
