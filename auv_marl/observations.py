@@ -108,16 +108,19 @@ class ObservationLayout:
             self.slots[name] = slot
             start += slot.size
         self.size = start
+        self._scale = np.concatenate(
+            [np.broadcast_to(slot.scale, slot.shape).ravel() for slot in self.slots.values()]
+        )
 
     def __getitem__(self, name: str) -> Slot:
         return self.slots[name]
 
     def decode(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         """SI values by name from observations of shape (..., size)."""
-        obs = np.asarray(obs, dtype=float)
-        lead = obs.shape[:-1]
+        values = np.asarray(obs, dtype=float) * self._scale  # one product, then views
+        lead = values.shape[:-1]
         return {
-            name: obs[..., slot.slice].reshape(*lead, *slot.shape) * slot.scale
+            name: values[..., slot.slice].reshape(*lead, *slot.shape)
             for name, slot in self.slots.items()
         }
 
