@@ -26,6 +26,15 @@ RENDER_MODES = ("rgb_array", "human")
 RESET_OPTIONS = ("initial_state",)
 
 
+StepResult = tuple[
+    dict[str, np.ndarray],
+    dict[str, float],
+    dict[str, bool],
+    dict[str, bool],
+    dict[str, dict[str, Any]],
+]
+"""(observations, rewards, terminations, truncations, infos) of a parallel step."""
+
 ActionFilter = Callable[[Simulation, np.ndarray], np.ndarray]
 """Maps the commanded u (1, n, 5), already bounded, to the u applied over the next physics step."""
 
@@ -245,15 +254,7 @@ class MultiAUVEnv(ParallelEnv):
             stacked[self._index[agent]] = value
         return stacked
 
-    def step(
-        self, actions: dict[str, Any]
-    ) -> tuple[
-        dict[str, np.ndarray],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: dict[str, Any]) -> StepResult:
         if not self.agents:
             raise RuntimeError(
                 "step() called before reset() or after the episode ended: call reset()"

@@ -54,6 +54,10 @@ class ObstacleField:
         self.angular_rate = np.ones((num_envs, m))
         self.phase = np.zeros((num_envs, m))
         self.safety_distances = np.zeros((num_envs, m))
+        self.speed_bounds = np.zeros((num_envs, m))
+        """v_mo per obstacle, (B, m), m/s."""
+        self.acceleration_bounds = np.zeros((num_envs, m))
+        """u_mo per obstacle, (B, m), m/s^2."""
         for k, spec in enumerate(config.obstacles):
             self._set(slice(None), k, spec)
         self.is_moving = bool(np.any(self.drift) or np.any(self.amplitude))
@@ -69,6 +73,8 @@ class ObstacleField:
         self.angular_rate[env, k] = 2.0 * np.pi / spec.period
         self.phase[env, k] = spec.phase
         self.safety_distances[env, k] = spec.safety_distance
+        self.speed_bounds[env, k] = spec.speed_bound
+        self.acceleration_bounds[env, k] = spec.acceleration_bound
 
     def randomise_envs(
         self,
@@ -98,18 +104,6 @@ class ObstacleField:
         velocities = self.drift + self.amplitude * w * np.cos(arg)
         accelerations = -self.amplitude * w * w * np.sin(arg)
         return ObstacleState(positions, velocities, accelerations)
-
-    @property
-    def speed_bounds(self) -> np.ndarray:
-        """v_mo per obstacle, (B, m), m/s."""
-        return np.linalg.norm(self.drift, axis=-1) + self.angular_rate * np.linalg.norm(
-            self.amplitude, axis=-1
-        )
-
-    @property
-    def acceleration_bounds(self) -> np.ndarray:
-        """u_mo per obstacle, (B, m), m/s^2."""
-        return self.angular_rate**2 * np.linalg.norm(self.amplitude, axis=-1)
 
 
 def random_obstacles(

@@ -25,7 +25,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from auv_marl.cbf import STATUSES, BarrierRows, QPFilter, agent_rows, obstacle_rows, stack_rows
 from auv_marl.config import CBFConfig
-from auv_marl.env import MultiAUVEnv
+from auv_marl.env import MultiAUVEnv, StepResult
 from auv_marl.simulation import Simulation
 
 __all__ = ["CBFShield", "rows_from_state"]
@@ -142,15 +142,7 @@ class CBFShield(BaseParallelWrapper):
         self._step_correction[:] = 0.0
         return observations, self._annotate(infos)
 
-    def step(
-        self, actions: dict[str, Any]
-    ) -> tuple[
-        dict[str, np.ndarray],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: dict[str, Any]) -> StepResult:
         self._step_status[:] = 0
         self._step_correction[:] = 0.0
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
