@@ -347,7 +347,7 @@ class _AgentSolvers:
         upper[: self.rows] = np.inf
         upper[self.rows + 3 :] = np.inf
         A[:k] = G
-        upper[:k] = g - 0.5 * tol  # aim inside, so the returned point meets g to tol
+        upper[:k] = g  # OSQP's polished solution meets g to ~1e-12; checked against tol below
         first_cut = self.rows + 3
         for cut in range(self.cuts + 1):
             self.exact.update(q=-u_nom, l=lower, u=upper, Ax=A.T.ravel())

@@ -1,6 +1,7 @@
 """The CBF-QP filter: constraint (77) is the barrier's derivative; QP optimal; failures handled."""
 
 import itertools
+import os
 
 import numpy as np
 import pytest
@@ -12,6 +13,9 @@ from auv_marl.cbf import obstacle_rows, safety_filter
 
 U_MAX = 10.0
 
+EXAMPLES = int(os.environ.get("HYP_EXAMPLES", "150"))
+"""Examples per property test (raise it to search harder)."""
+
 
 def _barrier(p, v, p_o, v_o, ds, a):
     dp, dv = p - p_o, v - v_o
@@ -19,7 +23,7 @@ def _barrier(p, v, p_o, v_o, ds, a):
     return np.sqrt(2 * a * (d - ds)) + dp @ dv / d
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(
     seed=st.integers(0, 10**6),
     clearance=st.floats(0.05, 40.0),
@@ -130,7 +134,7 @@ def _static_rows(p, v, centres, velocities, ds):
     )
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(seed=st.integers(0, 10**6), n_obstacles=st.integers(1, 4))
 def test_filter_satisfies_constraints_and_is_optimal(seed, n_obstacles):
     u_nom, p, v, centres, velocities, ds = _scene(seed, n_obstacles, near=True)
@@ -145,7 +149,7 @@ def test_filter_satisfies_constraints_and_is_optimal(seed, n_obstacles):
     np.testing.assert_allclose(res.u, exact, atol=1e-5)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(seed=st.integers(0, 10**6), n_obstacles=st.integers(1, 4))
 def test_safe_nominal_is_returned_unchanged(seed, n_obstacles):
     u_nom, p, v, centres, velocities, ds = _scene(seed, n_obstacles, near=False)

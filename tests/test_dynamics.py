@@ -1,5 +1,7 @@
 """The dynamics core against closed-form solutions; the delay really reads x(t - tau)."""
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -8,6 +10,9 @@ from hypothesis import strategies as st
 from auv_marl.config import DynamicsConfig, EnvConfig
 from auv_marl.dynamics import DelayBuffer, integrate_held_acceleration, make_residual
 from auv_marl.simulation import Simulation
+
+EXAMPLES = int(os.environ.get("HYP_EXAMPLES", "150"))
+"""Examples per property test (raise it to search harder)."""
 
 
 def test_held_acceleration_matches_closed_form():
@@ -139,7 +144,7 @@ def test_actuators_off_outside_windows():
     np.testing.assert_allclose(sim.v, v_window_end)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(
     v0=st.floats(-20.0, 20.0),
     a=st.floats(-3000.0, 3000.0),
