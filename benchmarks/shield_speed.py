@@ -10,6 +10,8 @@
    filter alone and of the whole env.step, over the steps where the shield acted.
 3. The real-time factor of a full 120 s `paper` run with ExpertPolicy (reset and
    every env.step + policy call; nothing recorded), on one core.
+4. With ``--breakdown``: the same run driven on the core directly (no PettingZoo
+   dicts), with the time per physics step of each part (where to optimise).
 """
 
 from __future__ import annotations
@@ -97,9 +99,50 @@ def full_run(seed: int) -> float:
     return time.perf_counter() - start
 
 
+def breakdown(seed: int) -> tuple[dict[str, float], float]:
+    """Microseconds per physics step of each part of the expert's loop on the core."""
+    from auv_marl.policies.expert import rows_from_decoded
+
+    env = auv_marl.parallel_env("paper")
+    expert = ExpertPolicy(env)
+    sim, builder = env.simulation, env._observer
+    u_max, alpha = env.config.dynamics.u_max, expert.cbf.alpha
+    parts = dict.fromkeys(
+        ("observation", "decode", "nominal", "rows", "filter", "action", "step"), 0.0
+    )
+    clock = time.perf_counter
+    env.reset(seed=seed)
+    steps = env.config.steps_per_episode
+    for _ in range(steps):
+        t0 = clock()
+        obs = builder.build()[0]
+        t1 = clock()
+        decoded = expert.layout.decode(obs)
+        t2 = clock()
+        u, fire = expert.nominal.control_and_trigger_decoded(decoded)
+        t3 = clock()
+        rows = rows_from_decoded(decoded, u_max, alpha)
+        t4 = clock()
+        result = expert.qp.filter(u[:, :3], rows)
+        t5 = clock()
+        u = u.copy()
+        u[:, :3] = result.u
+        action = expert.nominal.to_action(u, fire)
+        t6 = clock()
+        sim.step(action[None, :, :5] * u_max)
+        t7 = clock()
+        for name, a, b in zip(
+            parts, (t0, t1, t2, t3, t4, t5, t6), (t1, t2, t3, t4, t5, t6, t7), strict=True
+        ):
+            parts[name] += b - a
+    total = sum(parts.values())
+    return {name: value / steps * 1e6 for name, value in parts.items()}, 120.0 / total
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
+    parser.add_argument("--breakdown", action="store_true", help="also time each part on the core")
     args = parser.parse_args()
     print(
         f"machine: {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}"
@@ -113,6 +156,13 @@ def main() -> None:
         f"paper, 120 s, ExpertPolicy        : {wall:.2f} s wall, "
         f"real-time factor {120.0 / wall:.1f}x"
     )
+    if args.breakdown:
+        parts, factor = breakdown(args.seed)
+        print(
+            "core path, us per physics step    : "
+            + ", ".join(f"{name} {value:.0f}" for name, value in parts.items())
+            + f"; total {sum(parts.values()):.0f}, real-time factor {factor:.1f}x"
+        )
 
 
 if __name__ == "__main__":
