@@ -256,11 +256,6 @@ def _bound(u: np.ndarray, u_max: float, input_bound: str) -> np.ndarray:
     return u * np.minimum(1.0, u_max / np.maximum(norm, 1e-300))
 
 
-def _violation(G: np.ndarray, g: np.ndarray, valid: np.ndarray, u: np.ndarray) -> np.ndarray:
-    residual = np.einsum("...kj,...j->...k", G, u) - g
-    return np.where(valid, residual, -np.inf).max(axis=-1, initial=-np.inf)
-
-
 def _csc_dense(rows: int, cols: int) -> sparse.csc_matrix:
     """A CSC matrix with every entry in its pattern (so any values can be updated later)."""
     data = np.ones(rows * cols)
@@ -433,19 +428,20 @@ class QPFilter:
         cfg = self.config
         bound = cfg.input_bound
         u = _bound(np.asarray(u_nom, dtype=float), self.u_max, bound)
-        violation = _violation(rows.G, rows.g, rows.valid, u)
+        # G u - g of every real row (-inf elsewhere), for the fast path and the report
+        residual = np.where(rows.valid, np.einsum("nkj,nj->nk", rows.G, u) - rows.g, -np.inf)
         inside = np.asarray(rows.inside.any(axis=1))
         status = np.zeros(len(u), dtype=np.int64)
-        for i in np.flatnonzero((violation > cfg.tolerance) | inside).tolist():
+        need = (residual.max(axis=1, initial=-np.inf) > cfg.tolerance) | inside
+        for i in np.flatnonzero(need).tolist():
             u[i], status[i] = self._filter_one(i, u_nom[i], rows, bool(inside[i]))
-        residual = np.einsum("nkj,nj->nk", rows.G, u) - rows.g
-        active = (rows.valid & (residual > -_ACTIVE_TOL)).sum(axis=1)
+            residual[i] = np.where(rows.valid[i], rows.G[i] @ u[i] - rows.g[i], -np.inf)
         return FilterResult(
             u=u,
             status=status,
-            active=active,
+            active=(residual > -_ACTIVE_TOL).sum(axis=1),
             correction=np.linalg.norm(u - u_nom, axis=1),
-            max_violation=np.where(rows.valid, residual, -np.inf).max(axis=1, initial=-np.inf),
+            max_violation=residual.max(axis=1, initial=-np.inf),
         )
 
     def _filter_one(
