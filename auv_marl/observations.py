@@ -180,16 +180,14 @@ class ObservationBuilder:
         sim = self.sim
         B, n = sim.num_envs, sim.n_agents
         out = self.template.copy()
-        broadcast = np.concatenate([sim.hat_x - sim.offsets, sim.hat_v], axis=-1)  # (B, n, 10)
-        leader = np.concatenate([sim.leader_x, sim.leader_v], axis=-1)[:, None]
+        broadcast = sim.hat_z - sim.offsets_z  # [hat x - delta, hat v], (B, n, 10)
         own = np.concatenate(
             [
                 sim.v,
                 sim.x[..., 3:5],
-                sim.hat_x - sim.x,
-                sim.hat_v - sim.v,
+                sim.hat_z - sim.z,  # measurement errors [e_x, e_v]
                 sim.delayed_drift(),
-                broadcast - leader,
+                broadcast - sim.leader_z[:, None],
             ],
             axis=-1,
         )

@@ -100,6 +100,7 @@ class Simulation:
         z, x, v: (B, n, 10), (B, n, 5), (B, n, 5) follower states.
         hat_z, hat_x, hat_v: the same for the latest broadcasts.
         leader_z, leader_x, leader_v, leader_a: (B, 10), (B, 5) x 3: the leader now.
+        offsets, offsets_z: (n, 5) formation offsets delta, and [delta, 0] (n, 10).
         window_active: (B, n) actuators on over the next step.
         broadcast: (B, n) broadcasts made during the last physics step (or at reset).
         trigger_counts: (B, n) broadcasts this episode.
@@ -132,7 +133,7 @@ class Simulation:
             if config.formation_offsets is None
             else np.asarray(config.formation_offsets, dtype=float)
         )
-        self._offsets_z = np.concatenate([self.offsets, np.zeros((n, 5))], axis=1)
+        self.offsets_z = np.concatenate([self.offsets, np.zeros((n, 5))], axis=1)
         self.steps_per_period = round(comms.period / dyn.dt)
         self.window_steps = round(comms.window / dyn.dt)
         self.threshold_divisor = float(comms.threshold_divisor or n)
@@ -391,7 +392,7 @@ class Simulation:
         forced = (window_start & comms.force_window_start)[:, None] & self.window_active
         mode = comms.mode
         if mode == "event":
-            tz = self.hat_z - self._offsets_z
+            tz = self.hat_z - self.offsets_z
             disagreement = consensus_disagreement(self.laplacian, self.pinning, tz, self.leader_z)
             self.trigger_terms = event_trigger(
                 comms.beta1, self._threshold_now, self.z, self.hat_z, disagreement
@@ -452,7 +453,7 @@ class Simulation:
         """
         if self._errors is not None:
             return self._errors
-        error = self.z - self._offsets_z - self.leader_z[:, None]
+        error = self.z - self.offsets_z - self.leader_z[:, None]
         sq = error * error
         self._errors = (
             np.sqrt(sq[..., 0:3].sum(axis=-1)),
