@@ -60,6 +60,11 @@ def _non_negative(owner: str, name: str, value: float) -> None:
         _fail(owner, name, value, "a value >= 0")
 
 
+def _integer(owner: str, name: str, value: int, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        _fail(owner, name, value, f"an integer >= {minimum}")
+
+
 def _choice(owner: str, name: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         _fail(owner, name, value, f"one of {choices}")
@@ -250,12 +255,7 @@ class CommsConfig:
         _non_negative(owner, "sigma", self.sigma)
         if self.threshold_divisor is not None:
             _positive(owner, "threshold_divisor", self.threshold_divisor)
-        if (
-            isinstance(self.periodic_interval, bool)
-            or not isinstance(self.periodic_interval, int)
-            or self.periodic_interval < 1
-        ):
-            _fail(owner, "periodic_interval", self.periodic_interval, "an integer >= 1")
+        _integer(owner, "periodic_interval", self.periodic_interval, minimum=1)
         _non_negative(owner, "near_obstacle_radius", self.near_obstacle_radius)
 
 
@@ -317,8 +317,7 @@ class RandomObstacleFieldConfig:
 
     def __post_init__(self) -> None:
         owner = "RandomObstacleFieldConfig"
-        if isinstance(self.count, bool) or not isinstance(self.count, int) or self.count < 1:
-            _fail(owner, "count", self.count, "an integer >= 1")
+        _integer(owner, "count", self.count, minimum=1)
         _vector(owner, "time_range", self.time_range, 2)
         if not 0 <= self.time_range[0] <= self.time_range[1]:
             _fail(owner, "time_range", self.time_range, "0 <= start <= end")
@@ -349,12 +348,7 @@ class ObstacleConfig:
             if not isinstance(spec, ObstacleSpec):
                 _fail(owner, "obstacles", spec, "ObstacleSpec items")
         _positive(owner, "sensing_range", self.sensing_range)
-        if (
-            isinstance(self.max_observed, bool)
-            or not isinstance(self.max_observed, int)
-            or self.max_observed < 0
-        ):
-            _fail(owner, "max_observed", self.max_observed, "an integer >= 0")
+        _integer(owner, "max_observed", self.max_observed, minimum=0)
 
     @property
     def count(self) -> int:
@@ -441,12 +435,7 @@ class CBFConfig:
             _fail(owner, "agent_share", self.agent_share, "a value in (0, 1]")
         _positive(owner, "tolerance", self.tolerance)
         _positive(owner, "slack_weight", self.slack_weight)
-        if (
-            isinstance(self.max_iter, bool)
-            or not isinstance(self.max_iter, int)
-            or self.max_iter < 1
-        ):
-            _fail(owner, "max_iter", self.max_iter, "an integer >= 1")
+        _integer(owner, "max_iter", self.max_iter, minimum=1)
 
 
 @dataclass(frozen=True)
@@ -480,19 +469,9 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         owner = "EnvConfig"
-        if (
-            isinstance(self.n_agents, bool)
-            or not isinstance(self.n_agents, int)
-            or self.n_agents < 1
-        ):
-            _fail(owner, "n_agents", self.n_agents, "an integer >= 1")
+        _integer(owner, "n_agents", self.n_agents, minimum=1)
         _positive(owner, "max_time", self.max_time)
-        if (
-            isinstance(self.decision_interval, bool)
-            or not isinstance(self.decision_interval, int)
-            or self.decision_interval < 1
-        ):
-            _fail(owner, "decision_interval", self.decision_interval, "an integer >= 1")
+        _integer(owner, "decision_interval", self.decision_interval, minimum=1)
         dt = self.dynamics.dt
         _whole_steps(owner, "max_time", self.max_time, dt)
         _whole_steps("CommsConfig", "period", self.comms.period, dt)

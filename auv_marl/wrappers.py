@@ -41,16 +41,17 @@ def rows_from_state(sim: Simulation, cbf: CBFConfig, env: int = 0) -> BarrierRow
     drift = sim.delayed_drift()[env, :, :3]
     parts = []
     if sim.obstacles.count:
+        # obstacle_rows broadcasts (K, ...) obstacle arrays to every agent
         parts.append(
             obstacle_rows(
                 position,
                 velocity,
                 drift,
-                np.broadcast_to(sim.obstacle_positions[env], (n, sim.obstacles.count, 3)),
-                np.broadcast_to(sim.obstacle_velocities[env], (n, sim.obstacles.count, 3)),
-                np.broadcast_to(sim.obstacle_accelerations[env], (n, sim.obstacles.count, 3)),
-                np.broadcast_to(sim.obstacles.safety_distances[env], (n, sim.obstacles.count)),
-                np.broadcast_to(sim.obstacles.acceleration_bounds[env], (n, sim.obstacles.count)),
+                sim.obstacle_positions[env],
+                sim.obstacle_velocities[env],
+                sim.obstacle_accelerations[env],
+                sim.obstacles.safety_distances[env],
+                sim.obstacles.acceleration_bounds[env],
                 u_max,
                 cbf.alpha,
             )
