@@ -48,12 +48,14 @@ Status of every filtered action, never dropped:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import osqp
 import scipy.sparse as sparse
 
+from auv_marl._jit import njit
 from auv_marl.config import CBFConfig
 
 __all__ = [
@@ -98,45 +100,148 @@ class BarrierRows:
     direction: np.ndarray
 
 
+@njit
+def barrier_row(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    relative_drift: np.ndarray,
+    safety: float,
+    braking: float,
+    share: float,
+    alpha: float,
+    u_max: float,
+    valid: bool,
+    G: np.ndarray,
+    direction: np.ndarray,
+) -> tuple[float, float, float, bool, bool]:
+    """(75)/(77) for one pair; see the module docstring.
+
+    Args:
+        dp, dv, relative_drift: (3,) p - p_o, nu - nu_o, f - u_o.
+        safety: D_s, m.  braking: the relative braking a.  share: the pair's part taken.
+        valid: a real pair (not padding).
+        G, direction: (3,) written: the row -n (zero when unusable) and n = dp / d.
+
+    Returns:
+        (g, h, clearance, valid row, inside): g = inf and h = nan when the row is unusable
+        (padding or inside), clearance = inf for padding; "valid row" is False also for
+        a row that cannot bind anywhere in the box (its g exceeds u_m ||G||_1).
+    """
+    d = math.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2])
+    clearance = d - safety
+    inside = valid and clearance <= _INSIDE_EPS
+    usable = valid and not inside
+    scale = d if d > 0.0 else 1.0
+    for k in range(3):
+        direction[k] = dp[k] / scale
+    if not usable:
+        G[:] = 0.0
+        return math.inf, math.nan, clearance if valid else math.inf, False, inside
+    radial = (dp[0] * dv[0] + dp[1] * dv[1] + dp[2] * dv[2]) / d  # n . dv
+    root = math.sqrt(2.0 * braking * clearance)
+    h = root + radial
+    speed_sq = dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]
+    rhs = (alpha * h**3 * d + speed_sq - radial**2 + braking * radial * d / root) / d
+    drift = (
+        direction[0] * relative_drift[0]
+        + direction[1] * relative_drift[1]
+        + direction[2] * relative_drift[2]
+    )
+    g = share * rhs + drift
+    norm_1 = 0.0
+    for k in range(3):
+        G[k] = -direction[k]
+        norm_1 += abs(direction[k])
+    # Rows that cannot bind for any |u_k| <= u_m are dropped: max_u G.u = u_m ||G||_1.
+    return g, h, clearance, g < u_max * norm_1, False
+
+
+@njit
+def _pair_rows(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    relative_drift: np.ndarray,
+    safety: np.ndarray,
+    braking: np.ndarray,
+    share: float,
+    alpha: float,
+    u_max: float,
+    valid: np.ndarray,
+    G: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    clearance: np.ndarray,
+    valid_out: np.ndarray,
+    inside: np.ndarray,
+    direction: np.ndarray,
+) -> None:
+    for i in range(dp.shape[0]):
+        for k in range(dp.shape[1]):
+            g[i, k], h[i, k], clearance[i, k], valid_out[i, k], inside[i, k] = barrier_row(
+                dp[i, k],
+                dv[i, k],
+                relative_drift[i, k],
+                safety[i, k],
+                braking[i, k],
+                share,
+                alpha,
+                u_max,
+                valid[i, k],
+                G[i, k],
+                direction[i, k],
+            )
+
+
+def empty_rows(N: int, K: int) -> BarrierRows:
+    """Uninitialised rows for N agents and K objects (filled by the kernels)."""
+    return BarrierRows(
+        G=np.empty((N, K, 3)),
+        g=np.empty((N, K)),
+        h=np.empty((N, K)),
+        clearance=np.empty((N, K)),
+        valid=np.empty((N, K), dtype=np.bool_),
+        inside=np.empty((N, K), dtype=np.bool_),
+        direction=np.empty((N, K, 3)),
+    )
+
+
 def _rows(
     dp: np.ndarray,
     dv: np.ndarray,
     relative_drift: np.ndarray,
     safety: np.ndarray,
     braking: np.ndarray,
-    share: float | np.ndarray,
+    share: float,
     alpha: float,
     u_max: float,
     valid: np.ndarray,
 ) -> BarrierRows:
-    """(75)/(77) for pairs with leading shape S = (N, K); see the module docstring."""
-    d = np.sqrt(np.einsum("...k,...k->...", dp, dp))
-    clearance = d - safety
-    inside = valid & (clearance <= _INSIDE_EPS)
-    usable = valid & ~inside
-    d_safe = np.where(usable, d, 1.0)
-    n = dp / np.where(d > 0, d, 1.0)[..., None]
-    radial = np.einsum("...k,...k->...", dp, dv) / d_safe  # n . dv
-    root = np.sqrt(2.0 * braking * np.where(usable, clearance, 1.0))
-    h = np.where(usable, root + radial, np.nan)
-    speed_sq = np.einsum("...k,...k->...", dv, dv)
-    h_safe = np.where(usable, h, 0.0)
-    rhs = (
-        alpha * h_safe**3 * d_safe + speed_sq - radial**2 + braking * radial * d_safe / root
-    ) / d_safe
-    g = share * rhs + np.einsum("...k,...k->...", n, relative_drift)
-    G = -n
-    # Rows that cannot bind for any |u_k| <= u_m are dropped: max_u G.u = u_m ||G||_1.
-    binding = g < u_max * np.abs(G).sum(axis=-1)
-    return BarrierRows(
-        G=np.where(usable[..., None], G, 0.0),
-        g=np.where(usable, g, np.inf),
-        h=h,
-        clearance=np.where(valid, clearance, np.inf),
-        valid=usable & binding,
-        inside=inside,
-        direction=n,
+    """(75)/(77) for pairs with leading shape (N, K); see :func:`barrier_row`."""
+    N, K = dp.shape[:2]
+    rows = empty_rows(N, K)
+
+    def dense(array: np.ndarray, shape: tuple[int, ...], dtype: type = float) -> np.ndarray:
+        return np.ascontiguousarray(np.broadcast_to(array, shape), dtype=dtype)
+
+    _pair_rows(
+        dense(dp, (N, K, 3)),
+        dense(dv, (N, K, 3)),
+        dense(relative_drift, (N, K, 3)),
+        dense(safety, (N, K)),
+        dense(braking, (N, K)),
+        float(share),
+        float(alpha),
+        float(u_max),
+        dense(valid, (N, K), np.bool_),
+        rows.G,
+        rows.g,
+        rows.h,
+        rows.clearance,
+        rows.valid,
+        rows.inside,
+        rows.direction,
     )
+    return rows
 
 
 def obstacle_rows(
@@ -251,7 +356,7 @@ class FilterResult:
 def _bound(u: np.ndarray, u_max: float, input_bound: str) -> np.ndarray:
     """The nearest point of the input set: a clip (box) or a radial scaling (norm)."""
     if input_bound == "box":
-        return np.clip(u, -u_max, u_max)
+        return np.minimum(np.maximum(u, -u_max), u_max)  # np.clip, without its overhead
     norm = np.linalg.norm(u, axis=-1, keepdims=True)
     return u * np.minimum(1.0, u_max / np.maximum(norm, 1e-300))
 
@@ -264,8 +369,49 @@ def _csc_dense(rows: int, cols: int) -> sparse.csc_matrix:
     return sparse.csc_matrix((data, indices, indptr), shape=(rows, cols))
 
 
+_OSQP_INFINITY = 1e30
+"""OSQP's OSQP_INFTY: a bound at or beyond it is no bound (osqp's wrapper clips to it too)."""
+_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+_SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+
+class _Problem:
+    """One OSQP problem, set up once, then updated and solved (warm-started) many times.
+
+    The updates go to osqp's extension solver object directly when it has one (osqp >= 1.0):
+    on these 3-variable QPs the public ``OSQP.update``/``OSQP.solve`` cost about twice the
+    solve itself (they re-clip the bounds, keep copies for derivatives and build a
+    namespace of every info field per call), which the filter pays at every active
+    physics step. Otherwise the public methods are used.
+    """
+
+    def __init__(self, P: sparse.csc_matrix, A: sparse.csc_matrix, settings: dict) -> None:
+        m, n = A.shape
+        self.problem = osqp.OSQP()
+        self.problem.setup(
+            P, np.zeros(n), A, np.full(m, -_OSQP_INFINITY), np.full(m, _OSQP_INFINITY), **settings
+        )
+        ext = getattr(self.problem, "_solver", None)
+        direct = all(hasattr(ext, name) for name in ("update_data_vec", "update_data_mat", "solve"))
+        self._ext = ext if direct else None
+
+    def solve(
+        self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray, Ax: np.ndarray
+    ) -> tuple[int, np.ndarray]:
+        """(status value, x) after updating q, the bounds and the values of A (CSC order)."""
+        ext = self._ext
+        if ext is None:
+            self.problem.update(q=q, l=lower, u=upper, Ax=Ax)
+            result = self.problem.solve(raise_error=False)
+            return int(result.info.status_val), np.array(result.x, dtype=float)
+        ext.update_data_vec(q=q, l=lower, u=upper)
+        ext.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
+        ext.solve()
+        return int(ext.info.status_val), np.array(ext.solution.x, dtype=float)
+
+
 class _AgentSolvers:
-    """The exact and the relaxed QP of one agent, each an OSQP instance set up once."""
+    """The exact and the relaxed QP of one agent, each an OSQP problem set up once."""
 
     def __init__(self, rows: int, u_max: float, config: CBFConfig) -> None:
         self.rows = rows
@@ -281,37 +427,23 @@ class _AgentSolvers:
             "max_iter": config.max_iter,
             "warm_starting": True,
         }
-        # exact: x = u (3); A = [G (rows); I3 (box); cuts]
-        self.exact = osqp.OSQP()
-        self._exact_rows = rows + 3 + cuts
-        self._A = np.zeros((self._exact_rows, 3))
-        self._A[rows : rows + 3] = np.eye(3)
-        self._lower = np.full(self._exact_rows, -np.inf)
-        self._upper = np.full(self._exact_rows, np.inf)
+        # exact: x = u (3); A = [G (rows); I3 (box); cuts], its values kept transposed
+        # (3, rows + 3 + cuts) so that A_T.ravel() is the CSC value order of the dense pattern
+        exact_rows = rows + 3 + cuts
+        self.exact = _Problem(sparse.csc_matrix(np.eye(3)), _csc_dense(exact_rows, 3), settings)
+        self._A_T = np.zeros((3, exact_rows))
+        self._A_T[:, rows : rows + 3] = np.eye(3)
+        self._lower = np.full(exact_rows, -_OSQP_INFINITY)
+        self._upper = np.full(exact_rows, _OSQP_INFINITY)
         self._lower[rows : rows + 3], self._upper[rows : rows + 3] = -u_max, u_max
-        self.exact.setup(
-            sparse.csc_matrix(np.eye(3)),
-            np.zeros(3),
-            _csc_dense(self._exact_rows, 3),
-            np.full(self._exact_rows, -np.inf),
-            np.full(self._exact_rows, np.inf),
-            **settings,
-        )
         # relaxed: x = [u (3), s (rows)]; min |u - u_nom|^2 + w |s|^2 subject to
         # G u - s <= g (rows), the box on u (3 rows), s >= 0 (rows)
-        self.relaxed = osqp.OSQP()
         P = sparse.diags(np.concatenate([np.ones(3), np.full(rows, config.slack_weight)]))
-        self.relaxed.setup(
-            P.tocsc(),
-            np.zeros(3 + rows),
-            sparse.csc_matrix(
-                (self._relaxed_values(np.zeros((rows, 3))), *self._relaxed_structure(rows)),
-                shape=(2 * rows + 3, 3 + rows),
-            ),
-            np.full(2 * rows + 3, -np.inf),
-            np.full(2 * rows + 3, np.inf),
-            **settings,
+        A = sparse.csc_matrix(
+            (self._relaxed_values(np.zeros((rows, 3))), *self._relaxed_structure(rows)),
+            shape=(2 * rows + 3, 3 + rows),
         )
+        self.relaxed = _Problem(P.tocsc(), A, settings)
 
     @staticmethod
     def _relaxed_structure(rows: int) -> tuple[np.ndarray, np.ndarray]:
@@ -336,27 +468,26 @@ class _AgentSolvers:
         """argmin ||u - u_nom||^2 s.t. G u <= g and the input bound; None if not solved."""
         k = len(g)
         tol = self.config.tolerance
-        A, lower, upper = self._A, self._lower, self._upper
-        A[: self.rows] = 0.0
-        A[self.rows + 3 :] = 0.0
-        upper[: self.rows] = np.inf
-        upper[self.rows + 3 :] = np.inf
-        A[:k] = G
+        A_T, lower, upper = self._A_T, self._lower, self._upper
+        A_T[:, k : self.rows] = 0.0
+        A_T[:, self.rows + 3 :] = 0.0
+        upper[k : self.rows] = _OSQP_INFINITY
+        upper[self.rows + 3 :] = _OSQP_INFINITY
+        A_T[:, :k] = G.T
         upper[:k] = g  # OSQP's polished solution meets g to ~1e-12; checked against tol below
         first_cut = self.rows + 3
+        q = -np.asarray(u_nom, dtype=float)
         for cut in range(self.cuts + 1):
-            self.exact.update(q=-u_nom, l=lower, u=upper, Ax=A.T.ravel())
-            result = self.exact.solve(raise_error=False)
-            if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
+            status, u = self.exact.solve(q, lower, upper, A_T.ravel())
+            if status != _SOLVED:
                 return None
-            u = np.asarray(result.x, dtype=float)
             if self.config.input_bound == "box" or cut == self.cuts:
                 break
             norm = float(np.linalg.norm(u))
             if norm <= self.u_max * (1.0 + 1e-9):
                 break
             # a tangent plane of the ball at the radial projection: valid for every admissible u
-            A[first_cut + cut] = u / norm
+            A_T[:, first_cut + cut] = u / norm
             upper[first_cut + cut] = self.u_max
         if self.config.input_bound == "norm" and np.linalg.norm(u) > self.u_max * (1 + 1e-7):
             return None
@@ -371,25 +502,17 @@ class _AgentSolvers:
         k, rows = len(g), self.rows
         G_full = np.zeros((rows, 3))
         G_full[:k] = G
-        g_full = np.full(rows, np.inf)
+        g_full = np.full(rows, _OSQP_INFINITY)
         g_full[:k] = g
         low_box, high_box = self._box_bounds()
-        lower = np.concatenate([np.full(rows, -np.inf), low_box, np.zeros(rows)])
-        upper = np.concatenate([g_full, high_box, np.full(rows, np.inf)])
-        self.relaxed.update(
-            q=np.concatenate([-u_nom, np.zeros(rows)]),
-            l=lower,
-            u=upper,
-            Ax=self._relaxed_values(G_full),
+        lower = np.concatenate([np.full(rows, -_OSQP_INFINITY), low_box, np.zeros(rows)])
+        upper = np.concatenate([g_full, high_box, np.full(rows, _OSQP_INFINITY)])
+        status, x = self.relaxed.solve(
+            np.concatenate([-u_nom, np.zeros(rows)]), lower, upper, self._relaxed_values(G_full)
         )
-        result = self.relaxed.solve(raise_error=False)
-        if result.info.status_val not in (
-            osqp.SolverStatus.OSQP_SOLVED,
-            osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
-        ):
+        if status not in (_SOLVED, _SOLVED_INACCURATE):
             return None
-        u = np.asarray(result.x[:3], dtype=float)
-        return _bound(u, self.u_max, self.config.input_bound)
+        return _bound(x[:3], self.u_max, self.config.input_bound)
 
 
 def _push_out(direction: np.ndarray, u_max: float, input_bound: str) -> np.ndarray:
@@ -401,6 +524,43 @@ def _push_out(direction: np.ndarray, u_max: float, input_bound: str) -> np.ndarr
     if input_bound == "box":
         return unit * (u_max / np.abs(unit).max())
     return unit * u_max
+
+
+@njit
+def _check(
+    G: np.ndarray,
+    g: np.ndarray,
+    valid: np.ndarray,
+    inside: np.ndarray,
+    u: np.ndarray,
+    u_nom: np.ndarray,
+    tolerance: float,
+    active: np.ndarray,
+    correction: np.ndarray,
+    max_violation: np.ndarray,
+    need: np.ndarray,
+) -> None:
+    """Per agent, for inputs u (N, 3) against rows (N, K): the number of active rows
+    (G u - g > -_ACTIVE_TOL), ||u - u_nom||, max over rows of G u - g (-inf without
+    rows), and whether u needs the QP (a row violated beyond ``tolerance``, or inside)."""
+    for i in range(u.shape[0]):
+        count = 0
+        worst = -math.inf
+        is_inside = False
+        for k in range(g.shape[1]):
+            is_inside |= inside[i, k]
+            if not valid[i, k]:
+                continue
+            r = G[i, k, 0] * u[i, 0] + G[i, k, 1] * u[i, 1] + G[i, k, 2] * u[i, 2] - g[i, k]
+            worst = max(worst, r)
+            count += r > -_ACTIVE_TOL
+        change = 0.0
+        for j in range(3):
+            change += (u[i, j] - u_nom[i, j]) ** 2
+        active[i] = count
+        correction[i] = math.sqrt(change)
+        max_violation[i] = worst
+        need[i] = worst > tolerance or is_inside
 
 
 class QPFilter:
@@ -426,22 +586,45 @@ class QPFilter:
     def filter(self, u_nom: np.ndarray, rows: BarrierRows) -> FilterResult:
         """Filter the nominal translational inputs (N, 3) against ``rows`` (N, K)."""
         cfg = self.config
-        bound = cfg.input_bound
-        u = _bound(np.asarray(u_nom, dtype=float), self.u_max, bound)
-        # G u - g of every real row (-inf elsewhere), for the fast path and the report
-        residual = np.where(rows.valid, np.einsum("nkj,nj->nk", rows.G, u) - rows.g, -np.inf)
-        inside = np.asarray(rows.inside.any(axis=1))
-        status = np.zeros(len(u), dtype=np.int64)
-        need = (residual.max(axis=1, initial=-np.inf) > cfg.tolerance) | inside
-        for i in np.flatnonzero(need).tolist():
-            u[i], status[i] = self._filter_one(i, u_nom[i], rows, bool(inside[i]))
-            residual[i] = np.where(rows.valid[i], rows.G[i] @ u[i] - rows.g[i], -np.inf)
+        u_nom = np.asarray(u_nom, dtype=float)
+        u = _bound(u_nom, self.u_max, cfg.input_bound)
+        N = len(u)
+        status = np.zeros(N, dtype=np.int64)
+        active = np.empty(N, dtype=np.int64)
+        correction, max_violation = np.empty(N), np.empty(N)
+        need = np.empty(N, dtype=np.bool_)
+        # the fast path: agents whose bounded nominal input meets every row keep it
+        _check(
+            rows.G,
+            rows.g,
+            rows.valid,
+            rows.inside,
+            u,
+            u_nom,
+            cfg.tolerance,
+            active,
+            correction,
+            max_violation,
+            need,
+        )
+        if need.any():
+            for i in np.flatnonzero(need).tolist():
+                u[i], status[i] = self._filter_one(i, u_nom[i], rows, bool(rows.inside[i].any()))
+            _check(
+                rows.G,
+                rows.g,
+                rows.valid,
+                rows.inside,
+                u,
+                u_nom,
+                cfg.tolerance,
+                active,
+                correction,
+                max_violation,
+                need,
+            )
         return FilterResult(
-            u=u,
-            status=status,
-            active=(residual > -_ACTIVE_TOL).sum(axis=1),
-            correction=np.linalg.norm(u - u_nom, axis=1),
-            max_violation=residual.max(axis=1, initial=-np.inf),
+            u=u, status=status, active=active, correction=correction, max_violation=max_violation
         )
 
     def _filter_one(

@@ -30,6 +30,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from auv_marl._jit import njit
+
 __all__ = ["TriggerTerms", "consensus_disagreement", "event_trigger", "window_tables"]
 
 
@@ -37,6 +39,25 @@ def window_tables(steps_per_period: int, window_steps: int) -> tuple[np.ndarray,
     """(in_window, window_start) per phase 0 .. steps_per_period - 1 of a period, bool."""
     phase = np.arange(steps_per_period)
     return phase < window_steps, phase == 0
+
+
+@njit
+def _disagreement(
+    laplacian: np.ndarray,
+    pinning: np.ndarray,
+    tz: np.ndarray,
+    leader_z: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    B, n, width = tz.shape
+    for b in range(B):
+        for i in range(n):
+            for k in range(width):
+                s = pinning[i] * (tz[b, i, k] - leader_z[b, k])
+                for j in range(n):
+                    if laplacian[i, j] != 0.0:
+                        s += laplacian[i, j] * tz[b, j, k]
+                out[b, i, k] = s
 
 
 def consensus_disagreement(
@@ -53,7 +74,16 @@ def consensus_disagreement(
     Returns:
         (B, n, 10): [sum_j a_ij (tx_i - tx_j) + c_i (tx_i - x_0), the same in v].
     """
-    return laplacian @ tz + pinning[:, None] * (tz - leader_z[:, None, :])
+    tz = np.ascontiguousarray(tz, dtype=float)
+    out = np.empty_like(tz)
+    _disagreement(
+        np.asarray(laplacian, dtype=float),
+        np.asarray(pinning, dtype=float),
+        tz,
+        np.ascontiguousarray(leader_z, dtype=float),
+        out,
+    )
+    return out
 
 
 class TriggerTerms(NamedTuple):
@@ -65,8 +95,46 @@ class TriggerTerms(NamedTuple):
     value: np.ndarray
 
 
+@njit
+def trigger_terms(
+    beta1: float,
+    threshold: np.ndarray,
+    z: np.ndarray,
+    hat_z: np.ndarray,
+    offsets_z: np.ndarray,
+    laplacian: np.ndarray,
+    pinning: np.ndarray,
+    leader_z: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The kernel of :func:`event_trigger`: writes out (4, B, n) = TriggerTerms' fields."""
+    B, n, width = z.shape
+    tz = hat_z - offsets_z
+    disagreement = np.empty_like(tz)
+    _disagreement(laplacian, pinning, tz, leader_z, disagreement)
+    for b in range(B):
+        for i in range(n):
+            error_sq = 0.0
+            theta = 0.0
+            for k in range(width):
+                e = hat_z[b, i, k] - z[b, i, k]
+                error_sq += e * e
+                theta += disagreement[b, i, k] * disagreement[b, i, k]
+            out[0, b, i] = error_sq
+            out[1, b, i] = theta
+            out[2, b, i] = threshold[b]
+            out[3, b, i] = error_sq - beta1 * theta - threshold[b]
+
+
 def event_trigger(
-    beta1: float, threshold: np.ndarray, z: np.ndarray, hat_z: np.ndarray, disagreement: np.ndarray
+    beta1: float,
+    threshold: np.ndarray,
+    z: np.ndarray,
+    hat_z: np.ndarray,
+    offsets_z: np.ndarray,
+    laplacian: np.ndarray,
+    pinning: np.ndarray,
+    leader_z: np.ndarray,
 ) -> TriggerTerms:
     """Evaluate g_i of (28) for every follower.
 
@@ -75,10 +143,10 @@ def event_trigger(
         threshold: (B,) (beta_2 / divisor) exp(-sigma t).
         z: (B, n, 10) current states [x, v].
         hat_z: (B, n, 10) latest broadcasts (before this instant's events).
-        disagreement: (B, n, 10) :func:`consensus_disagreement` of the same broadcasts.
+        offsets_z: (n, 10) [delta, 0].
+        laplacian, pinning: (n, n) L and (n,) c_i.
+        leader_z: (B, 10) the leader's current [x_0, v_0].
     """
-    error = hat_z - z
-    error_sq = np.einsum("bnk,bnk->bn", error, error)
-    theta = np.einsum("bnk,bnk->bn", disagreement, disagreement)
-    limit = np.broadcast_to(threshold[:, None], error_sq.shape)
-    return TriggerTerms(error_sq, theta, limit, error_sq - beta1 * theta - limit)
+    out = np.empty((4, *z.shape[:2]))
+    trigger_terms(beta1, threshold, z, hat_z, offsets_z, laplacian, pinning, leader_z, out)
+    return TriggerTerms(out[0], out[1], out[2], out[3])

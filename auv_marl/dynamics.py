@@ -24,18 +24,59 @@ delay equation is the constant phi(s) = x(0), v(0) for s in [-tau, 0]).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
 
 import numpy as np
 
+from auv_marl._jit import njit
 from auv_marl.config import DynamicsConfig
 
-__all__ = ["DelayBuffer", "Residual", "integrate_held_acceleration", "make_residual"]
-
-Residual = Callable[[np.ndarray, np.ndarray], np.ndarray]
-"""f(x_delayed, v_delayed) -> acceleration, all (..., 5), SI units."""
+__all__ = ["DelayBuffer", "Residual", "advance", "integrate_held_acceleration", "make_residual"]
 
 PITCH = 3
+ZERO, DAMPING, NONLINEAR = range(3)
+_KINDS = {"zero": ZERO, "damping": DAMPING, "nonlinear": NONLINEAR}
+
+
+@njit
+def residual_rows(z: np.ndarray, kind: int, c: float, d: float, k: float, out: np.ndarray) -> None:
+    """f of (23) row by row: z (R, 10) states [x, v] -> out (R, 5), m/s^2 and rad/s^2."""
+    for r in range(z.shape[0]):
+        for j in range(5):
+            v = z[r, 5 + j]
+            if kind == ZERO:
+                out[r, j] = 0.0
+            elif kind == DAMPING:
+                out[r, j] = -c * v
+            else:
+                out[r, j] = -c * v - d * math.tanh(v)
+        if kind == NONLINEAR:
+            out[r, PITCH] -= k * math.sin(z[r, PITCH])
+
+
+class Residual:
+    """The residual f of (23), built from the config by :func:`make_residual`.
+
+    ``f(x, v)`` takes delayed positions and velocities (..., 5) and returns the
+    acceleration (..., 5); :meth:`of_states` takes stacked states (..., 10).
+    ``kind, c, d, k`` are the parameters the compiled kernels read.
+    """
+
+    def __init__(self, config: DynamicsConfig) -> None:
+        self.kind = _KINDS[config.residual]
+        self.c = config.damping if self.kind != ZERO else 0.0
+        self.d = config.drag if self.kind == NONLINEAR else 0.0
+        self.k = config.restoring if self.kind == NONLINEAR else 0.0
+
+    def of_states(self, z: np.ndarray) -> np.ndarray:
+        """f of stacked states z (..., 10) -> (..., 5), a new array."""
+        rows = np.ascontiguousarray(z, dtype=float).reshape(-1, 10)
+        out = np.empty((rows.shape[0], 5))
+        residual_rows(rows, self.kind, self.c, self.d, self.k, out)
+        return out.reshape(*np.shape(z)[:-1], 5)
+
+    def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return self.of_states(np.concatenate(np.broadcast_arrays(x, v), axis=-1))
 
 
 def make_residual(config: DynamicsConfig) -> Residual:
@@ -50,27 +91,44 @@ def make_residual(config: DynamicsConfig) -> Residual:
       state tau ago makes the damping act late, which is what lets the delay
       matter (tests show the trajectories differ from the undelayed ones).
     """
-    if config.residual == "zero":
+    return Residual(config)
 
-        def zero(x: np.ndarray, v: np.ndarray) -> np.ndarray:
-            return np.zeros_like(v)
 
-        return zero
-    c = config.damping
-    if config.residual == "damping":
+@njit
+def _held(x: float, v: float, acc: float, dt: float, v_max: float) -> tuple[float, float]:
+    """One component over one step with the acceleration held, exactly, under |v| <= v_max."""
+    v_free = v + acc * dt
+    if abs(v_free) <= v_max:
+        return x + v * dt + 0.5 * acc * dt * dt, v_free
+    # The component crosses the bound at t* = (bound - v) / a in (0, dt]; it moves with
+    # the held acceleration until then and at the bound afterwards.
+    bound = math.copysign(v_max, v_free)
+    t_star = (bound - v) / acc if acc != 0.0 else dt
+    t_star = min(max(t_star, 0.0), dt)
+    return x + v * t_star + 0.5 * acc * t_star * t_star + bound * (dt - t_star), bound
 
-        def damping(x: np.ndarray, v: np.ndarray) -> np.ndarray:
-            return -c * v
 
-        return damping
-    d, k = config.drag, config.restoring
+@njit
+def advance(z: np.ndarray, a: np.ndarray, dt: float, v_max: float, out: np.ndarray) -> None:
+    """One physics step of stacked states with held accelerations (the core's kernel).
 
-    def nonlinear(x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        out = -c * v - d * np.tanh(v)
-        out[..., PITCH] -= k * np.sin(x[..., PITCH])
-        return out
+    Args:
+        z: (R, 10) states [x, v] at the start of the step, |v_k| <= v_max.
+        a: (R, 5) held accelerations.
+        dt: step length, s.  v_max: per-component velocity bound.
+        out: (R, 10) the states at the end of the step (written).
+    """
+    for r in range(z.shape[0]):
+        for j in range(5):
+            out[r, j], out[r, 5 + j] = _held(z[r, j], z[r, 5 + j], a[r, j], dt, v_max)
 
-    return nonlinear
+
+@njit
+def _held_flat(
+    x: np.ndarray, v: np.ndarray, a: np.ndarray, dt: float, v_max: float, out: np.ndarray
+) -> None:
+    for i in range(x.shape[0]):
+        out[0, i], out[1, i] = _held(x[i], v[i], a[i], dt, v_max)
 
 
 def integrate_held_acceleration(
@@ -79,28 +137,16 @@ def integrate_held_acceleration(
     """Integrate dx/dt = v, dv/dt = a over dt with a held, exactly, under |v_k| <= v_max.
 
     Args:
-        x: (..., 5) positions at the start of the step.
-        v: (..., 5) velocities at the start of the step, |v_k| <= v_max.
-        a: (..., 5) held acceleration.
-        dt: step length, s.
-        v_max: per-component velocity bound.
+        x, v, a: positions, velocities (|v_k| <= v_max) and held accelerations, same shape.
+        dt: step length, s.  v_max: per-component velocity bound.
 
     Returns:
-        (x_next, v_next), both (..., 5), new arrays.
+        (x_next, v_next), new arrays of the same shape.
     """
-    v_free = v + a * dt
-    x_free = x + v * dt + 0.5 * a * dt * dt
-    if np.all(np.abs(v_free) <= v_max):
-        return x_free, v_free
-    # A component that crosses the bound does so at t* = (bound - v) / a in (0, dt];
-    # it moves with the held acceleration until then and at the bound afterwards.
-    bound = np.copysign(v_max, v_free)
-    saturated = np.abs(v_free) > v_max
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_star = np.where(saturated, (bound - v) / np.where(a == 0, 1.0, a), dt)
-    t_star = np.clip(t_star, 0.0, dt)
-    x_sat = x + v * t_star + 0.5 * a * t_star * t_star + bound * (dt - t_star)
-    return np.where(saturated, x_sat, x_free), np.where(saturated, bound, v_free)
+    x, v, a = np.broadcast_arrays(*(np.asarray(arr, dtype=float) for arr in (x, v, a)))
+    out = np.empty((2, x.size))
+    _held_flat(x.ravel(), v.ravel(), a.ravel(), float(dt), float(v_max), out)
+    return out[0].reshape(x.shape), out[1].reshape(x.shape)
 
 
 class DelayBuffer:

@@ -17,7 +17,7 @@ from auv_marl.observations import (
     build_state,
     state_size,
 )
-from auv_marl.rewards import RewardAccumulator
+from auv_marl.rewards import TERMS, RewardAccumulator
 from auv_marl.simulation import Simulation, Snapshot
 
 __all__ = ["ActionError", "MultiAUVEnv"]
@@ -41,6 +41,19 @@ ActionFilter = Callable[[Simulation, np.ndarray], np.ndarray]
 
 class ActionError(ValueError):
     """An action dict that cannot be applied (unknown or missing agent, bad shape, NaN)."""
+
+
+_INFO_KEYS = (
+    "triggered",
+    "trigger_count",
+    "window_active",
+    "position_error",
+    "velocity_error",
+    "attitude_error",
+    "min_obstacle_distance",
+    "collision",
+    "action_clipped",
+)
 
 
 class MultiAUVEnv(ParallelEnv):
@@ -195,7 +208,7 @@ class MultiAUVEnv(ParallelEnv):
         self.agents = self.possible_agents[:]
         self._trail = [self._sim.x[0, :, :3].copy()]
         observations = self._observations()
-        infos = self._infos(self._sim.broadcast[0], {}, np.zeros(self.config.n_agents, bool))
+        infos = self._infos(self._sim.broadcast[0], None, np.zeros(self.config.n_agents, bool))
         return observations, infos
 
     # ------------------------------------------------------------------- step
@@ -215,14 +228,14 @@ class MultiAUVEnv(ParallelEnv):
                 stacked = np.array([actions[a] for a in self.possible_agents], dtype=float)
             except (KeyError, TypeError, ValueError):
                 stacked = None
-            if stacked is not None and (
-                stacked.shape != (n, dim) or not np.isfinite(stacked).all()
-            ):
+            if stacked is not None and stacked.shape != (n, dim):
                 stacked = None
-        if stacked is None:
+        if stacked is None or not (np.abs(stacked).max(axis=1) < np.inf).all():  # NaN too
             stacked = self._checked_actions(actions)
-        clipped = np.abs(stacked).max(axis=1) > 1.0
-        np.clip(stacked, -1.0, 1.0, out=stacked)
+        magnitude = np.abs(stacked).max(axis=1)
+        clipped = magnitude > 1.0
+        if clipped.any():
+            np.clip(stacked, -1.0, 1.0, out=stacked)
         u = stacked[None, :, :5] * self.config.dynamics.u_max
         request = stacked[None, :, 5] > 0 if dim == 6 else None
         return u, request, clipped
@@ -272,14 +285,13 @@ class MultiAUVEnv(ParallelEnv):
             accumulator.add_physics_step()
             if cfg.terminate_on_collision and sim.collided[0].any():
                 break  # the episode ends at the collision instant
-        terms = {name: value[0] for name, value in accumulator.terms().items()}
-        reward: np.ndarray = np.sum(list(terms.values()), axis=0)
+        terms, reward = accumulator.weighted()
         terminated = bool(cfg.terminate_on_collision and accumulator.collided[0].any())
         truncated = bool(not terminated and sim.step_index[0] >= cfg.steps_per_episode)
         observations = self._observations()
-        infos = self._infos(accumulator.broadcasts[0] > 0, terms, clipped)
+        infos = self._infos(accumulator.broadcasts[0] > 0, terms[:, 0], clipped)
         agents = self.agents
-        rewards = dict(zip(agents, reward.tolist(), strict=True))
+        rewards = dict(zip(agents, reward[0].tolist(), strict=True))
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
         if terminated or truncated:
@@ -303,39 +315,45 @@ class MultiAUVEnv(ParallelEnv):
     def _infos(
         self,
         triggered: np.ndarray,
-        terms: dict[str, np.ndarray],
+        terms: np.ndarray | None,
         clipped: np.ndarray,
     ) -> dict[str, dict[str, Any]]:
+        """Per-agent infos; ``terms`` (len(TERMS), n) weighted reward terms (None at reset)."""
         sim = self._sim
         pos_err, vel_err, att_err = (e[0].tolist() for e in sim.tracking_errors())
+        n = self.config.n_agents
         if sim.obstacles.count:
             min_distance = sim.obstacle_distances[0].min(axis=1).tolist()
         else:
-            min_distance = [float("inf")] * self.config.n_agents
-        fired = triggered.tolist()
-        counts = sim.trigger_counts[0].tolist()
-        active = sim.window_active[0].tolist()
-        collision = sim.collided[0].tolist()
-        clip = clipped.tolist()
-        term_lists = {name: value.tolist() for name, value in terms.items()}
+            min_distance = [float("inf")] * n
+        reward_terms = (
+            [{} for _ in range(n)]
+            if terms is None
+            else [dict(zip(TERMS, row, strict=True)) for row in terms.T.tolist()]
+        )
         time = float(sim.time[0])
-        infos = {}
-        for agent in self.possible_agents:
-            i = self._index[agent]
-            infos[agent] = {
-                "triggered": fired[i],
-                "trigger_count": counts[i],
-                "window_active": active[i],
-                "position_error": pos_err[i],
-                "velocity_error": vel_err[i],
-                "attitude_error": att_err[i],
-                "min_obstacle_distance": min_distance[i],
-                "collision": collision[i],
-                "action_clipped": clip[i],
+        per_agent = zip(
+            triggered.tolist(),
+            sim.trigger_counts[0].tolist(),
+            sim.window_active[0].tolist(),
+            pos_err,
+            vel_err,
+            att_err,
+            min_distance,
+            sim.collided[0].tolist(),
+            clipped.tolist(),
+            strict=True,
+        )
+        return {
+            agent: {
+                **dict(zip(_INFO_KEYS, values, strict=True)),
                 "time": time,
-                "reward_terms": {name: values[i] for name, values in term_lists.items()},
+                "reward_terms": terms,
             }
-        return infos
+            for agent, values, terms in zip(
+                self.possible_agents, per_agent, reward_terms, strict=True
+            )
+        }
 
     def state(self) -> np.ndarray:
         """The global state (see :func:`auv_marl.observations.build_state`), float32."""

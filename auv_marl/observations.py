@@ -32,13 +32,13 @@ d = the graph's maximum in-degree, k = ``ObstacleConfig.max_observed``.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from auv_marl._jit import njit
 from auv_marl.config import EnvConfig
-from auv_marl.simulation import TRANSLATION, Simulation
+from auv_marl.simulation import Simulation
 
 __all__ = [
     "OBSTACLE_FEATURES",
@@ -115,9 +115,13 @@ class ObservationLayout:
     def __getitem__(self, name: str) -> Slot:
         return self.slots[name]
 
+    def si(self, obs: np.ndarray) -> np.ndarray:
+        """Observations (..., size) in SI units, float64: value = entry * scale."""
+        return np.asarray(obs, dtype=float) * self._scale
+
     def decode(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         """SI values by name from observations of shape (..., size)."""
-        values = np.asarray(obs, dtype=float) * self._scale  # one product, then views
+        values = self.si(obs)  # one product, then views
         lead = values.shape[:-1]
         return {
             name: values[..., slot.slice].reshape(*lead, *slot.shape)
@@ -137,101 +141,179 @@ class ObservationLayout:
 _OWN_BLOCK = ("own_velocity", "own_attitude", "measurement_error", "own_drift", "leader_relative")
 
 
-class ObservationBuilder:
-    """Fills observations for a simulation; the constant parts are computed once.
+@njit
+def _observe(
+    z: np.ndarray,
+    hat_z: np.ndarray,
+    offsets_z: np.ndarray,
+    leader_z: np.ndarray,
+    drift: np.ndarray,
+    template: np.ndarray,
+    own_inverse: np.ndarray,
+    neighbours: np.ndarray,
+    neighbour_inverse: np.ndarray,
+    neighbour_start: int,
+    obstacle_features: np.ndarray,
+    distances: np.ndarray,
+    max_observed: int,
+    sensing_range: float,
+    obstacle_inverse: np.ndarray,
+    obstacle_start: int,
+    mask_start: int,
+    window_active: np.ndarray,
+    step_index: np.ndarray,
+    last_broadcast_step: np.ndarray,
+    dt: float,
+    period: float,
+    max_time: float,
+    window_start: int,
+    out: np.ndarray,
+) -> None:
+    """Write every follower's observation (the module's layout) into out (B, n, size).
 
-    Written for speed (it runs at every env step): few, large array operations.
+    Args:
+        z, hat_z: (B, n, 10) states and latest broadcasts.  offsets_z: (n, 10) [delta, 0].
+        leader_z: (B, 10).  drift: (B, n, 5) f of the delayed states.
+        template: (n, size) the constant entries (pinned, neighbour mask), zero elsewhere.
+        own_inverse: (n, 32) 1 / scale of the leading own block (zero leader part if unpinned).
+        neighbours: (n, d) in-neighbour per slot (any index for padding, whose inverse is 0).
+        neighbour_inverse: (n, d, 10).
+        obstacle_features: (B, m, 11) [centre, velocity, acceleration, D_s, u_mo].
+        distances: (B, n, m) follower to obstacle-centre distances.
+        obstacle_inverse: (11,) 1 / scale per obstacle feature.
+        window_active: (B, n).  step_index: (B,).  last_broadcast_step: (B, n).
     """
+    B, n = z.shape[0], z.shape[1]
+    d = neighbours.shape[1]
+    m = obstacle_features.shape[1]
+    take = min(max_observed, m)
+    features = obstacle_features.shape[2]
+    for b in range(B):
+        t = step_index[b] * dt
+        for i in range(n):
+            row = out[b, i]
+            row[:] = template[i]
+            inv = own_inverse[i]
+            for j in range(5):
+                row[j] = z[b, i, 5 + j] * inv[j]  # own velocity
+            for j in range(2):
+                row[5 + j] = z[b, i, 3 + j] * inv[5 + j]  # own attitude
+            for j in range(10):
+                row[7 + j] = (hat_z[b, i, j] - z[b, i, j]) * inv[7 + j]  # measurement error
+            for j in range(5):
+                row[17 + j] = drift[b, i, j] * inv[17 + j]
+            for j in range(10):  # leader relative: tx_i - x_0, hat v_i - v_0
+                row[22 + j] = (hat_z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
+            for slot in range(d):
+                nb = neighbours[i, slot]
+                base = neighbour_start + 10 * slot
+                for j in range(10):
+                    relative = (hat_z[b, i, j] - offsets_z[i, j]) - (
+                        hat_z[b, nb, j] - offsets_z[nb, j]
+                    )
+                    row[base + j] = relative * neighbour_inverse[i, slot, j]
+            if take > 0:
+                order = np.argsort(distances[b, i])
+                for slot in range(take):
+                    o = order[slot]
+                    if distances[b, i, o] >= sensing_range:
+                        break  # nearest first: the remaining slots are unseen as well
+                    base = obstacle_start + features * slot
+                    for j in range(features):
+                        value = obstacle_features[b, o, j]
+                        if j < 3:
+                            value -= z[b, i, j]  # centre minus own position
+                        elif j < 6:
+                            value -= z[b, i, 2 + j]  # velocity minus own velocity
+                        row[base + j] = value * obstacle_inverse[j]
+                    row[mask_start + slot] = 1.0
+            row[window_start] = 1.0 if window_active[b, i] else 0.0
+            row[window_start + 1] = (t % period) / period
+            row[window_start + 2] = (step_index[b] - last_broadcast_step[b, i]) * (dt / period)
+            row[window_start + 3] = t / max_time
+
+
+class ObservationBuilder:
+    """Fills observations for a simulation; the constant parts are computed once."""
 
     def __init__(self, sim: Simulation, layout: ObservationLayout) -> None:
         self.sim = sim
         self.layout = layout
         n = sim.n_agents
         slots = [layout[name] for name in _OWN_BLOCK]
-        assert slots[0].start == 0 and all(
-            a.start + a.size == b.start for a, b in itertools.pairwise(slots)
-        ), "the own block must be contiguous at the front of the layout"
-        self.own_block = slice(0, slots[-1].start + slots[-1].size)
+        assert [(slot.start, slot.size) for slot in slots] == [
+            (0, 5),
+            (5, 2),
+            (7, 10),
+            (17, 5),
+            (22, 10),
+        ], "the own block must lead the layout in the order _observe writes it"
         # 1 / scale per entry of the own block; the leader part is zero for unpinned followers.
         inverse = np.concatenate([np.broadcast_to(1.0 / s.scale, s.shape).ravel() for s in slots])
         self.own_inverse = np.tile(inverse, (n, 1))
         self.own_inverse[:, layout["leader_relative"].slice] *= sim.pinning[:, None]
         neighbours = sim.graph.neighbours  # (n, d), -1 = padding
         valid = neighbours >= 0
-        self.safe_neighbours = np.where(valid, neighbours, 0)
+        self.safe_neighbours = np.ascontiguousarray(np.where(valid, neighbours, 0), dtype=np.int64)
         nb = layout["neighbour_relative"]
-        self.neighbour_slice = nb.slice
-        self.neighbour_inverse = valid[:, :, None] / nb.scale  # (n, d, 10), zero for padding
-        ob = layout["obstacles"]
-        self.obstacle_slice, self.obstacle_inverse = ob.slice, 1.0 / ob.scale
-        self.mask_slice = layout["obstacle_mask"].slice
-        self.window_slice = layout["window"].slice
-        self.template = np.zeros((sim.num_envs, n, layout.size))
-        self.template[..., layout["pinned"].slice] = sim.pinning[:, None]
-        self.template[..., layout["neighbour_mask"].slice] = valid.astype(float)
-        self._env_index = np.arange(sim.num_envs)[:, None, None]
-        self._agent_index = np.arange(n)[None, :, None]
+        self.neighbour_start = nb.start
+        self.neighbour_inverse = np.ascontiguousarray(
+            np.broadcast_to(valid[:, :, None] / nb.scale, (*valid.shape, 10))
+        )  # (n, d, 10), zero for padding
+        self.obstacle_start = layout["obstacles"].start
+        self.obstacle_inverse = 1.0 / layout["obstacles"].scale
+        self.mask_start = layout["obstacle_mask"].start
+        self.window_start = layout["window"].start
+        self.template = np.zeros((n, layout.size))
+        self.template[:, layout["pinned"].slice] = sim.pinning[:, None]
+        self.template[:, layout["neighbour_mask"].slice] = valid.astype(float)
         self.period = sim.config.comms.period
         self.max_observed = sim.config.obstacles.max_observed
         self.sensing_range = sim.config.obstacles.sensing_range
 
     def build(self) -> np.ndarray:
-        """Every follower's observation, (B, n, layout.size) float32."""
+        """Every follower's observation, (B, n, layout.size) float32 (a new array)."""
         sim = self.sim
-        B, n = sim.num_envs, sim.n_agents
-        out = self.template.copy()
-        broadcast = sim.hat_z - sim.offsets_z  # [hat x - delta, hat v], (B, n, 10)
-        own = np.concatenate(
-            [
-                sim.v,
-                sim.x[..., 3:5],
-                sim.hat_z - sim.z,  # measurement errors [e_x, e_v]
-                sim.delayed_drift(),
-                broadcast - sim.leader_z[:, None],
-            ],
-            axis=-1,
-        )
-        out[..., self.own_block] = own * self.own_inverse
-        relative = broadcast[:, :, None, :] - broadcast[:, self.safe_neighbours, :]
-        out[..., self.neighbour_slice] = (relative * self.neighbour_inverse).reshape(B, n, -1)
-        k = self.max_observed
-        if k and sim.obstacles.count:
-            self._put_obstacles(out, k)
-        window = out[..., self.window_slice]
-        t = sim.time[:, None]
-        window[..., 0] = sim.window_active
-        window[..., 1] = (t % self.period) / self.period
-        window[..., 2] = (sim.step_index[:, None] - sim.last_broadcast_step) * (
-            sim.dt / self.period
-        )
-        window[..., 3] = t / sim.config.max_time
-        return out.astype(np.float32)
-
-    def _put_obstacles(self, out: np.ndarray, k: int) -> None:
-        sim = self.sim
-        B, n = sim.num_envs, sim.n_agents
+        obstacles = sim.obstacles
         features = np.concatenate(
             [
                 sim.obstacle_positions,
                 sim.obstacle_velocities,
                 sim.obstacle_accelerations,
-                sim.obstacles.safety_distances[..., None],
-                sim.obstacles.acceleration_bounds[..., None],
+                obstacles.safety_distances[..., None],
+                obstacles.acceleration_bounds[..., None],
             ],
             axis=-1,
         )  # (B, m, OBSTACLE_FEATURES)
-        distances = sim.obstacle_distances  # (B, n, m)
-        order = np.argsort(distances, axis=2)[..., :k]
-        take = order.shape[-1]
-        seen = distances[self._env_index, self._agent_index, order] < self.sensing_range
-        picked = features[self._env_index, order]  # (B, n, take, OBSTACLE_FEATURES)
-        picked[..., :3] -= sim.x[:, :, None, TRANSLATION]
-        picked[..., 3:6] -= sim.v[:, :, None, TRANSLATION]
-        picked *= seen[..., None] * self.obstacle_inverse
-        block = out[..., self.obstacle_slice].reshape(B, n, k, OBSTACLE_FEATURES)
-        block[:, :, :take] = picked
-        out[..., self.obstacle_slice] = block.reshape(B, n, -1)
-        out[..., self.mask_slice.start : self.mask_slice.start + take] = seen
+        out = np.empty((sim.num_envs, sim.n_agents, self.layout.size), dtype=np.float32)
+        _observe(
+            sim.z,
+            sim.hat_z,
+            sim.offsets_z,
+            sim.leader_z,
+            sim.drift,
+            self.template,
+            self.own_inverse,
+            self.safe_neighbours,
+            self.neighbour_inverse,
+            self.neighbour_start,
+            features,
+            sim.obstacle_distances,
+            self.max_observed,
+            self.sensing_range,
+            self.obstacle_inverse,
+            self.obstacle_start,
+            self.mask_start,
+            sim.window_active,
+            sim.step_index,
+            sim.last_broadcast_step,
+            sim.dt,
+            self.period,
+            sim.config.max_time,
+            self.window_start,
+            out,
+        )
+        return out
 
 
 def state_size(config: EnvConfig) -> int:

@@ -17,8 +17,11 @@ interval. Arrays are (B, n), batched like the core; the PettingZoo face reads ro
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from auv_marl._jit import njit
 from auv_marl.config import RewardConfig
 from auv_marl.simulation import Simulation
 
@@ -27,44 +30,101 @@ __all__ = ["TERMS", "RewardAccumulator"]
 TERMS = ("tracking", "control_effort", "broadcast", "collision", "safety_margin")
 
 
+TRACKING, EFFORT, BROADCAST, COLLISION, MARGIN = range(len(TERMS))
+
+
+@njit
+def _accumulate(
+    errors: np.ndarray,
+    applied_u: np.ndarray,
+    distances: np.ndarray,
+    safety_distances: np.ndarray,
+    broadcast: np.ndarray,
+    collided: np.ndarray,
+    dt: float,
+    effort_scale: float,
+    margin: float,
+    raw: np.ndarray,
+) -> None:
+    """Add one physics step to the raw (unweighted) terms ``raw`` (len(TERMS), B, n).
+
+    Args:
+        errors: (3, B, n) tracking errors.  applied_u: (B, n, 5).
+        distances: (B, n, m) to obstacle centres.  safety_distances: (B, m).
+        broadcast, collided: (B, n) this step's broadcasts and collisions.
+    """
+    B, n = applied_u.shape[0], applied_u.shape[1]
+    for b in range(B):
+        for i in range(n):
+            raw[TRACKING, b, i] += (errors[0, b, i] + errors[1, b, i] + errors[2, b, i]) * dt
+            square = 0.0
+            for k in range(applied_u.shape[2]):
+                square += applied_u[b, i, k] * applied_u[b, i, k]
+            raw[EFFORT, b, i] += square * effort_scale
+            raw[BROADCAST, b, i] += 1.0 if broadcast[b, i] else 0.0
+            if collided[b, i]:
+                raw[COLLISION, b, i] = 1.0
+            if distances.shape[2] == 0:
+                continue
+            gap = math.inf
+            for o in range(distances.shape[2]):
+                gap = min(gap, distances[b, i, o] - safety_distances[b, o])
+            raw[MARGIN, b, i] += min(max(1.0 - gap / margin, 0.0), 1.0) * dt
+
+
 class RewardAccumulator:
-    """Accumulates the raw terms of a decision for a batch, then weights them."""
+    """Accumulates the raw terms of a decision for a batch, then weights them.
+
+    ``raw`` (len(TERMS), B, n) holds, in TERMS order, the integrated tracking error
+    (m s + ...), the integrated effort, the number of broadcasts, whether a collision
+    happened (0 or 1) and the integrated near-miss ramp.
+    """
 
     def __init__(self, config: RewardConfig, sim: Simulation) -> None:
         self.config = config
         self.sim = sim
-        shape = (sim.num_envs, sim.n_agents)
-        self.tracking = np.zeros(shape)
-        self.effort = np.zeros(shape)
-        self.margin = np.zeros(shape)
-        self.broadcasts = np.zeros(shape, dtype=np.int64)
-        self.collided = np.zeros(shape, dtype=bool)
+        self.raw = np.zeros((len(TERMS), sim.num_envs, sim.n_agents))
         self._effort_scale = sim.dt / sim.config.dynamics.u_max**2
+        w = config
+        weights = (w.tracking, w.control_effort, w.broadcast, w.collision, w.safety_margin)
+        self._negative_weights = -np.array(weights)[:, None, None]
+
+    @property
+    def broadcasts(self) -> np.ndarray:
+        """(B, n) broadcasts during the decision."""
+        return self.raw[BROADCAST].astype(np.int64)
+
+    @property
+    def collided(self) -> np.ndarray:
+        """(B, n) in collision at some instant of the decision."""
+        return self.raw[COLLISION] > 0
 
     def start(self) -> None:
         """Zero the accumulators at the start of a decision."""
-        for array in (self.tracking, self.effort, self.margin, self.broadcasts, self.collided):
-            array.fill(0)
+        self.raw.fill(0.0)
 
     def add_physics_step(self) -> None:
         """Add the physics step the simulation just made."""
-        sim, dt = self.sim, self.sim.dt
-        pos_err, vel_err, att_err = sim.tracking_errors()
-        self.tracking += (pos_err + vel_err + att_err) * dt
-        self.effort += np.einsum("bnk,bnk->bn", sim.applied_u, sim.applied_u) * self._effort_scale
-        if sim.obstacles.count:
-            gap = (sim.obstacle_distances - sim.obstacles.safety_distances[:, None]).min(axis=2)
-            self.margin += np.clip(1.0 - gap / self.config.margin, 0.0, 1.0) * dt
-        self.broadcasts += sim.broadcast
-        self.collided |= sim.collided
+        sim = self.sim
+        _accumulate(
+            sim.tracking_error_array(),
+            sim.applied_u,
+            sim.obstacle_distances,
+            sim.obstacles.safety_distances,
+            sim.broadcast,
+            sim.collided,
+            sim.dt,
+            self._effort_scale,
+            self.config.margin,
+            self.raw,
+        )
+
+    def weighted(self) -> tuple[np.ndarray, np.ndarray]:
+        """The weighted terms of the decision, (len(TERMS), B, n) in TERMS order (all <= 0),
+        and the reward, their sum (B, n)."""
+        terms = self.raw * self._negative_weights
+        return terms, terms.sum(axis=0)
 
     def terms(self) -> dict[str, np.ndarray]:
         """The weighted terms of the decision, name -> (B, n) (all <= 0)."""
-        w = self.config
-        return {
-            "tracking": -w.tracking * self.tracking,
-            "control_effort": -w.control_effort * self.effort,
-            "broadcast": -w.broadcast * self.broadcasts,
-            "collision": -w.collision * self.collided,
-            "safety_margin": -w.safety_margin * self.margin,
-        }
+        return dict(zip(TERMS, self.weighted()[0], strict=True))

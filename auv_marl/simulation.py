@@ -25,14 +25,16 @@ at t_0 = 0 and runs step 3 there (every follower's forced first broadcast).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from auv_marl.comms import TriggerTerms, consensus_disagreement, event_trigger, window_tables
+from auv_marl._jit import njit
+from auv_marl.comms import TriggerTerms, trigger_terms, window_tables
 from auv_marl.config import EnvConfig
-from auv_marl.dynamics import DelayBuffer, integrate_held_acceleration, make_residual
+from auv_marl.dynamics import DelayBuffer, advance, make_residual
 from auv_marl.obstacles import ObstacleField
 from auv_marl.topology import build_graph
 from auv_marl.trajectories import Trajectory
@@ -41,6 +43,8 @@ __all__ = ["Simulation", "Snapshot"]
 
 NO_GAP = np.iinfo(np.int64).max
 """min_inter_event_steps of a follower with fewer than two broadcasts."""
+MODES = ("event", "periodic", "continuous", "learned")
+EVENT, PERIODIC, CONTINUOUS, LEARNED = range(len(MODES))
 TRANSLATION = slice(0, 3)
 ATTITUDE = slice(3, 5)
 
@@ -85,6 +89,162 @@ def _frozen(array: np.ndarray) -> np.ndarray:
     out = np.array(array, dtype=float, copy=True)
     out.flags.writeable = False
     return out
+
+
+@njit
+def _cannot_stop(
+    rel: np.ndarray, dv: np.ndarray, distance: float, clearance: float, coast: float, braking: float
+) -> bool:
+    """Whether an approach could not be stopped after coasting through an off-window.
+
+    With s the approach speed: clearance < s (T - omega) + s^2 / (2 braking).
+    """
+    approach = -(rel[0] * dv[0] + rel[1] * dv[1] + rel[2] * dv[2]) / max(distance, 1e-12)
+    approach = max(approach, 0.0)
+    return clearance < coast * approach + approach * approach / (2.0 * braking)
+
+
+@njit
+def _proximity(
+    z: np.ndarray,
+    obstacle_positions: np.ndarray,
+    obstacle_velocities: np.ndarray,
+    safety_distances: np.ndarray,
+    near_radius: float,
+    braking_rule: bool,
+    coast: float,
+    u_max: float,
+    agent_distance: float,
+    distances: np.ndarray,
+    near: np.ndarray,
+    collided: np.ndarray,
+) -> None:
+    """Obstacle distances, and each follower's near / collided flags (obstacles and AUVs).
+
+    Near an obstacle (off-windows suppressed): its centre within ``near_radius``, or
+    (``braking_rule``) an approach that could not be stopped after coasting ``coast``
+    seconds with the braking u_m. Collided: closer than D_s. Between followers (when
+    ``agent_distance`` > 0): collided closer than it, near within twice it or an
+    approach that the relative braking 2 u_m could not stop.
+
+    Args:
+        z: (B, n, 10).  obstacle_positions, obstacle_velocities: (B, m, 3).
+        safety_distances: (B, m).  distances: (B, n, m) written, m.
+        near, collided: (B, n) written.
+    """
+    B, n = z.shape[0], z.shape[1]
+    m = obstacle_positions.shape[1]
+    rel = np.empty(3)
+    dv = np.empty(3)
+    for b in range(B):
+        for i in range(n):
+            is_near = False
+            is_collided = False
+            for o in range(m):
+                for k in range(3):
+                    rel[k] = z[b, i, k] - obstacle_positions[b, o, k]
+                    dv[k] = z[b, i, 5 + k] - obstacle_velocities[b, o, k]
+                d = math.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
+                distances[b, i, o] = d
+                clearance = d - safety_distances[b, o]
+                is_collided |= clearance < 0.0
+                is_near |= d < near_radius
+                if braking_rule and not is_near:
+                    is_near = _cannot_stop(rel, dv, d, clearance, coast, u_max)
+            if agent_distance > 0.0:
+                for j in range(n):
+                    if j == i:
+                        continue
+                    for k in range(3):
+                        rel[k] = z[b, i, k] - z[b, j, k]
+                        dv[k] = z[b, i, 5 + k] - z[b, j, 5 + k]
+                    gap = math.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
+                    clearance = gap - agent_distance
+                    is_collided |= clearance < 0.0
+                    is_near |= clearance < agent_distance
+                    if braking_rule and not is_near:
+                        is_near = _cannot_stop(rel, dv, gap, clearance, coast, 2.0 * u_max)
+            near[b, i] = is_near
+            collided[b, i] = is_collided
+
+
+@njit
+def _tracking_errors(
+    z: np.ndarray, offsets_z: np.ndarray, leader_z: np.ndarray, out: np.ndarray
+) -> None:
+    """out (3, B, n): position, translational-velocity and attitude errors to the slot."""
+    for b in range(z.shape[0]):
+        for i in range(z.shape[1]):
+            position = velocity = attitude = 0.0
+            for k in range(3):
+                e = z[b, i, k] - offsets_z[i, k] - leader_z[b, k]
+                position += e * e
+                e = z[b, i, 5 + k] - offsets_z[i, 5 + k] - leader_z[b, 5 + k]
+                velocity += e * e
+            for k in range(3, 5):
+                e = z[b, i, k] - offsets_z[i, k] - leader_z[b, k]
+                attitude += e * e
+            out[0, b, i] = math.sqrt(position)
+            out[1, b, i] = math.sqrt(velocity)
+            out[2, b, i] = math.sqrt(attitude)
+
+
+@njit
+def _deliver(
+    fire: np.ndarray,
+    step_index: np.ndarray,
+    z: np.ndarray,
+    hat_z: np.ndarray,
+    trigger_counts: np.ndarray,
+    last_broadcast_step: np.ndarray,
+    min_inter_event_steps: np.ndarray,
+    has_broadcast: np.ndarray,
+) -> None:
+    """Sample and broadcast the current state of the followers in ``fire`` (B, n), in place."""
+    for b in range(fire.shape[0]):
+        for i in range(fire.shape[1]):
+            if not fire[b, i]:
+                continue
+            if has_broadcast[b, i]:
+                gap = step_index[b] - last_broadcast_step[b, i]
+                min_inter_event_steps[b, i] = min(min_inter_event_steps[b, i], gap)
+            has_broadcast[b, i] = True
+            hat_z[b, i] = z[b, i]
+            trigger_counts[b, i] += 1
+            last_broadcast_step[b, i] = step_index[b]
+
+
+@njit
+def _decide(
+    mask: np.ndarray,
+    mode: int,
+    window_active: np.ndarray,
+    window_start: np.ndarray,
+    force_window_start: bool,
+    on_beat: np.ndarray,
+    terms_now: np.ndarray,
+    fire: np.ndarray,
+) -> None:
+    """(B, n) broadcasts of this instant by the communication mode; none outside ``mask``.
+
+    Event (28): g_i > 0 (``terms_now[3]``) inside an active window, or the forced sample
+    at a window start; periodic: every active follower on the beat; continuous: every
+    active follower; learned: the forced samples only (requests are delivered in step()).
+    """
+    for b in range(fire.shape[0]):
+        for i in range(fire.shape[1]):
+            active = window_active[b, i]
+            forced = window_start[b] and force_window_start and active
+            if not mask[b]:
+                fire[b, i] = False
+            elif mode == EVENT:
+                fire[b, i] = forced or (active and terms_now[3, b, i] > 0.0)
+            elif mode == PERIODIC:
+                fire[b, i] = active and on_beat[b]
+            elif mode == CONTINUOUS:
+                fire[b, i] = active
+            else:
+                fire[b, i] = forced
 
 
 class Simulation:
@@ -159,12 +319,14 @@ class Simulation:
         self._has_broadcast = np.zeros((num_envs, n), dtype=bool)
         self.applied_u = np.zeros((num_envs, n, 5))
         self.trigger_terms: TriggerTerms | None = None
+        self._mode = MODES.index(comms.mode)
         # Tracking errors of the current instant, computed on first use (rewards and infos).
-        self._errors: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._errors: np.ndarray | None = None
         self._obstacle_positions = self.obstacles.centres
         self._obstacle_velocities = np.zeros_like(self.obstacles.centres)
         self._obstacle_accelerations = np.zeros_like(self.obstacles.centres)
         self.obstacle_distances = np.zeros((num_envs, n, self.obstacles.count))
+        self.drift = np.zeros((num_envs, n, 5))
         self._set_leader()
 
     # ------------------------------------------------------------- state views
@@ -294,17 +456,21 @@ class Simulation:
             broadcast_request: (B, n) bool, used in ``learned`` mode only.
         """
         requested = None
-        if self.config.comms.mode == "learned" and broadcast_request is not None:
+        if self._mode == LEARNED and broadcast_request is not None:
             requested = broadcast_request & self.window_active
             self._deliver(requested)
-        delayed = self.buffer.delayed()
         self.applied_u = u * self.window_active[..., None]
-        acceleration = self.residual(delayed[..., :5], delayed[..., 5:]) + self.applied_u
-        self.buffer.push(self.z)
-        x, v = integrate_held_acceleration(
-            self.z[..., :5], self.z[..., 5:], acceleration, self.dt, self.config.dynamics.v_max
+        acceleration = self.drift + self.applied_u
+        z = np.empty_like(self.z)
+        advance(
+            self.z.reshape(-1, 10),
+            acceleration.reshape(-1, 5),
+            self.dt,
+            self.config.dynamics.v_max,
+            z.reshape(-1, 10),
         )
-        self.z = np.concatenate([x, v], axis=-1)
+        self.buffer.push(self.z)
+        self.z = z
         self.step_index += 1
         self._sample_instant(None)
         if requested is not None:
@@ -314,20 +480,28 @@ class Simulation:
         """Sample and broadcast the current state of the followers in ``fire`` (B, n)."""
         if not fire.any():
             return
-        gap = self.step_index[:, None] - self.last_broadcast_step
-        shortest = np.minimum(self.min_inter_event_steps, gap)
-        self.min_inter_event_steps = np.where(
-            fire & self._has_broadcast, shortest, self.min_inter_event_steps
-        )
-        self._has_broadcast = self._has_broadcast | fire
-        self.hat_z = np.where(fire[..., None], self.z, self.hat_z)
-        self.trigger_counts += fire
-        self.last_broadcast_step = np.where(
-            fire, self.step_index[:, None], self.last_broadcast_step
+        # new arrays, not writes into the old ones (see the class docstring)
+        self.hat_z = self.hat_z.copy()
+        self.trigger_counts = self.trigger_counts.copy()
+        self.last_broadcast_step = self.last_broadcast_step.copy()
+        self.min_inter_event_steps = self.min_inter_event_steps.copy()
+        _deliver(
+            fire,
+            self.step_index,
+            self.z,
+            self.hat_z,
+            self.trigger_counts,
+            self.last_broadcast_step,
+            self.min_inter_event_steps,
+            self._has_broadcast,
         )
 
-    def _update_obstacles(self) -> tuple[np.ndarray, np.ndarray]:
-        """Obstacle kinematics and distances now; returns (near, collided), each (B, n)."""
+    def _proximity(self) -> tuple[np.ndarray, np.ndarray]:
+        """Obstacle kinematics and distances now; returns (near, collided), each (B, n).
+
+        Near: off-windows suppressed, by obstacles and (AUV-AUV avoidance on) other
+        followers; see :func:`_proximity`.
+        """
         if self.obstacles.is_moving:
             state = self.obstacles.state(self.time)
             self._obstacle_positions = state.positions
@@ -335,75 +509,26 @@ class Simulation:
             self._obstacle_accelerations = state.accelerations
         else:
             self._obstacle_positions = self.obstacles.centres
-        rel = self.z[:, :, None, TRANSLATION] - self._obstacle_positions[:, None]
-        self.obstacle_distances = np.sqrt(np.einsum("bnmk,bnmk->bnm", rel, rel))
-        comms = self.config.comms
-        clearance = self.obstacle_distances - self.obstacles.safety_distances[:, None]
-        near = self.obstacle_distances < comms.near_obstacle_radius
-        if comms.near_obstacle_braking:
-            dv = self.z[:, :, None, 5:8] - self._obstacle_velocities[:, None]
-            near |= self._cannot_stop(
-                rel, dv, self.obstacle_distances, clearance, self.config.dynamics.u_max
-            )
-        return np.asarray(near.any(axis=2)), np.asarray((clearance < 0).any(axis=2))
-
-    def _cannot_stop(
-        self,
-        rel: np.ndarray,
-        dv: np.ndarray,
-        distance: np.ndarray,
-        clearance: np.ndarray,
-        braking: float,
-    ) -> np.ndarray:
-        """Pairs whose approach could not be stopped after coasting through an off-window.
-
-        With s the approach speed: clearance < s (T - omega) + s^2 / (2 braking).
-        Args are (B, n, K, 3) relative positions and velocities, (B, n, K) distances
-        and clearances, and the relative braking acceleration.
-        """
-        comms = self.config.comms
-        approach = -np.einsum("...k,...k->...", rel, dv) / np.maximum(distance, 1e-12)
-        approach = np.maximum(approach, 0.0)
-        coast = (comms.period - comms.window) * approach
-        return np.asarray(clearance < coast + approach * approach / (2.0 * braking))
-
-    def _agent_proximity(self) -> tuple[np.ndarray, np.ndarray]:
-        """(near, collided), each (B, n), between followers (AUV-AUV avoidance on).
-
-        Collided: closer than ``agent_collision_distance`` to another follower. Near
-        (off-windows suppressed, as near an obstacle): within twice that distance, or
-        approaching one that it could not stop short of after coasting through an
-        off-window (the ``near_obstacle_braking`` rule with the relative braking 2 u_m).
-        """
-        comms, distance = self.config.comms, self.config.agent_collision_distance
-        rel = self.z[:, :, None, TRANSLATION] - self.z[:, None, :, TRANSLATION]
-        gap = np.sqrt(np.einsum("bijk,bijk->bij", rel, rel))
-        gap[:, np.arange(self.n_agents), np.arange(self.n_agents)] = np.inf
-        clearance = gap - distance
-        near = clearance < distance
-        if comms.near_obstacle_braking:
-            dv = self.z[:, :, None, 5:8] - self.z[:, None, :, 5:8]
-            near |= self._cannot_stop(rel, dv, gap, clearance, 2.0 * self.config.dynamics.u_max)
-        return np.asarray(near.any(axis=2)), np.asarray((clearance < 0).any(axis=2))
-
-    def _decide_broadcasts(self, window_start: np.ndarray) -> np.ndarray:
-        """(B, n) followers that broadcast at this instant, by the communication mode."""
-        comms = self.config.comms
-        forced = (window_start & comms.force_window_start)[:, None] & self.window_active
-        mode = comms.mode
-        if mode == "event":
-            tz = self.hat_z - self.offsets_z
-            disagreement = consensus_disagreement(self.laplacian, self.pinning, tz, self.leader_z)
-            self.trigger_terms = event_trigger(
-                comms.beta1, self._threshold_now, self.z, self.hat_z, disagreement
-            )
-            return forced | (self.window_active & (self.trigger_terms.value > 0))
-        if mode == "periodic":
-            on_beat = (self.step_index % self.steps_per_period) % comms.periodic_interval == 0
-            return self.window_active & on_beat[:, None]
-        if mode == "continuous":
-            return self.window_active.copy()
-        return forced  # learned: the agents' requests are delivered in step()
+        cfg, comms = self.config, self.config.comms
+        distances = np.empty((self.num_envs, self.n_agents, self.obstacles.count))
+        near = np.empty((self.num_envs, self.n_agents), dtype=bool)
+        collided = np.empty_like(near)
+        _proximity(
+            self.z,
+            self._obstacle_positions,
+            self._obstacle_velocities,
+            self.obstacles.safety_distances,
+            comms.near_obstacle_radius,
+            comms.near_obstacle_braking,
+            comms.period - comms.window,
+            cfg.dynamics.u_max,
+            cfg.agent_collision_distance if self.n_agents > 1 else 0.0,
+            distances,
+            near,
+            collided,
+        )
+        self.obstacle_distances = distances
+        return near, collided
 
     def _sample_instant(self, mask: np.ndarray | None) -> None:
         """Leader, obstacles, windows, broadcasts and collisions at the current instant.
@@ -412,36 +537,52 @@ class Simulation:
         broadcasts and collisions: the others already sampled it.
         """
         self._errors = None
-        previous_terms = self.trigger_terms
         self._set_leader()
-        if self.obstacles.count:
-            near, collided = self._update_obstacles()
-        else:
-            near = np.zeros((self.num_envs, self.n_agents), dtype=bool)
-            collided = near
-        if self.config.agent_collision_distance > 0 and self.n_agents > 1:
-            near_agent, collided_agent = self._agent_proximity()
-            near = near | near_agent
-            collided = collided | collided_agent
+        # f(x(t - tau), v(t - tau)) that the next step applies (and observations report)
+        self.drift = self.residual.of_states(self.buffer.delayed())
+        near, collided = self._proximity()
+        comms = self.config.comms
         phase = self.step_index % self.steps_per_period
         self.window_active = self._in_window[phase][:, None] | near
-        fire = self._decide_broadcasts(self._window_start[phase])
-        if mask is None:
-            self.collided = collided
-            self._deliver(fire)
-            self.broadcast = fire
-            return
-        rows = mask[:, None]
-        fire = fire & rows
-        self.collided = np.where(rows, collided, self.collided)
-        self.broadcast = np.where(rows, fire, self.broadcast)
-        if previous_terms is not None and self.trigger_terms is not None:
-            self.trigger_terms = TriggerTerms(
-                *(
-                    np.where(rows, new, old)
-                    for new, old in zip(self.trigger_terms, previous_terms, strict=True)
-                )
+        everyone = mask is None
+        rows = np.ones(self.num_envs, dtype=np.bool_) if mask is None else mask
+        mode = self._mode
+        if mode == EVENT:
+            terms = np.empty((4, self.num_envs, self.n_agents))
+            trigger_terms(
+                comms.beta1,
+                self._threshold_now,
+                self.z,
+                self.hat_z,
+                self.offsets_z,
+                self.laplacian,
+                self.pinning,
+                self.leader_z,
+                terms,
             )
+            if not everyone and self.trigger_terms is not None:
+                terms = np.where(rows[None, :, None], terms, np.stack(self.trigger_terms))
+            self.trigger_terms = TriggerTerms(terms[0], terms[1], terms[2], terms[3])
+        else:
+            terms = np.empty((4, 0, 0))
+        on_beat = (phase % comms.periodic_interval) == 0
+        fire = np.empty((self.num_envs, self.n_agents), dtype=np.bool_)
+        _decide(
+            rows,
+            mode,
+            self.window_active,
+            self._window_start[phase],
+            comms.force_window_start,
+            on_beat,
+            terms,
+            fire,
+        )
+        if everyone:
+            self.collided = collided
+            self.broadcast = fire
+        else:
+            self.collided = np.where(rows[:, None], collided, self.collided)
+            self.broadcast = np.where(rows[:, None], fire, self.broadcast)
         self._deliver(fire)
 
     # -------------------------------------------------------------- readouts
@@ -451,21 +592,19 @@ class Simulation:
         Position: ||p_i - delta_i - p_0|| (m); velocity: ||v_i - v_0|| (translational, m/s);
         attitude: ||[theta, psi]_i - delta_i - [theta, psi]_0|| (rad).
         """
-        if self._errors is not None:
-            return self._errors
-        error = self.z - self.offsets_z - self.leader_z[:, None]
-        sq = error * error
-        self._errors = (
-            np.sqrt(sq[..., 0:3].sum(axis=-1)),
-            np.sqrt(sq[..., 5:8].sum(axis=-1)),
-            np.sqrt(sq[..., 3:5].sum(axis=-1)),
-        )
+        errors = self.tracking_error_array()
+        return errors[0], errors[1], errors[2]
+
+    def tracking_error_array(self) -> np.ndarray:
+        """:meth:`tracking_errors` stacked, (3, B, n), computed once per instant."""
+        if self._errors is None:
+            self._errors = np.empty((3, self.num_envs, self.n_agents))
+            _tracking_errors(self.z, self.offsets_z, self.leader_z, self._errors)
         return self._errors
 
     def delayed_drift(self) -> np.ndarray:
         """f(x(t - tau), v(t - tau)) that the next step will apply, (B, n, 5)."""
-        delayed = self.buffer.delayed()
-        return self.residual(delayed[..., :5], delayed[..., 5:])
+        return self.drift
 
     @property
     def obstacle_positions(self) -> np.ndarray:

@@ -101,15 +101,13 @@ def full_run(seed: int) -> float:
 
 def breakdown(seed: int) -> tuple[dict[str, float], float]:
     """Microseconds per physics step of each part of the expert's loop on the core."""
-    from auv_marl.policies.expert import rows_from_decoded
+    from auv_marl.policies.expert import rows_from_values
 
     env = auv_marl.parallel_env("paper")
     expert = ExpertPolicy(env)
     sim, builder = env.simulation, env._observer
     u_max, alpha = env.config.dynamics.u_max, expert.cbf.alpha
-    parts = dict.fromkeys(
-        ("observation", "decode", "nominal", "rows", "filter", "action", "step"), 0.0
-    )
+    parts = dict.fromkeys(("observation", "si", "nominal", "rows", "filter", "action", "step"), 0.0)
     clock = time.perf_counter
     env.reset(seed=seed)
     steps = env.config.steps_per_episode
@@ -117,11 +115,11 @@ def breakdown(seed: int) -> tuple[dict[str, float], float]:
         t0 = clock()
         obs = builder.build()[0]
         t1 = clock()
-        decoded = expert.layout.decode(obs)
+        values = expert.layout.si(obs)
         t2 = clock()
-        u, fire = expert.nominal.control_and_trigger_decoded(decoded)
+        u, fire = expert.nominal.control_and_trigger_values(values)
         t3 = clock()
-        rows = rows_from_decoded(decoded, u_max, alpha)
+        rows = rows_from_values(expert.layout, values, u_max, alpha)
         t4 = clock()
         result = expert.qp.filter(u[:, :3], rows)
         t5 = clock()

@@ -6,7 +6,16 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "auv_marl"
-PHYSICS = ["config", "dynamics", "trajectories", "topology", "comms", "obstacles", "simulation"]
+PHYSICS = [
+    "_jit",
+    "config",
+    "dynamics",
+    "trajectories",
+    "topology",
+    "comms",
+    "obstacles",
+    "simulation",
+]
 FORBIDDEN = ("gymnasium", "pettingzoo", "stable_baselines3", "torch")
 
 

@@ -14,15 +14,97 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from auv_marl.cbf import STATUSES, BarrierRows, FilterResult, QPFilter, obstacle_rows
+from auv_marl._jit import njit
+from auv_marl.cbf import STATUSES, BarrierRows, FilterResult, QPFilter, barrier_row, empty_rows
 from auv_marl.config import CBFConfig
+from auv_marl.observations import OBSTACLE_FEATURES
 from auv_marl.policies.nominal import PAPER_GAIN, NominalIETPolicy
 
 if TYPE_CHECKING:
     from auv_marl.env import MultiAUVEnv
     from auv_marl.observations import ObservationLayout
 
-__all__ = ["ExpertPolicy", "rows_from_observations"]
+__all__ = ["ExpertPolicy", "rows_from_observations", "rows_from_values"]
+
+
+@njit
+def _observed_rows(
+    values: np.ndarray,
+    velocity_start: int,
+    drift_start: int,
+    obstacle_start: int,
+    mask_start: int,
+    slots: int,
+    u_max: float,
+    alpha: float,
+    G: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    clearance: np.ndarray,
+    valid: np.ndarray,
+    inside: np.ndarray,
+    direction: np.ndarray,
+) -> None:
+    """(77) per agent and observed obstacle slot, from observations in SI units (n, size).
+
+    The agent sits at the origin of its relative frame: dp = -(observed centre),
+    dv = own velocity - (observed relative velocity + own velocity), and the relative
+    drift is its own f_T minus the obstacle's acceleration; a = u_m + u_mo.
+    """
+    dp = np.empty(3)
+    dv = np.empty(3)
+    relative_drift = np.empty(3)
+    for i in range(values.shape[0]):
+        row = values[i]
+        for slot in range(slots):
+            base = obstacle_start + OBSTACLE_FEATURES * slot
+            for k in range(3):
+                own = row[velocity_start + k]
+                dp[k] = 0.0 - row[base + k]
+                dv[k] = own - (row[base + 3 + k] + own)
+                relative_drift[k] = row[drift_start + k] - row[base + 6 + k]
+            g[i, slot], h[i, slot], clearance[i, slot], valid[i, slot], inside[i, slot] = (
+                barrier_row(
+                    dp,
+                    dv,
+                    relative_drift,
+                    row[base + 9],
+                    u_max + row[base + 10],
+                    1.0,
+                    alpha,
+                    u_max,
+                    row[mask_start + slot] > 0.5,
+                    G[i, slot],
+                    direction[i, slot],
+                )
+            )
+
+
+def rows_from_values(
+    layout: ObservationLayout, values: np.ndarray, u_max: float, alpha: float
+) -> BarrierRows:
+    """:func:`rows_from_observations` from observations already in SI units (``layout.si``)."""
+    values = np.ascontiguousarray(values, dtype=float)
+    slots = layout["obstacle_mask"].size
+    rows = empty_rows(values.shape[0], slots)
+    _observed_rows(
+        values,
+        layout["own_velocity"].start,
+        layout["own_drift"].start,
+        layout["obstacles"].start,
+        layout["obstacle_mask"].start,
+        slots,
+        float(u_max),
+        float(alpha),
+        rows.G,
+        rows.g,
+        rows.h,
+        rows.clearance,
+        rows.valid,
+        rows.inside,
+        rows.direction,
+    )
+    return rows
 
 
 def rows_from_observations(
@@ -33,27 +115,7 @@ def rows_from_observations(
     Positions are relative, so the agent sits at the origin and each obstacle at
     its observed relative centre; velocities are made absolute with the own velocity.
     """
-    return rows_from_decoded(layout.decode(obs), u_max, alpha)
-
-
-def rows_from_decoded(decoded: dict[str, np.ndarray], u_max: float, alpha: float) -> BarrierRows:
-    """:func:`rows_from_observations` from observations already decoded by the layout."""
-    features = decoded["obstacles"]  # (n, k, 11)
-    own_velocity = decoded["own_velocity"][..., :3]
-    n = features.shape[0]
-    return obstacle_rows(
-        np.zeros((n, 3)),
-        own_velocity,
-        decoded["own_drift"][..., :3],
-        features[..., 0:3],
-        features[..., 3:6] + own_velocity[:, None, :],
-        features[..., 6:9],
-        features[..., 9],
-        features[..., 10],
-        u_max,
-        alpha,
-        valid=decoded["obstacle_mask"] > 0.5,
-    )
+    return rows_from_values(layout, layout.si(obs), u_max, alpha)
 
 
 class ExpertPolicy:
@@ -85,9 +147,9 @@ class ExpertPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for the stacked observations of all agents (n, size) -> (n, action_dim)."""
-        decoded = self.layout.decode(obs)
-        u, fire = self.nominal.control_and_trigger_decoded(decoded)
-        rows = rows_from_decoded(decoded, self.u_max, self.cbf.alpha)
+        values = self.layout.si(obs)
+        u, fire = self.nominal.control_and_trigger_values(values)
+        rows = rows_from_values(self.layout, values, self.u_max, self.cbf.alpha)
         result = self.qp.filter(u[:, :3], rows)
         self.last_result = result
         for code in result.status.tolist():

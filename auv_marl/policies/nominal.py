@@ -15,10 +15,12 @@ state with the Laplacian, and a test checks the two agree.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from auv_marl._jit import njit
 from auv_marl.comms import consensus_disagreement
 
 if TYPE_CHECKING:
@@ -57,6 +59,50 @@ def iet_consensus_control(
     return -np.asarray(gain) * (s[..., :5] + s[..., 5:])
 
 
+@njit
+def _nominal(
+    values: np.ndarray,
+    gain: np.ndarray,
+    neighbour_start: int,
+    degree: int,
+    leader_start: int,
+    error_start: int,
+    time_index: int,
+    beta1: float,
+    threshold_scale: float,
+    sigma: float,
+    u: np.ndarray,
+    fire: np.ndarray,
+) -> None:
+    """(27) and g_i > 0 of (28) per observation row, from observations in SI units.
+
+    The consensus sum s_i = sum over in-neighbour slots of [tx_i - tx_j, hat v_i - hat v_j]
+    (padding slots are zero) + c_i [tx_i - x_0, hat v_i - v_0] (zero when unpinned).
+
+    Args:
+        values: (R, size) observations times their scales.
+        gain: (5,) diag K.  *_start, time_index: offsets of the layout's slices.
+        threshold_scale: beta_2 / divisor.
+        u: (R, 5) written, unsaturated control.  fire: (R,) written.
+    """
+    s = np.empty(10)
+    for r in range(values.shape[0]):
+        row = values[r]
+        error_sq = 0.0
+        theta = 0.0
+        for k in range(10):
+            total = 0.0
+            for slot in range(degree):
+                total += row[neighbour_start + 10 * slot + k]
+            s[k] = total + row[leader_start + k]
+            theta += s[k] * s[k]
+            error_sq += row[error_start + k] * row[error_start + k]
+        for k in range(5):
+            u[r, k] = -gain[k] * (s[k] + s[5 + k])
+        threshold = threshold_scale * math.exp(-sigma * row[time_index])
+        fire[r] = error_sq - beta1 * theta - threshold > 0.0
+
+
 class NominalIETPolicy:
     """The nominal IET consensus controller (27), acting from observations.
 
@@ -80,6 +126,12 @@ class NominalIETPolicy:
             raise ValueError(f"gain = {gain!r} is invalid: expected 5 finite numbers")
         self.learned = env.config.comms.mode == "learned"
         self.threshold_divisor = float(env.config.comms.threshold_divisor or env.config.n_agents)
+        layout = self.layout
+        self._neighbour_start = layout["neighbour_relative"].start
+        self._degree = layout["neighbour_relative"].shape[0]
+        self._leader_start = layout["leader_relative"].start
+        self._error_start = layout["measurement_error"].start
+        self._time_index = layout["window"].start + 3  # t / max_time, times max_time in SI
 
     def control(self, obs: np.ndarray) -> np.ndarray:
         """Unsaturated (27) from stacked observations (..., size) -> (..., 5)."""
@@ -91,27 +143,34 @@ class NominalIETPolicy:
         Returns:
             (u, fire): (..., 5) unsaturated control, m/s^2 and rad/s^2; (...,) g_i > 0.
         """
-        return self.control_and_trigger_decoded(self.layout.decode(obs))
+        return self.control_and_trigger_values(self.layout.si(obs))
 
-    def control_and_trigger_decoded(
-        self, decoded: dict[str, np.ndarray]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`control_and_trigger` from observations already decoded by the layout."""
-        neighbours = decoded["neighbour_relative"].sum(axis=-2)  # padding slots are zero
-        s = neighbours + decoded["leader_relative"]
-        s_x, s_v = s[..., :5], s[..., 5:]
-        u = -self.gain * (s_x + s_v)
+    def control_and_trigger_values(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`control_and_trigger` from observations in SI units (``layout.si(obs)``)."""
+        lead = values.shape[:-1]
+        rows = np.ascontiguousarray(values, dtype=float).reshape(-1, values.shape[-1])
+        u = np.empty((rows.shape[0], 5))
+        fire = np.empty(rows.shape[0], dtype=np.bool_)
         comms = self.config.comms
-        error = decoded["measurement_error"]
-        error_sq = np.einsum("...k,...k->...", error, error)
-        theta = np.einsum("...k,...k->...", s, s)
-        t = decoded["window"][..., 3]
-        threshold = comms.beta2 / self.threshold_divisor * np.exp(-comms.sigma * t)
-        return u, error_sq - comms.beta1 * theta - threshold > 0
+        _nominal(
+            rows,
+            self.gain,
+            self._neighbour_start,
+            self._degree,
+            self._leader_start,
+            self._error_start,
+            self._time_index,
+            comms.beta1,
+            comms.beta2 / self.threshold_divisor,
+            comms.sigma,
+            u,
+            fire,
+        )
+        return u.reshape(*lead, 5), fire.reshape(lead)
 
     def to_action(self, u: np.ndarray, fire: np.ndarray) -> np.ndarray:
         """u / u_m clipped to [-1, 1], plus the broadcast component in ``learned`` mode."""
-        action = np.clip(u / self.config.dynamics.u_max, -1.0, 1.0)
+        action = np.minimum(np.maximum(u / self.config.dynamics.u_max, -1.0), 1.0)
         if self.learned:
             action = np.concatenate([action, np.where(fire, 1.0, -1.0)[..., None]], axis=-1)
         return action.astype(np.float32)
