@@ -34,7 +34,7 @@ import numpy as np
 from auv_marl._jit import njit
 from auv_marl.comms import TriggerTerms, trigger_terms, window_tables
 from auv_marl.config import EnvConfig
-from auv_marl.dynamics import DelayBuffer, advance, make_residual
+from auv_marl.dynamics import DelayBuffer, advance, make_residual, residual_rows
 from auv_marl.obstacles import ObstacleField
 from auv_marl.topology import build_graph
 from auv_marl.trajectories import Trajectory
@@ -215,36 +215,115 @@ def _deliver(
 
 
 @njit
-def _decide(
+def _instant(
     mask: np.ndarray,
     mode: int,
-    window_active: np.ndarray,
+    step_index: np.ndarray,
+    z: np.ndarray,
+    delayed: np.ndarray,
+    residual: tuple[int, float, float, float],
+    leader_z: np.ndarray,
+    threshold: np.ndarray,
+    offsets_z: np.ndarray,
+    laplacian: np.ndarray,
+    pinning: np.ndarray,
+    beta1: float,
+    obstacle_positions: np.ndarray,
+    obstacle_velocities: np.ndarray,
+    safety_distances: np.ndarray,
+    proximity: tuple[float, bool, float, float, float],
+    in_window: np.ndarray,
     window_start: np.ndarray,
-    force_window_start: bool,
     on_beat: np.ndarray,
-    terms_now: np.ndarray,
-    fire: np.ndarray,
+    force_window_start: bool,
+    drift: np.ndarray,
+    distances: np.ndarray,
+    window_active: np.ndarray,
+    collided: np.ndarray,
+    broadcast: np.ndarray,
+    terms: np.ndarray,
+    hat_z: np.ndarray,
+    trigger_counts: np.ndarray,
+    last_broadcast_step: np.ndarray,
+    min_inter_event_steps: np.ndarray,
+    has_broadcast: np.ndarray,
 ) -> None:
-    """(B, n) broadcasts of this instant by the communication mode; none outside ``mask``.
+    """Step 3 of the module docstring for the envs in ``mask`` (B,), in place.
 
-    Event (28): g_i > 0 (``terms_now[3]``) inside an active window, or the forced sample
-    at a window start; periodic: every active follower on the beat; continuous: every
-    active follower; learned: the forced samples only (requests are delivered in step()).
+    Every env gets the drift f of its delayed state, its obstacle distances and its
+    window flags (``in_window`` (B,) of the phase, or near an obstacle or another AUV);
+    the masked envs also take this instant's collisions, trigger terms (28) (event mode)
+    and broadcasts, which are decided from the buffer as it was, then delivered.
+
+    Broadcasts by mode: event, g_i > 0 inside an active window or the forced sample at a
+    window start (``window_start`` (B,)); periodic, every active follower ``on_beat``
+    (B,); continuous, every active follower; learned, the forced samples only (the
+    agents' requests are delivered in ``Simulation.step``).
+
+    Args:
+        residual: (kind, c, d, k) of :class:`~auv_marl.dynamics.Residual`.
+        proximity: (near radius, braking rule, coast time, u_m, AUV-AUV distance).
+        drift, distances, window_active: (B, n, 5), (B, n, m), (B, n) written for all envs.
+        collided, broadcast, terms (4, B, n), hat_z and the broadcast bookkeeping:
+            updated for the masked envs only.
     """
-    for b in range(fire.shape[0]):
-        for i in range(fire.shape[1]):
+    B, n = z.shape[0], z.shape[1]
+    kind, c, d, k = residual
+    residual_rows(delayed.reshape(B * n, 10), kind, c, d, k, drift.reshape(B * n, 5))
+    near = np.empty((B, n), dtype=np.bool_)
+    collided_now = np.empty((B, n), dtype=np.bool_)
+    near_radius, braking_rule, coast, u_max, agent_distance = proximity
+    _proximity(
+        z,
+        obstacle_positions,
+        obstacle_velocities,
+        safety_distances,
+        near_radius,
+        braking_rule,
+        coast,
+        u_max,
+        agent_distance,
+        distances,
+        near,
+        collided_now,
+    )
+    for b in range(B):
+        for i in range(n):
+            window_active[b, i] = in_window[b] or near[b, i]
+    terms_now = np.empty((4, B, n))
+    if mode == EVENT:
+        trigger_terms(
+            beta1, threshold, z, hat_z, offsets_z, laplacian, pinning, leader_z, terms_now
+        )
+    fire = np.zeros((B, n), dtype=np.bool_)
+    for b in range(B):
+        if not mask[b]:
+            continue
+        for i in range(n):
             active = window_active[b, i]
             forced = window_start[b] and force_window_start and active
-            if not mask[b]:
-                fire[b, i] = False
-            elif mode == EVENT:
+            if mode == EVENT:
                 fire[b, i] = forced or (active and terms_now[3, b, i] > 0.0)
+                for part in range(4):
+                    terms[part, b, i] = terms_now[part, b, i]
             elif mode == PERIODIC:
                 fire[b, i] = active and on_beat[b]
             elif mode == CONTINUOUS:
                 fire[b, i] = active
             else:
                 fire[b, i] = forced
+            broadcast[b, i] = fire[b, i]
+            collided[b, i] = collided_now[b, i]
+    _deliver(
+        fire,
+        step_index,
+        z,
+        hat_z,
+        trigger_counts,
+        last_broadcast_step,
+        min_inter_event_steps,
+        has_broadcast,
+    )
 
 
 class Simulation:
@@ -319,7 +398,17 @@ class Simulation:
         self._has_broadcast = np.zeros((num_envs, n), dtype=bool)
         self.applied_u = np.zeros((num_envs, n, 5))
         self.trigger_terms: TriggerTerms | None = None
+        self._terms = np.zeros((4, num_envs, n))
         self._mode = MODES.index(comms.mode)
+        residual = self.residual
+        self._residual_parameters = (residual.kind, residual.c, residual.d, residual.k)
+        self._proximity_parameters = (
+            float(comms.near_obstacle_radius),
+            bool(comms.near_obstacle_braking),
+            float(comms.period - comms.window),
+            float(dyn.u_max),
+            float(config.agent_collision_distance) if n > 1 else 0.0,
+        )
         # Tracking errors of the current instant, computed on first use (rewards and infos).
         self._errors: np.ndarray | None = None
         self._obstacle_positions = self.obstacles.centres
@@ -496,12 +585,15 @@ class Simulation:
             self._has_broadcast,
         )
 
-    def _proximity(self) -> tuple[np.ndarray, np.ndarray]:
-        """Obstacle kinematics and distances now; returns (near, collided), each (B, n).
+    def _sample_instant(self, mask: np.ndarray | None) -> None:
+        """Leader, obstacles, windows, broadcasts and collisions at the current instant.
 
-        Near: off-windows suppressed, by obstacles and (AUV-AUV avoidance on) other
-        followers; see :func:`_proximity`.
+        With ``mask`` (a partial reset), only the masked envs take this instant's
+        broadcasts and collisions: the others already sampled it. Every array the
+        instant changes is replaced by a new one (see the class docstring).
         """
+        self._errors = None
+        self._set_leader()
         if self.obstacles.is_moving:
             state = self.obstacles.state(self.time)
             self._obstacle_positions = state.positions
@@ -509,81 +601,55 @@ class Simulation:
             self._obstacle_accelerations = state.accelerations
         else:
             self._obstacle_positions = self.obstacles.centres
-        cfg, comms = self.config, self.config.comms
-        distances = np.empty((self.num_envs, self.n_agents, self.obstacles.count))
-        near = np.empty((self.num_envs, self.n_agents), dtype=bool)
-        collided = np.empty_like(near)
-        _proximity(
+        B, n = self.num_envs, self.n_agents
+        comms = self.config.comms
+        phase = self.step_index % self.steps_per_period
+        self.drift = np.empty((B, n, 5))
+        self.obstacle_distances = np.empty((B, n, self.obstacles.count))
+        self.window_active = np.empty((B, n), dtype=np.bool_)
+        self.collided = self.collided.copy()
+        self.broadcast = self.broadcast.copy()
+        terms = self._terms.copy()
+        self.hat_z = self.hat_z.copy()
+        self.trigger_counts = self.trigger_counts.copy()
+        self.last_broadcast_step = self.last_broadcast_step.copy()
+        self.min_inter_event_steps = self.min_inter_event_steps.copy()
+        _instant(
+            np.ones(B, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_),
+            self._mode,
+            self.step_index,
             self.z,
+            self.buffer.delayed(),
+            self._residual_parameters,
+            self.leader_z,
+            self._threshold_now,
+            self.offsets_z,
+            self.laplacian,
+            self.pinning,
+            comms.beta1,
             self._obstacle_positions,
             self._obstacle_velocities,
             self.obstacles.safety_distances,
-            comms.near_obstacle_radius,
-            comms.near_obstacle_braking,
-            comms.period - comms.window,
-            cfg.dynamics.u_max,
-            cfg.agent_collision_distance if self.n_agents > 1 else 0.0,
-            distances,
-            near,
-            collided,
-        )
-        self.obstacle_distances = distances
-        return near, collided
-
-    def _sample_instant(self, mask: np.ndarray | None) -> None:
-        """Leader, obstacles, windows, broadcasts and collisions at the current instant.
-
-        With ``mask`` (a partial reset), only the masked envs take this instant's
-        broadcasts and collisions: the others already sampled it.
-        """
-        self._errors = None
-        self._set_leader()
-        # f(x(t - tau), v(t - tau)) that the next step applies (and observations report)
-        self.drift = self.residual.of_states(self.buffer.delayed())
-        near, collided = self._proximity()
-        comms = self.config.comms
-        phase = self.step_index % self.steps_per_period
-        self.window_active = self._in_window[phase][:, None] | near
-        everyone = mask is None
-        rows = np.ones(self.num_envs, dtype=np.bool_) if mask is None else mask
-        mode = self._mode
-        if mode == EVENT:
-            terms = np.empty((4, self.num_envs, self.n_agents))
-            trigger_terms(
-                comms.beta1,
-                self._threshold_now,
-                self.z,
-                self.hat_z,
-                self.offsets_z,
-                self.laplacian,
-                self.pinning,
-                self.leader_z,
-                terms,
-            )
-            if not everyone and self.trigger_terms is not None:
-                terms = np.where(rows[None, :, None], terms, np.stack(self.trigger_terms))
-            self.trigger_terms = TriggerTerms(terms[0], terms[1], terms[2], terms[3])
-        else:
-            terms = np.empty((4, 0, 0))
-        on_beat = (phase % comms.periodic_interval) == 0
-        fire = np.empty((self.num_envs, self.n_agents), dtype=np.bool_)
-        _decide(
-            rows,
-            mode,
-            self.window_active,
+            self._proximity_parameters,
+            self._in_window[phase],
             self._window_start[phase],
+            (phase % comms.periodic_interval) == 0,
             comms.force_window_start,
-            on_beat,
+            self.drift,
+            self.obstacle_distances,
+            self.window_active,
+            self.collided,
+            self.broadcast,
             terms,
-            fire,
+            self.hat_z,
+            self.trigger_counts,
+            self.last_broadcast_step,
+            self.min_inter_event_steps,
+            self._has_broadcast,
         )
-        if everyone:
-            self.collided = collided
-            self.broadcast = fire
-        else:
-            self.collided = np.where(rows[:, None], collided, self.collided)
-            self.broadcast = np.where(rows[:, None], fire, self.broadcast)
-        self._deliver(fire)
+        self._terms = terms
+        if self._mode == EVENT:
+            self.trigger_terms = TriggerTerms(terms[0], terms[1], terms[2], terms[3])
 
     # -------------------------------------------------------------- readouts
     def tracking_errors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
