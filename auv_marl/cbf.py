@@ -37,8 +37,11 @@ paper's garbled bound D_t).
 
 Status of every filtered action, never dropped:
 - ``passthrough``: the (bounded) nominal action already satisfies every constraint;
-- ``solved``: the QP was solved with OSQP; the result meets every constraint to
-  ``tolerance``;
+- ``solved``: the QP was solved; the result meets every constraint to ``tolerance``.
+  When one barrier row is active and no input bound, the solution is the projection
+  of u_nom onto that row's boundary, u_nom - lambda G_j with lambda >= 0 (its KKT
+  conditions are checked, so it is the QP's exact solution); in every other case
+  OSQP solves it (``CBFConfig.closed_form = False`` sends every QP to OSQP);
 - ``relaxed``: the QP was infeasible or did not converge; a slack-relaxed QP
   (min ||u - u_nom||^2 + w ||s||^2, constraints relaxed by s >= 0) gave the action;
 - ``fallback``: the AUV is inside a barrier (d <= D_s, where the square root is
@@ -563,6 +566,63 @@ def _check(
         need[i] = worst > tolerance or is_inside
 
 
+@njit
+def _closed_form(
+    G: np.ndarray,
+    g: np.ndarray,
+    valid: np.ndarray,
+    inside: np.ndarray,
+    u_nom: np.ndarray,
+    u_max: float,
+    norm_bound: bool,
+    tolerance: float,
+    need: np.ndarray,
+    u: np.ndarray,
+) -> None:
+    """The QP's exact solution where it has one active barrier row and no active bound.
+
+    For the agents in ``need`` (not inside a barrier): with j the row u_nom violates most,
+    the candidate u = u_nom - lambda G_j, lambda = (G_j u_nom - g_j) / ||G_j||^2 > 0, is the
+    projection of u_nom onto that row's boundary. If it meets every row (to ``tolerance``)
+    and the input bound strictly, it satisfies the KKT conditions of (78) with the one
+    multiplier lambda >= 0, so it is the QP's unique solution; the agent is then written
+    to ``u`` and taken out of ``need``. The others are left for OSQP.
+    """
+    for i in range(u.shape[0]):
+        if not need[i]:
+            continue
+        worst, j = -math.inf, -1
+        for k in range(g.shape[1]):
+            if inside[i, k]:
+                j = -1
+                break
+            if valid[i, k]:
+                r = G[i, k, 0] * u_nom[i, 0] + G[i, k, 1] * u_nom[i, 1] + G[i, k, 2] * u_nom[i, 2]
+                r -= g[i, k]
+                if r > worst:
+                    worst, j = r, k
+        if j < 0 or worst <= 0.0:
+            continue
+        a = G[i, j]
+        scale = worst / (a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+        c0, c1, c2 = (
+            u_nom[i, 0] - scale * a[0],
+            u_nom[i, 1] - scale * a[1],
+            u_nom[i, 2] - scale * a[2],
+        )
+        if norm_bound:
+            admissible = c0 * c0 + c1 * c1 + c2 * c2 < u_max * u_max
+        else:
+            admissible = abs(c0) < u_max and abs(c1) < u_max and abs(c2) < u_max
+        for k in range(g.shape[1]):
+            if admissible and valid[i, k]:
+                r = G[i, k, 0] * c0 + G[i, k, 1] * c1 + G[i, k, 2] * c2 - g[i, k]
+                admissible = r <= tolerance
+        if admissible:
+            u[i, 0], u[i, 1], u[i, 2] = c0, c1, c2
+            need[i] = False
+
+
 class QPFilter:
     """The QP (78) of N agents with one persistent OSQP set-up per agent (set up once).
 
@@ -582,6 +642,8 @@ class QPFilter:
         self.u_max = float(u_max)
         self.config = config
         self.solvers = [_AgentSolvers(self.max_rows, self.u_max, config) for _ in range(n_agents)]
+        self.solve_counts = {"closed_form": 0, "osqp": 0}
+        """QPs solved since construction: in closed form, and given to OSQP (exact QP)."""
 
     def filter(self, u_nom: np.ndarray, rows: BarrierRows) -> FilterResult:
         """Filter the nominal translational inputs (N, 3) against ``rows`` (N, K)."""
@@ -608,7 +670,24 @@ class QPFilter:
             need,
         )
         if need.any():
-            for i in np.flatnonzero(need).tolist():
+            status[need] = SOLVED
+            requested = int(need.sum())
+            if cfg.closed_form:
+                _closed_form(
+                    rows.G,
+                    rows.g,
+                    rows.valid,
+                    rows.inside,
+                    u_nom,
+                    self.u_max,
+                    cfg.input_bound == "norm",
+                    cfg.tolerance,
+                    need,
+                    u,
+                )
+            remaining = np.flatnonzero(need).tolist()
+            self.solve_counts["closed_form"] += requested - len(remaining)
+            for i in remaining:
                 u[i], status[i] = self._filter_one(i, u_nom[i], rows, bool(rows.inside[i].any()))
             _check(
                 rows.G,
@@ -640,6 +719,7 @@ class QPFilter:
             index = index[np.argsort(rows.clearance[i, index])[: self.max_rows]]
         G, g = rows.G[i, index], rows.g[i, index]
         solver = self.solvers[i]
+        self.solve_counts["osqp"] += 1
         u = solver.solve_exact(u_nom, G, g)
         if u is not None:
             return u, SOLVED
@@ -698,6 +778,7 @@ def safety_filter(
     obstacle_acceleration_bounds: float | np.ndarray = 0.0,
     drift: np.ndarray | None = None,
     input_bound: str = "box",
+    closed_form: bool = True,
 ) -> SafetyResult:
     """Filter one AUV's nominal translational acceleration with the CBF-QP (75)-(78).
 
@@ -715,6 +796,7 @@ def safety_filter(
         obstacle_acceleration_bounds: u_mo, m/s^2, a scalar or (m,).
         drift: (3,) known drift of the AUV's dynamics (default zero).
         input_bound: "box" or "norm".
+        closed_form: solve single-active-row QPs in closed form (else OSQP solves all).
 
     Raises:
         ValueError: NaN or infinite values, wrong shapes, non-positive distances or
@@ -750,7 +832,7 @@ def safety_filter(
         raise ValueError(f"u_max = {u_max!r} is invalid: expected a finite value > 0")
     if not (isinstance(alpha, (int, float)) and np.isfinite(alpha) and alpha > 0):
         raise ValueError(f"alpha = {alpha!r} is invalid: expected a finite value > 0")
-    config = CBFConfig(alpha=float(alpha), input_bound=input_bound)
+    config = CBFConfig(alpha=float(alpha), input_bound=input_bound, closed_form=closed_form)
     rows = obstacle_rows(
         position[None],
         velocity[None],

@@ -65,6 +65,11 @@ def _integer(owner: str, name: str, value: int, minimum: int) -> None:
         _fail(owner, name, value, f"an integer >= {minimum}")
 
 
+def _flag(owner: str, name: str, value: bool) -> None:
+    if not isinstance(value, bool):
+        _fail(owner, name, value, "True or False")
+
+
 def _choice(owner: str, name: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         _fail(owner, name, value, f"one of {choices}")
@@ -257,6 +262,8 @@ class CommsConfig:
             _positive(owner, "threshold_divisor", self.threshold_divisor)
         _integer(owner, "periodic_interval", self.periodic_interval, minimum=1)
         _non_negative(owner, "near_obstacle_radius", self.near_obstacle_radius)
+        _flag(owner, "force_window_start", self.force_window_start)
+        _flag(owner, "near_obstacle_braking", self.near_obstacle_braking)
 
 
 @dataclass(frozen=True)
@@ -398,6 +405,7 @@ class InitialStateConfig:
 
     def __post_init__(self) -> None:
         owner = "InitialStateConfig"
+        _flag(owner, "relative_to_leader", self.relative_to_leader)
         _vector(owner, "low", self.low, 10)
         _vector(owner, "high", self.high, 10)
         for k, (lo, hi) in enumerate(zip(self.low, self.high, strict=True)):
@@ -425,6 +433,10 @@ class CBFConfig:
     (much larger weights leave OSQP's ADMM ill-conditioned: 1e4 took 15k iterations)."""
     max_iter: int = 20000
     """OSQP iteration limit per solve."""
+    closed_form: bool = True
+    """Solve the QP in closed form when its KKT conditions hold with one active barrier row
+    and no active input bound (checked; the result is the QP's exact solution, as OSQP's
+    would be); OSQP solves every other case. False sends every QP to OSQP."""
 
     def __post_init__(self) -> None:
         owner = "CBFConfig"
@@ -436,6 +448,7 @@ class CBFConfig:
         _positive(owner, "tolerance", self.tolerance)
         _positive(owner, "slack_weight", self.slack_weight)
         _integer(owner, "max_iter", self.max_iter, minimum=1)
+        _flag(owner, "closed_form", self.closed_form)
 
 
 @dataclass(frozen=True)
@@ -472,6 +485,7 @@ class EnvConfig:
         _integer(owner, "n_agents", self.n_agents, minimum=1)
         _positive(owner, "max_time", self.max_time)
         _integer(owner, "decision_interval", self.decision_interval, minimum=1)
+        _flag(owner, "terminate_on_collision", self.terminate_on_collision)
         dt = self.dynamics.dt
         _whole_steps(owner, "max_time", self.max_time, dt)
         _whole_steps("CommsConfig", "period", self.comms.period, dt)

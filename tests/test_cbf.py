@@ -134,11 +134,14 @@ def _static_rows(p, v, centres, velocities, ds):
     )
 
 
+@pytest.mark.parametrize("closed_form", [True, False], ids=["closed_form", "osqp_only"])
 @settings(max_examples=EXAMPLES, deadline=None)
 @given(seed=st.integers(0, 10**6), n_obstacles=st.integers(1, 4))
-def test_filter_satisfies_constraints_and_is_optimal(seed, n_obstacles):
+def test_filter_satisfies_constraints_and_is_optimal(closed_form, seed, n_obstacles):
     u_nom, p, v, centres, velocities, ds = _scene(seed, n_obstacles, near=True)
-    res = safety_filter(u_nom, p, v, centres, velocities, safety_distance=ds, u_max=U_MAX)
+    res = safety_filter(
+        u_nom, p, v, centres, velocities, safety_distance=ds, u_max=U_MAX, closed_form=closed_form
+    )
     rows = _static_rows(p, v, centres, velocities, ds)
     G, g = rows.G[0][rows.valid[0]], rows.g[0][rows.valid[0]]
     assume(res.status in ("passthrough", "solved"))
@@ -190,14 +193,33 @@ def test_infeasible_constraints_are_relaxed():
     assert res.u[1] == pytest.approx(-U_MAX, abs=1e-3)  # brakes as hard as it can
 
 
+def test_closed_form_is_the_osqp_solution():
+    """Where the closed form applies, OSQP's solution of the same QP is the same point."""
+    rng = np.random.default_rng(0)
+    qp_closed = cbf.QPFilter(1, 4, U_MAX, cbf.CBFConfig())
+    qp_osqp = cbf.QPFilter(1, 4, U_MAX, cbf.CBFConfig(closed_form=False))
+    for k, seed in enumerate(rng.integers(0, 10**6, size=400).tolist()):
+        u_nom, p, v, centres, velocities, ds = _scene(seed, int(rng.integers(1, 5)), near=True)
+        u_nom *= 0.5 if k % 2 else 1.0  # half the nominals inside the box, half beyond it
+        rows = _static_rows(p, v, centres, velocities, ds)
+        a, b = qp_closed.filter(u_nom[None], rows), qp_osqp.filter(u_nom[None], rows)
+        assert a.status_names == b.status_names
+        np.testing.assert_allclose(a.u, b.u, atol=1e-8)
+    counts = qp_closed.solve_counts
+    assert counts["closed_form"] > 30 and counts["osqp"] > 30  # both paths were exercised
+    assert qp_osqp.solve_counts["closed_form"] == 0
+
+
 def test_solver_failures_fall_back_and_are_reported(monkeypatch):
+    # OSQP only: the closed form (which cannot fail) would solve this one-row QP itself
     args = ([0, 10, 0], [0, 0, 0], [0, 15, 0], [[0, 30, 0]], [[0, 0, 0]])
     assert safety_filter(*args).status == "solved"
     monkeypatch.setattr(cbf._AgentSolvers, "solve_exact", lambda self, u, G, g: None)
-    res = safety_filter(*args)
+    assert safety_filter(*args).status == "solved"  # by the closed form
+    res = safety_filter(*args, closed_form=False)
     assert res.status == "relaxed"
     monkeypatch.setattr(cbf._AgentSolvers, "solve_relaxed", lambda self, u, G, g: None)
-    res = safety_filter(*args)
+    res = safety_filter(*args, closed_form=False)
     assert res.status == "fallback"
     np.testing.assert_allclose(res.u, [0, -U_MAX, 0])
 

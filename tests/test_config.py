@@ -5,6 +5,7 @@ import dataclasses
 import pytest
 
 from auv_marl.config import (
+    CBFConfig,
     CommsConfig,
     ConfigError,
     DynamicsConfig,
@@ -37,6 +38,8 @@ BAD = [
     (TopologyConfig, {"preset": "custom"}, "TopologyConfig.preset"),
     (TopologyConfig, {"adjacency": ((0.0,),)}, "TopologyConfig.adjacency"),
     (CommsConfig, {"mode": "radio"}, "CommsConfig.mode"),
+    (CommsConfig, {"near_obstacle_braking": "no"}, "CommsConfig.near_obstacle_braking"),
+    (CommsConfig, {"force_window_start": 1}, "CommsConfig.force_window_start"),
     (CommsConfig, {"window": 1.2, "period": 1.0}, "CommsConfig.window"),
     (CommsConfig, {"period": 0.0}, "CommsConfig.period"),
     (CommsConfig, {"beta2": -1.0}, "CommsConfig.beta2"),
@@ -57,6 +60,9 @@ BAD = [
     (InitialStateConfig, {"low": (0.0,) * 9}, "InitialStateConfig.low"),
     (InitialStateConfig, {"low": (1.0,) * 10, "high": (0.0,) * 10}, "InitialStateConfig.low"),
     (EnvConfig, {"n_agents": 0}, "EnvConfig.n_agents"),
+    (EnvConfig, {"terminate_on_collision": "yes"}, "EnvConfig.terminate_on_collision"),
+    (InitialStateConfig, {"relative_to_leader": None}, "InitialStateConfig.relative_to_leader"),
+    (CBFConfig, {"closed_form": "off"}, "CBFConfig.closed_form"),
     (EnvConfig, {"max_time": 0.0}, "EnvConfig.max_time"),
     (EnvConfig, {"max_time": 1.005}, "EnvConfig.max_time"),
     (EnvConfig, {"decision_interval": 0}, "EnvConfig.decision_interval"),

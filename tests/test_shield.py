@@ -10,7 +10,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 import auv_marl
 from auv_marl import cbf
-from auv_marl.config import CommsConfig
+from auv_marl.config import CBFConfig, CommsConfig
 from auv_marl.wrappers import CBFShield
 
 SEEDS = range(20)
@@ -155,7 +155,8 @@ def test_hostile_policies_never_breach_the_barrier(scenario, kind):
 
 def test_fault_injection_in_an_episode(monkeypatch):
     """A solver that reports failure mid-episode: the fallbacks act and are reported."""
-    env = CBFShield(auv_marl.parallel_env(config=SCENARIOS["paper"]()))
+    config = dataclasses.replace(SCENARIOS["paper"](), cbf=CBFConfig(closed_form=False))
+    env = CBFShield(auv_marl.parallel_env(config=config))
     policy = _hostile("toward_nearest", env, np.random.default_rng(0))
     obs, _ = env.reset(seed=0)
     seen = set()
