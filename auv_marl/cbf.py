@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import osqp
@@ -80,9 +81,10 @@ _ACTIVE_TOL = 1e-5
 _NORM_CUTS = 24
 
 
-@dataclass(frozen=True)
-class BarrierRows:
+class BarrierRows(NamedTuple):
     """Linear barrier constraints G u <= g on each agent's translational input.
+
+    A named tuple (cheap to build at every physics step) of arrays.
 
     Attributes:
         G: (N, K, 3) unit rows -dp / d.
@@ -326,16 +328,12 @@ def agent_rows(
 def stack_rows(*parts: BarrierRows) -> BarrierRows:
     """Concatenate the rows of several constraint sets along K."""
     return BarrierRows(
-        *(
-            np.concatenate([getattr(p, f) for p in parts], axis=1)
-            for f in BarrierRows.__dataclass_fields__
-        )
+        *(np.concatenate([getattr(p, f) for p in parts], axis=1) for f in BarrierRows._fields)
     )
 
 
-@dataclass(frozen=True)
-class FilterResult:
-    """Filtered actions of N agents.
+class FilterResult(NamedTuple):
+    """Filtered actions of N agents (a named tuple of arrays).
 
     Attributes:
         u: (N, 3) filtered translational inputs, m/s^2.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable
 from typing import Any
@@ -10,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from auv_marl._jit import njit
 from auv_marl.config import EnvConfig
 from auv_marl.observations import (
     ObservationBuilder,
@@ -17,7 +19,7 @@ from auv_marl.observations import (
     build_state,
     state_size,
 )
-from auv_marl.rewards import TERMS, RewardAccumulator
+from auv_marl.rewards import BROADCAST, COLLISION, TERMS, RewardAccumulator
 from auv_marl.simulation import Simulation, Snapshot
 
 __all__ = ["ActionError", "MultiAUVEnv"]
@@ -43,17 +45,22 @@ class ActionError(ValueError):
     """An action dict that cannot be applied (unknown or missing agent, bad shape, NaN)."""
 
 
-_INFO_KEYS = (
-    "triggered",
-    "trigger_count",
-    "window_active",
-    "position_error",
-    "velocity_error",
-    "attitude_error",
-    "min_obstacle_distance",
-    "collision",
-    "action_clipped",
-)
+@njit
+def _clip_actions(actions: np.ndarray, clipped: np.ndarray) -> bool:
+    """Clip actions (n, dim) to [-1, 1] in place, flag the clipped rows (n,) in ``clipped``;
+    False (nothing changed) if any entry is NaN or infinite."""
+    for i in range(actions.shape[0]):
+        for k in range(actions.shape[1]):
+            if not math.isfinite(actions[i, k]):
+                return False
+    for i in range(actions.shape[0]):
+        clipped[i] = False
+        for k in range(actions.shape[1]):
+            value = actions[i, k]
+            if value > 1.0 or value < -1.0:
+                clipped[i] = True
+                actions[i, k] = 1.0 if value > 1.0 else -1.0
+    return True
 
 
 class MultiAUVEnv(ParallelEnv):
@@ -230,12 +237,10 @@ class MultiAUVEnv(ParallelEnv):
                 stacked = None
             if stacked is not None and stacked.shape != (n, dim):
                 stacked = None
-        if stacked is None or not (np.abs(stacked).max(axis=1) < np.inf).all():  # NaN too
-            stacked = self._checked_actions(actions)
-        magnitude = np.abs(stacked).max(axis=1)
-        clipped = magnitude > 1.0
-        if clipped.any():
-            np.clip(stacked, -1.0, 1.0, out=stacked)
+        clipped = np.empty(n, dtype=np.bool_)
+        if stacked is None or not _clip_actions(stacked, clipped):
+            stacked = self._checked_actions(actions)  # raises on what the fast path refused
+            _clip_actions(stacked, clipped)
         u = stacked[None, :, :5] * self.config.dynamics.u_max
         request = stacked[None, :, 5] > 0 if dim == 6 else None
         return u, request, clipped
@@ -286,10 +291,11 @@ class MultiAUVEnv(ParallelEnv):
             if cfg.terminate_on_collision and sim.collided[0].any():
                 break  # the episode ends at the collision instant
         terms, reward = accumulator.weighted()
-        terminated = bool(cfg.terminate_on_collision and accumulator.collided[0].any())
+        raw = accumulator.raw
+        terminated = bool(cfg.terminate_on_collision and raw[COLLISION, 0].any())
         truncated = bool(not terminated and sim.step_index[0] >= cfg.steps_per_episode)
         observations = self._observations()
-        infos = self._infos(accumulator.broadcasts[0] > 0, terms[:, 0], clipped)
+        infos = self._infos(raw[BROADCAST, 0] > 0, terms[:, 0], clipped)
         agents = self.agents
         rewards = dict(zip(agents, reward[0].tolist(), strict=True))
         terminations = dict.fromkeys(agents, terminated)
@@ -332,28 +338,25 @@ class MultiAUVEnv(ParallelEnv):
             else [dict(zip(TERMS, row, strict=True)) for row in terms.T.tolist()]
         )
         time = float(sim.time[0])
-        per_agent = zip(
-            triggered.tolist(),
-            sim.trigger_counts[0].tolist(),
-            sim.window_active[0].tolist(),
-            pos_err,
-            vel_err,
-            att_err,
-            min_distance,
-            sim.collided[0].tolist(),
-            clipped.tolist(),
-            strict=True,
-        )
-        return {
-            agent: {
-                **dict(zip(_INFO_KEYS, values, strict=True)),
+        fired, counts = triggered.tolist(), sim.trigger_counts[0].tolist()
+        active, collision = sim.window_active[0].tolist(), sim.collided[0].tolist()
+        clip = clipped.tolist()
+        infos = {}
+        for i, agent in enumerate(self.possible_agents):  # a literal per agent: the fastest
+            infos[agent] = {
+                "triggered": fired[i],
+                "trigger_count": counts[i],
+                "window_active": active[i],
+                "position_error": pos_err[i],
+                "velocity_error": vel_err[i],
+                "attitude_error": att_err[i],
+                "min_obstacle_distance": min_distance[i],
+                "collision": collision[i],
+                "action_clipped": clip[i],
                 "time": time,
-                "reward_terms": terms,
+                "reward_terms": reward_terms[i],
             }
-            for agent, values, terms in zip(
-                self.possible_agents, per_agent, reward_terms, strict=True
-            )
-        }
+        return infos
 
     def state(self) -> np.ndarray:
         """The global state (see :func:`auv_marl.observations.build_state`), float32."""

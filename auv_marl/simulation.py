@@ -399,6 +399,7 @@ class Simulation:
         self.applied_u = np.zeros((num_envs, n, 5))
         self.trigger_terms: TriggerTerms | None = None
         self._terms = np.zeros((4, num_envs, n))
+        self._every_env = np.ones(num_envs, dtype=np.bool_)
         self._mode = MODES.index(comms.mode)
         residual = self.residual
         self._residual_parameters = (residual.kind, residual.c, residual.d, residual.k)
@@ -461,7 +462,7 @@ class Simulation:
 
     def _set_leader(self) -> None:
         k = self.step_index
-        if k.max() < len(self._leader_table):
+        if (k[0] if self.num_envs == 1 else k.max()) < len(self._leader_table):
             row = self._leader_table[k]
             self._threshold_now = self._threshold_table[k]
         else:
@@ -615,7 +616,7 @@ class Simulation:
         self.last_broadcast_step = self.last_broadcast_step.copy()
         self.min_inter_event_steps = self.min_inter_event_steps.copy()
         _instant(
-            np.ones(B, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_),
+            self._every_env if mask is None else np.asarray(mask, dtype=np.bool_),
             self._mode,
             self.step_index,
             self.z,
@@ -633,7 +634,7 @@ class Simulation:
             self._proximity_parameters,
             self._in_window[phase],
             self._window_start[phase],
-            (phase % comms.periodic_interval) == 0,
+            (phase % comms.periodic_interval) == 0 if self._mode == PERIODIC else self._every_env,
             comms.force_window_start,
             self.drift,
             self.obstacle_distances,

@@ -84,27 +84,26 @@ def rows_from_values(
     layout: ObservationLayout, values: np.ndarray, u_max: float, alpha: float
 ) -> BarrierRows:
     """:func:`rows_from_observations` from observations already in SI units (``layout.si``)."""
-    values = np.ascontiguousarray(values, dtype=float)
-    slots = layout["obstacle_mask"].size
-    rows = empty_rows(values.shape[0], slots)
-    _observed_rows(
-        values,
+    return _rows_at(np.ascontiguousarray(values, dtype=float), _offsets(layout), u_max, alpha)
+
+
+def _rows_at(
+    values: np.ndarray, offsets: tuple[int, int, int, int, int], u_max: float, alpha: float
+) -> BarrierRows:
+    rows = empty_rows(values.shape[0], offsets[-1])
+    _observed_rows(values, *offsets, float(u_max), float(alpha), *rows)
+    return rows
+
+
+def _offsets(layout: ObservationLayout) -> tuple[int, int, int, int, int]:
+    """Where :func:`_observed_rows` reads: own velocity, own drift, obstacles, mask, slots."""
+    return (
         layout["own_velocity"].start,
         layout["own_drift"].start,
         layout["obstacles"].start,
         layout["obstacle_mask"].start,
-        slots,
-        float(u_max),
-        float(alpha),
-        rows.G,
-        rows.g,
-        rows.h,
-        rows.clearance,
-        rows.valid,
-        rows.inside,
-        rows.direction,
+        layout["obstacle_mask"].size,
     )
-    return rows
 
 
 def rows_from_observations(
@@ -144,18 +143,18 @@ class ExpertPolicy:
         self.qp = QPFilter(env.config.n_agents, rows, self.u_max, self.cbf)
         self.last_result: FilterResult | None = None
         self.status_counts = dict.fromkeys(STATUSES, 0)
+        self._offsets = _offsets(self.layout)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for the stacked observations of all agents (n, size) -> (n, action_dim)."""
         values = self.layout.si(obs)
         u, fire = self.nominal.control_and_trigger_values(values)
-        rows = rows_from_values(self.layout, values, self.u_max, self.cbf.alpha)
+        rows = _rows_at(values, self._offsets, self.u_max, self.cbf.alpha)
         result = self.qp.filter(u[:, :3], rows)
         self.last_result = result
         for code in result.status.tolist():
             self.status_counts[STATUSES[code]] += 1
-        u = u.copy()
-        u[:, :3] = result.u
+        u[:, :3] = result.u  # u is this call's own array
         return self.nominal.to_action(u, fire)
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
