@@ -108,6 +108,7 @@ class CBFShield(BaseParallelWrapper):
         self._step_status = np.zeros(n, dtype=np.int64)
         self._step_correction = np.zeros(n)
         self._episode_counts = np.zeros((n, len(STATUSES)), dtype=np.int64)
+        self._agent_index = np.arange(n)
         self._episode_correction = np.zeros(n)
         base.add_action_filter(self._filter)
 
@@ -116,7 +117,7 @@ class CBFShield(BaseParallelWrapper):
         result = self._qp.filter(u[0, :, :3], rows)
         np.maximum(self._step_status, result.status, out=self._step_status)
         np.maximum(self._step_correction, result.correction, out=self._step_correction)
-        np.add.at(self._episode_counts, (np.arange(len(result.status)), result.status), 1)
+        self._episode_counts[self._agent_index, result.status] += 1  # one entry per agent
         self._episode_correction += result.correction
         filtered = u.copy()
         filtered[0, :, :3] = result.u

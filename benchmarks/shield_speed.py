@@ -2,14 +2,17 @@
 
     python benchmarks/shield_speed.py [--seed 0]
 
-1. QP solves with constraints active: every QP the expert solves (status "solved")
-   during a 120 s `paper` run is recorded and solved again with the same persistent
-   OSQP set-up; median and p90 of the solve time (update + solve + checks).
+1. QP solves with constraints active: every agent-QP the expert solves (status
+   "solved") during a 120 s `paper` run is recorded and solved again by a one-agent
+   filter, with the default settings (closed form where its KKT conditions hold, else
+   OSQP) and with OSQP only; median and p90 (fast-path check + solve + checks).
 2. Shielded steps (5 AUVs) with constraints active: CBFShield(paper) under a hostile
    policy (full thrust at the nearest obstacle) for 15 s; median and p90 of the
    filter alone and of the whole env.step, over the steps where the shield acted.
 3. The real-time factor of a full 120 s `paper` run with ExpertPolicy (reset and
-   every env.step + policy call; nothing recorded), on one core.
+   every env.step + policy call through PettingZoo; nothing recorded), on one core:
+   the median of ``--repeats`` runs (the runs are listed: shared machines vary), with
+   the default filter and with OSQP solving every QP.
 4. With ``--breakdown``: the same run driven on the core directly (no PettingZoo
    dicts), with the time per physics step of each part (where to optimise).
 """
@@ -17,6 +20,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import time
 
@@ -33,15 +37,24 @@ def _quantiles(seconds: list[float]) -> str:
     return f"median {np.median(us):7.1f} us   p90 {np.percentile(us, 90):7.1f} us   (n = {len(us)})"
 
 
-def qp_solves(seed: int) -> list[float]:
-    recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    original = cbf._AgentSolvers.solve_exact
+def qp_solves(seed: int) -> dict[str, list[float]]:
+    """Seconds per QP with constraints active, each solved again by a one-agent filter.
 
-    def record(self, u_nom, G, g):  # type: ignore[no-untyped-def]
-        recorded.append((u_nom.copy(), G.copy(), g.copy()))
-        return original(self, u_nom, G, g)
+    Every agent-QP the expert met (status "solved") in a 120 s `paper` run is replayed
+    through ``QPFilter.filter`` (fast-path check, solve, checks) twice: with the default
+    settings (closed form where its KKT conditions hold, else OSQP) and with OSQP only.
+    """
+    recorded: list[tuple[np.ndarray, cbf.BarrierRows]] = []
+    original = cbf.QPFilter.filter
 
-    cbf._AgentSolvers.solve_exact = record  # type: ignore[method-assign]
+    def record(self, u_nom, rows):  # type: ignore[no-untyped-def]
+        result = original(self, u_nom, rows)
+        for i in np.flatnonzero(result.status == cbf.SOLVED).tolist():
+            one = cbf.BarrierRows(*(np.array(field[i : i + 1]) for field in rows))
+            recorded.append((np.array(u_nom[i : i + 1]), one))
+        return result
+
+    cbf.QPFilter.filter = record  # type: ignore[method-assign]
     try:
         env = auv_marl.parallel_env("paper")
         expert = ExpertPolicy(env)
@@ -49,13 +62,18 @@ def qp_solves(seed: int) -> list[float]:
         while env.agents:
             obs, *_ = env.step(expert(obs))
     finally:
-        cbf._AgentSolvers.solve_exact = original  # type: ignore[method-assign]
-    solver = expert.qp.solvers[0]
-    times = []
-    for u_nom, G, g in recorded:
-        start = time.perf_counter()
-        solver.solve_exact(u_nom, G, g)
-        times.append(time.perf_counter() - start)
+        cbf.QPFilter.filter = original  # type: ignore[method-assign]
+    rows = env.config.obstacles.max_observed
+    times: dict[str, list[float]] = {}
+    for name, closed_form in (("default", True), ("osqp", False)):
+        config = dataclasses.replace(expert.cbf, closed_form=closed_form)
+        qp = cbf.QPFilter(1, rows, env.config.dynamics.u_max, config)
+        times[name] = []
+        for u_nom, one in recorded:
+            start = time.perf_counter()
+            qp.filter(u_nom, one)
+            times[name].append(time.perf_counter() - start)
+        times[f"{name}_counts"] = [float(v) for v in qp.solve_counts.values()]
     return times
 
 
@@ -89,8 +107,13 @@ def shielded_steps(seed: int) -> tuple[list[float], list[float]]:
     return active_filter, step_times
 
 
-def full_run(seed: int) -> float:
-    env = auv_marl.parallel_env("paper")
+def full_run(seed: int, closed_form: bool = True) -> float:
+    """Wall seconds of a full 120 s `paper` episode with the expert (reset included)."""
+    config = auv_marl.scenarios.make("paper")
+    config = dataclasses.replace(
+        config, cbf=dataclasses.replace(config.cbf, closed_form=closed_form)
+    )
+    env = auv_marl.parallel_env(config=config)
     expert = ExpertPolicy(env)
     start = time.perf_counter()
     obs, _ = env.reset(seed=seed)
@@ -140,20 +163,30 @@ def breakdown(seed: int) -> tuple[dict[str, float], float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
+    parser.add_argument("--repeats", type=int, default=5, help="full runs per setting")
     parser.add_argument("--breakdown", action="store_true", help="also time each part on the core")
     args = parser.parse_args()
     print(
         f"machine: {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}"
     )
-    print("QP solve, constraints active      :", _quantiles(qp_solves(args.seed)))
+    qp = qp_solves(args.seed)
+    closed, osqp_count = qp["default_counts"]
+    print(
+        "QP solve, constraints active      :",
+        _quantiles(qp["default"]),
+        f"[{closed / (closed + osqp_count):.0%} in closed form]",
+    )
+    print("QP solve, constraints active, OSQP:", _quantiles(qp["osqp"]))
     filters, steps = shielded_steps(args.seed)
     print("shield filter, 5 AUVs, active     :", _quantiles(filters))
     print("shielded env.step, 5 AUVs, active :", _quantiles(steps))
-    wall = full_run(args.seed)
-    print(
-        f"paper, 120 s, ExpertPolicy        : {wall:.2f} s wall, "
-        f"real-time factor {120.0 / wall:.1f}x"
-    )
+    for label, closed_form in (("", True), (", OSQP only", False)):
+        walls = sorted(full_run(args.seed, closed_form) for _ in range(args.repeats))
+        factors = " ".join(f"{120.0 / w:.1f}x" for w in walls)
+        print(
+            f"paper, 120 s, ExpertPolicy{label:<11}: median {np.median(walls):.2f} s wall, "
+            f"real-time factor {120.0 / np.median(walls):.1f}x (runs: {factors})"
+        )
     if args.breakdown:
         parts, factor = breakdown(args.seed)
         print(
