@@ -238,13 +238,7 @@ def _rows(
         float(alpha),
         float(u_max),
         dense(valid, (N, K), np.bool_),
-        rows.G,
-        rows.g,
-        rows.h,
-        rows.clearance,
-        rows.valid,
-        rows.inside,
-        rows.direction,
+        *rows,  # the outputs, in BarrierRows' field order
     )
     return rows
 
@@ -653,20 +647,10 @@ class QPFilter:
         active = np.empty(N, dtype=np.int64)
         correction, max_violation = np.empty(N), np.empty(N)
         need = np.empty(N, dtype=np.bool_)
+        report = (rows.G, rows.g, rows.valid, rows.inside, u, u_nom, cfg.tolerance)
+        outputs = (active, correction, max_violation, need)
         # the fast path: agents whose bounded nominal input meets every row keep it
-        _check(
-            rows.G,
-            rows.g,
-            rows.valid,
-            rows.inside,
-            u,
-            u_nom,
-            cfg.tolerance,
-            active,
-            correction,
-            max_violation,
-            need,
-        )
+        _check(*report, *outputs)
         if need.any():
             status[need] = SOLVED
             requested = int(need.sum())
@@ -687,19 +671,7 @@ class QPFilter:
             self.solve_counts["closed_form"] += requested - len(remaining)
             for i in remaining:
                 u[i], status[i] = self._filter_one(i, u_nom[i], rows, bool(rows.inside[i].any()))
-            _check(
-                rows.G,
-                rows.g,
-                rows.valid,
-                rows.inside,
-                u,
-                u_nom,
-                cfg.tolerance,
-                active,
-                correction,
-                max_violation,
-                need,
-            )
+            _check(*report, *outputs)  # of the filtered inputs
         return FilterResult(
             u=u, status=status, active=active, correction=correction, max_violation=max_violation
         )
