@@ -1,10 +1,12 @@
 """The ``auv-marl`` command line.
 
+    auv-marl reproduce --out DIR   the paper's two experiments: figures, results table
     auv-marl demo --out DIR        the nominal IET controller on paper_nominal: summary + figures
     auv-marl scenarios             the registered scenarios
     auv-marl run --scenario NAME   one episode of an analytic policy, its metrics (and figures)
+    auv-marl check-stability --scenario NAME   Theorem 1's sufficient conditions
 
-argparse (standard library) is enough for three flat sub-commands.
+argparse (standard library) is enough for a few flat sub-commands.
 """
 
 from __future__ import annotations
@@ -77,6 +79,35 @@ def _run(scenario: str, policy: str, seed: int, out: Path | None) -> int:
     return 0
 
 
+def _reproduce(out: Path, seed: int, progress: bool, with_sensitivity: bool) -> int:
+    from auv_marl import reproduction
+
+    result = reproduction.run_experiments(seed=seed, progress=progress)
+    written = reproduction.write(result, out)
+    print(reproduction.markdown_table(reproduction.results(result)))
+    if with_sensitivity:
+        rows = reproduction.sensitivity(seed=seed, progress=progress)
+        table = out / "sensitivity.md"
+        table.write_text(reproduction.sensitivity_table(rows))
+        (out / "sensitivity.json").write_text(json.dumps(rows, indent=2, default=float))
+        print(reproduction.sensitivity_table(rows))
+        written += [table, out / "sensitivity.json"]
+    print(f"wrote {len(written)} files to {out}/")
+    return 0
+
+
+def _check_stability(scenario: str, gain: list[float] | None) -> int:
+    from auv_marl.theory import PAPER_GAIN, check_stability
+
+    config = auv_marl.scenarios.make(scenario)
+    if gain is not None and (len(gain) != 5 or not all(np.isfinite(gain)) or min(gain) <= 0):
+        raise ValueError(f"--gain {gain}: expected 5 finite values > 0 (the diagonal of K)")
+    report = check_stability(config, tuple(gain) if gain else PAPER_GAIN)
+    print(f"Theorem 1 for scenario {scenario} ({config.topology.preset} topology):")
+    print(report.describe())
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="auv-marl", description="auv-marl command line")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -85,6 +116,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     demo.add_argument("--out", type=Path, default=Path("demo_out"), help="folder for the figures")
     demo.add_argument("--seed", type=int, default=0, help="seed of the initial states")
+    reproduce = sub.add_parser(
+        "reproduce", help="the paper's two experiments: figures and results beside the paper's"
+    )
+    reproduce.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder")
+    reproduce.add_argument("--seed", type=int, default=0, help="seed of the initial states")
+    reproduce.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    reproduce.add_argument(
+        "--sensitivity",
+        action="store_true",
+        help="also rerun both experiments under other interpretation choices (about a minute)",
+    )
+    stability = sub.add_parser("check-stability", help="Theorem 1's sufficient conditions")
+    stability.add_argument("--scenario", default="paper", help="a name from `auv-marl scenarios`")
+    stability.add_argument(
+        "--gain", type=float, nargs=5, default=None, help="the diagonal of K (default 2 2 2 1 1)"
+    )
     sub.add_parser("scenarios", help="list the registered scenarios")
     run = sub.add_parser("run", help="one episode of an analytic policy")
     run.add_argument("--scenario", default="paper_nominal", help="a name from `auv-marl scenarios`")
@@ -99,6 +146,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == "demo":
             return _run("paper_nominal", "nominal", args.seed, args.out)
+        if args.command == "reproduce":
+            return _reproduce(args.out, args.seed, not args.no_progress, args.sensitivity)
+        if args.command == "check-stability":
+            return _check_stability(args.scenario, args.gain)
         return _run(args.scenario, args.policy, args.seed, args.out)
     except (UnknownScenarioError, ValueError) as err:
         print(f"auv-marl: error: {err}", file=sys.stderr)

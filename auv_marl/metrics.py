@@ -14,10 +14,12 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "avoidance_intervals",
     "communication_reduction",
     "error_at",
     "first_time_below",
     "min_clearance",
+    "recovery_time",
 ]
 
 
@@ -62,3 +64,60 @@ def first_time_below(times: np.ndarray, errors: np.ndarray, bound: float) -> flo
     if above[-1] == len(times) - 1:
         return float("nan")
     return float(times[above[-1] + 1])
+
+
+def avoidance_intervals(
+    times: np.ndarray,
+    distances: np.ndarray,
+    safety_distances: np.ndarray,
+    near: float = 5.0,
+    merge_gap: float = 0.0,
+) -> list[tuple[float, float, list[int]]]:
+    """When the team avoids obstacles: (start, end, obstacles) per avoidance, in time order.
+
+    An obstacle is being avoided while some AUV's clearance d - D_s to it is below
+    ``near`` metres; spells (of any obstacles) that overlap or are less than
+    ``merge_gap`` seconds apart form one avoidance (they cannot be judged apart).
+
+    Args:
+        times: (T,) s.  distances: (T, n, m) to centres.  safety_distances: (m,).
+    """
+    clearance = (distances - np.asarray(safety_distances)[None, None, :]).min(axis=1)  # (T, m)
+    spells: list[tuple[float, float, list[int]]] = []
+    for o in range(clearance.shape[1]):
+        close = np.flatnonzero(clearance[:, o] < near)
+        if close.size:
+            # separate spells of the same obstacle (a gap of more than one sample)
+            breaks = np.flatnonzero(np.diff(close) > 1)
+            starts = np.concatenate([[close[0]], close[breaks + 1]])
+            ends = np.concatenate([close[breaks], [close[-1]]])
+            spells += [
+                (float(times[a]), float(times[b]), [o]) for a, b in zip(starts, ends, strict=True)
+            ]
+    spells.sort()
+    merged: list[tuple[float, float, list[int]]] = []
+    for start, end, obstacles in spells:
+        if merged and (start <= merged[-1][1] or start - merged[-1][1] < merge_gap):
+            last = merged[-1]
+            merged[-1] = (last[0], max(last[1], end), sorted({*last[2], *obstacles}))
+        else:
+            merged.append((start, end, obstacles))
+    return merged
+
+
+def recovery_time(
+    times: np.ndarray, error: np.ndarray, reference: np.ndarray, end: float, tolerance: float
+) -> float:
+    """Seconds after ``end`` until the team error is back within ``tolerance`` of a reference.
+
+    Recovery is judged against a run without obstacles (same seed and controller), so that
+    the consensus transient the avoidance interrupted is not counted against it.
+
+    Args:
+        times: (T,) s.  error, reference: (T,) team errors of the run and of the reference, m.
+    Returns:
+        s, or nan if the error never comes back within ``tolerance``.
+    """
+    k = int(np.searchsorted(times, end))
+    back = np.flatnonzero(error[k:] <= reference[k:] + tolerance)
+    return float(times[k + back[0]] - end) if back.size else float("nan")

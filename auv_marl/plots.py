@@ -10,7 +10,14 @@ from matplotlib.figure import Figure
 
 from auv_marl.rollout import Run
 
-__all__ = ["plot_positions", "plot_rates", "plot_trajectories_3d", "save_run_figures"]
+__all__ = [
+    "plot_obstacle_distances",
+    "plot_positions",
+    "plot_rates",
+    "plot_trajectories_3d",
+    "plot_trigger",
+    "save_run_figures",
+]
 
 POSITION_LABELS = ("x (m)", "y (m)", "z (m)", "theta (rad)", "psi (rad)")
 RATE_LABELS = ("u (m/s)", "v (m/s)", "w (m/s)", "q (rad/s)", "r (rad/s)")
@@ -98,3 +105,53 @@ def save_run_figures(
         plot_positions(run, out / "positions.png"),
         plot_rates(run, out / "rates.png"),
     ]
+
+
+def plot_trigger(run: Run, beta1: float, path: Path, until: float | None = None) -> Path:
+    """Per follower: the measurement error ||e_i||^2 against the trigger's bound
+    beta_1 Theta_i + (beta_2 / n) exp(-sigma t) of (28), with the broadcast instants."""
+    n = run.states.shape[1]
+    last = len(run.times) if until is None else int(np.searchsorted(run.times, until + 1e-9))
+    t = run.times[:last]
+    figure = Figure(figsize=(11, 2.0 * n + 1))
+    axes = figure.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    for i, ax in enumerate(axes):
+        error = run.trigger_error_sq[:last, i]
+        bound = beta1 * run.trigger_theta[:last, i] + run.trigger_threshold[:last, i]
+        ax.semilogy(t, np.maximum(error, 1e-12), lw=0.7, label="||e||^2 (measurement error)")
+        ax.semilogy(t, bound, "k", lw=1.0, label="beta_1 Theta + beta_2/n exp(-sigma t)")
+        fired = t[run.triggered[:last, i]]
+        ax.plot(
+            fired,
+            np.full(fired.shape, bound.max() * 2),
+            "|",
+            color="tab:red",
+            ms=6,
+            label="broadcasts",
+        )
+        ax.set_ylabel(f"AUV {i + 1}")
+        ax.grid(alpha=0.3)
+    axes[0].legend(ncol=3, fontsize=8, loc="lower left")
+    axes[0].set_title("Event trigger (28): measurement error against the threshold")
+    axes[-1].set_xlabel("t (s)")
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_obstacle_distances(run: Run, path: Path) -> Path:
+    """Each follower's distance to each obstacle centre over time, with the D_s lines."""
+    n, m = run.obstacle_distances.shape[1:]
+    figure = Figure(figsize=(11, 2.0 * m + 1))
+    axes = figure.subplots(m, 1, sharex=True, squeeze=False)[:, 0]
+    for o, ax in enumerate(axes):
+        for i in range(n):
+            ax.plot(run.times, run.obstacle_distances[:, i, o], lw=0.9, label=f"AUV {i + 1}")
+        ax.axhline(run.safety_distances[o], color="tab:red", ls="--", lw=1.0, label="D_s")
+        ax.set_ylim(0, max(4 * run.safety_distances[o], 1.0))
+        ax.set_ylabel(f"obstacle {o + 1} (m)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(ncol=n + 1, fontsize=8, loc="upper right")
+    axes[0].set_title("Distance to obstacle centres")
+    axes[-1].set_xlabel("t (s)")
+    figure.tight_layout()
+    return _save(figure, path)
