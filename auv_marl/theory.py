@@ -39,11 +39,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_marl.config import EnvConfig
+from auv_marl.policies.nominal import PAPER_GAIN
 from auv_marl.topology import build_graph
 
-__all__ = ["StabilityReport", "check_stability", "evaluate"]
+__all__ = ["PAPER_GAIN", "StabilityReport", "check_stability", "evaluate"]
 
-PAPER_GAIN = (2.0, 2.0, 2.0, 1.0, 1.0)
 _NU_GRID = np.logspace(-6, 1, 22)
 
 
