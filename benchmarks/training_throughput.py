@@ -1,0 +1,83 @@
+"""Agent-steps per second of SB3 PPO training (updates included), auv-marl beside mpe2.
+
+    python benchmarks/training_throughput.py [--timesteps 40960] [--copies 4]
+
+Both sides train SB3 PPO ("MlpPolicy", n_steps 512, batch 256, 10 epochs: SB3's
+defaults but for a shorter rollout) with parameter sharing over ``copies`` env
+copies of 5 agents (20 slots):
+
+- auv-marl: ``training.sb3_env.AUVVecEnv`` on ``consensus_rl`` and on ``obstacles_rl``
+  (one decision = 10 physics steps of 0.01 s), ``PPO(..., seed=0)``;
+- the peer: mpe2's ``simple_spread_v3`` (N = 5, continuous actions) through SuperSuit
+  (``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``), ``PPO(..., seed=None)``:
+  the one way it runs (with a seed SB3 calls ``ConcatVecEnv.seed``, which is missing).
+
+One agent-step is one action of one agent. A first short ``learn`` warms both up
+(torch, numba caches); the timed ``learn`` runs ``--timesteps`` agent-steps. torch
+uses one thread on both sides.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import torch
+from stable_baselines3 import PPO
+
+import auv_marl
+from training.sb3_env import AUVVecEnv
+
+SETTINGS = {"n_steps": 512, "batch_size": 256, "n_epochs": 10, "device": "cpu"}
+
+
+def _rate(make_env: Callable[[], Any], timesteps: int, seed: int | None) -> float:
+    env = make_env()
+    model = PPO("MlpPolicy", env, seed=seed, verbose=0, **SETTINGS)
+    model.learn(SETTINGS["n_steps"] * env.num_envs)  # warm-up: one rollout and update
+    start = time.perf_counter()
+    model.learn(timesteps, reset_num_timesteps=False)
+    elapsed = time.perf_counter() - start
+    env.close()
+    return timesteps / elapsed
+
+
+def _mpe2(copies: int) -> Any:
+    import supersuit as ss
+    from mpe2 import simple_spread_v3
+
+    env = simple_spread_v3.parallel_env(N=5, continuous_actions=True, max_cycles=25)
+    env = ss.pettingzoo_env_to_vec_env_v1(env)
+    return ss.concat_vec_envs_v1(env, copies, num_cpus=0, base_class="stable_baselines3")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--timesteps", type=int, default=40960, help="timed agent-steps per side")
+    parser.add_argument("--copies", type=int, default=4, help="env copies (5 agents each)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(
+        f"machine: {platform.machine()}, Python {platform.python_version()}, "
+        f"torch {torch.__version__}; PPO {SETTINGS}, {args.copies} copies x 5 agents"
+    )
+    peer = _rate(lambda: _mpe2(args.copies), args.timesteps, seed=None)
+    print(f"mpe2 simple_spread_v3 via SuperSuit : {peer:8.0f} agent-steps/s")
+    for scenario in ("consensus_rl", "obstacles_rl"):
+        config = auv_marl.scenarios.make(scenario)
+        ours = _rate(lambda c=config: AUVVecEnv(c, copies=args.copies), args.timesteps, seed=0)
+        print(
+            f"auv-marl {scenario:<12} (AUVVecEnv) : {ours:8.0f} agent-steps/s, "
+            f"ratio {ours / peer:.2f}x"
+        )
+
+
+if __name__ == "__main__":
+    main()

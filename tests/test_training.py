@@ -1,0 +1,221 @@
+"""SB3 training: the VecEnv adapter, train.py and evaluate.py as a user calls them."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecCheckNan
+
+import auv_marl
+from training.common import build_config
+from training.sb3_env import AUVVecEnv
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT = auv_marl.scenarios.make("consensus_rl", max_time=2.0)  # 20 decisions an episode
+
+
+def _rollout(seed: int, steps: int = 45) -> tuple[np.ndarray, np.ndarray]:
+    env = AUVVecEnv(SHORT, copies=2)
+    env.seed(seed)
+    obs = [env.reset()]
+    rewards = []
+    rng = np.random.default_rng(1)
+    for _ in range(steps):
+        o, r, _, _ = env.step(rng.uniform(-1, 1, (env.num_envs, 5)).astype(np.float32))
+        obs.append(o)
+        rewards.append(r)
+    return np.array(obs), np.array(rewards)
+
+
+def test_same_seed_same_rollout_and_different_seeds_differ():
+    a, ra = _rollout(3)
+    b, rb = _rollout(3)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(ra, rb)
+    c, _ = _rollout(4)
+    assert not np.allclose(a[0], c[0])
+
+
+def test_slots_are_copy_major_and_stable():
+    env = AUVVecEnv(SHORT, copies=2)
+    env.seed(0)
+    obs = env.reset()
+    assert env.num_envs == 10 and obs.shape == (10, env.observation_space.shape[0])
+    for copy in range(2):
+        expected = env.envs[copy].unwrapped._observer.build()[0]
+        np.testing.assert_array_equal(obs[copy * 5 : (copy + 1) * 5], expected)
+    # copy c resets with seed + c: copy 1 of seed 0 is copy 0 of seed 1
+    other = AUVVecEnv(SHORT, copies=1)
+    other.seed(1)
+    np.testing.assert_array_equal(other.reset(), obs[5:])
+
+
+def test_auto_reset_gives_terminal_observations():
+    env = AUVVecEnv(SHORT, copies=1)
+    env.seed(0)
+    env.reset()
+    zeros = np.zeros((5, 5), dtype=np.float32)
+    for step in range(1, 21):
+        obs, _, dones, infos = env.step(zeros)
+        if step < 20:
+            assert not dones.any()
+            last = obs
+    assert dones.all()
+    assert all(info["TimeLimit.truncated"] for info in infos)
+    base = env.envs[0].unwrapped
+    terminal = np.stack([info["terminal_observation"] for info in infos])
+    assert not np.array_equal(terminal, last)  # the episode's last observation ...
+    np.testing.assert_array_equal(obs, base._observer.build()[0])  # ... and the new first one
+    assert base.simulation.time[0] == 0.0
+
+
+def test_passes_sb3_checks_and_trains_with_a_seed():
+    env = VecCheckNan(AUVVecEnv(SHORT, copies=1, shield=True), raise_exception=True)
+    model = PPO("MlpPolicy", env, seed=0, n_steps=16, batch_size=40, n_epochs=1)
+    model.learn(160)  # SuperSuit's ConcatVecEnv fails here: no seed()
+    assert model.num_timesteps >= 160
+    with pytest.raises(ValueError, match="actions have shape"):
+        env.step(np.zeros((3, 5), dtype=np.float32))
+    with pytest.raises(ValueError, match="copies"):
+        AUVVecEnv(SHORT, copies=0)
+
+
+def _run(script: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(ROOT / "training" / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
+@pytest.mark.parametrize(
+    ("algo", "mode", "shield"),
+    [
+        ("ppo", "event", False),
+        ("ppo", "learned", True),
+        ("sac", "event", True),
+        ("sac", "learned", False),
+    ],
+)
+def test_train_save_load_evaluate(tmp_path, algo, mode, shield):
+    out = tmp_path / f"{algo}_{mode}"
+    train = _run(
+        "train.py",
+        "--algo",
+        algo,
+        "--scenario",
+        "obstacles_rl",
+        "--total-timesteps",
+        "200",
+        "--comm-mode",
+        mode,
+        "--shield" if shield else "--no-shield",
+        "--copies",
+        "1",
+        "--n-steps",
+        "40",
+        "--batch-size",
+        "40",
+        "--eval-freq",
+        "100",
+        "--eval-episodes",
+        "1",
+        "--seed",
+        "0",
+        "--out",
+        str(out),
+        "--no-progress",
+    )
+    assert train.returncode == 0, train.stderr
+    assert (out / "model.zip").is_file()
+    options = json.loads((out / "config.json").read_text())["options"]
+    assert options["algo"] == algo and options["comm_mode"] == mode and options["shield"] is shield
+    history = json.loads((out / "evaluations.json").read_text())
+    assert history and {"mean_error", "collided", "broadcasts_per_agent_per_s"} <= set(history[0])
+    assert (out / "learning_curve.png").is_file() and any((out / "tb").rglob("events*"))
+    evaluate = _run(
+        "evaluate.py", str(out / "model.zip"), "--episodes", "1", "--json", str(out / "e.json")
+    )
+    assert evaluate.returncode == 0, evaluate.stderr
+    assert "| collision rate |" in evaluate.stdout and "expert" in evaluate.stdout
+    summary = json.loads((out / "e.json").read_text())
+    assert summary["expert"]["collided"] == 0.0
+    if shield:
+        assert summary["learned"]["collided"] == 0.0
+
+
+def test_resume_and_video(tmp_path):
+    out = tmp_path / "first"
+    args = [
+        "--scenario",
+        "consensus_rl",
+        "--copies",
+        "1",
+        "--n-steps",
+        "40",
+        "--batch-size",
+        "40",
+        "--eval-episodes",
+        "1",
+        "--no-progress",
+        "--checkpoint-freq",
+        "100",
+    ]
+    assert _run("train.py", "--total-timesteps", "200", "--out", str(out), *args).returncode == 0
+    checkpoint = sorted((out / "checkpoints").glob("*.zip"))[-1]
+    resumed = _run(
+        "train.py",
+        "--total-timesteps",
+        "200",
+        "--out",
+        str(tmp_path / "second"),
+        "--resume",
+        str(checkpoint),
+        *args,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    video = tmp_path / "episode.gif"
+    done = _run(
+        "evaluate.py",
+        str(tmp_path / "second" / "model.zip"),
+        "--episodes",
+        "1",
+        "--video",
+        str(video),
+    )
+    assert done.returncode == 0, done.stderr
+    assert video.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--algo", "dqn"], "--algo 'dqn'"),
+        (["--scenario", "nowhere"], "--scenario 'nowhere' is unknown"),
+        (["--total-timesteps", "0"], "--total-timesteps 0"),
+        (["--total-timesteps", "-5"], "--total-timesteps -5"),
+        (["--comm-mode", "radio"], "--comm-mode 'radio'"),
+        (["--resume", "missing.zip"], "no such checkpoint"),
+    ],
+)
+def test_bad_training_options_are_clear_errors(args, needle):
+    done = _run("train.py", *args, "--out", "/tmp/never", "--no-progress")
+    assert done.returncode == 2
+    assert needle in done.stderr
+
+
+def test_missing_model_is_a_clear_error(tmp_path):
+    done = _run("evaluate.py", str(tmp_path / "none.zip"))
+    assert done.returncode == 2 and "no such file" in done.stderr
+
+
+def test_build_config_applies_mode_and_interval():
+    config = build_config("obstacles_rl", "learned", 5)
+    assert config.comms.mode == "learned" and config.decision_interval == 5
+    with pytest.raises(ValueError, match="comm_mode"):
+        build_config("obstacles_rl", "radio", None)

@@ -1,0 +1,95 @@
+"""What training and evaluation share: the env's configuration from the options, and the
+per-episode metrics of any policy (a learned model or the expert) on given seeds."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+import auv_marl
+from auv_marl.config import EnvConfig
+from auv_marl.wrappers import CBFShield
+
+__all__ = ["COMM_MODES", "build_config", "evaluate_episodes", "summarise_episodes"]
+
+COMM_MODES = ("event", "learned")
+
+Act = Callable[[np.ndarray], np.ndarray]
+"""Stacked observations of all agents (n, size) -> their actions (n, action_dim)."""
+
+
+def build_config(scenario: str, comm_mode: str, decision_interval: int | None) -> EnvConfig:
+    """The scenario's config with the communication mode and decision interval applied.
+
+    Raises:
+        auv_marl.scenarios.UnknownScenarioError: unknown scenario.
+        ValueError: a bad mode or interval.
+    """
+    config = auv_marl.scenarios.make(scenario)
+    if comm_mode not in COMM_MODES:
+        raise ValueError(f"comm_mode = {comm_mode!r} is invalid: expected one of {COMM_MODES}")
+    changes: dict[str, Any] = {"comms": dataclasses.replace(config.comms, mode=comm_mode)}
+    if decision_interval is not None:
+        changes["decision_interval"] = decision_interval
+    return dataclasses.replace(config, **changes)
+
+
+def evaluate_episodes(
+    act: Act,
+    config: EnvConfig,
+    episodes: int,
+    seed: int,
+    shield: bool = False,
+    make_act: Callable[[Any], Act] | None = None,
+) -> list[dict[str, float]]:
+    """Run ``episodes`` episodes (seeds seed, seed + 1, ...) and return their metrics.
+
+    ``make_act(env)``, if given, builds the policy from the env (as the expert needs);
+    otherwise ``act`` is used. Per episode: ``final_error`` and ``mean_error`` (team max
+    of ||p_i - p_0||, m, at the end and averaged over the steps), ``collided``,
+    ``broadcasts_per_agent_per_s``, ``min_clearance`` (m), ``return`` (mean over agents),
+    ``shield_intervention_rate`` and ``shield_fallbacks`` (0 without the shield).
+    """
+    rows = []
+    for episode in range(episodes):
+        env: Any = auv_marl.parallel_env(config=config)
+        if shield:
+            env = CBFShield(env)
+        policy = make_act(env.unwrapped) if make_act is not None else act
+        agents = list(env.unwrapped.possible_agents)
+        obs, infos = env.reset(seed=seed + episode)
+        errors, total, collided, clearance = [], 0.0, False, np.inf
+        while env.agents:
+            actions = policy(np.stack([obs[a] for a in agents]))
+            obs, rewards, _, _, infos = env.step(dict(zip(agents, actions, strict=True)))
+            errors.append(max(infos[a]["position_error"] for a in agents))
+            total += float(np.mean([rewards[a] for a in agents]))
+            collided = collided or any(infos[a]["collision"] for a in agents)
+            sim = env.unwrapped.simulation
+            if sim.obstacles.count:
+                gap = sim.obstacle_distances[0] - sim.obstacles.safety_distances[0]
+                clearance = min(clearance, float(gap.min()))
+        duration = float(env.unwrapped.simulation.time[0])
+        counts = sum(infos[a]["trigger_count"] for a in agents)
+        stats = env.episode_statistics() if shield else {}
+        rows.append(
+            {
+                "final_error": errors[-1],
+                "mean_error": float(np.mean(errors)),
+                "collided": float(collided),
+                "broadcasts_per_agent_per_s": counts / len(agents) / duration,
+                "min_clearance": clearance,
+                "return": total,
+                "shield_intervention_rate": stats.get("intervention_rate", 0.0),
+                "shield_fallbacks": float(stats.get("status_counts", {}).get("fallback", 0)),
+            }
+        )
+    return rows
+
+
+def summarise_episodes(rows: list[dict[str, float]]) -> dict[str, float]:
+    """Mean of each metric over episodes (collisions: the fraction that collided)."""
+    return {key: float(np.mean([row[key] for row in rows])) for key in rows[0]}

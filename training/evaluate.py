@@ -1,0 +1,130 @@
+"""Evaluate a saved policy beside the expert (IET + CBF-QP) on the same seeds.
+
+    python training/evaluate.py runs/ppo/model.zip --episodes 10 [--shield] [--video ep.gif]
+
+The environment is rebuilt from config.json beside the model (scenario, communication
+mode, decision interval). Prints a table of the environment's metrics (mean over
+episodes; collisions as the fraction of episodes) for the learned policy and for the
+expert, and optionally writes a GIF of the learned policy's first episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+
+import auv_marl
+from auv_marl.policies import ExpertPolicy
+from auv_marl.wrappers import CBFShield
+from training.common import build_config, evaluate_episodes, summarise_episodes
+from training.train import ALGORITHMS, EVAL_SEED, load_options
+
+METRICS = (
+    ("final_error", "final team error (m)"),
+    ("mean_error", "mean team error (m)"),
+    ("collided", "collision rate"),
+    ("min_clearance", "min clearance d - D_s (m)"),
+    ("broadcasts_per_agent_per_s", "broadcasts / agent / s"),
+    ("return", "episode return (mean over agents)"),
+    ("shield_intervention_rate", "shield intervention rate"),
+    ("shield_fallbacks", "shield fallbacks / episode"),
+)
+
+
+def write_video(act: Any, config: Any, seed: int, shield: bool, path: Path, every: int = 2) -> int:
+    """A GIF of one episode (every ``every``-th env step); returns the number of frames."""
+    from PIL import Image
+
+    if path.suffix.lower() != ".gif":
+        raise ValueError(f"--video {path}: only .gif is supported (written with Pillow)")
+    env: Any = auv_marl.parallel_env(config=config, render_mode="rgb_array")
+    if shield:
+        env = CBFShield(env)
+    agents = list(env.unwrapped.possible_agents)
+    obs, _ = env.reset(seed=seed)
+    frames = [Image.fromarray(env.render())]
+    step = 0
+    while env.agents:
+        actions = act(np.stack([obs[a] for a in agents]))
+        obs, *_ = env.step(dict(zip(agents, actions, strict=True)))
+        step += 1
+        if step % every == 0 or not env.agents:
+            frames.append(Image.fromarray(env.render()))
+    env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    duration = int(1000 * config.dynamics.dt * config.decision_interval * every)
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=duration, loop=0)
+    return len(frames)
+
+
+def evaluate(
+    model_path: str, episodes: int, shield: bool | None, video: str | None, seed: int
+) -> dict[str, dict[str, float]]:
+    if not Path(model_path).is_file():
+        raise ValueError(f"MODEL {model_path!r}: no such file (train.py writes OUT/model.zip)")
+    if episodes < 1:
+        raise ValueError(f"--episodes {episodes} is invalid: expected an integer >= 1")
+    options = load_options(model_path)
+    config = build_config(options["scenario"], options["comm_mode"], options["decision_interval"])
+    shielded = options["shield"] if shield is None else shield
+    model = ALGORITHMS[options["algo"]].load(model_path, device="cpu")
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return model.predict(obs, deterministic=True)[0]
+
+    learned = summarise_episodes(evaluate_episodes(act, config, episodes, seed, shield=shielded))
+    expert = summarise_episodes(
+        evaluate_episodes(act, config, episodes, seed, make_act=lambda env: ExpertPolicy(env).act)
+    )
+    title = f"learned{' + shield' if shielded else ''}"
+    print(
+        f"{options['scenario']}, {options['comm_mode']} communication, {episodes} episodes, "
+        f"seeds {seed}..{seed + episodes - 1}"
+    )
+    print(f"| metric | {title} | expert |")
+    print("| --- | --- | --- |")
+    for key, label in METRICS:
+        print(f"| {label} | {learned[key]:.4g} | {expert[key]:.4g} |")
+    if video is not None:
+        frames = write_video(act, config, seed, shielded, Path(video))
+        print(f"wrote {video} ({frames} frames)")
+    return {"learned": learned, "expert": expert}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="evaluate.py", description="Evaluate a saved policy beside the expert."
+    )
+    parser.add_argument("model", help="a model.zip written by train.py")
+    parser.add_argument(
+        "--episodes", type=int, default=10, help="episodes (seeds seed, seed+1, ...)"
+    )
+    parser.add_argument(
+        "--shield",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="evaluate under the CBF shield (default: as trained)",
+    )
+    parser.add_argument("--video", default=None, help="write a GIF of the first episode here")
+    parser.add_argument("--seed", type=int, default=EVAL_SEED, help="first evaluation seed")
+    parser.add_argument("--json", default=None, help="also write the two summaries here")
+    args = parser.parse_args(argv)
+    try:
+        result = evaluate(args.model, args.episodes, args.shield, args.video, args.seed)
+    except ValueError as err:
+        print(f"evaluate.py: error: {err}", file=sys.stderr)
+        return 2
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,297 @@
+"""Train an SB3 policy (parameter sharing: one policy for every AUV) on an auv-marl scenario.
+
+    python training/train.py --algo ppo --scenario obstacles_rl --total-timesteps 200000 \\
+        --seed 0 --out runs/ppo --shield --comm-mode learned
+
+Writes OUT/model.zip, OUT/config.json (every option, so evaluate.py rebuilds the same
+env), OUT/checkpoints/, OUT/tb/ (TensorBoard: `tensorboard --logdir OUT/tb`),
+OUT/evaluations.json and OUT/learning_curve.png (the environment's own metrics on
+fixed evaluation seeds, logged every --eval-freq agent-steps). Timesteps count
+agent-steps: one decision of one AUV.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+# run as a script (python training/train.py): make the repository's root importable
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+import auv_marl
+from training.common import COMM_MODES, build_config, evaluate_episodes, summarise_episodes
+from training.sb3_env import AUVVecEnv
+
+ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+EVAL_SEED = 10_000
+"""Evaluation episodes use seeds EVAL_SEED, EVAL_SEED + 1, ...: never the training seeds."""
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """Every option of a training run (see ``--help``)."""
+
+    algo: str = "ppo"
+    scenario: str = "consensus_rl"
+    total_timesteps: int = 100_000
+    seed: int = 0
+    out: str = "runs/train"
+    shield: bool = False
+    comm_mode: str = "event"
+    decision_interval: int | None = None
+    copies: int = 4
+    eval_freq: int = 20_000
+    eval_episodes: int = 3
+    checkpoint_freq: int = 50_000
+    resume: str | None = None
+    progress: bool = True
+    n_steps: int = 512
+    batch_size: int = 256
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"--algo {self.algo!r} is invalid: expected one of {list(ALGORITHMS)}")
+        if self.scenario not in auv_marl.scenarios.names():
+            raise ValueError(
+                f"--scenario {self.scenario!r} is unknown: expected one of "
+                f"{auv_marl.scenarios.names()}"
+            )
+        for name in (
+            "total_timesteps",
+            "copies",
+            "eval_freq",
+            "eval_episodes",
+            "checkpoint_freq",
+            "n_steps",
+            "batch_size",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                flag = "--" + name.replace("_", "-")
+                raise ValueError(f"{flag} {value!r} is invalid: expected an integer >= 1")
+        if self.decision_interval is not None and self.decision_interval < 1:
+            raise ValueError(
+                f"--decision-interval {self.decision_interval} is invalid: expected an integer >= 1"
+            )
+        if self.comm_mode not in COMM_MODES:
+            raise ValueError(f"--comm-mode {self.comm_mode!r} is invalid: expected {COMM_MODES}")
+        if self.resume is not None and not Path(self.resume).is_file():
+            raise ValueError(f"--resume {self.resume!r}: no such checkpoint file")
+
+
+class EnvMetricsCallback(BaseCallback):
+    """Every ``freq`` agent-steps: the env's own metrics on fixed seeds, logged and kept."""
+
+    def __init__(self, options: TrainOptions, freq: int, path: Path) -> None:
+        super().__init__()
+        self.options = options
+        self.freq = freq
+        self.path = path
+        self.config = build_config(options.scenario, options.comm_mode, options.decision_interval)
+        self.history: list[dict[str, float]] = []
+        self._next = freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.freq
+            self.evaluate()
+        return True
+
+    def evaluate(self) -> dict[str, float]:
+        def act(obs: np.ndarray) -> np.ndarray:
+            return self.model.predict(obs, deterministic=True)[0]
+
+        rows = evaluate_episodes(
+            act, self.config, self.options.eval_episodes, EVAL_SEED, shield=self.options.shield
+        )
+        summary = {"timesteps": float(self.num_timesteps), **summarise_episodes(rows)}
+        for key, value in summary.items():
+            if key != "timesteps":
+                self.logger.record(f"eval/{key}", value)
+        self.history.append(summary)
+        self.path.write_text(json.dumps(self.history, indent=2))
+        return summary
+
+
+def _plot_learning_curve(history: list[dict[str, float]], path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(10, 6))
+    axes = figure.subplots(2, 2).ravel()
+    steps = [row["timesteps"] for row in history]
+    for ax, key, label in zip(
+        axes,
+        ("return", "mean_error", "broadcasts_per_agent_per_s", "shield_intervention_rate"),
+        ("episode return", "mean team error (m)", "broadcasts / agent / s", "shield interventions"),
+        strict=True,
+    ):
+        ax.plot(steps, [row[key] for row in history], "o-")
+        ax.set_title(label)
+        ax.set_xlabel("agent-steps")
+        ax.grid(alpha=0.3)
+    figure.tight_layout()
+    FigureCanvasAgg(figure)
+    figure.savefig(path, dpi=100)
+
+
+def train(options: TrainOptions) -> Path:
+    """Train and save; returns OUT/model.zip."""
+    out = Path(options.out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = build_config(options.scenario, options.comm_mode, options.decision_interval)
+    # rewards are integrated tracking errors (tens to thousands per episode): SB3 learns
+    # on normalised rewards; observations are already scaled by the env's layout
+    env = VecNormalize(
+        VecMonitor(AUVVecEnv(config, copies=options.copies, shield=options.shield)),
+        norm_obs=False,
+        norm_reward=True,
+    )
+    algorithm = ALGORITHMS[options.algo]
+    if options.resume is not None:
+        model = algorithm.load(options.resume, env=env, tensorboard_log=str(out / "tb"))
+        model.set_random_seed(options.seed)
+    else:
+        settings: dict[str, Any] = {"batch_size": options.batch_size}
+        if options.algo == "ppo":
+            settings["n_steps"] = options.n_steps
+        model = algorithm(
+            "MlpPolicy", env, seed=options.seed, tensorboard_log=str(out / "tb"), **settings
+        )
+    (out / "config.json").write_text(
+        json.dumps({"options": dataclasses.asdict(options), "env_config": repr(config)}, indent=2)
+    )
+    metrics = EnvMetricsCallback(options, options.eval_freq, out / "evaluations.json")
+    checkpoints = CheckpointCallback(
+        save_freq=max(options.checkpoint_freq // env.num_envs, 1),
+        save_path=str(out / "checkpoints"),
+        name_prefix="model",
+    )
+    model.learn(
+        options.total_timesteps,
+        callback=[metrics, checkpoints],
+        progress_bar=options.progress,
+        reset_num_timesteps=options.resume is None,
+        tb_log_name=options.algo,
+    )
+    path = out / "model.zip"
+    model.save(path)
+    if not metrics.history or metrics.history[-1]["timesteps"] < model.num_timesteps:
+        metrics.evaluate()  # the final policy's metrics
+    _plot_learning_curve(metrics.history, out / "learning_curve.png")
+    env.close()
+    return path
+
+
+def parse(argv: list[str] | None = None) -> TrainOptions:
+    defaults = TrainOptions()
+    parser = argparse.ArgumentParser(
+        prog="train.py",
+        description="Train one SB3 policy shared by every AUV of an auv-marl scenario.",
+    )
+    parser.add_argument("--algo", default=defaults.algo, help="ppo or sac")
+    parser.add_argument(
+        "--scenario", default=defaults.scenario, help="an auv-marl scenario (`auv-marl scenarios`)"
+    )
+    parser.add_argument(
+        "--total-timesteps",
+        type=int,
+        default=defaults.total_timesteps,
+        help="training length in agent-steps (one decision of one AUV)",
+    )
+    parser.add_argument("--seed", type=int, default=defaults.seed, help="seed of SB3 and the envs")
+    parser.add_argument(
+        "--out", default=defaults.out, help="output folder (model.zip, config.json, ...)"
+    )
+    parser.add_argument(
+        "--shield",
+        action=argparse.BooleanOptionalAction,
+        default=defaults.shield,
+        help="filter every action with the CBF shield (--no-shield: off)",
+    )
+    parser.add_argument(
+        "--comm-mode",
+        default=defaults.comm_mode,
+        help="event: the paper's trigger decides broadcasts; learned: the policy's 6th "
+        "action component (> 0 = broadcast now) does",
+    )
+    parser.add_argument(
+        "--decision-interval",
+        type=int,
+        default=defaults.decision_interval,
+        help="physics steps per decision (default: the scenario's)",
+    )
+    parser.add_argument(
+        "--copies",
+        type=int,
+        default=defaults.copies,
+        help="env copies; the VecEnv has copies x n_agents slots",
+    )
+    parser.add_argument(
+        "--eval-freq",
+        type=int,
+        default=defaults.eval_freq,
+        help="agent-steps between evaluations of the env's metrics",
+    )
+    parser.add_argument(
+        "--eval-episodes", type=int, default=defaults.eval_episodes, help="episodes per evaluation"
+    )
+    parser.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=defaults.checkpoint_freq,
+        help="agent-steps between checkpoints (OUT/checkpoints/)",
+    )
+    parser.add_argument("--resume", default=None, help="continue from this checkpoint (.zip)")
+    parser.add_argument(
+        "--n-steps",
+        type=int,
+        default=defaults.n_steps,
+        help="PPO: steps per slot per rollout (a rollout is n_steps x copies x n_agents samples)",
+    )
+    parser.add_argument(
+        "--batch-size", type=int, default=defaults.batch_size, help="minibatch size (PPO, SAC)"
+    )
+    parser.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="SB3's progress bar (--no-progress: off)",
+    )
+    args = parser.parse_args(argv)
+    return TrainOptions(**{k.replace("-", "_"): v for k, v in vars(args).items()})
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        options = parse(argv)
+    except ValueError as err:
+        print(f"train.py: error: {err}", file=sys.stderr)
+        return 2
+    path = train(options)
+    print(f"saved {path} and {path.parent / 'config.json'}")
+    return 0
+
+
+def load_options(model: str | Path) -> dict[str, Any]:
+    """The options a saved model was trained with (from config.json beside it)."""
+    config = Path(model).parent / "config.json"
+    if not config.is_file():
+        raise ValueError(f"{config}: missing (it is written beside model.zip by train.py)")
+    options: dict[str, Any] = json.loads(config.read_text())["options"]
+    return options
+
+
+if __name__ == "__main__":
+    sys.exit(main())
