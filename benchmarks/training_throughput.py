@@ -12,7 +12,8 @@ copies of 5 agents (20 slots):
   (``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``), ``PPO(..., seed=None)``:
   the one way it runs (with a seed SB3 calls ``ConcatVecEnv.seed``, which is missing).
 
-One agent-step is one action of one agent. A first short ``learn`` warms both up
+A zero-cost VecEnv of the same shapes gives PPO's own speed: no environment can
+train faster than that, so it bounds the ratio. One agent-step is one action of one agent. A first short ``learn`` warms both up
 (torch, numba caches); the timed ``learn`` runs ``--timesteps`` agent-steps. torch
 uses one thread on both sides.
 """
@@ -29,8 +30,10 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import numpy as np
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 import auv_marl
 from training.sb3_env import AUVVecEnv
@@ -47,6 +50,41 @@ def _rate(make_env: Callable[[], Any], timesteps: int, seed: int | None) -> floa
     elapsed = time.perf_counter() - start
     env.close()
     return timesteps / elapsed
+
+
+class NullVecEnv(VecEnv):
+    """A VecEnv that costs (almost) nothing: PPO's own cost, the ceiling of any ratio."""
+
+    def __init__(self, like: VecEnv) -> None:
+        super().__init__(like.num_envs, like.observation_space, like.action_space)
+        self._obs = np.zeros((like.num_envs, *like.observation_space.shape), np.float32)
+        self._rewards = np.zeros(like.num_envs, np.float32)
+        self._dones = np.zeros(like.num_envs, bool)
+        self._infos: list[dict[str, Any]] = [{} for _ in range(like.num_envs)]
+
+    def reset(self) -> np.ndarray:
+        return self._obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        pass
+
+    def step_wait(self) -> Any:
+        return self._obs, self._rewards, self._dones, self._infos
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [None for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        pass
+
+    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list:
+        return []
+
+    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
 
 
 def _mpe2(copies: int) -> Any:
@@ -70,6 +108,12 @@ def main() -> None:
     )
     peer = _rate(lambda: _mpe2(args.copies), args.timesteps, seed=None)
     print(f"mpe2 simple_spread_v3 via SuperSuit : {peer:8.0f} agent-steps/s")
+    like = AUVVecEnv(auv_marl.scenarios.make("consensus_rl"), copies=args.copies)
+    ceiling = _rate(lambda: NullVecEnv(like), args.timesteps, seed=0)
+    print(
+        f"PPO alone (a zero-cost VecEnv)      : {ceiling:8.0f} agent-steps/s, "
+        f"the ceiling of any ratio: {ceiling / peer:.2f}x"
+    )
     for scenario in ("consensus_rl", "obstacles_rl"):
         config = auv_marl.scenarios.make(scenario)
         ours = _rate(lambda c=config: AUVVecEnv(c, copies=args.copies), args.timesteps, seed=0)
