@@ -44,6 +44,7 @@ def _accumulate(
     dt: float,
     effort_scale: float,
     margin: float,
+    live: np.ndarray,
     raw: np.ndarray,
 ) -> None:
     """Add one physics step to the raw (unweighted) terms ``raw`` (len(TERMS), B, n).
@@ -52,9 +53,12 @@ def _accumulate(
         errors: (3, B, n) tracking errors.  applied_u: (B, n, 5).
         distances: (B, n, m) to obstacle centres.  safety_distances: (B, m).
         broadcast, collided: (B, n) this step's broadcasts and collisions.
+        live: (B,) the envs whose episode still runs in this decision (the others add nothing).
     """
     B, n = applied_u.shape[0], applied_u.shape[1]
     for b in range(B):
+        if not live[b]:
+            continue
         for i in range(n):
             raw[TRACKING, b, i] += (errors[0, b, i] + errors[1, b, i] + errors[2, b, i]) * dt
             square = 0.0
@@ -84,6 +88,7 @@ class RewardAccumulator:
         self.config = config
         self.sim = sim
         self.raw = np.zeros((len(TERMS), sim.num_envs, sim.n_agents))
+        self._every_env = np.ones(sim.num_envs, dtype=np.bool_)
         self._effort_scale = sim.dt / sim.config.dynamics.u_max**2
         w = config
         weights = (w.tracking, w.control_effort, w.broadcast, w.collision, w.safety_margin)
@@ -103,8 +108,8 @@ class RewardAccumulator:
         """Zero the accumulators at the start of a decision."""
         self.raw.fill(0.0)
 
-    def add_physics_step(self) -> None:
-        """Add the physics step the simulation just made."""
+    def add_physics_step(self, live: np.ndarray | None = None) -> None:
+        """Add the physics step the simulation just made (for the ``live`` (B,) envs)."""
         sim = self.sim
         _accumulate(
             sim.tracking_error_array(),
@@ -116,6 +121,7 @@ class RewardAccumulator:
             sim.dt,
             self._effort_scale,
             self.config.margin,
+            self._every_env if live is None else live,
             self.raw,
         )
 

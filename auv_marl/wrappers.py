@@ -28,7 +28,7 @@ from auv_marl.config import CBFConfig
 from auv_marl.env import MultiAUVEnv, StepResult
 from auv_marl.simulation import Simulation
 
-__all__ = ["CBFShield", "rows_from_state"]
+__all__ = ["BatchShield", "CBFShield", "rows_from_state"]
 
 
 def rows_from_state(sim: Simulation, cbf: CBFConfig, env: int = 0) -> BarrierRows:
@@ -75,6 +75,67 @@ def rows_from_state(sim: Simulation, cbf: CBFConfig, env: int = 0) -> BarrierRow
     return parts[0] if len(parts) == 1 else stack_rows(*parts)
 
 
+class BatchShield:
+    """The shield's filter for every env of a simulation batch (one QPFilter per env).
+
+    ``filter(sim, u)`` (the env's action-filter hook) filters the translational part of
+    u (B, n, 5) and keeps, per env and agent, the most severe status and the largest
+    correction of the current env step (``start_step`` zeroes them) and the episode's
+    status counts and summed corrections (``reset_envs`` zeroes them).
+    """
+
+    def __init__(self, sim: Simulation, cbf: CBFConfig) -> None:
+        config = sim.config
+        B, n = sim.num_envs, config.n_agents
+        self.cbf = cbf
+        rows = config.obstacles.count + (n - 1 if config.agent_collision_distance > 0 else 0)
+        self._qps = [QPFilter(n, max(rows, 1), config.dynamics.u_max, cbf) for _ in range(B)]
+        self.step_status = np.zeros((B, n), dtype=np.int64)
+        self.step_correction = np.zeros((B, n))
+        self.episode_counts = np.zeros((B, n, len(STATUSES)), dtype=np.int64)
+        self.episode_correction = np.zeros((B, n))
+        self._agent_index = np.arange(n)
+
+    def start_step(self) -> None:
+        self.step_status[:] = 0
+        self.step_correction[:] = 0.0
+
+    def reset_envs(self, mask: np.ndarray | None = None) -> None:
+        envs = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self.episode_counts[envs] = 0
+        self.episode_correction[envs] = 0.0
+        self.step_status[envs] = 0
+        self.step_correction[envs] = 0.0
+
+    def filter(self, sim: Simulation, u: np.ndarray) -> np.ndarray:
+        filtered = u.copy()
+        for env, qp in enumerate(self._qps):
+            result = qp.filter(u[env, :, :3], rows_from_state(sim, self.cbf, env))
+            np.maximum(self.step_status[env], result.status, out=self.step_status[env])
+            np.maximum(self.step_correction[env], result.correction, out=self.step_correction[env])
+            self.episode_counts[env, self._agent_index, result.status] += 1  # one per agent
+            self.episode_correction[env] += result.correction
+            filtered[env, :, :3] = result.u
+        return filtered
+
+    def statistics(self, env: int, agents: list[str]) -> dict[str, Any]:
+        """Env ``env``'s episode figures (see :meth:`CBFShield.episode_statistics`)."""
+        counts_per_agent = self.episode_counts[env]
+        total = int(counts_per_agent.sum())
+        counts = counts_per_agent.sum(axis=0)
+        correction = float(self.episode_correction[env].sum())
+        return {
+            "filtered_steps": total,
+            "intervention_rate": float(1.0 - counts[0] / total) if total else 0.0,
+            "mean_correction": correction / total if total else 0.0,
+            "status_counts": dict(zip(STATUSES, counts.tolist(), strict=True)),
+            "per_agent": {
+                agent: dict(zip(STATUSES, counts_per_agent[i].tolist(), strict=True))
+                for i, agent in enumerate(agents)
+            },
+        }
+
+
 class CBFShield(BaseParallelWrapper):
     """Filters every action of any policy with the CBF-QP; reports what it did.
 
@@ -101,32 +162,14 @@ class CBFShield(BaseParallelWrapper):
         base._shielded = True
         self._base = base
         self.cbf = cbf if cbf is not None else base.config.cbf
-        config = base.config
-        n = config.n_agents
-        rows = config.obstacles.count + (n - 1 if config.agent_collision_distance > 0 else 0)
-        self._qp = QPFilter(n, max(rows, 1), config.dynamics.u_max, self.cbf)
-        self._step_status = np.zeros(n, dtype=np.int64)
-        self._step_correction = np.zeros(n)
-        self._episode_counts = np.zeros((n, len(STATUSES)), dtype=np.int64)
-        self._agent_index = np.arange(n)
-        self._episode_correction = np.zeros(n)
+        self._shield = BatchShield(base.simulation, self.cbf)
+        self._filter = self._shield.filter
         base.add_action_filter(self._filter)
-
-    def _filter(self, sim: Simulation, u: np.ndarray) -> np.ndarray:
-        rows = rows_from_state(sim, self.cbf)
-        result = self._qp.filter(u[0, :, :3], rows)
-        np.maximum(self._step_status, result.status, out=self._step_status)
-        np.maximum(self._step_correction, result.correction, out=self._step_correction)
-        self._episode_counts[self._agent_index, result.status] += 1  # one entry per agent
-        self._episode_correction += result.correction
-        filtered = u.copy()
-        filtered[0, :, :3] = result.u
-        return filtered
 
     def _annotate(self, infos: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
         index = {agent: i for i, agent in enumerate(self._base.possible_agents)}
-        status = self._step_status.tolist()
-        correction = self._step_correction.tolist()
+        status = self._shield.step_status[0].tolist()
+        correction = self._shield.step_correction[0].tolist()
         for agent, info in infos.items():
             i = index[agent]
             info["shield_active"] = status[i] != 0
@@ -138,15 +181,11 @@ class CBFShield(BaseParallelWrapper):
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         observations, infos = self.env.reset(seed=seed, options=options)
-        self._episode_counts[:] = 0
-        self._episode_correction[:] = 0.0
-        self._step_status[:] = 0
-        self._step_correction[:] = 0.0
+        self._shield.reset_envs()
         return observations, self._annotate(infos)
 
     def step(self, actions: dict[str, Any]) -> StepResult:
-        self._step_status[:] = 0
-        self._step_correction[:] = 0.0
+        self._shield.start_step()
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
         return observations, rewards, terminations, truncations, self._annotate(infos)
 
@@ -157,15 +196,4 @@ class CBFShield(BaseParallelWrapper):
         passed through), ``mean_correction`` (m/s^2 per agent-step), ``status_counts``,
         and ``per_agent`` counts of each status.
         """
-        total = int(self._episode_counts.sum())
-        counts = self._episode_counts.sum(axis=0)
-        return {
-            "filtered_steps": total,
-            "intervention_rate": float(1.0 - counts[0] / total) if total else 0.0,
-            "mean_correction": float(self._episode_correction.sum() / total) if total else 0.0,
-            "status_counts": dict(zip(STATUSES, counts.tolist(), strict=True)),
-            "per_agent": {
-                agent: dict(zip(STATUSES, self._episode_counts[i].tolist(), strict=True))
-                for i, agent in enumerate(self._base.possible_agents)
-            },
-        }
+        return self._shield.statistics(0, self._base.possible_agents)

@@ -1,10 +1,10 @@
 """Agent-steps per second of SB3 PPO training (updates included), auv-marl beside mpe2.
 
-    python benchmarks/training_throughput.py [--timesteps 40960] [--copies 4]
+    python benchmarks/training_throughput.py [--timesteps 81920] [--copies 16] [--rounds 3]
 
 Both sides train SB3 PPO ("MlpPolicy", n_steps 512, batch 256, 10 epochs: SB3's
-defaults but for a shorter rollout) with parameter sharing over ``copies`` env
-copies of 5 agents (20 slots):
+defaults but for a shorter rollout) with parameter sharing over ``--copies`` env
+copies of 5 agents (16 by default: 80 slots; ``--copies 4`` gives 20):
 
 - auv-marl: ``training.sb3_env.AUVVecEnv`` on ``consensus_rl`` and on ``obstacles_rl``
   (one decision = 10 physics steps of 0.01 s), ``PPO(..., seed=0)``;
@@ -13,9 +13,11 @@ copies of 5 agents (20 slots):
   the one way it runs (with a seed SB3 calls ``ConcatVecEnv.seed``, which is missing).
 
 A zero-cost VecEnv of the same shapes gives PPO's own speed: no environment can
-train faster than that, so it bounds the ratio. One agent-step is one action of one agent. A first short ``learn`` warms both up
-(torch, numba caches); the timed ``learn`` runs ``--timesteps`` agent-steps. torch
-uses one thread on both sides.
+train faster than that, so it bounds the ratio. One agent-step is one action of one
+agent. A first short ``learn`` warms each side up (torch, numba caches); the timed
+``learn`` runs ``--timesteps`` agent-steps. torch uses one thread on every side.
+The sides run in interleaved rounds and the medians are compared, because this
+shared machine's speed drifts from minute to minute.
 """
 
 from __future__ import annotations
@@ -98,28 +100,40 @@ def _mpe2(copies: int) -> Any:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--timesteps", type=int, default=40960, help="timed agent-steps per side")
-    parser.add_argument("--copies", type=int, default=4, help="env copies (5 agents each)")
+    parser.add_argument("--timesteps", type=int, default=81920, help="timed agent-steps per side")
+    parser.add_argument("--copies", type=int, default=16, help="env copies (5 agents each)")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (median kept)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     print(
         f"machine: {platform.machine()}, Python {platform.python_version()}, "
         f"torch {torch.__version__}; PPO {SETTINGS}, {args.copies} copies x 5 agents"
     )
-    peer = _rate(lambda: _mpe2(args.copies), args.timesteps, seed=None)
-    print(f"mpe2 simple_spread_v3 via SuperSuit : {peer:8.0f} agent-steps/s")
     like = AUVVecEnv(auv_marl.scenarios.make("consensus_rl"), copies=args.copies)
-    ceiling = _rate(lambda: NullVecEnv(like), args.timesteps, seed=0)
-    print(
-        f"PPO alone (a zero-cost VecEnv)      : {ceiling:8.0f} agent-steps/s, "
-        f"the ceiling of any ratio: {ceiling / peer:.2f}x"
-    )
+    sides: dict[str, Callable[[], Any]] = {
+        "mpe2 simple_spread_v3 via SuperSuit": lambda: _mpe2(args.copies),
+        "PPO alone (a zero-cost VecEnv)": lambda: NullVecEnv(like),
+    }
     for scenario in ("consensus_rl", "obstacles_rl"):
         config = auv_marl.scenarios.make(scenario)
-        ours = _rate(lambda c=config: AUVVecEnv(c, copies=args.copies), args.timesteps, seed=0)
+        sides[f"auv-marl {scenario} (AUVVecEnv)"] = lambda c=config: AUVVecEnv(
+            c, copies=args.copies
+        )
+    rates: dict[str, list[float]] = {name: [] for name in sides}
+    for round_ in range(args.rounds):  # interleaved: a shared machine's speed drifts
+        for name, make in sides.items():
+            seed = None if name.startswith("mpe2") else 0
+            rates[name].append(_rate(make, args.timesteps, seed))
+        print(f"round {round_ + 1}: " + ", ".join(f"{v[-1]:.0f}" for v in rates.values()))
+    peer = float(np.median(rates["mpe2 simple_spread_v3 via SuperSuit"]))
+    for name, values in rates.items():
+        ratios = " ".join(
+            f"{v / p:.2f}x"
+            for v, p in zip(values, rates["mpe2 simple_spread_v3 via SuperSuit"], strict=True)
+        )
         print(
-            f"auv-marl {scenario:<12} (AUVVecEnv) : {ours:8.0f} agent-steps/s, "
-            f"ratio {ours / peer:.2f}x"
+            f"{name:<37}: median {np.median(values):7.0f} agent-steps/s, "
+            f"ratio {np.median(values) / peer:.2f}x (per round: {ratios})"
         )
 
 

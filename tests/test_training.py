@@ -40,37 +40,36 @@ def test_same_seed_same_rollout_and_different_seeds_differ():
     assert not np.allclose(a[0], c[0])
 
 
+def _stacked(observations: dict) -> np.ndarray:
+    return np.stack([observations[f"auv_{i + 1}"] for i in range(len(observations))])
+
+
 def test_slots_are_copy_major_and_stable():
     env = AUVVecEnv(SHORT, copies=2)
     env.seed(0)
     obs = env.reset()
     assert env.num_envs == 10 and obs.shape == (10, env.observation_space.shape[0])
-    for copy in range(2):
-        expected = env.envs[copy].unwrapped._observer.build()[0]
-        np.testing.assert_array_equal(obs[copy * 5 : (copy + 1) * 5], expected)
-    # copy c resets with seed + c: copy 1 of seed 0 is copy 0 of seed 1
-    other = AUVVecEnv(SHORT, copies=1)
-    other.seed(1)
-    np.testing.assert_array_equal(other.reset(), obs[5:])
+    for copy in range(2):  # copy c resets with seed + c, as a PettingZoo env would
+        single, _ = auv_marl.parallel_env(config=SHORT).reset(seed=copy)
+        np.testing.assert_array_equal(obs[copy * 5 : (copy + 1) * 5], _stacked(single))
 
 
 def test_auto_reset_gives_terminal_observations():
     env = AUVVecEnv(SHORT, copies=1)
     env.seed(0)
     env.reset()
+    single = auv_marl.parallel_env(config=SHORT)
+    single.reset(seed=0)
     zeros = np.zeros((5, 5), dtype=np.float32)
     for step in range(1, 21):
         obs, _, dones, infos = env.step(zeros)
-        if step < 20:
-            assert not dones.any()
-            last = obs
-    assert dones.all()
+        expected, *_ = single.step({f"auv_{i + 1}": zeros[i] for i in range(5)})
+        assert dones.all() == (step == 20) and dones.any() == (step == 20)
     assert all(info["TimeLimit.truncated"] for info in infos)
-    base = env.envs[0].unwrapped
     terminal = np.stack([info["terminal_observation"] for info in infos])
-    assert not np.array_equal(terminal, last)  # the episode's last observation ...
-    np.testing.assert_array_equal(obs, base._observer.build()[0])  # ... and the new first one
-    assert base.simulation.time[0] == 0.0
+    np.testing.assert_array_equal(terminal, _stacked(expected))  # the episode's last ...
+    first, _ = single.reset()  # ... and the next episode's first, from the same generator
+    np.testing.assert_array_equal(obs, _stacked(first))
 
 
 def test_passes_sb3_checks_and_trains_with_a_seed():

@@ -2,8 +2,9 @@
 
 Parameter sharing: one policy acts for all agents, so ``AUVVecEnv(config, copies=k)``
 is an SB3 ``VecEnv`` of ``num_envs = k * n`` slots, slot ``c * n + i`` being agent
-``auv_{i+1}`` of copy ``c`` (a stable order). Each copy is a
-:class:`~auv_marl.env.MultiAUVEnv`, optionally inside :class:`~auv_marl.wrappers.CBFShield`.
+``auv_{i+1}`` of copy ``c`` (a stable order). The copies are the envs of one batched
+core (:class:`~auv_marl.vector.VectorAUVEnv`), stepped together; copy c behaves
+exactly as a :class:`~auv_marl.env.MultiAUVEnv` (optionally shielded) reset with its seed.
 
 Why not SuperSuit: ``concat_vec_envs_v1`` crashes with current SB3 as soon as a seed
 is given (``PPO(..., seed=0)``: ``'ConcatVecEnv' object has no attribute 'seed'``).
@@ -15,12 +16,12 @@ is given (``PPO(..., seed=0)``: ``'ConcatVecEnv' object has no attribute 'seed'`
   info holds ``terminal_observation`` (the last observation) and
   ``TimeLimit.truncated`` (True for a time-limit end, as SB3 expects for
   bootstrapping), and the returned observation is the new episode's first one.
-- Agents that leave before their copy ends (a PettingZoo env may drop agents): the
-  slot reports done once with its terminal observation, then zero observations,
-  zero rewards and ``info["inactive"] = True`` until the copy resets; its actions are
-  ignored. ``MultiAUVEnv`` itself ends all agents together.
-- Infos of the env (trigger counts, errors, shield statistics ...) are passed through
-  per slot.
+- Agents that terminate early: a collision (with ``terminate_on_collision``) ends
+  the whole team's episode at that instant, before the time limit; every slot of
+  the copy is done with ``TimeLimit.truncated = False`` and its terminal observation
+  is the one at the collision instant (not after the rest of the decision).
+- Infos carry only what SB3 needs; the environment's own metrics are measured on the
+  PettingZoo face (``training/common.py``), which the copies equal exactly.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnv,
     VecEnvIndices,
@@ -37,9 +39,8 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-import auv_marl
 from auv_marl.config import EnvConfig
-from auv_marl.wrappers import CBFShield
+from auv_marl.vector import VectorAUVEnv
 
 __all__ = ["AUVVecEnv"]
 
@@ -47,10 +48,14 @@ __all__ = ["AUVVecEnv"]
 class AUVVecEnv(VecEnv):
     """``copies`` copies of a multi-AUV env, one VecEnv slot per agent (parameter sharing).
 
+    The copies are the envs of one batched core (:class:`~auv_marl.vector.VectorAUVEnv`),
+    stepped together; copy c behaves exactly as ``auv_marl.parallel_env(config=config)``
+    reset with copy c's seed.
+
     Args:
         config: the environment's configuration (e.g. ``auv_marl.scenarios.make(name)``).
         copies: number of independent env copies (>= 1).
-        shield: wrap every copy in :class:`~auv_marl.wrappers.CBFShield`.
+        shield: filter every action with the CBF shield.
 
     Raises:
         ValueError: ``copies`` is not an integer >= 1.
@@ -62,23 +67,16 @@ class AUVVecEnv(VecEnv):
         self.config = config
         self.copies = copies
         self.shield = shield
-        self.envs: list[Any] = []
-        for _ in range(copies):
-            env = auv_marl.parallel_env(config=config)
-            self.envs.append(CBFShield(env) if shield else env)
-        base = self.envs[0].unwrapped
-        self.agents = list(base.possible_agents)
-        self.n_agents = len(self.agents)
-        self._index = {agent: i for i, agent in enumerate(self.agents)}
+        self.vector = VectorAUVEnv(config, copies, shield=shield)
+        self.n_agents = config.n_agents
+        self.agents = [f"auv_{i + 1}" for i in range(self.n_agents)]
         self.render_mode = None
+        size = self.vector.layout.size
         super().__init__(
             copies * self.n_agents,
-            base.observation_space(self.agents[0]),
-            base.action_space(self.agents[0]),
+            spaces.Box(-np.inf, np.inf, (size,), np.float32),
+            spaces.Box(-1.0, 1.0, (self.vector.action_dim,), np.float32),
         )
-        shape = (self.num_envs, *self.observation_space.shape)
-        self._obs = np.zeros(shape, dtype=np.float32)
-        self._active = np.ones((copies, self.n_agents), dtype=bool)
         self._actions: np.ndarray | None = None
         self._copy_seeds: list[int | None] = [None] * copies
 
@@ -88,29 +86,11 @@ class AUVVecEnv(VecEnv):
         self._copy_seeds = [None if seed is None else seed + c for c in range(self.copies)]
         return [s for s in self._copy_seeds for _ in range(self.n_agents)]
 
-    def _slots(self, copy: int) -> slice:
-        return slice(copy * self.n_agents, (copy + 1) * self.n_agents)
-
-    def _write(self, copy: int, observations: dict[str, np.ndarray]) -> None:
-        block = self._obs[self._slots(copy)]
-        for i, agent in enumerate(self.agents):
-            block[i] = observations.get(agent, 0.0)  # zero for an agent that has left
-
-    def _reset_copy(self, copy: int) -> dict[str, dict[str, Any]]:
-        seed = self._copy_seeds[copy]
-        self._copy_seeds[copy] = None  # later episodes continue the copy's generator
-        observations, infos = self.envs[copy].reset(seed=seed)
-        self._active[copy] = True
-        self._write(copy, observations)
-        return infos
-
     def reset(self) -> VecEnvObs:
-        for copy in range(self.copies):
-            infos = self._reset_copy(copy)
-            for i, agent in enumerate(self.agents):
-                self.reset_infos[copy * self.n_agents + i] = infos.get(agent, {})
+        obs = self.vector.reset(self._copy_seeds)
+        self._copy_seeds = [None] * self.copies  # later episodes continue each copy's generator
         self._reset_seeds()
-        return self._obs.copy()
+        return obs.reshape(self.num_envs, -1)
 
     # --------------------------------------------------------------------- step
     def step_async(self, actions: np.ndarray) -> None:
@@ -123,65 +103,40 @@ class AUVVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
-        actions, self._actions = self._actions, None
-        rewards = np.zeros(self.num_envs, dtype=np.float32)
-        dones = np.zeros(self.num_envs, dtype=bool)
+        actions = self._actions.reshape(self.copies, self.n_agents, -1)
+        self._actions = None
+        obs, rewards, terminated, truncated = self.vector.step(actions)
+        ended = terminated | truncated
+        flat = obs.reshape(self.num_envs, -1)
+        dones = np.repeat(ended, self.n_agents)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        for copy, env in enumerate(self.envs):
-            slots = self._slots(copy)
-            block = actions[slots]
-            step_actions = {agent: block[self._index[agent]] for agent in env.agents}
-            observations, reward, terminated, truncated, info = env.step(step_actions)
-            ended = not env.agents
-            for i, agent in enumerate(self.agents):
-                slot = copy * self.n_agents + i
-                if not self._active[copy, i]:
-                    infos[slot] = {"inactive": True}
-                    continue
-                infos[slot] = dict(info.get(agent, {}))
-                rewards[slot] = reward.get(agent, 0.0)
-                done = bool(terminated.get(agent, False) or truncated.get(agent, False))
-                if done or ended:
-                    dones[slot] = True
-                    self._active[copy, i] = False
-                    infos[slot]["terminal_observation"] = observations.get(
-                        agent, self._obs[slot]
-                    ).copy()
-                    infos[slot]["TimeLimit.truncated"] = bool(
-                        truncated.get(agent, False) and not terminated.get(agent, False)
-                    )
-            if ended:
-                self._reset_copy(copy)
-            else:
-                self._write(copy, observations)
-        return self._obs.copy(), rewards, dones, infos
+        if ended.any():
+            for slot in np.flatnonzero(dones).tolist():
+                copy = slot // self.n_agents
+                infos[slot]["terminal_observation"] = flat[slot].copy()
+                infos[slot]["TimeLimit.truncated"] = bool(truncated[copy])
+            flat = self.vector.reset_envs(ended).reshape(self.num_envs, -1)
+        return flat, rewards.reshape(-1).astype(np.float32), dones, infos
 
     # ---------------------------------------------------------------- plumbing
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
-
-    def _copy_indices(self, indices: VecEnvIndices) -> list[int]:
-        return [slot // self.n_agents for slot in self._get_indices(indices)]
+        pass
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         if attr_name == "render_mode":
             return [None for _ in self._get_indices(indices)]
-        return [getattr(self.envs[c].unwrapped, attr_name) for c in self._copy_indices(indices)]
+        return [getattr(self.vector, attr_name) for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        for c in set(self._copy_indices(indices)):
-            setattr(self.envs[c].unwrapped, attr_name, value)
+        setattr(self.vector, attr_name, value)
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **kwargs: Any
     ) -> list[Any]:
-        return [
-            getattr(self.envs[c], method_name)(*method_args, **kwargs)
-            for c in self._copy_indices(indices)
-        ]
+        method = getattr(self.vector, method_name)
+        return [method(*method_args, **kwargs) for _ in self._get_indices(indices)]
 
     def env_is_wrapped(
         self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
     ) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]  # the copies are PettingZoo envs
+        return [False for _ in self._get_indices(indices)]  # no gymnasium wrappers inside

@@ -1,0 +1,134 @@
+"""The batched face: B multi-AUV envs stepped together on one simulation core.
+
+``VectorAUVEnv(config, num_envs)`` holds one :class:`~auv_marl.simulation.Simulation`
+of B envs and steps them all at once (arrays, no dicts): observations (B, n, size),
+actions (B, n, action_dim), rewards (B, n). It is what the SB3 adapter stands on;
+env b behaves exactly as a :class:`~auv_marl.env.MultiAUVEnv` reset with env b's
+seed (a test checks it), so learned policies can be evaluated on either face.
+
+Per env step (one decision of ``decision_interval`` physics steps, the action held;
+the shield, when on, filters at every physics step):
+
+- an env whose episode ends inside the decision (a collision, with
+  ``terminate_on_collision``, or ``max_time``) stops accumulating rewards at that
+  instant, like the PettingZoo face; the core steps the batch together, so its
+  remaining substeps are discarded by the reset;
+- ``step`` returns the observations after the decision and which envs ended
+  (terminated, truncated); :meth:`reset_envs` starts new episodes for them, with
+  each env's own generator (so a seed fixes every later episode).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from auv_marl.config import EnvConfig
+from auv_marl.observations import ObservationBuilder, ObservationLayout
+from auv_marl.rewards import RewardAccumulator
+from auv_marl.simulation import Simulation
+from auv_marl.wrappers import BatchShield
+
+__all__ = ["VectorAUVEnv"]
+
+
+class VectorAUVEnv:
+    """B envs of one configuration on one batched core.
+
+    Args:
+        config: the configuration of every env.
+        num_envs: B >= 1.
+        shield: filter every action with the CBF shield (:class:`~auv_marl.wrappers.BatchShield`).
+    """
+
+    def __init__(self, config: EnvConfig, num_envs: int, shield: bool = False) -> None:
+        self.config = config
+        self.sim = Simulation(config, num_envs)
+        self.num_envs = num_envs
+        self.n_agents = config.n_agents
+        self.layout = ObservationLayout(config, self.sim.graph.max_in_degree)
+        self._observer = ObservationBuilder(self.sim, self.layout)
+        self._rewards = RewardAccumulator(config.reward, self.sim)
+        self.action_dim = 6 if config.comms.mode == "learned" else 5
+        self.shield = BatchShield(self.sim, config.cbf) if shield else None
+        self._rngs = [np.random.default_rng() for _ in range(num_envs)]
+
+    def reset(self, seeds: Sequence[int | None] | None = None) -> np.ndarray:
+        """New episodes for every env (env b with ``seeds[b]``); observations (B, n, size)."""
+        seeds = [None] * self.num_envs if seeds is None else list(seeds)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seeds has {len(seeds)} entries: expected {self.num_envs}")
+        self._rngs = [np.random.default_rng(seed) for seed in seeds]
+        self.sim.reset(self._rngs)
+        if self.shield is not None:
+            self.shield.reset_envs()
+        return self._observer.build()
+
+    def reset_envs(self, mask: np.ndarray) -> np.ndarray:
+        """New episodes for the envs in ``mask`` (B,), each from its own generator."""
+        mask = np.asarray(mask, dtype=bool)
+        self.sim.reset(self._rngs, env_mask=mask)
+        if self.shield is not None:
+            self.shield.reset_envs(mask)
+        return self._observer.build()
+
+    def observations(self) -> np.ndarray:
+        """(B, n, size) float32."""
+        return self._observer.build()
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One decision of every env.
+
+        Args:
+            actions: (B, n, action_dim) in [-1, 1] (clipped; NaN or infinite values raise).
+
+        Returns:
+            observations (B, n, size) float32, rewards (B, n), terminated (B,), truncated (B,).
+        """
+        actions = np.asarray(actions, dtype=float)
+        expected = (self.num_envs, self.n_agents, self.action_dim)
+        if actions.shape != expected:
+            raise ValueError(f"actions have shape {actions.shape}: expected {expected}")
+        if not np.isfinite(actions).all():
+            raise ValueError("actions contain NaN or infinite values: expected values in [-1, 1]")
+        actions = np.clip(actions, -1.0, 1.0)
+        cfg, sim = self.config, self.sim
+        u = actions[..., :5] * cfg.dynamics.u_max
+        request = actions[..., 5] > 0 if self.action_dim == 6 else None
+        accumulator = self._rewards
+        accumulator.start()
+        if self.shield is not None:
+            self.shield.start_step()
+        live = np.ones(self.num_envs, dtype=bool)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        # observations of envs whose episode ended inside the decision, at that instant
+        final: dict[int, np.ndarray] = {}
+
+        def end(envs: np.ndarray) -> None:
+            if envs.any():
+                rows = self._observer.build()
+                for env in np.flatnonzero(envs).tolist():
+                    final[env] = rows[env]
+                live[envs] = False
+
+        for substep in range(cfg.decision_interval):
+            end(live & (sim.step_index >= cfg.steps_per_episode))
+            if not live.any():
+                break
+            applied = u if self.shield is None else self.shield.filter(sim, u)
+            sim.step(applied, request if substep == 0 else None)
+            accumulator.add_physics_step(live)
+            if cfg.terminate_on_collision:
+                hit = live & sim.collided.any(axis=1)
+                terminated |= hit
+                if substep + 1 < cfg.decision_interval:
+                    end(hit)
+                else:
+                    live &= ~hit
+        _, reward = accumulator.weighted()
+        truncated = ~terminated & (sim.step_index >= cfg.steps_per_episode)
+        observations = self._observer.build()
+        for env, row in final.items():
+            observations[env] = row
+        return observations, reward, terminated, truncated
