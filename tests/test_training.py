@@ -15,6 +15,8 @@ from training.common import build_config
 from training.sb3_env import AUVVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--copies", "1", "--n-steps", "40", "--batch-size", "40", "--eval-episodes", "1"]
+"""A tiny budget: one env copy, 40-step rollouts, one evaluation episode."""
 SHORT = auv_marl.scenarios.make("consensus_rl", max_time=2.0)  # 20 decisions an episode
 
 
@@ -114,16 +116,9 @@ def test_train_save_load_evaluate(tmp_path, algo, mode, shield):
         "--comm-mode",
         mode,
         "--shield" if shield else "--no-shield",
-        "--copies",
-        "1",
-        "--n-steps",
-        "40",
-        "--batch-size",
-        "40",
+        *TINY,
         "--eval-freq",
         "100",
-        "--eval-episodes",
-        "1",
         "--seed",
         "0",
         "--out",
@@ -153,14 +148,7 @@ def test_resume_and_video(tmp_path):
     args = [
         "--scenario",
         "consensus_rl",
-        "--copies",
-        "1",
-        "--n-steps",
-        "40",
-        "--batch-size",
-        "40",
-        "--eval-episodes",
-        "1",
+        *TINY,
         "--no-progress",
         "--checkpoint-freq",
         "100",
