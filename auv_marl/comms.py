@@ -32,7 +32,7 @@ import numpy as np
 
 from auv_marl._jit import njit
 
-__all__ = ["TriggerTerms", "consensus_disagreement", "event_trigger", "window_tables"]
+__all__ = ["TriggerTerms", "consensus_disagreement", "trigger_terms", "window_tables"]
 
 
 def window_tables(steps_per_period: int, window_steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -107,7 +107,17 @@ def trigger_terms(
     leader_z: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """The kernel of :func:`event_trigger`: writes out (4, B, n) = TriggerTerms' fields."""
+    """Evaluate g_i of (28) for every follower, into out (4, B, n): TriggerTerms' fields.
+
+    Args:
+        beta1: beta_1.
+        threshold: (B,) (beta_2 / divisor) exp(-sigma t).
+        z: (B, n, 10) current states [x, v].
+        hat_z: (B, n, 10) latest broadcasts (before this instant's events).
+        offsets_z: (n, 10) [delta, 0].
+        laplacian, pinning: (n, n) L and (n,) c_i.
+        leader_z: (B, 10) the leader's current [x_0, v_0].
+    """
     B, n, width = z.shape
     tz = hat_z - offsets_z
     disagreement = np.empty_like(tz)
@@ -124,29 +134,3 @@ def trigger_terms(
             out[1, b, i] = theta
             out[2, b, i] = threshold[b]
             out[3, b, i] = error_sq - beta1 * theta - threshold[b]
-
-
-def event_trigger(
-    beta1: float,
-    threshold: np.ndarray,
-    z: np.ndarray,
-    hat_z: np.ndarray,
-    offsets_z: np.ndarray,
-    laplacian: np.ndarray,
-    pinning: np.ndarray,
-    leader_z: np.ndarray,
-) -> TriggerTerms:
-    """Evaluate g_i of (28) for every follower.
-
-    Args:
-        beta1: beta_1.
-        threshold: (B,) (beta_2 / divisor) exp(-sigma t).
-        z: (B, n, 10) current states [x, v].
-        hat_z: (B, n, 10) latest broadcasts (before this instant's events).
-        offsets_z: (n, 10) [delta, 0].
-        laplacian, pinning: (n, n) L and (n,) c_i.
-        leader_z: (B, 10) the leader's current [x_0, v_0].
-    """
-    out = np.empty((4, *z.shape[:2]))
-    trigger_terms(beta1, threshold, z, hat_z, offsets_z, laplacian, pinning, leader_z, out)
-    return TriggerTerms(out[0], out[1], out[2], out[3])

@@ -94,16 +94,6 @@ class RewardAccumulator:
         weights = (w.tracking, w.control_effort, w.broadcast, w.collision, w.safety_margin)
         self._negative_weights = -np.array(weights)[:, None, None]
 
-    @property
-    def broadcasts(self) -> np.ndarray:
-        """(B, n) broadcasts during the decision."""
-        return self.raw[BROADCAST].astype(np.int64)
-
-    @property
-    def collided(self) -> np.ndarray:
-        """(B, n) in collision at some instant of the decision."""
-        return self.raw[COLLISION] > 0
-
     def start(self) -> None:
         """Zero the accumulators at the start of a decision."""
         self.raw.fill(0.0)

@@ -73,10 +73,6 @@ class VectorAUVEnv:
             self.shield.reset_envs(mask)
         return self._observer.build()
 
-    def observations(self) -> np.ndarray:
-        """(B, n, size) float32."""
-        return self._observer.build()
-
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One decision of every env.
 
