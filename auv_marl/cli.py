@@ -5,6 +5,7 @@
     auv-marl scenarios             the registered scenarios
     auv-marl run --scenario NAME   one episode of an analytic policy, its metrics (and figures)
     auv-marl check-stability --scenario NAME   Theorem 1's sufficient conditions
+    auv-marl benchmark --suite quick|full      policies x scenarios x seeds (baselines/)
 
 argparse (standard library) is enough for a few flat sub-commands.
 """
@@ -133,6 +134,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--gain", type=float, nargs=5, default=None, help="the diagonal of K (default 2 2 2 1 1)"
     )
     sub.add_parser("scenarios", help="list the registered scenarios")
+    # The benchmark suite lives in baselines/ (above this package in the dependency
+    # order); the CLI, the top of the stack, only lends it a sub-command.
+    from baselines import cli as benchmark_cli
+
+    benchmark = sub.add_parser(
+        "benchmark",
+        help="registered policies over a scenario suite and seeds: tables and plots",
+        description=benchmark_cli.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    benchmark_cli.add_arguments(benchmark)
     run = sub.add_parser("run", help="one episode of an analytic policy")
     run.add_argument("--scenario", default="paper_nominal", help="a name from `auv-marl scenarios`")
     run.add_argument("--policy", default="nominal", choices=POLICIES, help="the policy to run")
@@ -150,8 +162,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _reproduce(args.out, args.seed, not args.no_progress, args.sensitivity)
         if args.command == "check-stability":
             return _check_stability(args.scenario, args.gain)
+        if args.command == "benchmark":
+            return benchmark_cli.run(args, None if argv is None else list(argv)[1:])
         return _run(args.scenario, args.policy, args.seed, args.out)
-    except (UnknownScenarioError, ValueError) as err:
+    except (
+        UnknownScenarioError,
+        benchmark_cli.UnknownPolicyError,
+        benchmark_cli.UnknownSuiteError,
+        ValueError,
+    ) as err:
         print(f"auv-marl: error: {err}", file=sys.stderr)
         return 2
 

@@ -358,6 +358,12 @@ class MultiAUVEnv(ParallelEnv):
             }
         return infos
 
+    @property
+    def raw_reward_terms(self) -> np.ndarray:
+        """The unweighted reward terms of the last step, (len(TERMS), n), in TERMS order
+        (see :mod:`auv_marl.rewards`: e.g. ``control_effort`` is sum_k h ||u / u_m||^2)."""
+        return self._rewards.raw[:, 0].copy()
+
     def state(self) -> np.ndarray:
         """The global state (see :func:`auv_marl.observations.build_state`), float32."""
         return build_state(self._sim, self.observation_layout)[0]

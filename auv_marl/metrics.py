@@ -15,11 +15,14 @@ import numpy as np
 
 __all__ = [
     "avoidance_intervals",
+    "broadcast_rate",
     "communication_reduction",
     "error_at",
     "first_time_below",
     "min_clearance",
     "recovery_time",
+    "rms",
+    "success",
 ]
 
 
@@ -53,6 +56,28 @@ def min_clearance(distances: np.ndarray, safety_distances: np.ndarray) -> float:
     ds = np.asarray(safety_distances)
     ds = ds[None, None, :] if ds.ndim == 1 else ds[:, None, :]
     return float(np.min(distances - ds))
+
+
+def rms(values: np.ndarray) -> float:
+    """sqrt(mean(values^2)) over every entry, e.g. errors (T, n) sampled at equal steps (m)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        raise ValueError("rms of no values: the run recorded no instants")
+    return float(np.sqrt(np.mean(values**2)))
+
+
+def broadcast_rate(counts: np.ndarray, duration: float) -> float:
+    """Broadcasts per agent per second: the mean over agents of counts / duration (1/s)."""
+    if duration <= 0:
+        raise ValueError(f"duration = {duration}: must be > 0 s")
+    return float(np.mean(np.asarray(counts, dtype=float)) / duration)
+
+
+def success(collided: bool, final_error: float, tolerance: float) -> bool:
+    """No collision and the team's consensus error at the end within ``tolerance`` (m)."""
+    if not tolerance > 0:
+        raise ValueError(f"tolerance = {tolerance!r} is invalid: expected > 0 m")
+    return bool(not collided and final_error <= tolerance)
 
 
 def first_time_below(times: np.ndarray, errors: np.ndarray, bound: float) -> float:

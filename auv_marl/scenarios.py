@@ -11,6 +11,8 @@ paper_nominal      5     40 s   0.01 s    the paper's nominal experiment: helix,
 consensus_rl       5     20 s   0.1 s     RL: random starts around the leader, damped residual
 obstacles_rl       5     30 s   0.1 s     RL: as consensus_rl plus a seeded random obstacle field
 moving_obstacles   5     60 s   0.01 s    transect through drifting and oscillating obstacles
+random_field       5     60 s   0.01 s    the paper's helix and starts, six seeded random obstacles
+dense_swarm        12    60 s   0.01 s    12 AUVs through twelve random obstacles, some drifting
 =================  ====  =====  ========  =========================================================
 """
 
@@ -128,6 +130,32 @@ def _moving_obstacles() -> EnvConfig:
     )
 
 
+def _random_field() -> EnvConfig:
+    return EnvConfig(
+        max_time=60.0,
+        obstacles=ObstacleConfig(
+            random_field=RandomObstacleFieldConfig(count=6, time_range=(10.0, 55.0)),
+        ),
+    )
+
+
+def _dense_swarm() -> EnvConfig:
+    # Harder on three counts: twice the obstacles per second of path, drifting ones
+    # (up to 0.5 m/s), and 12 AUVs whose consensus runs over a deeper graph.
+    return EnvConfig(
+        n_agents=12,
+        max_time=60.0,
+        obstacles=ObstacleConfig(
+            random_field=RandomObstacleFieldConfig(
+                count=12,
+                time_range=(8.0, 55.0),
+                safety_distance_range=(6.0, 12.0),
+                max_speed=0.5,
+            ),
+        ),
+    )
+
+
 register("paper", _paper, "the paper's CBF experiment: 5 AUVs, helix (57), five obstacles, 120 s")
 register(
     "paper_nominal", _paper_nominal, "the paper's nominal experiment: helix, no obstacles, 40 s"
@@ -146,4 +174,14 @@ register(
     "moving_obstacles",
     _moving_obstacles,
     "straight transect through drifting and oscillating obstacles, 60 s",
+)
+register(
+    "random_field",
+    _random_field,
+    "the paper's helix and starts, 60 s, six seeded random static obstacles on the path",
+)
+register(
+    "dense_swarm",
+    _dense_swarm,
+    "12 AUVs, helix, 60 s, twelve seeded random obstacles on the path, some drifting",
 )

@@ -1,0 +1,113 @@
+"""``auv-marl benchmark``: registered policies over a scenario suite, tables and plots.
+
+    auv-marl benchmark --suite quick --out bench_out
+    auv-marl benchmark --suite full --policies all --checkpoint runs/ppo/model.zip --out DIR
+
+``--policies`` takes names (comma- or space-separated) or ``all``; the default is
+every analytic policy, plus the two learned rows when ``--checkpoint`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from baselines import policies, suites
+from baselines.policies import UnknownPolicyError
+from baselines.suites import UnknownSuiteError
+
+__all__ = ["UnknownPolicyError", "UnknownSuiteError", "add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options (the ``auv-marl benchmark`` sub-command's parser)."""
+    parser.add_argument("--suite", default="quick", help=f"one of {suites.names()} (default quick)")
+    parser.add_argument(
+        "--policies",
+        nargs="+",
+        default=None,
+        help=f"names from {policies.names()}, or all (default: the analytic ones, "
+        "plus learned and learned_shield with --checkpoint)",
+    )
+    parser.add_argument(
+        "--checkpoint", default=None, help="model.zip of the learned policies (train.py's OUT/)"
+    )
+    parser.add_argument(
+        "--scenarios",
+        nargs="+",
+        default=None,
+        help="run only these scenarios (any from `auv-marl scenarios`)",
+    )
+    parser.add_argument("--seeds", type=int, default=None, help="use seeds 0 .. N-1 instead")
+    parser.add_argument(
+        "--workers", type=int, default=None, help="processes (default: CPUs; 0 = this process)"
+    )
+    parser.add_argument("--out", type=Path, default=Path("bench_out"), help="output folder")
+    parser.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import MODULE first (it registers your own policies or scenarios); repeatable",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def _names(values: list[str] | None) -> list[str] | None:
+    if values is None:
+        return None
+    return [name for value in values for name in value.split(",") if name]
+
+
+def _policy_names(requested: list[str] | None, checkpoint: str | None) -> list[str]:
+    if requested == ["all"]:
+        return policies.names()
+    if requested is not None:
+        for name in requested:
+            policies.get(name)  # an unknown name fails here, listing the known ones
+        return requested
+    return [n for n in policies.names() if checkpoint is not None or not policies.get(n).learned]
+
+
+def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
+    """Run the benchmark the options describe; print the tables; write the files."""
+    from baselines import report, runner
+    from baselines.statistics import summarise
+
+    runner.import_modules(args.imports)
+    suite = suites.get(args.suite).select(_names(args.scenarios), args.seeds)
+    names = _policy_names(_names(args.policies), args.checkpoint)
+    started = time.perf_counter()
+    rows = runner.run_suite(
+        suite,
+        names,
+        checkpoint=args.checkpoint,
+        workers=args.workers,
+        progress=not args.no_progress,
+        imports=args.imports,
+    )
+    elapsed = time.perf_counter() - started
+    meta: dict[str, Any] = {
+        "suite": suite.name,
+        "policies": names,
+        "scenarios": [case.scenario for case in suite.cases],
+        "max_time_s": {case.scenario: case.max_time for case in suite.cases},
+        "seeds": list(suite.seeds),
+        "checkpoint": args.checkpoint,
+        "workers": args.workers,
+        "wall_time_s": elapsed,
+        "command": "auv-marl benchmark " + " ".join(argv if argv is not None else sys.argv[2:]),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "machine": report.machine(),
+    }
+    written = report.write(args.out, rows, meta)
+    print(report.markdown(summarise(rows)))
+    print(
+        f"{len(rows)} episodes in {elapsed:.1f} s; wrote {len(written)} files to {args.out}/: "
+        + ", ".join(path.name for path in written)
+    )
+    return 0

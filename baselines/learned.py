@@ -1,0 +1,140 @@
+"""Learned policies from Stable-Baselines3 checkpoints (SB3 is imported only here, lazily).
+
+A checkpoint is a ``model.zip`` written by ``training/train.py`` with its
+``config.json`` beside it (the options it was trained with: algorithm,
+communication mode, decision interval). A model trained some other way can be
+benchmarked by writing that file by hand::
+
+    {"options": {"algo": "ppo", "comm_mode": "event", "decision_interval": 10}}
+
+One policy acts for every AUV (parameter sharing, as train.py trains it): the
+stacked observations (n, size) go through ``model.predict`` deterministically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from auv_marl.config import EnvConfig
+from auv_marl.env import MultiAUVEnv
+
+__all__ = ["Checkpoint", "CheckpointError", "LearnedPolicy"]
+
+ALGORITHMS = ("ppo", "sac", "a2c", "td3", "ddpg")
+"""The SB3 algorithms a checkpoint may name (SB3's class of the same name, upper case)."""
+COMM_MODES = ("event", "learned")
+"""The communication modes train.py trains in."""
+
+
+class CheckpointError(ValueError):
+    """The checkpoint cannot be used: missing, unreadable, or not for this environment."""
+
+
+class Checkpoint:
+    """A learned checkpoint: its training options, read eagerly; the model, loaded on first use.
+
+    Args:
+        path: a model.zip with config.json beside it.
+
+    Raises:
+        CheckpointError: no such file, no or a bad config.json.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise CheckpointError(
+                f"checkpoint = {str(path)!r}: no such file (training/train.py writes OUT/model.zip)"
+            )
+        config = self.path.parent / "config.json"
+        if not config.is_file():
+            raise CheckpointError(
+                f"checkpoint = {str(path)!r}: no config.json beside it (train.py writes one; "
+                'for another model write {"options": {"algo": ..., "comm_mode": ..., '
+                '"decision_interval": ...}})'
+            )
+        try:
+            options = json.loads(config.read_text())["options"]
+            self.algo = str(options["algo"])
+            self.comm_mode = str(options["comm_mode"])
+            interval = options.get("decision_interval")
+        except (json.JSONDecodeError, KeyError, TypeError) as err:
+            raise CheckpointError(f"{config}: unreadable training options ({err!r})") from err
+        if self.algo not in ALGORITHMS:
+            raise CheckpointError(f"{config}: algo = {self.algo!r}, expected one of {ALGORITHMS}")
+        if self.comm_mode not in COMM_MODES:
+            raise CheckpointError(
+                f"{config}: comm_mode = {self.comm_mode!r}, expected one of {COMM_MODES}"
+            )
+        if interval is not None and (isinstance(interval, bool) or not isinstance(interval, int)):
+            raise CheckpointError(f"{config}: decision_interval = {interval!r}, expected an int")
+        self.decision_interval: int | None = interval
+        if interval is None:  # train.py's default: the training scenario's own interval
+            scenario = options.get("scenario")
+            if scenario is not None:
+                import auv_marl
+
+                self.decision_interval = auv_marl.scenarios.make(scenario).decision_interval
+        self._model: Any = None
+
+    def configure(self, config: EnvConfig) -> EnvConfig:
+        """A scenario's config run at this checkpoint's communication mode and decision rate."""
+        changes: dict[str, Any] = {"comms": dataclasses.replace(config.comms, mode=self.comm_mode)}
+        if self.decision_interval is not None:
+            changes["decision_interval"] = self.decision_interval
+        return dataclasses.replace(config, **changes)
+
+    @property
+    def model(self) -> Any:
+        """The SB3 model (loaded once, on CPU)."""
+        if self._model is None:
+            try:
+                import stable_baselines3
+            except ImportError as err:  # pragma: no cover - the train extra is missing
+                raise CheckpointError(
+                    "a learned policy needs stable-baselines3: pip install 'auv-marl[train]'"
+                ) from err
+            algorithm = getattr(stable_baselines3, self.algo.upper())
+            try:
+                self._model = algorithm.load(self.path, device="cpu")
+            except Exception as err:  # SB3 raises many kinds for a bad zip
+                raise CheckpointError(
+                    f"checkpoint = {str(self.path)!r}: SB3 cannot load it as {self.algo} ({err})"
+                ) from err
+        return self._model
+
+    def policy(self, env: MultiAUVEnv) -> LearnedPolicy:
+        """The checkpoint acting in ``env`` (its spaces are checked against the model's)."""
+        return LearnedPolicy(self, env)
+
+
+class LearnedPolicy:
+    """A checkpoint acting for every agent of ``env`` (deterministic actions).
+
+    Raises:
+        CheckpointError: the model's observation or action size is not the env's.
+    """
+
+    def __init__(self, checkpoint: Checkpoint, env: MultiAUVEnv) -> None:
+        self.model = checkpoint.model
+        self.agents = list(env.possible_agents)
+        want_obs = env.observation_space(self.agents[0]).shape
+        want_act = env.action_space(self.agents[0]).shape
+        have_obs = self.model.observation_space.shape
+        have_act = self.model.action_space.shape
+        if have_obs != want_obs or have_act != want_act:
+            raise CheckpointError(
+                f"checkpoint = {str(checkpoint.path)!r} takes observations {have_obs} and gives "
+                f"actions {have_act}; this environment has {want_obs} and {want_act} "
+                "(the observation size depends on max_observed and the graph's in-degree)"
+            )
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        stacked = np.stack([observations[a] for a in self.agents])
+        actions = self.model.predict(stacked, deterministic=True)[0]
+        return dict(zip(self.agents, np.asarray(actions, dtype=np.float32), strict=True))

@@ -1,0 +1,202 @@
+"""The benchmark's policy registry: every row of the tables is a registered policy.
+
+An entry says how to build the policy for an environment, which communication mode
+the environment must run in for it, and whether the environment is wrapped in the
+CBF shield. The built-in entries:
+
+================  =============================================================  ==========
+name              what                                                           comms
+================  =============================================================  ==========
+expert            the paper's IET consensus (27) + CBF-QP (78), from observations  event (28)
+nominal           the IET consensus controller (27) alone, no obstacle avoidance  event (28)
+continuous_cbf    consensus (27) + CBF-QP, broadcasting at every physics step     continuous
+periodic_cbf      consensus (27) + CBF-QP, time-triggered broadcasts in windows   periodic
+apf               consensus (27) + artificial potential fields (Khatib)          event (28)
+random            uniform random actions in the action box                       event (28)
+learned           an SB3 checkpoint (``--checkpoint``), no shield                 as trained
+learned_shield    the same checkpoint under the CBF shield                        as trained
+================  =============================================================  ==========
+
+Users add their own with :func:`register`::
+
+    from baselines import policies
+    policies.register("slow", lambda env, ctx: MyPolicy(env), "my controller")
+
+A learned entry runs every scenario with the communication mode and decision
+interval its checkpoint was trained with (its action space depends on the mode,
+and it acts at the rate it learned at); the analytic entries keep the scenario's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from auv_marl.config import COMM_MODES, EnvConfig
+from auv_marl.env import MultiAUVEnv
+from auv_marl.policies import ExpertPolicy, NominalIETPolicy, PotentialFieldPolicy
+from auv_marl.rollout import Policy
+
+__all__ = [
+    "PolicyContext",
+    "PolicyEntry",
+    "RandomPolicy",
+    "UnknownPolicyError",
+    "describe",
+    "get",
+    "names",
+    "register",
+]
+
+
+class UnknownPolicyError(KeyError):
+    """No policy of that name is registered."""
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return str(self.args[0])
+
+
+@dataclass(frozen=True)
+class PolicyContext:
+    """What a policy factory may use besides the environment.
+
+    Attributes:
+        seed: the episode's seed (a stochastic policy draws from it, so a cell is
+            reproducible on its own).
+        checkpoint: the loaded learned checkpoint (:class:`baselines.learned.Checkpoint`),
+            or None when no learned entry runs.
+    """
+
+    seed: int
+    checkpoint: Any = None
+
+
+@dataclass(frozen=True)
+class PolicyEntry:
+    """One registered policy.
+
+    Attributes:
+        name: the registry key (a table row).
+        make: ``make(env, context)`` -> a policy: observation dict -> action dict.
+        description: one line for ``--help`` and the docs.
+        comm_mode: the communication mode the env must use (None: the scenario's).
+        shield: wrap the env in :class:`~auv_marl.wrappers.CBFShield`.
+        learned: needs the ``--checkpoint``; mode and decision interval come from it.
+    """
+
+    name: str
+    make: Callable[[MultiAUVEnv, PolicyContext], Policy]
+    description: str
+    comm_mode: str | None = None
+    shield: bool = False
+    learned: bool = False
+
+    def configure(self, config: EnvConfig, checkpoint: Any = None) -> EnvConfig:
+        """The scenario's config as this policy runs it."""
+        if self.learned:
+            if checkpoint is None:
+                raise ValueError(f"policy {self.name!r} needs a checkpoint (--checkpoint PATH)")
+            return checkpoint.configure(config)
+        if self.comm_mode is not None and self.comm_mode != config.comms.mode:
+            comms = dataclasses.replace(config.comms, mode=self.comm_mode)
+            return dataclasses.replace(config, comms=comms)
+        return config
+
+
+class RandomPolicy:
+    """Uniform random actions in ``[-1, 1]^action_dim`` from a seeded generator.
+
+    Args:
+        env: the environment (its agents and action size are read).
+        seed: the generator's seed.
+    """
+
+    def __init__(self, env: MultiAUVEnv, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.agents = list(env.possible_agents)
+        self.action_dim = env.action_dim
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        actions = self.rng.uniform(-1.0, 1.0, (len(self.agents), self.action_dim))
+        return dict(zip(self.agents, actions.astype(np.float32), strict=True))
+
+
+_REGISTRY: dict[str, PolicyEntry] = {}
+
+
+def register(
+    name: str,
+    make: Callable[[MultiAUVEnv, PolicyContext], Policy],
+    description: str,
+    comm_mode: str | None = None,
+    shield: bool = False,
+    learned: bool = False,
+) -> PolicyEntry:
+    """Register a policy under ``name`` (see :class:`PolicyEntry`) and return its entry."""
+    if not name or not isinstance(name, str) or "," in name:
+        raise ValueError(f"policy name = {name!r} is invalid: expected a non-empty string, no ','")
+    if name in _REGISTRY:
+        raise ValueError(f"policy {name!r} is already registered")
+    if comm_mode is not None and comm_mode not in COMM_MODES:
+        raise ValueError(f"comm_mode = {comm_mode!r} is invalid: expected one of {COMM_MODES}")
+    entry = PolicyEntry(name, make, description, comm_mode, bool(shield), bool(learned))
+    _REGISTRY[name] = entry
+    return entry
+
+
+def names() -> list[str]:
+    """Registered policy names, in registration order."""
+    return list(_REGISTRY)
+
+
+def get(name: str) -> PolicyEntry:
+    """The entry of ``name``.
+
+    Raises:
+        UnknownPolicyError: no such policy; the message lists the registered ones.
+    """
+    if name not in _REGISTRY:
+        raise UnknownPolicyError(f"unknown policy {name!r}: expected one of {names()}")
+    return _REGISTRY[name]
+
+
+def describe() -> dict[str, str]:
+    """name -> one-line description."""
+    return {name: entry.description for name, entry in _REGISTRY.items()}
+
+
+def _learned(env: MultiAUVEnv, context: PolicyContext) -> Policy:
+    if context.checkpoint is None:
+        raise ValueError("a learned policy needs a checkpoint (--checkpoint PATH)")
+    policy: Policy = context.checkpoint.policy(env)
+    return policy
+
+
+register("expert", lambda env, _: ExpertPolicy(env), "IET consensus + CBF-QP (the paper)")
+register("nominal", lambda env, _: NominalIETPolicy(env), "IET consensus alone, no avoidance")
+register(
+    "continuous_cbf",
+    lambda env, _: ExpertPolicy(env),
+    "consensus + CBF-QP, broadcasting at every physics step",
+    comm_mode="continuous",
+)
+register(
+    "periodic_cbf",
+    lambda env, _: ExpertPolicy(env),
+    "consensus + CBF-QP, time-triggered broadcasts every periodic_interval steps in windows",
+    comm_mode="periodic",
+)
+register(
+    "apf",
+    lambda env, _: PotentialFieldPolicy(env),
+    "IET consensus + artificial potential fields, no guarantee",
+)
+register("random", lambda env, context: RandomPolicy(env, context.seed), "uniform random actions")
+register("learned", _learned, "an SB3 checkpoint, unshielded", learned=True)
+register(
+    "learned_shield", _learned, "the SB3 checkpoint under the CBF shield", shield=True, learned=True
+)

@@ -1,0 +1,274 @@
+"""Run the cells of a suite (policy x scenario x seed), spread over processes.
+
+Every cell is self-contained: it builds its environment from the case, resets it
+with the cell's seed, and builds its policy with that seed (the random policy
+draws from it), so a cell's figures do not depend on which process ran it, in
+which order, or how many processes there were (only ``wall_ms_per_step`` does).
+Workers are started with ``spawn`` (a clean interpreter: no inherited torch or
+numba thread state) and use one BLAS/torch thread each.
+
+Episode figures (:func:`run_episode`), all from the privileged state:
+
+============================  ==========================================================
+success                       no collision and final_error_m <= the case's tolerance
+collided                      an AUV came closer than D_s to an obstacle centre
+min_clearance_m               min over physics steps, AUVs, obstacles of d - D_s, m
+final_error_m                 the team's consensus error at the end: max_i ||p_i - d_i - p_0||
+rms_error_m                   sqrt of the mean of ||p_i - d_i - p_0||^2 over physics steps, AUVs
+broadcasts_per_agent_per_s    broadcasts / n / duration
+reduction                     1 - broadcasts per agent / (duration / h): against every step
+control_effort                mean over time and AUVs of ||u_applied / u_m||^2 (the reward's)
+intervention_rate             fraction of agent-steps the CBF filter changed the action
+                              (the shield's, or the expert's own QP; NaN without a filter)
+fallbacks                     agent-steps at which the filter fell back (NaN without one)
+wall_ms_per_step              wall time of the policy and env.step per env step, ms
+============================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from auv_marl.env import MultiAUVEnv
+from auv_marl.metrics import broadcast_rate, communication_reduction, success
+from auv_marl.rewards import EFFORT
+from auv_marl.simulation import Simulation
+from auv_marl.wrappers import CBFShield
+from baselines import policies
+from baselines.learned import Checkpoint
+from baselines.suites import Case, Suite
+
+__all__ = ["Cell", "cells", "import_modules", "run_episode", "run_suite"]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One episode of the benchmark."""
+
+    policy: str
+    case: Case
+    seed: int
+
+
+def cells(suite: Suite, policy_names: Sequence[str]) -> list[Cell]:
+    """The suite's cells in table order: case, then policy, then seed."""
+    return [
+        Cell(policy, case, seed)
+        for case in suite.cases
+        for policy in policy_names
+        for seed in suite.seeds
+    ]
+
+
+class _PhysicsMonitor:
+    """Sees the state before every physics step (an identity action filter): the minimum
+    clearance and the squared consensus errors at the physics rate, whatever the
+    decision interval."""
+
+    def __init__(self, sim: Simulation) -> None:
+        self.sim = sim
+        self.min_clearance = np.inf
+        self.error_sq_sum = 0.0
+        self.samples = 0
+
+    def observe(self) -> None:
+        sim = self.sim
+        errors = sim.tracking_error_array()[0, 0]
+        self.error_sq_sum += float(errors @ errors)
+        self.samples += errors.size
+        if sim.obstacles.count:
+            gap = sim.obstacle_distances[0] - sim.obstacles.safety_distances[0][None, :]
+            self.min_clearance = min(self.min_clearance, float(gap.min()))
+
+    def __call__(self, sim: Simulation, u: np.ndarray) -> np.ndarray:
+        self.observe()
+        return u
+
+
+@functools.lru_cache(maxsize=4)
+def _checkpoint(path: str) -> Checkpoint:
+    """One loaded checkpoint per process and path."""
+    return Checkpoint(path)
+
+
+def run_episode(cell: Cell, checkpoint: str | None = None) -> dict[str, Any]:
+    """Run one cell and return its figures (see the module docstring) with its keys:
+    ``policy``, ``scenario``, ``seed``, ``n_agents``, ``duration_s``, ``env_steps``,
+    ``decision_s``.
+
+    Raises:
+        baselines.policies.UnknownPolicyError, baselines.learned.CheckpointError, ValueError.
+    """
+    entry = policies.get(cell.policy)
+    loaded = _checkpoint(checkpoint) if checkpoint is not None and entry.learned else None
+    config = entry.configure(cell.case.config(), loaded)
+    base = MultiAUVEnv(config)
+    env: Any = CBFShield(base) if entry.shield else base
+    policy = entry.make(base, policies.PolicyContext(cell.seed, loaded))
+    monitor = _PhysicsMonitor(base.simulation)
+    base.add_action_filter(monitor)
+    agents = list(base.possible_agents)
+    sim = base.simulation
+
+    observations, _ = env.reset(seed=cell.seed)
+    effort = np.zeros(len(agents))
+    collided = False
+    wall = 0.0
+    steps = 0
+    infos: dict[str, dict[str, Any]] = {}
+    while env.agents:
+        start = time.perf_counter()
+        actions = policy(observations)
+        observations, _, _, _, infos = env.step(actions)
+        wall += time.perf_counter() - start
+        steps += 1
+        effort += base.raw_reward_terms[EFFORT]
+        collided = collided or any(infos[a]["collision"] for a in agents)
+    monitor.observe()  # the final state, after the last physics step
+    duration = float(sim.time[0])
+    counts = np.array([infos[a]["trigger_count"] for a in agents], dtype=float)
+    final_error = max(float(infos[a]["position_error"]) for a in agents)
+
+    intervention, fallbacks = _filter_figures(env, policy, entry.shield)
+    return {
+        "policy": cell.policy,
+        "scenario": cell.case.scenario,
+        "seed": cell.seed,
+        "n_agents": len(agents),
+        "duration_s": duration,
+        "env_steps": steps,
+        "decision_s": config.decision_time,
+        "success": float(success(collided, final_error, cell.case.tolerance)),
+        "collided": float(collided),
+        "min_clearance_m": monitor.min_clearance,
+        "final_error_m": final_error,
+        "rms_error_m": float(np.sqrt(monitor.error_sq_sum / monitor.samples)),
+        "broadcasts_per_agent_per_s": broadcast_rate(counts, duration),
+        "reduction": float(np.mean(communication_reduction(counts, duration, sim.dt))),
+        "control_effort": float(np.mean(effort) / duration),
+        "intervention_rate": intervention,
+        "fallbacks": fallbacks,
+        "wall_ms_per_step": 1000.0 * wall / steps,
+    }
+
+
+def _filter_figures(env: Any, policy: Any, shielded: bool) -> tuple[float, float]:
+    """(intervention rate, fallback count) of the shield or of the policy's own QP filter."""
+    if shielded:
+        statistics = env.episode_statistics()
+        return statistics["intervention_rate"], float(statistics["status_counts"]["fallback"])
+    counts = getattr(policy, "status_counts", None)
+    if counts is None:
+        return float("nan"), float("nan")
+    total = sum(counts.values())
+    rate = 1.0 - counts["passthrough"] / total if total else 0.0
+    return float(rate), float(counts["fallback"])
+
+
+def _init_worker(imports: Sequence[str]) -> None:
+    # One thread per worker: the workers already fill the cores, and a fixed thread
+    # count keeps torch's inference bit for bit the same in every process.
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["MKL_NUM_THREADS"] = "1"
+    for module in imports:  # user modules that register policies or scenarios
+        importlib.import_module(module)
+
+
+def import_modules(imports: Sequence[str]) -> None:
+    """Import the user's modules that register policies or scenarios (here and in workers).
+
+    Raises:
+        ValueError: a module that cannot be imported, named.
+    """
+    for module in imports:
+        try:
+            importlib.import_module(module)
+        except ImportError as err:
+            raise ValueError(f"import = {module!r}: cannot import it ({err})") from err
+
+
+def _run_indexed(index: int, cell: Cell, checkpoint: str | None) -> tuple[int, dict[str, Any]]:
+    return index, run_episode(cell, checkpoint)
+
+
+def run_suite(
+    suite: Suite,
+    policy_names: Sequence[str],
+    checkpoint: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    on_result: Callable[[dict[str, Any]], None] | None = None,
+    imports: Sequence[str] = (),
+) -> list[dict[str, Any]]:
+    """Every cell of ``suite`` for ``policy_names``, in table order (see :func:`cells`).
+
+    Args:
+        suite: the cases and seeds.  policy_names: registered policy names.
+        checkpoint: the model.zip of the learned entries (validated here, once).
+        workers: processes (default: the number of CPUs; 0 runs in this process).
+        progress: show a tqdm progress bar.
+        on_result: called with each episode's figures as it completes.
+        imports: modules that register the user's own policies or scenarios; they are
+            imported here and in every worker (spawned workers do not inherit what the
+            calling script registered at run time).
+
+    Raises:
+        baselines.policies.UnknownPolicyError: an unknown policy name.
+        baselines.learned.CheckpointError: a learned policy without a usable checkpoint.
+    """
+    from tqdm import tqdm
+
+    import_modules(imports)
+    entries = [policies.get(name) for name in policy_names]
+    if not entries:
+        raise ValueError("policies = []: expected at least one policy name")
+    if any(entry.learned for entry in entries):
+        if checkpoint is None:
+            learned = [entry.name for entry in entries if entry.learned]
+            raise ValueError(f"policies {learned} need a checkpoint (--checkpoint PATH)")
+        _ = Checkpoint(checkpoint).model  # fail here, not in every worker
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise ValueError(f"workers = {workers!r} is invalid: expected an integer >= 0")
+    todo = cells(suite, policy_names)
+    results: list[dict[str, Any] | None] = [None] * len(todo)
+    bar = tqdm(total=len(todo), desc=f"benchmark {suite.name}", unit="ep", disable=not progress)
+    try:
+        if workers == 0:
+            for index, cell in enumerate(todo):
+                results[index] = run_episode(cell, checkpoint)
+                _done(bar, results[index], on_result)
+        else:
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(
+                workers, mp_context=context, initializer=_init_worker, initargs=(tuple(imports),)
+            ) as pool:
+                futures = [
+                    pool.submit(_run_indexed, index, cell, checkpoint)
+                    for index, cell in enumerate(todo)
+                ]
+                for future in as_completed(futures):
+                    index, row = future.result()
+                    results[index] = row
+                    _done(bar, row, on_result)
+    finally:
+        bar.close()
+    return [row for row in results if row is not None]
+
+
+def _done(bar: Any, row: Any, on_result: Callable[[dict[str, Any]], None] | None) -> None:
+    bar.set_postfix_str(f"{row['policy']} {row['scenario']} seed {row['seed']}", refresh=False)
+    bar.update()
+    if on_result is not None:
+        on_result(row)

@@ -1,0 +1,289 @@
+"""The benchmark suite: registry, statistics, episode figures on hand-made cases, the CLI."""
+
+import csv
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+import auv_marl
+from auv_marl import cbf
+from auv_marl.cli import main as cli_main
+from auv_marl.config import ObstacleConfig
+from auv_marl.metrics import broadcast_rate, rms, success
+from auv_marl.rollout import rollout
+from baselines import policies, suites
+from baselines.learned import Checkpoint, CheckpointError
+from baselines.runner import Cell, run_episode, run_suite
+from baselines.statistics import mean_interval, summarise, wilson_interval
+from baselines.suites import Case, Suite
+from tests import benchmark_plugins  # noqa: F401 - registers the hand-made scenarios, policy
+
+ANALYTIC = ["expert", "nominal", "continuous_cbf", "periodic_cbf", "apf", "random"]
+TINY_TRAINING = [
+    "--copies", "1", "--n-steps", "40", "--batch-size", "40", "--eval-episodes", "1",
+    "--eval-freq", "200", "--total-timesteps", "200", "--no-progress",
+]  # fmt: skip
+
+
+# ---------------------------------------------------------------- statistics
+def test_mean_interval_by_hand():
+    result = mean_interval([1.0, 2.0, 3.0])
+    half = 4.302652729911275 / math.sqrt(3)  # t_{0.975, 2} s / sqrt(3), s = 1
+    assert result.mean == 2.0 and result.count == 3
+    assert result.low == pytest.approx(2 - half) and result.high == pytest.approx(2 + half)
+    constant = mean_interval([5.0, 5.0])
+    assert (constant.low, constant.high) == (5.0, 5.0)
+    one = mean_interval([4.0, math.nan])  # NaN left out: one value, width unknown
+    assert one.count == 1 and one.mean == 4.0 and math.isnan(one.low)
+    assert mean_interval([math.nan]).count == 0
+    assert math.isinf(mean_interval([1.0, math.inf]).mean)
+    with pytest.raises(ValueError, match="level"):
+        mean_interval([1.0, 2.0], level=1.5)
+
+
+def test_wilson_interval_by_hand():
+    # Wilson's 95 % interval: 0/10 -> [0, 0.2775], 5/10 -> [0.2366, 0.7634], 10/10 -> [0.7225, 1]
+    none = wilson_interval(0, 10)
+    assert none.mean == 0 and none.low == 0 and none.high == pytest.approx(0.27754, abs=1e-5)
+    half = wilson_interval(5, 10)
+    assert half.low == pytest.approx(0.23659, abs=1e-5)
+    assert half.high == pytest.approx(0.76341, abs=1e-5)
+    assert wilson_interval(10, 10).low == pytest.approx(0.72246, abs=1e-5)
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(3, 2)
+
+
+def test_summarise_groups_by_scenario_and_policy():
+    rows = []
+    for seed, (collided, clearance) in enumerate([(0.0, 2.0), (1.0, -0.5), (0.0, 1.0)]):
+        row = {key: 1.0 for key in _metric_keys()}
+        row.update(scenario="s", policy="p", seed=seed, collided=collided)
+        row.update(min_clearance_m=clearance, success=1.0 - collided, intervention_rate=math.nan)
+        rows.append(row)
+    (summary,) = summarise(rows)
+    assert summary["seeds"] == 3 and summary["worst_clearance_m"] == -0.5
+    assert summary["collided"].mean == pytest.approx(1 / 3)
+    assert summary["min_clearance_m"].mean == pytest.approx(2.5 / 3)
+    assert summary["intervention_rate"].count == 0
+
+
+def _metric_keys():
+    from baselines.statistics import METRICS
+
+    return [metric.key for metric in METRICS]
+
+
+# ---------------------------------------------------------------- episode metrics
+def test_metric_functions_by_hand():
+    assert rms(np.array([[3.0, 4.0], [0.0, 0.0]])) == pytest.approx(math.sqrt(25 / 4))
+    assert broadcast_rate(np.array([10, 30]), 4.0) == 5.0
+    assert success(False, 1.9, 2.0) and not success(True, 0.0, 2.0)
+    assert not success(False, 2.1, 2.0)
+    with pytest.raises(ValueError, match="duration"):
+        broadcast_rate(np.array([1]), 0.0)
+    with pytest.raises(ValueError, match="tolerance"):
+        success(False, 1.0, 0.0)
+
+
+def test_continuous_broadcasts_are_the_window_fraction():
+    # Every active follower broadcasts at every instant of a window: 80 of each 1 s
+    # (kT .. kT + 0.79 s), twice in 2 s, plus the window start at t = 2 s that ends the run.
+    row = run_episode(Cell("continuous_cbf", Case("test_open_water"), 0))
+    assert row["broadcasts_per_agent_per_s"] == pytest.approx(161 / 2)
+    assert row["reduction"] == pytest.approx(1 - 161 / 200)
+    assert math.isinf(row["min_clearance_m"]) and row["collided"] == 0.0
+    assert row["intervention_rate"] == 0.0 and row["fallbacks"] == 0.0  # nothing to avoid
+
+
+def test_control_effort_of_a_constant_input():
+    # ||u / u_m||^2 = 5 * 0.5^2 = 1.25 while the window is on (80 % of the time), 0 off it.
+    row = run_episode(Cell("test_half", Case("test_open_water"), 0))
+    assert row["control_effort"] == pytest.approx(1.25 * 0.8)
+    assert math.isnan(row["intervention_rate"]) and math.isnan(row["fallbacks"])
+
+
+def test_episode_figures_agree_with_a_recorded_rollout():
+    # With decisions at the physics rate, the rollout records the instants the runner samples.
+    case = Case("test_blocked")
+    row = run_episode(Cell("expert", case, 3))
+    env = auv_marl.parallel_env(config=case.config())
+    run = rollout(env, auv_marl.policies.ExpertPolicy(env), seed=3)
+    assert row["collided"] == 0.0 and not run.collided
+    assert row["min_clearance_m"] == pytest.approx(run.metrics["min_clearance"], abs=1e-12)
+    assert 0 <= row["min_clearance_m"] < 1.0  # the obstacle sits on the path: it is met
+    assert row["rms_error_m"] == pytest.approx(rms(run.position_errors), rel=1e-12)
+    assert row["final_error_m"] == pytest.approx(run.metrics["final_position_error"])
+    counts = run.trigger_counts[-1]
+    assert row["broadcasts_per_agent_per_s"] == pytest.approx(counts.mean() / run.duration)
+    assert row["duration_s"] == pytest.approx(8.0) and row["env_steps"] == 800
+    assert 0 < row["intervention_rate"] < 1 and row["wall_ms_per_step"] > 0
+    assert row["success"] == float(row["final_error_m"] <= case.tolerance)
+
+
+def test_a_policy_without_avoidance_collides_and_fails():
+    row = run_episode(Cell("nominal", Case("test_blocked"), 3))
+    assert row["collided"] == 1.0 and row["success"] == 0.0
+    assert row["min_clearance_m"] < 0 and row["duration_s"] < 8.0  # the episode ended there
+
+
+def test_solver_failures_are_counted_and_the_episode_completes(monkeypatch):
+    monkeypatch.setattr(cbf._AgentSolvers, "solve_exact", lambda self, u, G, g: None)
+    monkeypatch.setattr(cbf._AgentSolvers, "solve_relaxed", lambda self, u, G, g: None)
+    row = run_episode(Cell("expert", Case("test_blocked_osqp"), 3))
+    assert row["fallbacks"] > 0 and row["env_steps"] > 0
+
+
+def test_random_policy_is_seeded():
+    a = run_episode(Cell("random", Case("test_open_water"), 5))
+    b = run_episode(Cell("random", Case("test_open_water"), 5))
+    c = run_episode(Cell("random", Case("test_open_water"), 6))
+    assert a["rms_error_m"] == b["rms_error_m"] != c["rms_error_m"]
+
+
+# ---------------------------------------------------------------- registry and errors
+def test_registry_has_the_baselines_and_rejects_bad_entries():
+    assert {*ANALYTIC, "learned", "learned_shield"} <= set(policies.names())
+    with pytest.raises(policies.UnknownPolicyError, match=r"unknown policy 'nope'.*expert"):
+        policies.get("nope")
+    with pytest.raises(ValueError, match="already registered"):
+        policies.register("expert", lambda env, _: None, "again")
+    with pytest.raises(ValueError, match="comm_mode"):
+        policies.register("radio", lambda env, _: None, "x", comm_mode="radio")
+    with pytest.raises(ValueError, match="policy name"):
+        policies.register("a,b", lambda env, _: None, "x")
+
+
+def test_suites_and_their_errors():
+    assert suites.names() == ["quick", "full"]
+    full = suites.get("full")
+    assert len(full.seeds) >= 10
+    assert {"paper", "random_field", "moving_obstacles", "dense_swarm"} == {
+        case.scenario for case in full.cases
+    }
+    assert auv_marl.scenarios.make("dense_swarm").n_agents >= 10
+    with pytest.raises(suites.UnknownSuiteError, match="unknown suite 'huge'"):
+        suites.get("huge")
+    with pytest.raises(auv_marl.scenarios.UnknownScenarioError, match="'atlantis'"):
+        full.select(["atlantis"])
+    with pytest.raises(ValueError, match="seeds = 0"):
+        full.select(seeds=0)
+    picked = full.select(["paper", "test_open_water"], seeds=3)
+    assert [c.scenario for c in picked.cases] == ["paper", "test_open_water"]
+    assert picked.seeds == (0, 1, 2)
+
+
+def test_learned_policies_need_a_good_checkpoint(tmp_path):
+    suite = Suite("t", (Case("test_open_water"),), (0,))
+    with pytest.raises(ValueError, match="need a checkpoint"):
+        run_suite(suite, ["learned"], workers=0, progress=False)
+    with pytest.raises(CheckpointError, match="no such file"):
+        Checkpoint(tmp_path / "missing.zip")
+    lonely = tmp_path / "lonely" / "model.zip"
+    lonely.parent.mkdir()
+    lonely.write_bytes(b"not a zip")
+    with pytest.raises(CheckpointError, match=r"no config\.json"):
+        Checkpoint(lonely)
+    (lonely.parent / "config.json").write_text(json.dumps({"options": {"algo": "dqn"}}))
+    with pytest.raises(CheckpointError, match="unreadable"):
+        Checkpoint(lonely)
+    options = {"algo": "ppo", "comm_mode": "event", "decision_interval": 10}
+    (lonely.parent / "config.json").write_text(json.dumps({"options": options}))
+    with pytest.raises(CheckpointError, match="cannot load it as ppo"):
+        _ = Checkpoint(lonely).model
+
+
+# ---------------------------------------------------------------- learned rows and the CLI
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """A PPO policy trained for 200 agent-steps (learned communication, shield)."""
+    from training.train import main as train_main
+
+    out = tmp_path_factory.mktemp("tiny")
+    args = ["--algo", "ppo", "--scenario", "obstacles_rl", "--comm-mode", "learned", "--shield"]
+    assert train_main([*args, *TINY_TRAINING, "--out", str(out)]) == 0
+    return out / "model.zip"
+
+
+def test_checkpoint_of_another_layout_is_a_clear_error(tiny_checkpoint):
+    # The learned policy was trained with 3 observed obstacles; a case that observes 5 differs.
+    checkpoint = Checkpoint(tiny_checkpoint)
+    config = checkpoint.configure(
+        dataclasses.replace(
+            auv_marl.scenarios.make("paper"), obstacles=ObstacleConfig(max_observed=5)
+        )
+    )
+    with pytest.raises(CheckpointError, match="takes observations"):
+        checkpoint.policy(auv_marl.parallel_env(config=config))
+    assert config.comms.mode == "learned" and config.decision_interval == 10
+
+
+def test_cells_are_reproducible_across_processes(tiny_checkpoint):
+    suite = Suite("t", (Case("paper", max_time=3.0),), (0, 1))
+    names = ["random", "learned", "learned_shield", "apf"]
+    here = run_suite(suite, names, str(tiny_checkpoint), workers=0, progress=False)
+    spread = run_suite(suite, names, str(tiny_checkpoint), workers=2, progress=False)
+    assert [(r["policy"], r["seed"]) for r in here] == [(p, s) for p in names for s in (0, 1)]
+    for a, b in zip(here, spread, strict=True):
+        a.pop("wall_ms_per_step"), b.pop("wall_ms_per_step")
+        assert a == b or all(a[k] == b[k] or (math.isnan(a[k]) and math.isnan(b[k])) for k in a), (
+            a,
+            b,
+        )
+
+
+def test_quick_suite_with_every_policy_writes_the_tables(tiny_checkpoint, tmp_path, capsys):
+    out = tmp_path / "bench"
+    code = cli_main(
+        ["benchmark", "--suite", "quick", "--policies", "all", "--checkpoint",
+         str(tiny_checkpoint), "--out", str(out), "--workers", "2", "--no-progress",
+         "--import", "tests.benchmark_plugins"]
+    )  # fmt: skip
+    assert code == 0
+    printed = capsys.readouterr().out
+    quick = suites.get("quick")
+    every = policies.names()
+    with (out / "episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    assert len(episodes) == len(every) * len(quick.cases) * len(quick.seeds)
+    with (out / "summary.csv").open() as handle:
+        summary = list(csv.DictReader(handle))
+    assert {(r["scenario"], r["policy"]) for r in summary} == {
+        (c.scenario, p) for c in quick.cases for p in every
+    }
+    document = json.loads((out / "results.json").read_text())  # strict JSON: no NaN
+    assert document["meta"]["suite"] == "quick" and document["meta"]["machine"]["cpus"] >= 1
+    table = (out / "results.md").read_text()
+    for case in quick.cases:
+        assert f"### {case.scenario}" in table and f"### {case.scenario}" in printed
+    for name in every:
+        assert table.count(f"| {name} |") == len(quick.cases)
+    for name in ("clearance.png", "error.png", "tradeoff.png"):
+        assert (out / name).stat().st_size > 10_000
+    by = {(r["scenario"], r["policy"]): r for r in summary}
+    for case in quick.cases:  # the expert never collides; the shield keeps any policy safe
+        assert float(by[(case.scenario, "expert")]["collided"]) == 0.0
+        assert float(by[(case.scenario, "learned_shield")]["collided"]) == 0.0
+        assert float(by[(case.scenario, "expert")]["min_clearance_m"]) >= 0.0
+    assert float(by[("paper", "nominal")]["collided"]) == 1.0  # no avoidance: it hits obstacle 1
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--policies", "expert,nope"], "unknown policy 'nope'"),
+        (["--suite", "huge"], "unknown suite 'huge'"),
+        (["--scenarios", "atlantis"], "unknown scenario 'atlantis'"),
+        (["--policies", "learned"], "need a checkpoint"),
+        (["--policies", "learned", "--checkpoint", "/nowhere/model.zip"], "no such file"),
+        (["--seeds", "0"], "seeds = 0"),
+        (["--workers", "-1"], "workers = -1"),
+        (["--import", "no_such_module_xyz"], "cannot import"),
+    ],
+)
+def test_bad_benchmark_options_are_clear_errors(tmp_path, capsys, args, needle):
+    code = cli_main(["benchmark", *args, "--out", str(tmp_path), "--no-progress"])
+    assert code == 2
+    assert needle in capsys.readouterr().err
