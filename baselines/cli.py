@@ -55,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="import MODULE first (it registers your own policies or scenarios); repeatable",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument(
+        "--list", action="store_true", help="list the registered policies and the suites, and stop"
+    )
 
 
 def _names(values: list[str] | None) -> list[str] | None:
@@ -79,6 +82,16 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     from baselines.statistics import summarise
 
     runner.import_modules(args.imports)
+    if args.list:
+        print("policies:")
+        for name, text in policies.describe().items():
+            print(f"  {name:<16} {text}")
+        print("suites:")
+        for suite_name in suites.names():
+            listed = suites.get(suite_name)
+            cases = ", ".join(f"{c.scenario} {c.config().max_time:g} s" for c in listed.cases)
+            print(f"  {suite_name:<16} {len(listed.seeds)} seeds: {cases}")
+        return 0
     suite = suites.get(args.suite).select(_names(args.scenarios), args.seeds)
     names = _policy_names(_names(args.policies), args.checkpoint)
     started = time.perf_counter()

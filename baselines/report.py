@@ -82,7 +82,16 @@ def markdown(summaries: Sequence[dict[str, Any]]) -> str:
         for summary in rows:
             cells = [_cell(summary[metric.key], metric) for metric in METRICS]
             lines.append(f"| {summary['policy']} | " + " | ".join(cells) + " |")
-        lines.append("")
+        decisions: dict[float, list[str]] = {}
+        for summary in rows:
+            decisions.setdefault(summary["decision_s"], []).append(summary["policy"])
+        lines += [
+            "",
+            "Decisions every "
+            + "; ".join(f"{d:g} s: {', '.join(names)}" for d, names in sorted(decisions.items()))
+            + ".",
+            "",
+        ]
     return "\n".join(lines)
 
 
@@ -93,6 +102,7 @@ def _summary_rows(summaries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "scenario": summary["scenario"],
             "policy": summary["policy"],
             "seeds": summary["seeds"],
+            "decision_s": summary["decision_s"],
         }
         for metric in METRICS:
             interval = summary[metric.key]
@@ -135,6 +145,7 @@ def _plots(
 
     scenarios = list(dict.fromkeys(row["scenario"] for row in rows))
     policies = list(dict.fromkeys(row["policy"] for row in rows))
+    colours = [plt.get_cmap("tab10")(k % 10) for k in range(len(policies))]
     written = []
     for key, label, name in (
         ("min_clearance_m", "minimum clearance d - D_s (m)", "clearance.png"),
@@ -152,10 +163,18 @@ def _plots(
             ax.boxplot(finite, showfliers=False)
             for position, values in enumerate(finite, start=1):
                 jitter = np.linspace(-0.15, 0.15, len(values)) if len(values) > 1 else [0.0]
-                ax.scatter(position + np.asarray(jitter), values, s=9, alpha=0.6, zorder=3)
+                ax.scatter(
+                    position + np.asarray(jitter),
+                    values,
+                    s=9,
+                    alpha=0.6,
+                    zorder=3,
+                    color=colours[position - 1],
+                )
             if key == "min_clearance_m":
                 ax.axhline(0.0, color="red", lw=0.8, ls="--")
-                ax.set_yscale("symlog", linthresh=1.0)
+                # the barrier-hugging policies sit a few cm above 0, the others metres away
+                ax.set_yscale("symlog", linthresh=0.01)
             else:
                 ax.set_yscale("log")
             ax.set_xticks(range(1, len(policies) + 1), policies, rotation=45, ha="right")
@@ -175,7 +194,8 @@ def _plots(
             x, y = summary["broadcasts_per_agent_per_s"], summary["rms_error_m"]
             xerr = None if math.isnan(x.low) else [[x.mean - x.low], [x.high - x.mean]]
             yerr = None if math.isnan(y.low) else [[y.mean - y.low], [y.high - y.mean]]
-            ax.errorbar(x.mean, y.mean, xerr=xerr, yerr=yerr, fmt="o", capsize=3)
+            colour = colours[policies.index(summary["policy"])]
+            ax.errorbar(x.mean, y.mean, xerr=xerr, yerr=yerr, fmt="o", capsize=3, color=colour)
             ax.annotate(
                 summary["policy"],
                 (x.mean, y.mean),

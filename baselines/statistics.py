@@ -98,7 +98,7 @@ METRICS = (
 def summarise(rows: Sequence[dict[str, Any]], level: float = 0.95) -> list[dict[str, Any]]:
     """One summary per (scenario, policy), in the rows' order of first appearance.
 
-    Each summary has ``scenario``, ``policy``, ``seeds`` and, per metric of
+    Each summary has ``scenario``, ``policy``, ``seeds``, ``decision_s`` and, per metric of
     :data:`METRICS`, ``{key: Interval}``; plus ``worst_clearance_m`` (the minimum
     over seeds).
     """
@@ -107,7 +107,12 @@ def summarise(rows: Sequence[dict[str, Any]], level: float = 0.95) -> list[dict[
         groups.setdefault((row["scenario"], row["policy"]), []).append(row)
     summaries = []
     for (scenario, policy), members in groups.items():
-        summary: dict[str, Any] = {"scenario": scenario, "policy": policy, "seeds": len(members)}
+        summary: dict[str, Any] = {
+            "scenario": scenario,
+            "policy": policy,
+            "seeds": len(members),
+            "decision_s": members[0]["decision_s"],
+        }
         for metric in METRICS:
             values = [float(row[metric.key]) for row in members]
             if metric.binary:

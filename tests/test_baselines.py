@@ -60,7 +60,7 @@ def test_summarise_groups_by_scenario_and_policy():
     rows = []
     for seed, (collided, clearance) in enumerate([(0.0, 2.0), (1.0, -0.5), (0.0, 1.0)]):
         row = {key: 1.0 for key in _metric_keys()}
-        row.update(scenario="s", policy="p", seed=seed, collided=collided)
+        row.update(scenario="s", policy="p", seed=seed, collided=collided, decision_s=0.01)
         row.update(min_clearance_m=clearance, success=1.0 - collided, intervention_rate=math.nan)
         rows.append(row)
     (summary,) = summarise(rows)
@@ -268,6 +268,13 @@ def test_quick_suite_with_every_policy_writes_the_tables(tiny_checkpoint, tmp_pa
         assert float(by[(case.scenario, "learned_shield")]["collided"]) == 0.0
         assert float(by[(case.scenario, "expert")]["min_clearance_m"]) >= 0.0
     assert float(by[("paper", "nominal")]["collided"]) == 1.0  # no avoidance: it hits obstacle 1
+
+
+def test_list_shows_policies_and_suites(capsys):
+    assert cli_main(["benchmark", "--list"]) == 0
+    printed = capsys.readouterr().out
+    assert all(name in printed for name in policies.names())
+    assert "full             20 seeds: paper 120 s" in printed
 
 
 @pytest.mark.parametrize(
