@@ -169,6 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         UnknownScenarioError,
         benchmark_cli.UnknownPolicyError,
         benchmark_cli.UnknownSuiteError,
+        benchmark_cli.CellError,
         ValueError,
     ) as err:
         print(f"auv-marl: error: {err}", file=sys.stderr)

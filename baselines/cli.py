@@ -17,9 +17,10 @@ from typing import Any
 
 from baselines import policies, suites
 from baselines.policies import UnknownPolicyError
+from baselines.runner import CellError
 from baselines.suites import UnknownSuiteError
 
-__all__ = ["UnknownPolicyError", "UnknownSuiteError", "add_arguments", "run"]
+__all__ = ["CellError", "UnknownPolicyError", "UnknownSuiteError", "add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

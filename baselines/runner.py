@@ -48,7 +48,11 @@ from baselines import policies
 from baselines.learned import Checkpoint
 from baselines.suites import Case, Suite
 
-__all__ = ["Cell", "cells", "import_modules", "run_episode", "run_suite"]
+__all__ = ["Cell", "CellError", "cells", "import_modules", "run_episode", "run_suite"]
+
+
+class CellError(RuntimeError):
+    """A cell's episode raised: the message names the cell and the cause."""
 
 
 @dataclass(frozen=True)
@@ -197,8 +201,18 @@ def import_modules(imports: Sequence[str]) -> None:
             raise ValueError(f"import = {module!r}: cannot import it ({err})") from err
 
 
+def _run_cell(cell: Cell, checkpoint: str | None) -> dict[str, Any]:
+    try:
+        return run_episode(cell, checkpoint)
+    except Exception as err:
+        raise CellError(
+            f"policy {cell.policy!r} on {cell.case.scenario!r} with seed {cell.seed} failed: "
+            f"{type(err).__name__}: {err}"
+        ) from err
+
+
 def _run_indexed(index: int, cell: Cell, checkpoint: str | None) -> tuple[int, dict[str, Any]]:
-    return index, run_episode(cell, checkpoint)
+    return index, _run_cell(cell, checkpoint)
 
 
 def run_suite(
@@ -225,6 +239,7 @@ def run_suite(
     Raises:
         baselines.policies.UnknownPolicyError: an unknown policy name.
         baselines.learned.CheckpointError: a learned policy without a usable checkpoint.
+        CellError: an episode raised (e.g. a policy gave NaN actions); names the cell.
     """
     from tqdm import tqdm
 
@@ -247,7 +262,7 @@ def run_suite(
     try:
         if workers == 0:
             for index, cell in enumerate(todo):
-                results[index] = run_episode(cell, checkpoint)
+                results[index] = _run_cell(cell, checkpoint)
                 _done(bar, results[index], on_result)
         else:
             context = multiprocessing.get_context("spawn")

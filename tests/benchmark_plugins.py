@@ -47,6 +47,11 @@ def _register_test_scenarios() -> None:
         lambda env, _: lambda obs: {a: np.full(env.action_dim, 0.5, np.float32) for a in obs},
         "every input at half its bound",
     )
+    policies.register(
+        "test_nan",
+        lambda env, _: lambda obs: {a: np.full(env.action_dim, np.nan, np.float32) for a in obs},
+        "NaN actions: a broken policy",
+    )
 
 
 _register_test_scenarios()

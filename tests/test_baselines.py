@@ -16,7 +16,7 @@ from auv_marl.metrics import broadcast_rate, rms, success
 from auv_marl.rollout import rollout
 from baselines import policies, suites
 from baselines.learned import Checkpoint, CheckpointError
-from baselines.runner import Cell, run_episode, run_suite
+from baselines.runner import Cell, CellError, run_episode, run_suite
 from baselines.statistics import mean_interval, summarise, wilson_interval
 from baselines.suites import Case, Suite
 from tests import benchmark_plugins  # noqa: F401 - registers the hand-made scenarios, policy
@@ -136,6 +136,27 @@ def test_solver_failures_are_counted_and_the_episode_completes(monkeypatch):
     assert row["fallbacks"] > 0 and row["env_steps"] > 0
 
 
+def test_a_broken_policy_is_an_error_that_names_its_cell(capsys):
+    suite = Suite("t", (Case("test_open_water"),), (4,))
+    with pytest.raises(CellError, match=r"'test_nan' on 'test_open_water' with seed 4.*NaN"):
+        run_suite(suite, ["test_nan"], workers=0, progress=False)
+    code = cli_main(
+        [
+            "benchmark",
+            "--policies",
+            "test_nan",
+            "--scenarios",
+            "test_open_water",
+            "--workers",
+            "1",
+            "--no-progress",
+            "--import",
+            "tests.benchmark_plugins",
+        ]
+    )  # fmt: skip  (the spawned worker knows test_nan only through --import)
+    assert code == 2 and "'test_nan' on 'test_open_water'" in capsys.readouterr().err
+
+
 def test_random_policy_is_seeded():
     a = run_episode(Cell("random", Case("test_open_water"), 5))
     b = run_episode(Cell("random", Case("test_open_water"), 5))
@@ -236,15 +257,15 @@ def test_cells_are_reproducible_across_processes(tiny_checkpoint):
 
 def test_quick_suite_with_every_policy_writes_the_tables(tiny_checkpoint, tmp_path, capsys):
     out = tmp_path / "bench"
+    every = [name for name in policies.names() if not name.startswith("test_")]
+    assert set(every) == {*ANALYTIC, "learned", "learned_shield"}
     code = cli_main(
-        ["benchmark", "--suite", "quick", "--policies", "all", "--checkpoint",
-         str(tiny_checkpoint), "--out", str(out), "--workers", "2", "--no-progress",
-         "--import", "tests.benchmark_plugins"]
+        ["benchmark", "--suite", "quick", "--policies", ",".join(every), "--checkpoint",
+         str(tiny_checkpoint), "--out", str(out), "--workers", "2", "--no-progress"]
     )  # fmt: skip
     assert code == 0
     printed = capsys.readouterr().out
     quick = suites.get("quick")
-    every = policies.names()
     with (out / "episodes.csv").open() as handle:
         episodes = list(csv.DictReader(handle))
     assert len(episodes) == len(every) * len(quick.cases) * len(quick.seeds)
