@@ -140,20 +140,11 @@ def test_a_broken_policy_is_an_error_that_names_its_cell(capsys):
     suite = Suite("t", (Case("test_open_water"),), (4,))
     with pytest.raises(CellError, match=r"'test_nan' on 'test_open_water' with seed 4.*NaN"):
         run_suite(suite, ["test_nan"], workers=0, progress=False)
+    # the spawned worker knows test_nan only through --import
     code = cli_main(
-        [
-            "benchmark",
-            "--policies",
-            "test_nan",
-            "--scenarios",
-            "test_open_water",
-            "--workers",
-            "1",
-            "--no-progress",
-            "--import",
-            "tests.benchmark_plugins",
-        ]
-    )  # fmt: skip  (the spawned worker knows test_nan only through --import)
+        ["benchmark", "--policies", "test_nan", "--scenarios", "test_open_water", "--workers",
+         "1", "--no-progress", "--import", "tests.benchmark_plugins"]
+    )  # fmt: skip
     assert code == 2 and "'test_nan' on 'test_open_water'" in capsys.readouterr().err
 
 
