@@ -37,10 +37,22 @@ def machine() -> dict[str, Any]:
     return {
         "platform": platform.platform(),
         "processor": platform.machine(),
+        "cpu": _cpu_model(),
         "cpus": os.cpu_count() or 1,
         "python": platform.python_version(),
         "numpy": np.__version__,
     }
+
+
+def _cpu_model() -> str:
+    """The CPU's model name where the OS tells it (Linux), else the platform's guess."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
 
 
 def _number(value: float, digits: int = 3) -> str:
