@@ -10,6 +10,7 @@ every analytic policy, plus the two learned rows when ``--checkpoint`` is given.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -112,7 +113,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         "max_time_s": {case.scenario: case.max_time for case in suite.cases},
         "seeds": list(suite.seeds),
         "checkpoint": args.checkpoint,
-        "workers": args.workers,
+        "workers": args.workers if args.workers is not None else (os.cpu_count() or 1),
         "wall_time_s": elapsed,
         "command": "auv-marl benchmark " + " ".join(argv if argv is not None else sys.argv[2:]),
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
