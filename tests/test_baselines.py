@@ -306,3 +306,16 @@ def test_bad_benchmark_options_are_clear_errors(tmp_path, capsys, args, needle):
     code = cli_main(["benchmark", *args, "--out", str(tmp_path), "--no-progress"])
     assert code == 2
     assert needle in capsys.readouterr().err
+
+
+def test_the_analytic_benchmark_needs_no_rl_library():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, baselines.cli, baselines.runner, baselines.report, auv_marl.cli; "
+        "loaded = [m for m in ('stable_baselines3', 'torch') if m in sys.modules]; "
+        "assert not loaded, loaded"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
