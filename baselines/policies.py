@@ -4,18 +4,20 @@ An entry says how to build the policy for an environment, which communication mo
 the environment must run in for it, and whether the environment is wrapped in the
 CBF shield. The built-in entries:
 
-================  =============================================================  ==========
-name              what                                                           comms
-================  =============================================================  ==========
-expert            the paper's IET consensus (27) + CBF-QP (78), from observations  event (28)
-nominal           the IET consensus controller (27) alone, no obstacle avoidance  event (28)
-continuous_cbf    consensus (27) + CBF-QP, broadcasting at every physics step     continuous
-periodic_cbf      consensus (27) + CBF-QP, time-triggered broadcasts in windows   periodic
-apf               consensus (27) + artificial potential fields (Khatib)          event (28)
-random            uniform random actions in the action box                       event (28)
-learned           an SB3 checkpoint (``--checkpoint``), no shield                 as trained
-learned_shield    the same checkpoint under the CBF shield                        as trained
-================  =============================================================  ==========
+================  ===============================================================  ==========
+name              what                                                             comms
+================  ===============================================================  ==========
+expert            the paper's IET consensus (27) + CBF-QP (78), from observations  scenario's
+nominal           the IET consensus controller (27) alone, no obstacle avoidance   scenario's
+continuous_cbf    consensus (27) + CBF-QP, broadcasting at every physics step      continuous
+periodic_cbf      consensus (27) + CBF-QP, time-triggered broadcasts in windows    periodic
+apf               consensus (27) + artificial potential fields (Khatib)            scenario's
+random            uniform random actions in the action box                         scenario's
+learned           an SB3 checkpoint (``--checkpoint``), no shield                  as trained
+learned_shield    the same checkpoint under the CBF shield                         as trained
+================  ===============================================================  ==========
+
+(Every benchmark scenario uses the event trigger (28).)
 
 Users add their own with :func:`register`::
 
