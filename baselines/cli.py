@@ -81,7 +81,6 @@ def _policy_names(requested: list[str] | None, checkpoint: str | None) -> list[s
 def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     """Run the benchmark the options describe; print the tables; write the files."""
     from baselines import report, runner
-    from baselines.statistics import summarise
 
     runner.import_modules(args.imports)
     if args.list:
@@ -120,7 +119,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         "machine": report.machine(),
     }
     written = report.write(args.out, rows, meta)
-    print(report.markdown(summarise(rows)))
+    print((args.out / "results.md").read_text())
     print(
         f"{len(rows)} episodes in {elapsed:.1f} s; wrote {len(written)} files to {args.out}/: "
         + ", ".join(path.name for path in written)

@@ -251,7 +251,7 @@ def run_suite(
         if checkpoint is None:
             learned = [entry.name for entry in entries if entry.learned]
             raise ValueError(f"policies {learned} need a checkpoint (--checkpoint PATH)")
-        _ = Checkpoint(checkpoint).model  # fail here, not in every worker
+        _ = _checkpoint(checkpoint).model  # fail here, not in every worker (and reuse it here)
     if workers is None:
         workers = os.cpu_count() or 1
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
