@@ -2,6 +2,7 @@
 
 import auv_marl
 env = auv_marl.parallel_env("paper")          # or parallel_env(config=auv_marl.scenarios.make(...))
+safe = auv_marl.parallel_env("obstacles_rl", shield=True)   # every action CBF-filtered
 obs, infos = env.reset(seed=0)
 """
 
@@ -10,7 +11,7 @@ from __future__ import annotations
 from pettingzoo import AECEnv
 
 from auv_marl import scenarios
-from auv_marl.config import EnvConfig
+from auv_marl.config import CBFConfig, EnvConfig
 from auv_marl.env import ActionError, MultiAUVEnv
 
 __all__ = ["ActionError", "EnvConfig", "MultiAUVEnv", "env", "parallel_env", "scenarios"]
@@ -18,21 +19,30 @@ __version__ = "0.1.0"
 
 
 def parallel_env(
-    scenario: str | None = None, *, config: EnvConfig | None = None, render_mode: str | None = None
+    scenario: str | None = None,
+    *,
+    config: EnvConfig | None = None,
+    render_mode: str | None = None,
+    shield: bool | CBFConfig = False,
 ) -> MultiAUVEnv:
     """A :class:`MultiAUVEnv` for a registered scenario name or an explicit config (not both).
 
-    With neither, the ``paper`` scenario.
+    With neither, the ``paper`` scenario. ``shield=True`` (or a CBFConfig) filters every
+    action with the CBF shield at every physics step (:mod:`auv_marl.shield`).
     """
     if scenario is not None and config is not None:
         raise ValueError("pass a scenario name or a config, not both")
     if config is None:
         config = scenarios.make(scenario if scenario is not None else "paper")
-    return MultiAUVEnv(config, render_mode=render_mode)
+    return MultiAUVEnv(config, render_mode=render_mode, shield=shield)
 
 
 def env(
-    scenario: str | None = None, *, config: EnvConfig | None = None, render_mode: str | None = None
+    scenario: str | None = None,
+    *,
+    config: EnvConfig | None = None,
+    render_mode: str | None = None,
+    shield: bool | CBFConfig = False,
 ) -> AECEnv:
     """The same environment as an AEC (turn-based) PettingZoo env, for AEC-only tools.
 
@@ -40,4 +50,6 @@ def env(
     """
     from pettingzoo.utils.conversions import parallel_to_aec
 
-    return parallel_to_aec(parallel_env(scenario, config=config, render_mode=render_mode))
+    return parallel_to_aec(
+        parallel_env(scenario, config=config, render_mode=render_mode, shield=shield)
+    )

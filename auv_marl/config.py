@@ -17,6 +17,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from auv_marl import solvers
+
 __all__ = [
     "CBFConfig",
     "CommsConfig",
@@ -135,6 +137,16 @@ class DynamicsConfig:
     def delay_steps(self) -> int:
         """tau / h, the delay in physics steps."""
         return round(self.delay / self.dt)
+
+    @property
+    def translational_drift_bound(self) -> float:
+        """A bound on ||f_T|| (the translational residual) over |v_k| <= v_max, m/s^2."""
+        if self.residual == "zero":
+            return 0.0
+        per_component = self.damping * self.v_max
+        if self.residual == "nonlinear":
+            per_component += self.drag * math.tanh(self.v_max)
+        return math.sqrt(3.0) * per_component
 
     @property
     def lipschitz(self) -> tuple[float, float]:
@@ -435,8 +447,16 @@ class CBFConfig:
     """OSQP iteration limit per solve."""
     closed_form: bool = True
     """Solve the QP in closed form when its KKT conditions hold with one active barrier row
-    and no active input bound (checked; the result is the QP's exact solution, as OSQP's
-    would be); OSQP solves every other case. False sends every QP to OSQP."""
+    and no active input bound (checked; the result is the QP's exact solution); the solver
+    takes every other case. False sends every QP to the solver."""
+    solver: str = "auto"
+    """The QP backend: "auto" (= "active_set", compiled and batched), "active_set", "osqp",
+    or a name registered with :func:`auv_marl.solvers.register`."""
+    sampled_data: bool = True
+    """Add to every barrier row the condition that the next physics instant is still
+    brakeable under the zero-order hold, and bound the input so that no velocity component
+    saturates within the step (see :mod:`auv_marl.barrier`; docs/safety.md). Only ever
+    tightens (77); False gives the paper's (77) alone."""
 
     def __post_init__(self) -> None:
         owner = "CBFConfig"
@@ -449,6 +469,9 @@ class CBFConfig:
         _positive(owner, "slack_weight", self.slack_weight)
         _integer(owner, "max_iter", self.max_iter, minimum=1)
         _flag(owner, "closed_form", self.closed_form)
+        _flag(owner, "sampled_data", self.sampled_data)
+        if self.solver not in solvers.names():
+            _fail(owner, "solver", self.solver, f"one of {solvers.names()}")
 
 
 @dataclass(frozen=True)

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -12,7 +13,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from auv_marl._jit import njit
-from auv_marl.config import EnvConfig
+from auv_marl.config import CBFConfig, EnvConfig
 from auv_marl.observations import (
     ObservationBuilder,
     ObservationLayout,
@@ -20,6 +21,7 @@ from auv_marl.observations import (
     state_size,
 )
 from auv_marl.rewards import BROADCAST, COLLISION, TERMS, RewardAccumulator
+from auv_marl.shield import Shield
 from auv_marl.simulation import Simulation, Snapshot
 
 __all__ = ["ActionError", "MultiAUVEnv"]
@@ -120,12 +122,19 @@ class MultiAUVEnv(ParallelEnv):
     ``window_active``, ``position_error`` (m), ``velocity_error`` (m/s),
     ``attitude_error`` (rad) to the formation slot, ``min_obstacle_distance`` (m, to
     centres; inf without obstacles), ``collision``, ``action_clipped``, ``time`` (s),
-    ``reward_terms``.
+    ``reward_terms``; with the shield also ``shield_active``, ``shield_correction``
+    (m/s^2) and ``shield_status`` (see :mod:`auv_marl.shield`).
 
     ## Arguments
     - ``config``: an :class:`~auv_marl.config.EnvConfig` (default: the paper's values).
     - ``render_mode``: None, ``"rgb_array"`` (a 3-D view as an (H, W, 3) uint8 image)
       or ``"human"`` (a matplotlib window).
+    - ``shield``: filter every action with the CBF shield (:class:`~auv_marl.shield.Shield`,
+      with ``config.cbf``) at every physics step; True, or a
+      :class:`~auv_marl.config.CBFConfig` for other filter settings. Configurations
+      under which no filter can guarantee D_s are refused (``ConfigError``).
+
+    The environment pickles and deep-copies (a copy continues exactly as the original).
 
     ``reset(seed=None, options=None)``: ``options={"initial_state": array (n, 10)}``
     replaces the random initial states [x (5), v (5)] (SI units).
@@ -141,7 +150,12 @@ class MultiAUVEnv(ParallelEnv):
         "is_parallelizable": True,
     }
 
-    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None) -> None:
+    def __init__(
+        self,
+        config: EnvConfig | None = None,
+        render_mode: str | None = None,
+        shield: bool | CBFConfig = False,
+    ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(
                 f"render_mode = {render_mode!r} is invalid: expected None or one of {RENDER_MODES}"
@@ -170,7 +184,13 @@ class MultiAUVEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.config),), np.float32)
         self._rng: np.random.Generator | None = None
         self._action_filters: list[ActionFilter] = []
-        self._shielded = False  # set by CBFShield, which may wrap an environment once
+        if not isinstance(shield, (bool, CBFConfig)):
+            raise TypeError(f"shield must be a bool or a CBFConfig, got {type(shield).__name__}")
+        self._shield: Shield | None = None
+        if shield is not False:
+            cbf = shield if isinstance(shield, CBFConfig) else self.config.cbf
+            self._shield = Shield(self.config, 1, cbf)
+        self._lent_shield: Shield | None = None  # a CBFShield's stage, during its own calls
         self._renderer: Any = None
         self._trail: list[np.ndarray] = []
 
@@ -213,6 +233,9 @@ class MultiAUVEnv(ParallelEnv):
             [self._rng], initial_state=None if initial_state is None else initial_state[None]
         )
         self.agents = self.possible_agents[:]
+        shield = self.shield_stage
+        if shield is not None:
+            shield.reset_envs()
         self._trail = [self._sim.x[0, :, :3].copy()]
         observations = self._observations()
         infos = self._infos(self._sim.broadcast[0], None, np.zeros(self.config.n_agents, bool))
@@ -279,11 +302,14 @@ class MultiAUVEnv(ParallelEnv):
             )
         u, request, clipped = self._parse_actions(actions)
         cfg, sim, accumulator = self.config, self._sim, self._rewards
+        shield = self.shield_stage
+        if shield is not None:
+            shield.start_step()
         accumulator.start()
         for substep in range(cfg.decision_interval):
             if sim.step_index[0] >= cfg.steps_per_episode:
                 break
-            applied = u
+            applied = u if shield is None else shield(sim, u)
             for action_filter in self._action_filters:
                 applied = action_filter(sim, applied)
             sim.step(applied, request if substep == 0 else None)
@@ -309,9 +335,45 @@ class MultiAUVEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def add_action_filter(self, action_filter: ActionFilter) -> None:
-        """Run ``action_filter(simulation, u)`` before every physics step (how the shield
-        filters at the physics rate, also inside a decision interval)."""
+        """Run ``action_filter(simulation, u)`` before every physics step, after the shield
+        (a probe sees the input that is applied, also inside a decision interval)."""
         self._action_filters.append(action_filter)
+
+    # ------------------------------------------------------------------ shield
+    @property
+    def shield_stage(self) -> Shield | None:
+        """The shield that filters this env's steps: its own (``shield=True``), or the
+        stage a :class:`~auv_marl.wrappers.CBFShield` lends it for the wrapper's calls."""
+        return self._shield if self._shield is not None else self._lent_shield
+
+    @contextlib.contextmanager
+    def lend_shield(self, shield: Shield) -> Iterator[None]:
+        """Filter this env's steps with ``shield`` inside the ``with`` block only (how
+        :class:`~auv_marl.wrappers.CBFShield` shields an env without changing it)."""
+        if self._shield is not None:
+            raise ValueError("this environment has its own shield (shield=True)")
+        previous, self._lent_shield = self._lent_shield, shield
+        try:
+            yield
+        finally:
+            self._lent_shield = previous
+
+    def episode_statistics(self) -> dict[str, Any]:
+        """This episode's figures of the env's own shield (see :meth:`Shield.statistics`).
+
+        Raises:
+            RuntimeError: the env was built without ``shield=True``.
+        """
+        if self._shield is None:
+            raise RuntimeError("episode_statistics() needs an env built with shield=True")
+        return self._shield.statistics(0, self.possible_agents)
+
+    # ------------------------------------------------------------- pickling
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # a matplotlib figure; drawn anew on the next render()
+        state["_lent_shield"] = None
+        return state
 
     # ---------------------------------------------------------------- readouts
     def _observations(self) -> dict[str, np.ndarray]:
@@ -356,6 +418,9 @@ class MultiAUVEnv(ParallelEnv):
                 "time": time,
                 "reward_terms": reward_terms[i],
             }
+        if self._shield is not None:
+            for info, extra in zip(infos.values(), self._shield.info(0), strict=True):
+                info.update(extra)
         return infos
 
     @property

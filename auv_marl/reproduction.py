@@ -100,6 +100,7 @@ def run_experiments(
     nominal_config: EnvConfig | None = None,
     cbf_config: EnvConfig | None = None,
     cbf_policy: Callable[[MultiAUVEnv], Policy] = ExpertPolicy,
+    shield: bool = False,
 ) -> Reproduction:
     """Run the nominal experiment, the CBF-QP experiment and its obstacle-free reference.
 
@@ -108,6 +109,7 @@ def run_experiments(
         progress: show a progress bar (on stderr).
         nominal_config, cbf_config: default ``paper_nominal`` and ``paper``.
         cbf_policy: builds the CBF-QP experiment's policy from its env (default the expert).
+        shield: run the CBF-QP experiment and its reference in shielded envs.
     """
     nominal_config = nominal_config or auv_marl.scenarios.make("paper_nominal")
     cbf_config = cbf_config or auv_marl.scenarios.make("paper")
@@ -115,10 +117,10 @@ def run_experiments(
     with _progress(total, progress) as counted:
         env = auv_marl.parallel_env(config=nominal_config)
         nominal = rollout(env, counted(NominalIETPolicy(env)), seed=seed)
-        env = auv_marl.parallel_env(config=cbf_config)
+        env = auv_marl.parallel_env(config=cbf_config, shield=shield)
         obstacles = env.snapshot().obstacle_positions
         cbf = rollout(env, counted(cbf_policy(env)), seed=seed)
-        env = auv_marl.parallel_env(config=_expert_free(cbf_config))
+        env = auv_marl.parallel_env(config=_expert_free(cbf_config), shield=shield)
         reference = rollout(env, counted(cbf_policy(env)), seed=seed)
     return Reproduction(nominal, cbf, reference, nominal_config, cbf_config, obstacles)
 
@@ -296,8 +298,6 @@ def sensitivity(seed: int = 0, progress: bool = True) -> list[dict[str, Any]]:
     the filter (the shield around the saturated nominal controller instead of the QP
     on the unsaturated u).
     """
-    from auv_marl.wrappers import CBFShield
-
     nominal, cbf = auv_marl.scenarios.make("paper_nominal"), auv_marl.scenarios.make("paper")
     n = nominal.n_agents
 
@@ -323,9 +323,6 @@ def sensitivity(seed: int = 0, progress: bool = True) -> list[dict[str, Any]]:
             for name, config in (("nominal", nominal), ("cbf", cbf))
         }
 
-    def shielded(env: MultiAUVEnv) -> Policy:
-        return NominalIETPolicy(CBFShield(env).unwrapped)
-
     variants: list[tuple[str, dict[str, EnvConfig], Callable[[MultiAUVEnv], Policy] | None]] = [
         ("paper defaults (mixed_tree, beta_2 / n, f = 0, QP on unsaturated u)", {}, None),
         *((f"topology {p}", topology(p), None) for p in ("all_pinned", "chain", "ring_one_pin")),
@@ -333,7 +330,7 @@ def sensitivity(seed: int = 0, progress: bool = True) -> list[dict[str, Any]]:
         (f"threshold beta_2 / n^2 (divisor {n * n})", comms(float(n * n)), None),
         ("f = damping -0.1 v(t - tau)", dynamics("damping"), None),
         ("f = nonlinear (damping, drag, pitch restoring)", dynamics("nonlinear"), None),
-        ("saturated u, then the shield (instead of the expert)", {}, shielded),
+        ("saturated u, then the shield (instead of the expert)", {}, NominalIETPolicy),
     ]
     rows = []
     for name, configs, policy in variants:
@@ -343,6 +340,7 @@ def sensitivity(seed: int = 0, progress: bool = True) -> list[dict[str, Any]]:
             configs.get("nominal", nominal),
             configs.get("cbf", cbf),
             policy or ExpertPolicy,
+            shield=policy is NominalIETPolicy,
         )
         figures = results(reproduction)
         rows.append({"variant": name, **figures})

@@ -24,11 +24,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from auv_marl.config import EnvConfig
+from auv_marl.config import CBFConfig, EnvConfig
 from auv_marl.observations import ObservationBuilder, ObservationLayout
 from auv_marl.rewards import RewardAccumulator
+from auv_marl.shield import Shield
 from auv_marl.simulation import Simulation
-from auv_marl.wrappers import BatchShield
 
 __all__ = ["VectorAUVEnv"]
 
@@ -39,10 +39,13 @@ class VectorAUVEnv:
     Args:
         config: the configuration of every env.
         num_envs: B >= 1.
-        shield: filter every action with the CBF shield (:class:`~auv_marl.wrappers.BatchShield`).
+        shield: filter every action with the CBF shield (:class:`~auv_marl.shield.Shield`,
+            one batched QP for all envs and agents): True (``config.cbf``) or a CBFConfig.
+
+    It pickles and deep-copies (a copy continues exactly as the original).
     """
 
-    def __init__(self, config: EnvConfig, num_envs: int, shield: bool = False) -> None:
+    def __init__(self, config: EnvConfig, num_envs: int, shield: bool | CBFConfig = False) -> None:
         self.config = config
         self.sim = Simulation(config, num_envs)
         self.num_envs = num_envs
@@ -51,7 +54,12 @@ class VectorAUVEnv:
         self._observer = ObservationBuilder(self.sim, self.layout)
         self._rewards = RewardAccumulator(config.reward, self.sim)
         self.action_dim = 6 if config.comms.mode == "learned" else 5
-        self.shield = BatchShield(self.sim, config.cbf) if shield else None
+        if not isinstance(shield, (bool, CBFConfig)):
+            raise TypeError(f"shield must be a bool or a CBFConfig, got {type(shield).__name__}")
+        self.shield: Shield | None = None
+        if shield is not False:
+            cbf = shield if isinstance(shield, CBFConfig) else config.cbf
+            self.shield = Shield(config, num_envs, cbf)
         self._rngs = [np.random.default_rng() for _ in range(num_envs)]
 
     def reset(self, seeds: Sequence[int | None] | None = None) -> np.ndarray:
@@ -112,7 +120,7 @@ class VectorAUVEnv:
             end(live & (sim.step_index >= cfg.steps_per_episode))
             if not live.any():
                 break
-            applied = u if self.shield is None else self.shield.filter(sim, u)
+            applied = u if self.shield is None else self.shield(sim, u)
             sim.step(applied, request if substep == 0 else None)
             accumulator.add_physics_step(live)
             if cfg.terminate_on_collision:

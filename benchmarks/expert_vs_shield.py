@@ -1,5 +1,5 @@
-"""The DIGEST's saturation question, measured on `paper`: the expert's QP takes the
-unsaturated nominal control; a shield around the nominal policy sees it saturated.
+"""The saturation question (README, "Decisions"), measured on `paper`: the expert's QP takes
+the unsaturated nominal control; a shield around the nominal policy sees it saturated.
 
     python benchmarks/expert_vs_shield.py [--seed 0]
 
@@ -18,7 +18,6 @@ import auv_marl
 from auv_marl.config import ObstacleConfig
 from auv_marl.policies import ExpertPolicy, NominalIETPolicy
 from auv_marl.rollout import rollout
-from auv_marl.wrappers import CBFShield
 
 
 def main() -> None:
@@ -30,14 +29,13 @@ def main() -> None:
     reference = rollout(free_env, NominalIETPolicy(free_env), seed=args.seed)
     reference_error = reference.position_errors.max(axis=1)
     expert_env = auv_marl.parallel_env("paper")
-    shield_env = CBFShield(auv_marl.parallel_env("paper"))
-    base = shield_env.unwrapped
+    shield_env = auv_marl.parallel_env("paper", shield=True)
     runs = {
         "expert (QP on the unsaturated u)": rollout(
             expert_env, ExpertPolicy(expert_env), seed=args.seed
         ),
         "shield around the nominal policy (saturated u)": rollout(
-            base, NominalIETPolicy(base), seed=args.seed
+            shield_env, NominalIETPolicy(shield_env), seed=args.seed
         ),
     }
     for name, run in runs.items():

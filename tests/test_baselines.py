@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 import auv_marl
-from auv_marl import cbf
 from auv_marl.cli import main as cli_main
 from auv_marl.config import ObstacleConfig
 from auv_marl.metrics import broadcast_rate, rms, success
@@ -129,9 +128,8 @@ def test_a_policy_without_avoidance_collides_and_fails():
     assert row["min_clearance_m"] < 0 and row["duration_s"] < 8.0  # the episode ended there
 
 
-def test_solver_failures_are_counted_and_the_episode_completes(monkeypatch):
-    monkeypatch.setattr(cbf._AgentSolvers, "solve_exact", lambda self, u, G, g: None)
-    monkeypatch.setattr(cbf._AgentSolvers, "solve_relaxed", lambda self, u, G, g: None)
+def test_solver_failures_are_counted_and_the_episode_completes(fail_solver):
+    fail_solver(relaxed=True)
     row = run_episode(Cell("expert", Case("test_blocked_osqp"), 3))
     assert row["fallbacks"] > 0 and row["env_steps"] > 0
 

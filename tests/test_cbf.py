@@ -196,8 +196,8 @@ def test_infeasible_constraints_are_relaxed():
 def test_closed_form_is_the_osqp_solution():
     """Where the closed form applies, OSQP's solution of the same QP is the same point."""
     rng = np.random.default_rng(0)
-    qp_closed = cbf.QPFilter(1, 4, U_MAX, cbf.CBFConfig())
-    qp_osqp = cbf.QPFilter(1, 4, U_MAX, cbf.CBFConfig(closed_form=False))
+    qp_closed = cbf.QPFilter(U_MAX, cbf.CBFConfig(solver="osqp"))
+    qp_osqp = cbf.QPFilter(U_MAX, cbf.CBFConfig(closed_form=False, solver="osqp"))
     for k, seed in enumerate(rng.integers(0, 10**6, size=400).tolist()):
         u_nom, p, v, centres, velocities, ds = _scene(seed, int(rng.integers(1, 5)), near=True)
         u_nom *= 0.5 if k % 2 else 1.0  # half the nominals inside the box, half beyond it
@@ -206,20 +206,21 @@ def test_closed_form_is_the_osqp_solution():
         assert a.status_names == b.status_names
         np.testing.assert_allclose(a.u, b.u, atol=1e-8)
     counts = qp_closed.solve_counts
-    assert counts["closed_form"] > 30 and counts["osqp"] > 30  # both paths were exercised
+    assert counts["closed_form"] > 30 and counts["solver"] > 30  # both paths were exercised
     assert qp_osqp.solve_counts["closed_form"] == 0
 
 
-def test_solver_failures_fall_back_and_are_reported(monkeypatch):
-    # OSQP only: the closed form (which cannot fail) would solve this one-row QP itself
+@pytest.mark.parametrize("solver", ["active_set", "osqp"])
+def test_solver_failures_fall_back_and_are_reported(fail_solver, solver):
+    # the solver alone: the closed form (which cannot fail) would solve this one-row QP itself
     args = ([0, 10, 0], [0, 0, 0], [0, 15, 0], [[0, 30, 0]], [[0, 0, 0]])
-    assert safety_filter(*args).status == "solved"
-    monkeypatch.setattr(cbf._AgentSolvers, "solve_exact", lambda self, u, G, g: None)
-    assert safety_filter(*args).status == "solved"  # by the closed form
-    res = safety_filter(*args, closed_form=False)
+    assert safety_filter(*args, solver=solver).status == "solved"
+    fail_solver()
+    assert safety_filter(*args, solver=solver).status == "solved"  # by the closed form
+    res = safety_filter(*args, closed_form=False, solver=solver)
     assert res.status == "relaxed"
-    monkeypatch.setattr(cbf._AgentSolvers, "solve_relaxed", lambda self, u, G, g: None)
-    res = safety_filter(*args, closed_form=False)
+    fail_solver(relaxed=True)
+    res = safety_filter(*args, closed_form=False, solver=solver)
     assert res.status == "fallback"
     np.testing.assert_allclose(res.u, [0, -U_MAX, 0])
 

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 import auv_marl
-from auv_marl.cbf import QPFilter, obstacle_rows
+from auv_marl.cbf import HoldModel, QPFilter, obstacle_rows
 from auv_marl.config import ObstacleConfig
 from auv_marl.policies import ExpertPolicy, iet_consensus_control
 from auv_marl.rollout import rollout
+from auv_marl.shield import input_box
 
 
 def _privileged_actions(env, qp):
@@ -36,8 +37,12 @@ def _privileged_actions(env, qp):
         u_max,
         cfg.cbf.alpha,
         valid=seen,
+        hold=HoldModel.from_config(cfg),
     )
-    result = qp.filter(u[:, :3], rows)
+    lower, upper = input_box(
+        sim.v[0, :, :3], sim.delayed_drift()[0, :, :3], u_max, cfg.dynamics.v_max, cfg.dynamics.dt
+    )
+    result = qp.filter(u[:, :3], rows, lower, upper)
     u[:, :3] = result.u
     assert n == u.shape[0]
     return np.clip(u / u_max, -1, 1), result.status
@@ -47,7 +52,7 @@ def _privileged_actions(env, qp):
 def test_actions_from_observations_equal_the_privileged_ones(name):
     env = auv_marl.parallel_env(name)
     expert = ExpertPolicy(env)
-    qp = QPFilter(env.config.n_agents, env.config.obstacles.max_observed, 10.0, env.config.cbf)
+    qp = QPFilter(10.0, env.config.cbf)
     obs, _ = env.reset(seed=3)
     solved = 0
     for _ in range(1500):

@@ -153,7 +153,7 @@ def test_hostile_policies_never_breach_the_barrier(scenario, kind):
     assert worst >= -1e-3
 
 
-def test_fault_injection_in_an_episode(monkeypatch):
+def test_fault_injection_in_an_episode(fail_solver):
     """A solver that reports failure mid-episode: the fallbacks act and are reported."""
     config = dataclasses.replace(SCENARIOS["paper"](), cbf=CBFConfig(closed_form=False))
     env = CBFShield(auv_marl.parallel_env(config=config))
@@ -162,9 +162,9 @@ def test_fault_injection_in_an_episode(monkeypatch):
     seen = set()
     for step in range(1200):
         if step == 300:
-            monkeypatch.setattr(cbf._AgentSolvers, "solve_exact", lambda self, u, G, g: None)
+            fail_solver()
         if step == 700:
-            monkeypatch.setattr(cbf._AgentSolvers, "solve_relaxed", lambda self, u, G, g: None)
+            fail_solver(relaxed=True)
         obs, _, _terms, _truncs, infos = env.step(policy(obs))
         seen |= {info["shield_status"] for info in infos.values()}
         if not env.agents:
@@ -202,6 +202,28 @@ def test_agent_agent_constraints_keep_auvs_apart():
 
 def test_an_environment_is_shielded_once():
     env = auv_marl.parallel_env("paper")
-    CBFShield(env)
-    with pytest.raises(ValueError, match="already has a CBFShield"):
-        CBFShield(env)
+    with pytest.raises(ValueError, match="already inside a CBFShield"):
+        CBFShield(_Passthrough(CBFShield(env)))
+    with pytest.raises(ValueError, match="already has a shield"):
+        CBFShield(auv_marl.parallel_env("paper", shield=True))
+
+
+def test_the_wrapper_does_not_change_the_env_it_wraps():
+    """Stepping the wrapped env directly (or after discarding the wrapper) is unshielded."""
+    config = SCENARIOS["paper"]()
+    bare, wrapped = auv_marl.parallel_env(config=config), auv_marl.parallel_env(config=config)
+    shielded = CBFShield(wrapped)
+    assert wrapped.shield_stage is None
+    policy = _hostile("toward_nearest", bare, np.random.default_rng(0))
+    obs, _ = bare.reset(seed=0)
+    wrapped.reset(seed=0)
+    while bare.agents:
+        actions = policy(obs)
+        obs, _, terms, _, _ = bare.step(actions)
+        wrapped.step(actions)
+    assert any(terms.values()) and not wrapped.agents  # both collided, at the same instant
+    np.testing.assert_array_equal(bare.simulation.z, wrapped.simulation.z)
+    # through the wrapper, steps are filtered
+    shielded.reset(seed=0)
+    shielded.step({a: np.ones(5, np.float32) for a in shielded.agents})
+    assert shielded.episode_statistics()["filtered_steps"] == 5

@@ -6,19 +6,33 @@ attitude part is passed on and saturated by the action bound. Obstacles come
 from the agent's own observation (the nearest ``max_observed`` within sensing
 range, their velocity, acceleration and bounds) and the drift f from its own
 delayed state, so the expert competes on the information a learned policy has.
+With ``CBFConfig.sampled_data`` its rows carry the sampled-data condition and its
+input box the velocity bound, as the shield's do (:mod:`auv_marl.barrier`); at the
+paper's parameters neither binds, so it is the paper's controller.
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from auv_marl._jit import njit
-from auv_marl.cbf import STATUSES, BarrierRows, FilterResult, QPFilter, barrier_row, empty_rows
+from auv_marl.barrier import (
+    NO_HOLD,
+    BarrierRows,
+    HoldModel,
+    barrier_row,
+    empty_rows,
+    guarantee_problems,
+    hold_tuple,
+)
 from auv_marl.config import CBFConfig
+from auv_marl.filter import STATUSES, FilterResult, QPFilter
 from auv_marl.observations import OBSTACLE_FEATURES
 from auv_marl.policies.nominal import PAPER_GAIN, NominalIETPolicy
+from auv_marl.shield import input_box
 
 if TYPE_CHECKING:
     from auv_marl.env import MultiAUVEnv
@@ -37,6 +51,7 @@ def _observed_rows(
     slots: int,
     u_max: float,
     alpha: float,
+    hold: tuple[float, float, float, float],
     G: np.ndarray,
     g: np.ndarray,
     h: np.ndarray,
@@ -74,6 +89,8 @@ def _observed_rows(
                     alpha,
                     u_max,
                     row[mask_start + slot] > 0.5,
+                    1.0,
+                    hold,
                     G[i, slot],
                     direction[i, slot],
                 )
@@ -81,17 +98,27 @@ def _observed_rows(
 
 
 def rows_from_values(
-    layout: ObservationLayout, values: np.ndarray, u_max: float, alpha: float
+    layout: ObservationLayout,
+    values: np.ndarray,
+    u_max: float,
+    alpha: float,
+    hold: HoldModel | None = None,
 ) -> BarrierRows:
     """:func:`rows_from_observations` from observations already in SI units (``layout.si``)."""
-    return _rows_at(np.ascontiguousarray(values, dtype=float), _offsets(layout), u_max, alpha)
+    return _rows_at(
+        np.ascontiguousarray(values, dtype=float), _offsets(layout), u_max, alpha, hold_tuple(hold)
+    )
 
 
 def _rows_at(
-    values: np.ndarray, offsets: tuple[int, int, int, int, int], u_max: float, alpha: float
+    values: np.ndarray,
+    offsets: tuple[int, int, int, int, int],
+    u_max: float,
+    alpha: float,
+    hold: tuple[float, float, float, float] = NO_HOLD,
 ) -> BarrierRows:
     rows = empty_rows(values.shape[0], offsets[-1])
-    _observed_rows(values, *offsets, float(u_max), float(alpha), *rows)
+    _observed_rows(values, *offsets, float(u_max), float(alpha), hold, *rows)
     return rows
 
 
@@ -107,14 +134,19 @@ def _offsets(layout: ObservationLayout) -> tuple[int, int, int, int, int]:
 
 
 def rows_from_observations(
-    layout: ObservationLayout, obs: np.ndarray, u_max: float, alpha: float
+    layout: ObservationLayout,
+    obs: np.ndarray,
+    u_max: float,
+    alpha: float,
+    hold: HoldModel | None = None,
 ) -> BarrierRows:
     """The barrier rows (77) of each agent from its observation (n, size).
 
     Positions are relative, so the agent sits at the origin and each obstacle at
     its observed relative centre; velocities are made absolute with the own velocity.
+    ``hold`` adds the sampled-data condition (:mod:`auv_marl.barrier`).
     """
-    return rows_from_values(layout, layout.si(obs), u_max, alpha)
+    return rows_from_values(layout, layout.si(obs), u_max, alpha, hold)
 
 
 class ExpertPolicy:
@@ -138,19 +170,35 @@ class ExpertPolicy:
         self.layout = env.observation_layout
         self.agents = list(env.possible_agents)
         self.cbf = cbf if cbf is not None else env.config.cbf
-        self.u_max = env.config.dynamics.u_max
-        rows = max(env.config.obstacles.max_observed, 1)
-        self.qp = QPFilter(env.config.n_agents, rows, self.u_max, self.cbf)
+        dynamics = env.config.dynamics
+        self.u_max, self._v_max, self._dt = dynamics.u_max, dynamics.v_max, dynamics.dt
+        self.qp = QPFilter(self.u_max, self.cbf)
+        self.hold = HoldModel.from_config(env.config, self.cbf) if self.cbf.sampled_data else None
+        self._hold = hold_tuple(self.hold)
+        problems = guarantee_problems(env.config, self.cbf) if self.cbf.sampled_data else []
+        if problems:
+            warnings.warn(
+                "ExpertPolicy: no filter can guarantee D_s here (" + "; ".join(problems) + ")",
+                stacklevel=2,
+            )
         self.last_result: FilterResult | None = None
         self.status_counts = dict.fromkeys(STATUSES, 0)
         self._offsets = _offsets(self.layout)
+        self._velocity = self.layout["own_velocity"].slice.start
+        self._drift = self.layout["own_drift"].slice.start
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for the stacked observations of all agents (n, size) -> (n, action_dim)."""
         values = self.layout.si(obs)
         u, fire = self.nominal.control_and_trigger_values(values)
-        rows = _rows_at(values, self._offsets, self.u_max, self.cbf.alpha)
-        result = self.qp.filter(u[:, :3], rows)
+        rows = _rows_at(values, self._offsets, self.u_max, self.cbf.alpha, self._hold)
+        lower = upper = None
+        if self.hold is not None:
+            v, f = self._velocity, self._drift
+            lower, upper = input_box(
+                values[:, v : v + 3], values[:, f : f + 3], self.u_max, self._v_max, self._dt
+            )
+        result = self.qp.filter(u[:, :3], rows, lower, upper)
         self.last_result = result
         for code in result.status.tolist():
             self.status_counts[STATUSES[code]] += 1

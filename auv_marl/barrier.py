@@ -1,0 +1,489 @@
+"""Zeroing control barrier functions (75)/(77) and their sampled-data condition, as linear rows.
+
+Only the translational input u_T = [u_x, u_y, u_z] is constrained (the paper's
+Section 3.3). For an AUV at p, with velocity nu and known translational drift f
+(the delayed residual of (23)), and an object o at p_o with velocity nu_o,
+known acceleration u_o and acceleration bound u_mo::
+
+    dp = p - p_o,  dv = nu - nu_o,  d = ||dp||,  n = dp / d,  r = n.dv,
+    a = u_m + u_mo,  D_s = R_0 + R_o
+
+    h = sqrt(2 a (d - D_s)) + r                                                   (75)
+
+h >= 0 says the approach can still be stopped with the relative braking a. Its
+derivative along v' = f + u is h' = a r / sqrt(2a(d - D_s)) + (||dv||^2 - r^2) / d
++ n.(u + f - u_o), and the ZCBF condition h' >= -alpha h^3 (6) is the row (77),
+written with the unit row G = -n (so g is in m/s^2):
+
+    -n.u <= [ alpha h^3 d + ||dv||^2 - r^2 + a r d / sqrt(2a(d - D_s)) ] / d + n.(f - u_o)   (77)
+
+For two AUVs i, j (dp = p_i - p_j, dv = nu_i - nu_j, a = 2 u_m) the row on u_i - u_j is
+split between them (Wang, Ames & Egerstedt 2017): AUV i takes ``share`` of the
+bracket and its own drift n.f_i.
+
+## The sampled-data condition (the project's addition; docs/safety.md)
+
+(77) holds at an instant, but the core holds u over a physics step of length dt (a
+zero-order hold), so at a large u_m the state can leave {h >= 0} between two
+samples. With ``hold`` given, each row also carries the condition that the state at
+the next physics instant is still one from which braking succeeds:
+
+    s+ <= sqrt(2 b c+),   c+ = d+ - D_s,  s+ = -r+ (the approach speed)
+
+with b = ``sampled_braking`` the braking the AUV can always apply (u_m less the
+obstacle's acceleration bound, the drift bound and the step's error terms). Along
+the fixed normal n the one-step motion under the held relative acceleration
+q = n.(f + u - u_o) is exact, and d+ >= n.dp+, r+ >= n.dv+ - eps_rot (the normal
+turns by at most (||dv|| + A dt) dt / d_min, A the relative acceleration bound),
+so with E_v = 2 u_mo dt the obstacle's acceleration change over the step
+
+    c+ >= c + r dt + q dt^2 / 2 - E_v dt / 2,   s+ <= -(r + q dt - E_v) + eps_rot,
+
+and the condition is q >= q_min, q_min the smaller root of a quadratic (below):
+one more linear row on u, of the same normal. The row kept is the tighter of the
+two, g = min(g_(77), g_sampled). From any state with s <= sqrt(2 b c), pushing out
+at full bound meets the sampled condition (the one-step braking identity
+(s - b dt)^2 = 2 b (c - s dt + b dt^2 / 2) - (2 b c - s^2)), so it never makes the
+QP infeasible on its own; where (77) is the tighter row (the paper's parameters),
+the filter is the paper's.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from auv_marl._jit import njit
+from auv_marl.config import CBFConfig, ConfigError, EnvConfig
+
+__all__ = [
+    "BarrierRows",
+    "HoldModel",
+    "agent_rows",
+    "barrier_row",
+    "check_guarantee",
+    "empty_rows",
+    "guarantee_problems",
+    "hold_tuple",
+    "obstacle_rows",
+    "sampled_braking",
+    "stack_rows",
+]
+
+INSIDE_EPS = 1e-9
+"""Clearance (m) at or below which an agent counts as inside a barrier."""
+_SQRT3 = math.sqrt(3.0)
+
+
+class BarrierRows(NamedTuple):
+    """Linear barrier constraints G u <= g on each agent's translational input.
+
+    A named tuple (cheap to build at every physics step) of arrays.
+
+    Attributes:
+        G: (N, K, 3) unit rows -dp / d.
+        g: (N, K) right-hand sides, m/s^2.
+        h: (N, K) barrier values (75), m/s (nan inside the barrier).
+        clearance: (N, K) d - D_s, m.
+        valid: (N, K) a real row (not padding, inside the neighbourhood).
+        inside: (N, K) the agent is inside this barrier (d <= D_s).
+        direction: (N, K, 3) unit vector from the object to the agent (push-out direction).
+    """
+
+    G: np.ndarray
+    g: np.ndarray
+    h: np.ndarray
+    clearance: np.ndarray
+    valid: np.ndarray
+    inside: np.ndarray
+    direction: np.ndarray
+
+
+class HoldModel(NamedTuple):
+    """What the sampled-data condition needs of the zero-order hold (see the module docstring).
+
+    Attributes:
+        dt: the hold (physics step), s.
+        v_max: the per-component velocity bound, m/s.
+        drift_bound: a bound on ||f_T|| over admissible states, m/s^2.
+        input_reach: the largest ||u|| admissible: sqrt(3) u_m (box) or u_m (norm), m/s^2.
+    """
+
+    dt: float
+    v_max: float
+    drift_bound: float
+    input_reach: float
+
+    @classmethod
+    def from_config(cls, config: EnvConfig, cbf: CBFConfig | None = None) -> HoldModel:
+        cbf = cbf if cbf is not None else config.cbf
+        dynamics = config.dynamics
+        reach = dynamics.u_max * (_SQRT3 if cbf.input_bound == "box" else 1.0)
+        return cls(dynamics.dt, dynamics.v_max, dynamics.translational_drift_bound, reach)
+
+
+@njit
+def sampled_braking(
+    u_max: float, u_mo: float, safety: float, pair: float, hold: tuple[float, float, float, float]
+) -> tuple[float, float]:
+    """(b, A): the braking the sampled-data condition assumes and the relative acceleration bound.
+
+    b = pair (u_m - f_bound) - u_mo - 2 u_mo - eps / dt, with eps the turning term of the
+    module docstring at its largest (relative speed 2 sqrt(3) v_max, the distance within
+    one step of D_s); ``pair`` is 1 for an obstacle and 2 for two AUVs (both brake).
+    b <= 0 means no braking can be relied on (the configuration is refused).
+    """
+    dt, v_max, drift_bound, reach = hold
+    accel = pair * (reach + drift_bound) + u_mo
+    speed = 2.0 * _SQRT3 * v_max + accel * dt
+    nearest = safety - speed * dt - 0.5 * accel * dt * dt
+    if nearest <= 0.0:
+        return -math.inf, accel
+    turning = accel * speed * dt * dt / (2.0 * nearest)
+    return pair * (u_max - drift_bound) - 3.0 * u_mo - turning / dt, accel
+
+
+@njit
+def _sampled_minimum(
+    clearance: float,
+    radial: float,
+    speed: float,
+    d: float,
+    braking: float,
+    variation: float,
+    accel: float,
+    dt: float,
+) -> float:
+    """q_min: the least radial relative acceleration n.(f + u - u_o) that keeps the next
+    instant brakeable (module docstring). ``variation`` is the obstacle's E_v / dt."""
+    e_v = variation * dt
+    nearest = max(d - speed * dt - 0.5 * accel * dt * dt, 1e-9)
+    turning = accel * (speed + accel * dt) * dt * dt / (2.0 * nearest)
+    x0 = clearance + radial * dt - 0.5 * e_v * dt  # c+ = x0 + w dt / 2, w = q dt
+    y0 = e_v + turning - radial  # s+ = y0 - w
+    domain = -2.0 * x0 / dt  # c+ >= 0
+    # (y0 - w)^2 <= 2 b (x0 + w dt / 2):  w^2 - B w + C <= 0
+    B = 2.0 * y0 + braking * dt
+    C = y0 * y0 - 2.0 * braking * x0
+    disc = B * B - 4.0 * C
+    least = y0  # where s+ <= 0 starts
+    if disc >= 0.0:
+        root = math.sqrt(disc)
+        low = 2.0 * C / (B + root) if B > 0.0 else 0.5 * (B - root)
+        if low <= y0:
+            least = low
+    return max(least, domain) / dt
+
+
+@njit
+def barrier_row(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    relative_drift: np.ndarray,
+    safety: float,
+    braking: float,
+    share: float,
+    alpha: float,
+    u_max: float,
+    valid: bool,
+    pair: float,
+    hold: tuple[float, float, float, float],
+    G: np.ndarray,
+    direction: np.ndarray,
+) -> tuple[float, float, float, bool, bool]:
+    """(75)/(77) for one pair, with the sampled-data condition when ``hold[0]`` > 0.
+
+    Args:
+        dp, dv, relative_drift: (3,) p - p_o, nu - nu_o, f - u_o (own f only for two AUVs).
+        safety: D_s, m.  braking: the relative braking a of (75).  share: the pair's part taken.
+        valid: a real pair (not padding).
+        pair: 1 for an obstacle (u_mo = braking - u_m), 2 for two AUVs.
+        hold: :class:`HoldModel` as a tuple; dt = 0 leaves (77) alone.
+        G, direction: (3,) written: the row -n (zero when unusable) and n = dp / d.
+
+    Returns:
+        (g, h, clearance, valid row, inside): g = inf and h = nan when the row is unusable
+        (padding or inside), clearance = inf for padding; "valid row" is False also for
+        a row that cannot bind anywhere in the box (its g exceeds u_m ||G||_1).
+    """
+    d = math.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2])
+    clearance = d - safety
+    inside = valid and clearance <= INSIDE_EPS
+    usable = valid and not inside
+    scale = d if d > 0.0 else 1.0
+    for k in range(3):
+        direction[k] = dp[k] / scale
+    if not usable:
+        G[:] = 0.0
+        return math.inf, math.nan, clearance if valid else math.inf, False, inside
+    radial = (dp[0] * dv[0] + dp[1] * dv[1] + dp[2] * dv[2]) / d  # n . dv
+    root = math.sqrt(2.0 * braking * clearance)
+    h = root + radial
+    speed_sq = dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]
+    rhs = (alpha * h**3 * d + speed_sq - radial**2 + braking * radial * d / root) / d
+    drift = (
+        direction[0] * relative_drift[0]
+        + direction[1] * relative_drift[1]
+        + direction[2] * relative_drift[2]
+    )
+    g = share * rhs + drift
+    dt = hold[0]
+    if dt > 0.0:
+        u_mo = braking - pair * u_max
+        b, accel = sampled_braking(u_max, u_mo, safety, pair, hold)
+        if b > 0.0:  # else nothing can be guaranteed (the shield refuses such configurations)
+            q_min = _sampled_minimum(
+                clearance, radial, math.sqrt(speed_sq), d, b, 2.0 * u_mo, accel, dt
+            )
+            g = min(g, drift - share * q_min)
+    norm_1 = 0.0
+    for k in range(3):
+        G[k] = -direction[k]
+        norm_1 += abs(direction[k])
+    # Rows that cannot bind for any |u_k| <= u_m are dropped: max_u G.u = u_m ||G||_1.
+    return g, h, clearance, g < u_max * norm_1, False
+
+
+@njit
+def _pair_rows(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    relative_drift: np.ndarray,
+    safety: np.ndarray,
+    braking: np.ndarray,
+    share: float,
+    alpha: float,
+    u_max: float,
+    valid: np.ndarray,
+    pair: float,
+    hold: tuple[float, float, float, float],
+    G: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    clearance: np.ndarray,
+    valid_out: np.ndarray,
+    inside: np.ndarray,
+    direction: np.ndarray,
+) -> None:
+    for i in range(dp.shape[0]):
+        for k in range(dp.shape[1]):
+            g[i, k], h[i, k], clearance[i, k], valid_out[i, k], inside[i, k] = barrier_row(
+                dp[i, k],
+                dv[i, k],
+                relative_drift[i, k],
+                safety[i, k],
+                braking[i, k],
+                share,
+                alpha,
+                u_max,
+                valid[i, k],
+                pair,
+                hold,
+                G[i, k],
+                direction[i, k],
+            )
+
+
+def empty_rows(N: int, K: int) -> BarrierRows:
+    """Uninitialised rows for N agents and K objects (filled by the kernels)."""
+    return BarrierRows(
+        G=np.empty((N, K, 3)),
+        g=np.empty((N, K)),
+        h=np.empty((N, K)),
+        clearance=np.empty((N, K)),
+        valid=np.empty((N, K), dtype=np.bool_),
+        inside=np.empty((N, K), dtype=np.bool_),
+        direction=np.empty((N, K, 3)),
+    )
+
+
+NO_HOLD = (0.0, 0.0, 0.0, 0.0)
+"""The hold tuple that leaves (77) as the paper writes it."""
+
+
+def hold_tuple(hold: HoldModel | None) -> tuple[float, float, float, float]:
+    """``hold`` as the kernels take it (NO_HOLD for None)."""
+    return NO_HOLD if hold is None else tuple(float(x) for x in hold)  # type: ignore[return-value]
+
+
+def _rows(
+    dp: np.ndarray,
+    dv: np.ndarray,
+    relative_drift: np.ndarray,
+    safety: np.ndarray,
+    braking: np.ndarray,
+    share: float,
+    alpha: float,
+    u_max: float,
+    valid: np.ndarray,
+    pair: float,
+    hold: HoldModel | None,
+) -> BarrierRows:
+    """(75)/(77) for pairs with leading shape (N, K); see :func:`barrier_row`."""
+    N, K = dp.shape[:2]
+    rows = empty_rows(N, K)
+
+    def dense(array: np.ndarray, shape: tuple[int, ...], dtype: type = float) -> np.ndarray:
+        return np.ascontiguousarray(np.broadcast_to(array, shape), dtype=dtype)
+
+    _pair_rows(
+        dense(dp, (N, K, 3)),
+        dense(dv, (N, K, 3)),
+        dense(relative_drift, (N, K, 3)),
+        dense(safety, (N, K)),
+        dense(braking, (N, K)),
+        float(share),
+        float(alpha),
+        float(u_max),
+        dense(valid, (N, K), np.bool_),
+        float(pair),
+        hold_tuple(hold),
+        *rows,  # the outputs, in BarrierRows' field order
+    )
+    return rows
+
+
+def obstacle_rows(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    drifts: np.ndarray,
+    obstacle_positions: np.ndarray,
+    obstacle_velocities: np.ndarray,
+    obstacle_accelerations: np.ndarray,
+    safety_distances: np.ndarray,
+    acceleration_bounds: np.ndarray,
+    u_max: float,
+    alpha: float,
+    valid: np.ndarray | None = None,
+    hold: HoldModel | None = None,
+) -> BarrierRows:
+    """Constraints (77) of N agents against K obstacles each.
+
+    Args:
+        positions, velocities, drifts: (N, 3) agent translational state and drift f_T.
+        obstacle_positions, obstacle_velocities, obstacle_accelerations: (N, K, 3)
+            the obstacles each agent considers (broadcast (K, 3) to all agents).
+        safety_distances, acceleration_bounds: (N, K) D_s and u_mo.
+        u_max: the agents' input bound u_m.  alpha: kappa gain.
+        valid: (N, K) which slots are real (default all).
+        hold: add the sampled-data condition for this hold (None: (77) alone).
+    """
+    dp = positions[:, None, :] - obstacle_positions
+    dv = velocities[:, None, :] - obstacle_velocities
+    relative_drift = drifts[:, None, :] - obstacle_accelerations
+    shape = dp.shape[:2]
+    mask = np.ones(shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    return _rows(
+        dp,
+        dv,
+        relative_drift,
+        np.broadcast_to(safety_distances, shape),
+        u_max + np.broadcast_to(acceleration_bounds, shape),
+        1.0,
+        alpha,
+        u_max,
+        mask,
+        1.0,
+        hold,
+    )
+
+
+def agent_rows(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    drifts: np.ndarray,
+    distance: float,
+    u_max: float,
+    alpha: float,
+    share: float = 0.5,
+    hold: HoldModel | None = None,
+) -> BarrierRows:
+    """Constraints of every AUV against every other (N, N - 1 rows each), responsibility split.
+
+    Args:
+        positions, velocities, drifts: (N, 3).
+        distance: AUV-AUV safety distance, m.
+        share: the part of each pairwise constraint an AUV takes.
+        hold: add the sampled-data condition for this hold (None: (77) alone).
+    """
+    N = positions.shape[0]
+    others = np.array([[j for j in range(N) if j != i] for i in range(N)], dtype=np.int64)
+    others = others.reshape(N, max(N - 1, 0))
+    dp = positions[:, None, :] - positions[others]
+    dv = velocities[:, None, :] - velocities[others]
+    shape = dp.shape[:2]
+    return _rows(
+        dp,
+        dv,
+        np.broadcast_to(drifts[:, None, :], dp.shape),
+        np.full(shape, float(distance)),
+        np.full(shape, 2.0 * u_max),
+        share,
+        alpha,
+        u_max,
+        np.ones(shape, dtype=bool),
+        2.0,
+        hold,
+    )
+
+
+def stack_rows(*parts: BarrierRows) -> BarrierRows:
+    """Concatenate the rows of several constraint sets along K."""
+    return BarrierRows(
+        *(np.concatenate([getattr(p, f) for p in parts], axis=1) for f in BarrierRows._fields)
+    )
+
+
+def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[str]:
+    """Why no filter can keep every AUV out of every D_s under this configuration ([] if none).
+
+    The sampled-data guarantee (docs/safety.md) needs: every obstacle slower than v_max
+    (else it can run an AUV down), and a positive braking b (:func:`sampled_braking`) for
+    the largest acceleration bound and the smallest D_s the configuration admits, and for
+    AUV pairs when AUV-AUV avoidance is on.
+    """
+    cbf = cbf if cbf is not None else config.cbf
+    hold = hold_tuple(HoldModel.from_config(config, cbf))
+    dynamics = config.dynamics
+    u_max, v_max = dynamics.u_max, dynamics.v_max
+    problems = []
+    speeds, accelerations, distances = [], [], []
+    for k, spec in enumerate(config.obstacles.obstacles):
+        speeds.append((f"obstacles[{k}]", spec.speed_bound))
+        accelerations.append(spec.acceleration_bound)
+        distances.append(spec.safety_distance)
+    field = config.obstacles.random_field
+    if field is not None:
+        speeds.append(("random_field.max_speed", field.max_speed))
+        accelerations.append(0.0)
+        distances.append(field.safety_distance_range[0])
+    for name, speed in speeds:
+        if speed >= v_max:
+            problems.append(
+                f"ObstacleConfig.{name} moves at up to {speed:.3g} m/s, not below "
+                f"DynamicsConfig.v_max = {v_max:.3g} m/s: it can run an AUV down"
+            )
+    pairs = [(max(accelerations), min(distances), 1.0, "obstacles")] if distances else []
+    if config.agent_collision_distance > 0 and config.n_agents > 1:
+        pairs.append((0.0, config.agent_collision_distance, 2.0, "AUV pairs"))
+    for u_mo, safety, pair, what in pairs:
+        braking, _ = sampled_braking(u_max, u_mo, safety, pair, hold)
+        if not braking > 0.0:
+            problems.append(
+                f"DynamicsConfig.u_max = {u_max:.3g} m/s^2 leaves no braking for {what} "
+                f"(acceleration bound {u_mo:.3g} m/s^2, drift bound "
+                f"{dynamics.translational_drift_bound:.3g} m/s^2, D_s {safety:.3g} m, "
+                f"dt {dynamics.dt:.3g} s): expected u_max above their sum and the step's margins"
+            )
+    return problems
+
+
+def check_guarantee(config: EnvConfig, cbf: CBFConfig | None = None) -> None:
+    """Raise :class:`~auv_marl.config.ConfigError` listing :func:`guarantee_problems`."""
+    problems = guarantee_problems(config, cbf)
+    if problems:
+        raise ConfigError(
+            "the shield cannot guarantee D_s under this configuration: " + "; ".join(problems)
+        )

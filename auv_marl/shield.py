@@ -1,0 +1,313 @@
+"""The CBF shield as a stage of the simulation core: every agent of every env, one batched QP.
+
+``Shield(config, num_envs)`` filters the translational part of the input u (B, n, 5)
+of a :class:`~auv_marl.simulation.Simulation` before each physics step (also inside
+a decision interval, where a policy's action is held), from the privileged state:
+every obstacle (its true velocity and acceleration), each agent's true drift and,
+when ``agent_collision_distance > 0``, the other AUVs (responsibility split). All
+(B, n) QPs of a step are posed by one compiled kernel and solved by one call of the
+QP filter (:mod:`auv_marl.filter`); attitude inputs and broadcasts pass unchanged.
+
+Both faces take it at construction (``parallel_env(..., shield=True)``,
+``VectorAUVEnv(..., shield=True)``); the PettingZoo wrapper
+:class:`~auv_marl.wrappers.CBFShield` lends one to an env for its own steps.
+
+## The guarantee (docs/safety.md)
+With ``CBFConfig.sampled_data`` (the default), at every physics instant every AUV is
+at least D_s from every obstacle centre (and ``agent_collision_distance`` from every
+other AUV), whatever the policy commands, for any u_max, v_max and obstacle motion the
+configuration admits, as long as the episode starts brakeable (approach speed below
+sqrt(2 b c) for each pair) and each QP is feasible (it is, from a brakeable state, up to
+the drift bound). Configurations under which no filter can guarantee it (an obstacle
+at least as fast as v_max; u_max too small to brake against an obstacle's acceleration
+and the drift) are refused at construction with a :class:`~auv_marl.config.ConfigError`
+(:func:`~auv_marl.barrier.guarantee_problems`). Any step where the guarantee could not
+be kept (a QP relaxed, or a fallback) is counted and reported in the statuses.
+
+Per env and agent it keeps the most severe status and the largest correction of the
+current env step (``start_step`` zeroes them), and the episode's status counts and
+summed corrections (``reset_envs`` zeroes them).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from auv_marl._jit import njit
+from auv_marl.barrier import (
+    BarrierRows,
+    HoldModel,
+    barrier_row,
+    check_guarantee,
+    empty_rows,
+    hold_tuple,
+)
+from auv_marl.config import CBFConfig, EnvConfig
+from auv_marl.filter import STATUSES, FilterResult, QPFilter
+from auv_marl.simulation import Simulation
+
+__all__ = ["SHIELD_STATUS_CODES", "Shield", "input_box", "state_rows"]
+
+SHIELD_STATUS_CODES = {name: code for code, name in enumerate(STATUSES)}
+"""Status name -> integer code (the order of severity)."""
+
+
+@njit
+def _state_rows(
+    z: np.ndarray,
+    drift: np.ndarray,
+    obstacle_positions: np.ndarray,
+    obstacle_velocities: np.ndarray,
+    obstacle_accelerations: np.ndarray,
+    safety_distances: np.ndarray,
+    acceleration_bounds: np.ndarray,
+    u_max: float,
+    alpha: float,
+    agent_distance: float,
+    share: float,
+    hold: tuple[float, float, float, float],
+    G: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    clearance: np.ndarray,
+    valid: np.ndarray,
+    inside: np.ndarray,
+    direction: np.ndarray,
+) -> None:
+    """Every barrier row of every agent of every env: problem b * n + i, obstacles first,
+    then (when ``agent_distance`` > 0) the other AUVs in index order."""
+    B, n = z.shape[0], z.shape[1]
+    m = obstacle_positions.shape[1]
+    dp = np.empty(3)
+    dv = np.empty(3)
+    rel = np.empty(3)
+    for b in range(B):
+        for i in range(n):
+            row = b * n + i
+            for o in range(m):
+                for k in range(3):
+                    dp[k] = z[b, i, k] - obstacle_positions[b, o, k]
+                    dv[k] = z[b, i, 5 + k] - obstacle_velocities[b, o, k]
+                    rel[k] = drift[b, i, k] - obstacle_accelerations[b, o, k]
+                g[row, o], h[row, o], clearance[row, o], valid[row, o], inside[row, o] = (
+                    barrier_row(
+                        dp, dv, rel, safety_distances[b, o], u_max + acceleration_bounds[b, o],
+                        1.0, alpha, u_max, True, 1.0, hold, G[row, o], direction[row, o],
+                    )
+                )  # fmt: skip
+            if agent_distance <= 0.0:
+                continue
+            slot = m
+            for j in range(n):
+                if j == i:
+                    continue
+                for k in range(3):
+                    dp[k] = z[b, i, k] - z[b, j, k]
+                    dv[k] = z[b, i, 5 + k] - z[b, j, 5 + k]
+                    rel[k] = drift[b, i, k]
+                g[row, slot], h[row, slot], clearance[row, slot], valid[row, slot], inside[
+                    row, slot
+                ] = barrier_row(
+                    dp, dv, rel, agent_distance, 2.0 * u_max, share, alpha, u_max, True, 2.0,
+                    hold, G[row, slot], direction[row, slot],
+                )  # fmt: skip
+                slot += 1
+
+
+def state_rows(sim: Simulation, cbf: CBFConfig, hold: HoldModel | None = None) -> BarrierRows:
+    """Every barrier row of every agent of ``sim`` from the privileged state, (B * n, K):
+    all obstacles, and the other AUVs when ``agent_collision_distance > 0``."""
+    config = sim.config
+    B, n = sim.num_envs, sim.n_agents
+    distance = config.agent_collision_distance if n > 1 else 0.0
+    K = sim.obstacles.count + (n - 1 if distance > 0 else 0)
+    rows = empty_rows(B * n, K)
+    _state_rows(
+        sim.z,
+        sim.drift,
+        sim.obstacle_positions,
+        sim.obstacle_velocities,
+        sim.obstacle_accelerations,
+        sim.obstacles.safety_distances,
+        sim.obstacles.acceleration_bounds,
+        float(config.dynamics.u_max),
+        float(cbf.alpha),
+        float(distance),
+        float(cbf.agent_share),
+        hold_tuple(hold),
+        *rows,
+    )
+    return rows
+
+
+@njit
+def _input_box(
+    velocity: np.ndarray,
+    drift: np.ndarray,
+    u_max: float,
+    v_max: float,
+    dt: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+) -> None:
+    for i in range(velocity.shape[0]):
+        for k in range(3):
+            high = min(u_max, (v_max - velocity[i, k]) / dt - drift[i, k])
+            low = max(-u_max, (-v_max - velocity[i, k]) / dt - drift[i, k])
+            high = max(high, -u_max)
+            low = min(low, high)
+            lower[i, k] = low
+            upper[i, k] = high
+
+
+def input_box(
+    velocity: np.ndarray, drift: np.ndarray, u_max: float, v_max: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) (P, 3): the inputs within |u_k| <= u_m under which no velocity
+    component reaches v_max inside the coming step (v + (f + u) dt within the bound),
+    so that the held input acts exactly as the barrier rows assume.
+
+    Args:
+        velocity, drift: (P, 3) translational velocity (m/s) and drift f_T (m/s^2).
+    """
+    velocity = np.ascontiguousarray(velocity, dtype=float)
+    lower, upper = np.empty(velocity.shape), np.empty(velocity.shape)
+    _input_box(
+        velocity,
+        np.ascontiguousarray(drift, dtype=float),
+        float(u_max),
+        float(v_max),
+        float(dt),
+        lower,
+        upper,
+    )
+    return lower, upper
+
+
+@njit
+def _record(
+    status: np.ndarray,
+    correction: np.ndarray,
+    step_status: np.ndarray,
+    step_correction: np.ndarray,
+    episode_counts: np.ndarray,
+    episode_correction: np.ndarray,
+) -> None:
+    n = step_status.shape[1]
+    for p in range(status.shape[0]):
+        b, i = p // n, p % n
+        step_status[b, i] = max(step_status[b, i], status[p])
+        step_correction[b, i] = max(step_correction[b, i], correction[p])
+        episode_counts[b, i, status[p]] += 1
+        episode_correction[b, i] += correction[p]
+
+
+class Shield:
+    """The shield stage for a simulation of ``num_envs`` envs of ``config``.
+
+    ``shield(sim, u)`` returns the input to apply over the next physics step (B, n, 5).
+
+    Args:
+        config: the environment's configuration (bounds, AUV-AUV distance, hold).
+        num_envs: B.
+        cbf: the filter's settings (default ``config.cbf``).
+
+    Raises:
+        auv_marl.config.ConfigError: a configuration under which no filter can keep the
+            AUVs out of D_s (see the module docstring).
+    """
+
+    def __init__(self, config: EnvConfig, num_envs: int, cbf: CBFConfig | None = None) -> None:
+        self.cbf = cbf if cbf is not None else config.cbf
+        if not isinstance(self.cbf, CBFConfig):
+            raise TypeError(f"cbf must be a CBFConfig, got {type(self.cbf).__name__}")
+        check_guarantee(config, self.cbf)
+        dynamics = config.dynamics
+        self.config = config
+        self.hold = HoldModel.from_config(config, self.cbf) if self.cbf.sampled_data else None
+        self.filter = QPFilter(dynamics.u_max, self.cbf)
+        B, n = num_envs, config.n_agents
+        self.num_envs, self.n_agents = B, n
+        self.step_status = np.zeros((B, n), dtype=np.int64)
+        self.step_correction = np.zeros((B, n))
+        self.episode_counts = np.zeros((B, n, len(STATUSES)), dtype=np.int64)
+        self.episode_correction = np.zeros((B, n))
+        self.last_result: FilterResult | None = None
+        """The filter's result of the latest physics step, problem b * n + i."""
+
+    def start_step(self) -> None:
+        """Zero the per-env-step status and correction (call before each env step)."""
+        self.step_status[:] = 0
+        self.step_correction[:] = 0.0
+
+    def reset_envs(self, mask: np.ndarray | None = None) -> None:
+        """Zero every figure of the envs in ``mask`` (B,) (all by default): new episodes."""
+        envs = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self.episode_counts[envs] = 0
+        self.episode_correction[envs] = 0.0
+        self.step_status[envs] = 0
+        self.step_correction[envs] = 0.0
+
+    def __call__(self, sim: Simulation, u: np.ndarray) -> np.ndarray:
+        """The input to apply, (B, n, 5): u with its translational part filtered."""
+        B, n = self.num_envs, self.n_agents
+        rows = state_rows(sim, self.cbf, self.hold)
+        if self.hold is None:
+            lower = upper = None
+        else:
+            dynamics = self.config.dynamics
+            lower, upper = input_box(
+                sim.v[..., :3].reshape(-1, 3),
+                sim.drift[..., :3].reshape(-1, 3),
+                dynamics.u_max,
+                dynamics.v_max,
+                dynamics.dt,
+            )
+        result = self.filter.filter(u[..., :3].reshape(B * n, 3), rows, lower, upper)
+        self.last_result = result
+        _record(
+            result.status,
+            result.correction,
+            self.step_status,
+            self.step_correction,
+            self.episode_counts,
+            self.episode_correction,
+        )
+        filtered = np.array(u, dtype=float)
+        filtered[..., :3] = result.u.reshape(B, n, 3)
+        return filtered
+
+    def info(self, env: int = 0) -> list[dict[str, Any]]:
+        """Per agent of env ``env``: ``shield_active``, ``shield_correction`` (the largest
+        ||u_filtered - u|| of this env step, m/s^2), ``shield_status`` (the most severe)."""
+        status = self.step_status[env].tolist()
+        correction = self.step_correction[env].tolist()
+        return [
+            {
+                "shield_active": code != 0,
+                "shield_correction": value,
+                "shield_status": STATUSES[code],
+            }
+            for code, value in zip(status, correction, strict=True)
+        ]
+
+    def statistics(self, env: int, agents: list[str]) -> dict[str, Any]:
+        """Env ``env``'s episode figures: ``filtered_steps`` (agent-steps filtered),
+        ``intervention_rate`` (fraction not passed through), ``mean_correction`` (m/s^2
+        per agent-step), ``status_counts`` and ``per_agent`` counts of each status."""
+        counts_per_agent = self.episode_counts[env]
+        total = int(counts_per_agent.sum())
+        counts = counts_per_agent.sum(axis=0)
+        correction = float(self.episode_correction[env].sum())
+        return {
+            "filtered_steps": total,
+            "intervention_rate": float(1.0 - counts[0] / total) if total else 0.0,
+            "mean_correction": correction / total if total else 0.0,
+            "status_counts": dict(zip(STATUSES, counts.tolist(), strict=True)),
+            "per_agent": {
+                agent: dict(zip(STATUSES, counts_per_agent[i].tolist(), strict=True))
+                for i, agent in enumerate(agents)
+            },
+        }

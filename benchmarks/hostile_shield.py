@@ -1,0 +1,204 @@
+"""Hostile policies under the CBF shield: is any AUV ever closer than D_s at a physics instant?
+
+    python benchmarks/hostile_shield.py [--seeds 4] [--max-time 40] [--quick]
+
+Drives the simulation core with the shield stage (the code both faces run) under
+four hostile policies, and records, at every physics instant, the least clearance
+to every obstacle (d - D_s) and, with AUV-AUV avoidance on, to every other AUV:
+
+- ``toward``: full thrust at the nearest obstacle (or AUV), recomputed every step;
+- ``graze``: full thrust tangential to the nearest obstacle, slightly inward;
+- ``bang_bang``: each component at +1 or -1, flipped at random decisions (held 10 steps);
+- ``random``: random extreme actions (held 10 steps).
+
+Over every scenario, u_max in {10, 50, 200, 1000} m/s^2, v_max in {2, 20, 60} m/s,
+AUV-AUV avoidance off and on (3 m), and ``head_on`` (obstacles driven at the team
+at 90 % of v_max, the fastest the configuration admits). A configuration the shield
+refuses (no filter can guarantee D_s) is counted as refused, with the reason.
+``--quick`` runs a small subset (the test suite runs it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import auv_marl
+from auv_marl.config import ConfigError, EnvConfig, ObstacleConfig, ObstacleSpec, TrajectoryConfig
+from auv_marl.shield import Shield
+from auv_marl.simulation import Simulation
+
+TOLERANCE = 1e-3
+"""The least clearance (m) the sweep accepts: D_s - 1e-3."""
+POLICIES = ("toward", "graze", "bang_bang", "random")
+U_MAX = (10.0, 50.0, 200.0, 1000.0)
+V_MAX = (2.0, 20.0, 60.0)
+
+
+def _head_on(v_max: float) -> EnvConfig:
+    """A transect into three obstacles coming straight at the team at 0.9 v_max."""
+    speed = 0.9 * v_max
+    obstacles = tuple(
+        ObstacleSpec(centre=(x, y, 10.0), safety_distance=8.0, velocity=(-speed, 0.0, 0.0))
+        for x, y in ((60.0, 0.0), (120.0, 6.0), (200.0, -5.0))
+    )
+    base = auv_marl.scenarios.make("moving_obstacles")
+    return dataclasses.replace(
+        base,
+        trajectory=TrajectoryConfig(kind="transect", speed=4.0, climb_rate=0.0, depth_offset=10.0),
+        obstacles=ObstacleConfig(obstacles=obstacles),
+    )
+
+
+def _nearest(sim: Simulation) -> tuple[np.ndarray, np.ndarray]:
+    """(unit vectors from each AUV to its nearest obstacle or AUV (B, n, 3), their clearances)."""
+    p = sim.x[..., :3]
+    targets, clearance = [], []
+    if sim.obstacles.count:
+        targets.append(sim.obstacle_positions[:, None, :, :] - p[:, :, None, :])
+        clearance.append(sim.obstacle_distances - sim.obstacles.safety_distances[:, None, :])
+    distance = sim.config.agent_collision_distance
+    if distance > 0:
+        rel = p[:, None, :, :] - p[:, :, None, :]  # [b, i, j] = p_j - p_i
+        gap = np.linalg.norm(rel, axis=-1) - distance
+        gap[:, np.arange(sim.n_agents), np.arange(sim.n_agents)] = np.inf
+        targets.append(rel)
+        clearance.append(gap)
+    toward = np.concatenate(targets, axis=2)
+    gaps = np.concatenate(clearance, axis=2)
+    k = np.argmin(gaps, axis=2)
+    pick = np.take_along_axis(toward, k[..., None, None], axis=2)[:, :, 0]
+    unit = pick / np.maximum(np.linalg.norm(pick, axis=-1, keepdims=True), 1e-12)
+    return unit, np.take_along_axis(gaps, k[..., None], axis=2)[..., 0]
+
+
+def _full(direction: np.ndarray) -> np.ndarray:
+    """The largest box input along ``direction`` (component max 1)."""
+    return direction / np.maximum(np.abs(direction).max(axis=-1, keepdims=True), 1e-12)
+
+
+def _policy(kind: str, rng: np.random.Generator) -> Callable[[Simulation, int], np.ndarray]:
+    held: dict[str, Any] = {}
+
+    def act(sim: Simulation, step: int) -> np.ndarray:
+        B, n = sim.num_envs, sim.n_agents
+        u = np.empty((B, n, 5))
+        u[..., 3:] = rng.choice([-1.0, 1.0], size=(B, n, 2))
+        if kind == "toward":
+            u[..., :3] = _full(_nearest(sim)[0])
+        elif kind == "graze":
+            inward, _ = _nearest(sim)
+            v = sim.v[..., :3] + rng.normal(scale=1e-3, size=(B, n, 3))
+            tangent = v - (v * inward).sum(-1, keepdims=True) * inward
+            tangent /= np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-12)
+            u[..., :3] = _full(tangent + 0.2 * inward)
+        elif step % 10 == 0 or "u" not in held:
+            if kind == "bang_bang":
+                if "u" not in held:
+                    held["u"] = np.sign(_nearest(sim)[0] + 1e-12)
+                flip = rng.random((B, n, 3)) < 0.5
+                held["u"] = np.where(flip, -held["u"], held["u"])
+            else:
+                held["u"] = rng.choice([-1.0, 1.0], size=(B, n, 3))
+            u[..., :3] = held["u"]
+        else:
+            u[..., :3] = held["u"]
+        return u * sim.config.dynamics.u_max
+
+    return act
+
+
+def run(config: EnvConfig, kind: str, seeds: list[int]) -> dict[str, Any]:
+    """One configuration and policy over ``seeds`` (a batch): least clearance, statuses."""
+    sim = Simulation(config, len(seeds))
+    shield = Shield(config, len(seeds))  # raises ConfigError if refused
+    sim.reset([np.random.default_rng(seed) for seed in seeds])
+    act = _policy(kind, np.random.default_rng(seeds[0] + 7919))
+    worst = np.inf
+    for step in range(config.steps_per_episode):
+        applied = shield(sim, act(sim, step))
+        sim.step(applied)
+        worst = min(worst, float(_nearest(sim)[1].min()))
+    counts = shield.episode_counts.sum(axis=(0, 1))
+    return {"min_clearance": worst, "relaxed": int(counts[2]), "fallback": int(counts[3])}
+
+
+def cases(quick: bool, max_time: float) -> Iterator[tuple[str, EnvConfig]]:
+    """(label, configuration) of the sweep."""
+    scenarios = (
+        ["paper", "obstacles_rl", "moving_obstacles"] if quick else auv_marl.scenarios.names()
+    )
+    u_maxes = (10.0, 1000.0) if quick else U_MAX
+    v_maxes = (2.0, 20.0) if quick else V_MAX
+    for name, u_max, v_max, agents in itertools.product(
+        [*scenarios, "head_on"], u_maxes, v_maxes, (0.0, 3.0)
+    ):
+        if quick and agents and name != "obstacles_rl":
+            continue
+        base = _head_on(v_max) if name == "head_on" else auv_marl.scenarios.make(name)
+        config = dataclasses.replace(
+            base,
+            max_time=min(base.max_time, max_time),
+            dynamics=dataclasses.replace(base.dynamics, u_max=u_max, v_max=v_max),
+            agent_collision_distance=agents,
+            terminate_on_collision=False,
+        )
+        label = f"{name} u_max={u_max:g} v_max={v_max:g} agents={agents:g}"
+        yield label, config
+
+
+def sweep(quick: bool, seeds: int, max_time: float, log: Callable[[str], None] = print) -> dict:
+    """Every case x policy; returns totals and the rows."""
+    rows, refused = [], []
+    episodes = 0
+    for label, config in cases(quick, max_time):
+        try:
+            Shield(config, 1)
+        except ConfigError as err:
+            refused.append((label, str(err)))
+            log(f"{label}: refused ({err})")
+            continue
+        for kind in POLICIES:
+            start = time.perf_counter()
+            row = run(config, kind, list(range(seeds)))
+            episodes += seeds
+            row.update(case=label, policy=kind, seconds=time.perf_counter() - start)
+            rows.append(row)
+            flag = "  BELOW D_s - 1e-3" if row["min_clearance"] < -TOLERANCE else ""
+            log(
+                f"{label} {kind:<9}: min clearance {row['min_clearance']:9.4f} m, relaxed "
+                f"{row['relaxed']}, fallback {row['fallback']}{flag}"
+            )
+    breaches = [row for row in rows if row["min_clearance"] < -TOLERANCE]
+    return {"episodes": episodes, "rows": rows, "refused": refused, "breaches": breaches}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=4, help="episodes per case and policy")
+    parser.add_argument("--max-time", type=float, default=40.0, help="episode length cap, s")
+    parser.add_argument("--quick", action="store_true", help="the small subset of the tests")
+    args = parser.parse_args()
+    result = sweep(args.quick, args.seeds, args.max_time)
+    rows = result["rows"]
+    least = min(row["min_clearance"] for row in rows)
+    print(
+        f"\n{result['episodes']} shielded episodes in {len(rows)} case x policy batches, "
+        f"{len(result['refused'])} configurations refused; least clearance {least:.4f} m; "
+        f"{len(result['breaches'])} batches below D_s - {TOLERANCE:g} m; relaxed QPs "
+        f"{sum(r['relaxed'] for r in rows)}, fallbacks {sum(r['fallback'] for r in rows)}"
+    )
+
+
+if __name__ == "__main__":
+    main()
