@@ -63,6 +63,7 @@ __all__ = [
     "HoldModel",
     "agent_rows",
     "barrier_row",
+    "braking_table",
     "check_guarantee",
     "empty_rows",
     "guarantee_problems",
@@ -90,6 +91,8 @@ class BarrierRows(NamedTuple):
         valid: (N, K) a real row (not padding, inside the neighbourhood).
         inside: (N, K) the agent is inside this barrier (d <= D_s).
         direction: (N, K, 3) unit vector from the object to the agent (push-out direction).
+        g_safe: (N, K) the right-hand side of the sampled-data condition alone (the safety
+            guarantee; g is the tighter of it and (77)); g itself without a hold.
     """
 
     G: np.ndarray
@@ -99,6 +102,7 @@ class BarrierRows(NamedTuple):
     valid: np.ndarray
     inside: np.ndarray
     direction: np.ndarray
+    g_safe: np.ndarray
 
 
 class HoldModel(NamedTuple):
@@ -126,23 +130,37 @@ class HoldModel(NamedTuple):
 
 @njit
 def sampled_braking(
-    u_max: float, u_mo: float, safety: float, pair: float, hold: tuple[float, float, float, float]
+    u_max: float,
+    u_mo: float,
+    v_mo: float,
+    safety: float,
+    pair: float,
+    hold: tuple[float, float, float, float],
 ) -> tuple[float, float]:
     """(b, A): the braking the sampled-data condition assumes and the relative acceleration bound.
 
-    b = pair (u_m - f_bound) - u_mo - 2 u_mo - eps / dt, with eps the turning term of the
-    module docstring at its largest (relative speed 2 sqrt(3) v_max, the distance within
-    one step of D_s); ``pair`` is 1 for an obstacle and 2 for two AUVs (both brake).
-    b <= 0 means no braking can be relied on (the configuration is refused).
+    b = pair (min(u_m, (v_max - v_mo) / dt) - f_bound) - 3 u_mo - eps / dt:
+
+    - the push an agent can hold over a whole step: u_m, unless the velocity bound stops
+      it first. Braking drives the agent's velocity towards the obstacle's (at most v_mo),
+      so each component keeps at least v_max - v_mo of room, which a step's push of
+      (v_max - v_mo) / dt uses up (the input box of :func:`auv_marl.shield.input_box`);
+    - less the drift bound, the obstacle's acceleration now (u_mo) and its change over the
+      step (2 u_mo), and eps / dt, eps the turning term of the module docstring at its
+      largest (relative speed 2 sqrt(3) v_max, the distance within one step of D_s).
+
+    ``pair`` is 1 for an obstacle and 2 for two AUVs (both brake; v_mo = 0 then). b <= 0
+    means no braking can be relied on (the configuration is refused).
     """
     dt, v_max, drift_bound, reach = hold
     accel = pair * (reach + drift_bound) + u_mo
     speed = 2.0 * _SQRT3 * v_max + accel * dt
     nearest = safety - speed * dt - 0.5 * accel * dt * dt
-    if nearest <= 0.0:
+    if nearest <= 0.0 or v_mo >= v_max:
         return -math.inf, accel
     turning = accel * speed * dt * dt / (2.0 * nearest)
-    return pair * (u_max - drift_bound) - 3.0 * u_mo - turning / dt, accel
+    push = min(u_max, (v_max - v_mo) / dt)
+    return pair * (push - drift_bound) - 3.0 * u_mo - turning / dt, accel
 
 
 @njit
@@ -184,66 +202,80 @@ def barrier_row(
     relative_drift: np.ndarray,
     safety: float,
     braking: float,
+    speed_bound: float,
     share: float,
     alpha: float,
     u_max: float,
     valid: bool,
     pair: float,
     hold: tuple[float, float, float, float],
+    p: int,
+    k: int,
     G: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    clearance: np.ndarray,
+    valid_out: np.ndarray,
+    inside: np.ndarray,
     direction: np.ndarray,
-) -> tuple[float, float, float, bool, bool]:
-    """(75)/(77) for one pair, with the sampled-data condition when ``hold[0]`` > 0.
+    g_safe: np.ndarray,
+) -> None:
+    """(75)/(77) for one pair, with the sampled-data condition when ``hold[0]`` > 0, written
+    to row (p, k) of the :class:`BarrierRows` arrays ``G .. g_safe`` (in field order).
 
     Args:
         dp, dv, relative_drift: (3,) p - p_o, nu - nu_o, f - u_o (own f only for two AUVs).
-        safety: D_s, m.  braking: the relative braking a of (75).  share: the pair's part taken.
+        safety: D_s, m.  braking: the relative braking a of (75).
+        speed_bound: the object's speed bound v_mo, m/s (0 for an AUV).
+        share: the pair's part taken.
         valid: a real pair (not padding).
         pair: 1 for an obstacle (u_mo = braking - u_m), 2 for two AUVs.
         hold: :class:`HoldModel` as a tuple; dt = 0 leaves (77) alone.
-        G, direction: (3,) written: the row -n (zero when unusable) and n = dp / d.
 
-    Returns:
-        (g, h, clearance, valid row, inside): g = inf and h = nan when the row is unusable
-        (padding or inside), clearance = inf for padding; "valid row" is False also for
-        a row that cannot bind anywhere in the box (its g exceeds u_m ||G||_1).
+    Written: G = -n (zero when unusable), direction n = dp / d; g = g_safe = inf and h = nan
+    when the row is unusable (padding or inside), clearance = inf for padding; valid_out is
+    False also for a row that cannot bind anywhere in the box (g exceeds u_m ||G||_1).
     """
     d = math.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2])
-    clearance = d - safety
-    inside = valid and clearance <= INSIDE_EPS
-    usable = valid and not inside
+    gap = d - safety
+    entered = valid and gap <= INSIDE_EPS
     scale = d if d > 0.0 else 1.0
-    for k in range(3):
-        direction[k] = dp[k] / scale
-    if not usable:
-        G[:] = 0.0
-        return math.inf, math.nan, clearance if valid else math.inf, False, inside
+    for j in range(3):
+        direction[p, k, j] = dp[j] / scale
+    clearance[p, k] = gap if valid else math.inf
+    inside[p, k] = entered
+    if not valid or entered:
+        G[p, k, :] = 0.0
+        g[p, k] = g_safe[p, k] = math.inf
+        h[p, k] = math.nan
+        valid_out[p, k] = False
+        return
     radial = (dp[0] * dv[0] + dp[1] * dv[1] + dp[2] * dv[2]) / d  # n . dv
-    root = math.sqrt(2.0 * braking * clearance)
-    h = root + radial
+    root = math.sqrt(2.0 * braking * gap)
+    value = root + radial
     speed_sq = dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]
-    rhs = (alpha * h**3 * d + speed_sq - radial**2 + braking * radial * d / root) / d
-    drift = (
-        direction[0] * relative_drift[0]
-        + direction[1] * relative_drift[1]
-        + direction[2] * relative_drift[2]
-    )
-    g = share * rhs + drift
+    rhs = (alpha * value**3 * d + speed_sq - radial**2 + braking * radial * d / root) / d
+    drift = 0.0
+    norm_1 = 0.0
+    for j in range(3):
+        drift += direction[p, k, j] * relative_drift[j]
+        G[p, k, j] = -direction[p, k, j]
+        norm_1 += abs(direction[p, k, j])
+    row = share * rhs + drift
+    safe = row
     dt = hold[0]
     if dt > 0.0:
         u_mo = braking - pair * u_max
-        b, accel = sampled_braking(u_max, u_mo, safety, pair, hold)
+        b, accel = sampled_braking(u_max, u_mo, speed_bound, safety, pair, hold)
         if b > 0.0:  # else nothing can be guaranteed (the shield refuses such configurations)
-            q_min = _sampled_minimum(
-                clearance, radial, math.sqrt(speed_sq), d, b, 2.0 * u_mo, accel, dt
-            )
-            g = min(g, drift - share * q_min)
-    norm_1 = 0.0
-    for k in range(3):
-        G[k] = -direction[k]
-        norm_1 += abs(direction[k])
+            q_min = _sampled_minimum(gap, radial, math.sqrt(speed_sq), d, b, 2.0 * u_mo, accel, dt)
+            safe = drift - share * q_min
+            row = min(row, safe)
+    g[p, k] = row
+    g_safe[p, k] = safe
+    h[p, k] = value
     # Rows that cannot bind for any |u_k| <= u_m are dropped: max_u G.u = u_m ||G||_1.
-    return g, h, clearance, g < u_max * norm_1, False
+    valid_out[p, k] = row < u_max * norm_1
 
 
 @njit
@@ -253,6 +285,7 @@ def _pair_rows(
     relative_drift: np.ndarray,
     safety: np.ndarray,
     braking: np.ndarray,
+    speed_bound: np.ndarray,
     share: float,
     alpha: float,
     u_max: float,
@@ -266,24 +299,15 @@ def _pair_rows(
     valid_out: np.ndarray,
     inside: np.ndarray,
     direction: np.ndarray,
+    g_safe: np.ndarray,
 ) -> None:
     for i in range(dp.shape[0]):
         for k in range(dp.shape[1]):
-            g[i, k], h[i, k], clearance[i, k], valid_out[i, k], inside[i, k] = barrier_row(
-                dp[i, k],
-                dv[i, k],
-                relative_drift[i, k],
-                safety[i, k],
-                braking[i, k],
-                share,
-                alpha,
-                u_max,
-                valid[i, k],
-                pair,
-                hold,
-                G[i, k],
-                direction[i, k],
-            )
+            barrier_row(
+                dp[i, k], dv[i, k], relative_drift[i, k], safety[i, k], braking[i, k],
+                speed_bound[i, k], share, alpha, u_max, valid[i, k], pair, hold, i, k,
+                G, g, h, clearance, valid_out, inside, direction, g_safe,
+            )  # fmt: skip
 
 
 def empty_rows(N: int, K: int) -> BarrierRows:
@@ -296,6 +320,7 @@ def empty_rows(N: int, K: int) -> BarrierRows:
         valid=np.empty((N, K), dtype=np.bool_),
         inside=np.empty((N, K), dtype=np.bool_),
         direction=np.empty((N, K, 3)),
+        g_safe=np.empty((N, K)),
     )
 
 
@@ -314,6 +339,7 @@ def _rows(
     relative_drift: np.ndarray,
     safety: np.ndarray,
     braking: np.ndarray,
+    speed_bound: np.ndarray,
     share: float,
     alpha: float,
     u_max: float,
@@ -334,6 +360,7 @@ def _rows(
         dense(relative_drift, (N, K, 3)),
         dense(safety, (N, K)),
         dense(braking, (N, K)),
+        dense(speed_bound, (N, K)),
         float(share),
         float(alpha),
         float(u_max),
@@ -358,6 +385,7 @@ def obstacle_rows(
     alpha: float,
     valid: np.ndarray | None = None,
     hold: HoldModel | None = None,
+    speed_bounds: np.ndarray | float = 0.0,
 ) -> BarrierRows:
     """Constraints (77) of N agents against K obstacles each.
 
@@ -369,6 +397,7 @@ def obstacle_rows(
         u_max: the agents' input bound u_m.  alpha: kappa gain.
         valid: (N, K) which slots are real (default all).
         hold: add the sampled-data condition for this hold (None: (77) alone).
+        speed_bounds: (N, K) the obstacles' speed bounds v_mo, m/s (the sampled-data braking).
     """
     dp = positions[:, None, :] - obstacle_positions
     dv = velocities[:, None, :] - obstacle_velocities
@@ -381,6 +410,7 @@ def obstacle_rows(
         relative_drift,
         np.broadcast_to(safety_distances, shape),
         u_max + np.broadcast_to(acceleration_bounds, shape),
+        np.broadcast_to(speed_bounds, shape),
         1.0,
         alpha,
         u_max,
@@ -420,6 +450,7 @@ def agent_rows(
         np.broadcast_to(drifts[:, None, :], dp.shape),
         np.full(shape, float(distance)),
         np.full(shape, 2.0 * u_max),
+        np.zeros(shape),
         share,
         alpha,
         u_max,
@@ -434,6 +465,41 @@ def stack_rows(*parts: BarrierRows) -> BarrierRows:
     return BarrierRows(
         *(np.concatenate([getattr(p, f) for p in parts], axis=1) for f in BarrierRows._fields)
     )
+
+
+def braking_table(
+    config: EnvConfig,
+    acceleration_bounds: np.ndarray,
+    speed_bounds: np.ndarray,
+    safety_distances: np.ndarray,
+    pair: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(braking b, coasting push) for objects of these bounds, each of their shape.
+
+    What the core's off-window rule (:class:`~auv_marl.simulation.Simulation`) assumes of
+    the shield: after coasting, braking at b (:func:`sampled_braking`, with the hold of
+    ``config.cbf``) must still stop an approach, which the coast itself pushes by up to
+    push = pair * drift bound + u_mo. Where b <= 0 (no guarantee is possible, the shield
+    refuses the configuration) b falls back to pair * u_m.
+
+    Args:
+        acceleration_bounds, speed_bounds, safety_distances: u_mo, v_mo and D_s of each
+            object (any shape).
+        pair: 1 for obstacles, 2 for AUV pairs.
+    """
+    hold = hold_tuple(HoldModel.from_config(config))
+    u_max = config.dynamics.u_max
+    bounds = np.asarray(acceleration_bounds, dtype=float)
+    distances = np.broadcast_to(np.asarray(safety_distances, dtype=float), bounds.shape)
+    speeds = np.broadcast_to(np.asarray(speed_bounds, dtype=float), bounds.shape)
+    braking = np.empty(bounds.shape)
+    for index in np.ndindex(bounds.shape):
+        b, _ = sampled_braking(
+            u_max, float(bounds[index]), float(speeds[index]), float(distances[index]), pair, hold
+        )
+        braking[index] = b if b > 0.0 else pair * u_max
+    push = pair * config.dynamics.translational_drift_bound + bounds
+    return braking, push
 
 
 def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[str]:
@@ -465,17 +531,22 @@ def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[
                 f"ObstacleConfig.{name} moves at up to {speed:.3g} m/s, not below "
                 f"DynamicsConfig.v_max = {v_max:.3g} m/s: it can run an AUV down"
             )
-    pairs = [(max(accelerations), min(distances), 1.0, "obstacles")] if distances else []
+    fastest = max((speed for _, speed in speeds), default=0.0)
+    pairs = [(max(accelerations), fastest, min(distances), 1.0, "obstacles")] if distances else []
     if config.agent_collision_distance > 0 and config.n_agents > 1:
-        pairs.append((0.0, config.agent_collision_distance, 2.0, "AUV pairs"))
-    for u_mo, safety, pair, what in pairs:
-        braking, _ = sampled_braking(u_max, u_mo, safety, pair, hold)
+        pairs.append((0.0, 0.0, config.agent_collision_distance, 2.0, "AUV pairs"))
+    for u_mo, v_mo, safety, pair, what in pairs:
+        if v_mo >= v_max:
+            continue  # said above
+        braking, _ = sampled_braking(u_max, u_mo, v_mo, safety, pair, hold)
         if not braking > 0.0:
             problems.append(
                 f"DynamicsConfig.u_max = {u_max:.3g} m/s^2 leaves no braking for {what} "
-                f"(acceleration bound {u_mo:.3g} m/s^2, drift bound "
+                f"(acceleration bound {u_mo:.3g} m/s^2, speed bound {v_mo:.3g} m/s against "
+                f"v_max = {v_max:.3g} m/s, drift bound "
                 f"{dynamics.translational_drift_bound:.3g} m/s^2, D_s {safety:.3g} m, "
-                f"dt {dynamics.dt:.3g} s): expected u_max above their sum and the step's margins"
+                f"dt {dynamics.dt:.3g} s): expected u_max, and (v_max - v_mo) / dt, above "
+                "the drift and acceleration bounds and the step's margins"
             )
     return problems
 

@@ -255,10 +255,11 @@ class CommsConfig:
     near_obstacle_radius: float = 30.0
     """Within this distance of an obstacle centre, off-windows are suppressed, m (about 2 D_s)."""
     near_obstacle_braking: bool = True
-    """Also suppress them while an AUV approaching an obstacle could not stop (at u_m) after
-    coasting through an off-window: d - D_s < s (T - omega) + s^2 / (2 u_m), s the approach
-    speed. Keeps the CBF's braking assumption true at any speed; at the paper's speeds the
-    radius rule alone decides."""
+    """Also suppress them while an AUV approaching an obstacle (or another AUV) could not
+    stop after coasting through an off-window: coasting T - omega with the approach pushed
+    by the drift and the obstacle's acceleration bounds, then braking with the shield's
+    sampled-data braking b (:func:`auv_marl.barrier.braking_table`). Keeps the CBF's braking
+    assumption true at any speed; at the paper's speeds the radius rule alone decides."""
 
     def __post_init__(self) -> None:
         owner = "CommsConfig"

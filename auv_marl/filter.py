@@ -18,8 +18,11 @@ Status of every filtered action, never dropped:
   barrier row is active and no input bound, the solution is the projection of u_nom
   onto that row, u_nom - lambda G_j, lambda >= 0 (its KKT conditions are checked, so it
   is the QP's exact solution; ``CBFConfig.closed_form``); the backend solves the rest;
-- ``relaxed``: the QP was infeasible (or the backend failed on it): the slack-relaxed
-  QP min ||u - u_nom||^2 + w ||s||^2 (rows relaxed by s >= 0) gave the action;
+- ``relaxed``: the QP was infeasible (or the backend failed on it). With the
+  sampled-data condition on, its rows alone (g_safe, the safety guarantee) are tried
+  first: where they are feasible, (77) yields to them and safety holds
+  (``safety_violation`` <= tolerance); else the slack-relaxed QP
+  min ||u - u_nom||^2 + w ||s||^2 (the safety rows relaxed by s >= 0) gives the action;
 - ``fallback``: the agent is inside a barrier (d <= D_s, where the square root of (75)
   is undefined), or the relaxed QP failed too: the largest admissible push straight
   out of the deepest (or most violated) barrier.
@@ -56,6 +59,8 @@ class FilterResult(NamedTuple):
         active: (P,) number of barrier rows active at the solution.
         correction: (P,) ||u - u_nom||, m/s^2.
         max_violation: (P,) max over rows of G u - g (<= tolerance unless relaxed/fallback).
+        safety_violation: (P,) max over rows of G u - g_safe, the sampled-data condition
+            alone (<= tolerance wherever the guarantee holds); -inf without rows.
     """
 
     u: np.ndarray
@@ -63,6 +68,7 @@ class FilterResult(NamedTuple):
     active: np.ndarray
     correction: np.ndarray
     max_violation: np.ndarray
+    safety_violation: np.ndarray
 
     @property
     def status_names(self) -> list[str]:
@@ -77,6 +83,7 @@ def _bound_and_check(
     norm: float,
     G: np.ndarray,
     g: np.ndarray,
+    g_safe: np.ndarray,
     valid: np.ndarray,
     inside: np.ndarray,
     tolerance: float,
@@ -84,6 +91,7 @@ def _bound_and_check(
     active: np.ndarray,
     correction: np.ndarray,
     max_violation: np.ndarray,
+    safety_violation: np.ndarray,
     need: np.ndarray,
     within: np.ndarray,
 ) -> None:
@@ -102,13 +110,17 @@ def _bound_and_check(
         for k in range(g.shape[1]):
             is_inside |= inside[i, k]
         within[i] = is_inside
-    _check(G, g, valid, inside, u, u_nom, tolerance, active, correction, max_violation, need)
+    _check(
+        G, g, g_safe, valid, inside, u, u_nom, tolerance,
+        active, correction, max_violation, safety_violation, need,
+    )  # fmt: skip
 
 
 @njit
 def _check(
     G: np.ndarray,
     g: np.ndarray,
+    g_safe: np.ndarray,
     valid: np.ndarray,
     inside: np.ndarray,
     u: np.ndarray,
@@ -117,21 +129,26 @@ def _check(
     active: np.ndarray,
     correction: np.ndarray,
     max_violation: np.ndarray,
+    safety_violation: np.ndarray,
     need: np.ndarray,
 ) -> None:
     """Per problem, for inputs u (P, 3) against rows (P, K): the number of active rows
-    (G u - g > -ACTIVE_TOL), ||u - u_nom||, max over rows of G u - g (-inf without
-    rows), and whether u needs the QP (a row violated beyond ``tolerance``, or inside)."""
+    (G u - g > -ACTIVE_TOL), ||u - u_nom||, max over rows of G u - g and of G u - g_safe
+    (-inf without rows), and whether u needs the QP (a row violated beyond
+    ``tolerance``, or inside)."""
     for i in range(u.shape[0]):
         count = 0
         worst = -math.inf
+        worst_safe = -math.inf
         is_inside = False
         for k in range(g.shape[1]):
             is_inside |= inside[i, k]
             if not valid[i, k]:
                 continue
-            r = G[i, k, 0] * u[i, 0] + G[i, k, 1] * u[i, 1] + G[i, k, 2] * u[i, 2] - g[i, k]
+            lhs = G[i, k, 0] * u[i, 0] + G[i, k, 1] * u[i, 1] + G[i, k, 2] * u[i, 2]
+            r = lhs - g[i, k]
             worst = max(worst, r)
+            worst_safe = max(worst_safe, lhs - g_safe[i, k])
             count += r > -ACTIVE_TOL
         change = 0.0
         for j in range(3):
@@ -139,6 +156,7 @@ def _check(
         active[i] = count
         correction[i] = math.sqrt(change)
         max_violation[i] = worst
+        safety_violation[i] = worst_safe
         need[i] = worst > tolerance or is_inside
 
 
@@ -344,52 +362,82 @@ class QPFilter:
             _nearest_rows(valid, rows.clearance, self.max_rows)
         u = np.empty((P, 3))
         active = np.empty(P, dtype=np.int64)
-        correction, max_violation = np.empty(P), np.empty(P)
+        correction, max_violation, safety_violation = np.empty(P), np.empty(P), np.empty(P)
         need = np.empty(P, dtype=np.bool_)
         within = np.empty(P, dtype=np.bool_)
+        G, g, g_safe = rows.G, rows.g, rows.g_safe
         _bound_and_check(
-            u_nom, lower, upper, self.norm, rows.G, rows.g, valid, rows.inside,
-            cfg.tolerance, u, active, correction, max_violation, need, within,
+            u_nom, lower, upper, self.norm, G, g, g_safe, valid, rows.inside, cfg.tolerance,
+            u, active, correction, max_violation, safety_violation, need, within,
         )  # fmt: skip
         status = np.zeros(P, dtype=np.int64)
-        if not need.any():  # the fast path: every bounded nominal input meets its rows
-            return FilterResult(u, status, active, correction, max_violation)
+        if need.any():  # else the fast path: every bounded nominal input meets its rows
+            self._solve(u_nom, rows, valid, lower, upper, need, within, status, u)
+            _check(
+                G, g, g_safe, valid, rows.inside, u, u_nom, cfg.tolerance,
+                active, correction, max_violation, safety_violation, need,
+            )  # fmt: skip
+        return FilterResult(u, status, active, correction, max_violation, safety_violation)
+
+    def _solve(
+        self,
+        u_nom: np.ndarray,
+        rows: BarrierRows,
+        valid: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        need: np.ndarray,
+        within: np.ndarray,
+        status: np.ndarray,
+        u: np.ndarray,
+    ) -> None:
+        """The statuses and inputs (written) of the problems in ``need``."""
+        cfg, norm, tol = self.config, self.norm, self.config.tolerance
+        G, g = rows.G, rows.g
         status[need] = SOLVED
         bounded = u.copy()
+
+        def push_out(select: np.ndarray) -> None:
+            status[select] = FALLBACK
+            _push_out(
+                select, within, G, g, valid, rows.inside, rows.clearance, rows.direction,
+                bounded, lower, upper, norm, u,
+            )  # fmt: skip
+
         pushed = need & within
         if pushed.any():
-            status[pushed] = FALLBACK
-            _push_out(
-                pushed, within, rows.G, rows.g, valid, rows.inside, rows.clearance,
-                rows.direction, bounded, lower, upper, self.norm, u,
-            )  # fmt: skip
+            push_out(pushed)
         todo = need & ~within
         requested = int(todo.sum())
         if requested and cfg.closed_form:
-            _closed_form(
-                rows.G, rows.g, valid, u_nom, lower, upper, self.norm, cfg.tolerance, todo, u
-            )
+            _closed_form(G, g, valid, u_nom, lower, upper, norm, tol, todo, u)
         remaining = int(todo.sum())
         self.solve_counts["closed_form"] += requested - remaining
-        if remaining:
-            self.solve_counts["solver"] += remaining
-            batch = QPBatch(u_nom, rows.G, rows.g, valid, lower, upper, self.norm)
-            solved = self.solver.solve(batch, todo, u) == solvers.SOLVED
-            solved &= todo
-            _verify(rows.G, rows.g, valid, lower, upper, self.norm, cfg.tolerance, u, solved)
-            failed = todo & ~solved
-            if failed.any():
-                status[failed] = RELAXED
-                relaxed = self.solver.solve_relaxed(batch, failed, cfg.slack_weight, u)
-                lost = failed & (relaxed != solvers.SOLVED)
-                if lost.any():
-                    status[lost] = FALLBACK
-                    _push_out(
-                        lost, within, rows.G, rows.g, valid, rows.inside, rows.clearance,
-                        rows.direction, bounded, lower, upper, self.norm, u,
-                    )  # fmt: skip
-        _check(
-            rows.G, rows.g, valid, rows.inside, u, u_nom, cfg.tolerance,
-            active, correction, max_violation, need,
+        if not remaining:
+            return
+        self.solve_counts["solver"] += remaining
+        batch = QPBatch(u_nom, G, g, valid, lower, upper, norm)
+        failed = self._exact(batch, todo, u)
+        if not failed.any():
+            return
+        status[failed] = RELAXED
+        # (77) yields to the sampled-data condition alone (the guarantee) where they conflict
+        batch = batch._replace(g=rows.g_safe)
+        tighter = failed & np.any(valid & (rows.g_safe > g), axis=1)
+        if tighter.any():
+            failed &= ~tighter | self._exact(batch, tighter, u)
+        if failed.any():
+            relaxed = self.solver.solve_relaxed(batch, failed, cfg.slack_weight, u)
+            lost = failed & (relaxed != solvers.SOLVED)
+            if lost.any():
+                push_out(lost)
+
+    def _exact(self, batch: QPBatch, select: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The backend's exact QP of the ``select``-ed problems; True where it failed (or
+        its solution missed a row or the input set by more than the tolerance)."""
+        solved = (self.solver.solve(batch, select, u) == solvers.SOLVED) & select
+        _verify(
+            batch.G, batch.g, batch.valid, batch.lower, batch.upper, batch.norm,
+            self.config.tolerance, u, solved,
         )  # fmt: skip
-        return FilterResult(u, status, active, correction, max_violation)
+        return select & ~solved

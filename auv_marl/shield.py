@@ -45,7 +45,7 @@ from auv_marl.barrier import (
     hold_tuple,
 )
 from auv_marl.config import CBFConfig, EnvConfig
-from auv_marl.filter import STATUSES, FilterResult, QPFilter
+from auv_marl.filter import FALLBACK, STATUSES, FilterResult, QPFilter
 from auv_marl.simulation import Simulation
 
 __all__ = ["SHIELD_STATUS_CODES", "Shield", "input_box", "state_rows"]
@@ -58,11 +58,13 @@ SHIELD_STATUS_CODES = {name: code for code, name in enumerate(STATUSES)}
 def _state_rows(
     z: np.ndarray,
     drift: np.ndarray,
+    active: np.ndarray,
     obstacle_positions: np.ndarray,
     obstacle_velocities: np.ndarray,
     obstacle_accelerations: np.ndarray,
     safety_distances: np.ndarray,
     acceleration_bounds: np.ndarray,
+    speed_bounds: np.ndarray,
     u_max: float,
     alpha: float,
     agent_distance: float,
@@ -75,9 +77,12 @@ def _state_rows(
     valid: np.ndarray,
     inside: np.ndarray,
     direction: np.ndarray,
+    g_safe: np.ndarray,
 ) -> None:
     """Every barrier row of every agent of every env: problem b * n + i, obstacles first,
-    then (when ``agent_distance`` > 0) the other AUVs in index order."""
+    then (when ``agent_distance`` > 0) the other AUVs in index order. An agent whose
+    actuators are off over the coming step (``active`` (B, n) False) has no usable row:
+    nothing it commands is applied, so there is nothing to filter."""
     B, n = z.shape[0], z.shape[1]
     m = obstacle_positions.shape[1]
     dp = np.empty(3)
@@ -86,16 +91,16 @@ def _state_rows(
     for b in range(B):
         for i in range(n):
             row = b * n + i
+            on = active[b, i]
             for o in range(m):
                 for k in range(3):
                     dp[k] = z[b, i, k] - obstacle_positions[b, o, k]
                     dv[k] = z[b, i, 5 + k] - obstacle_velocities[b, o, k]
                     rel[k] = drift[b, i, k] - obstacle_accelerations[b, o, k]
-                g[row, o], h[row, o], clearance[row, o], valid[row, o], inside[row, o] = (
-                    barrier_row(
-                        dp, dv, rel, safety_distances[b, o], u_max + acceleration_bounds[b, o],
-                        1.0, alpha, u_max, True, 1.0, hold, G[row, o], direction[row, o],
-                    )
+                barrier_row(
+                    dp, dv, rel, safety_distances[b, o], u_max + acceleration_bounds[b, o],
+                    speed_bounds[b, o], 1.0, alpha, u_max, on, 1.0, hold, row, o,
+                    G, g, h, clearance, valid, inside, direction, g_safe,
                 )  # fmt: skip
             if agent_distance <= 0.0:
                 continue
@@ -107,18 +112,18 @@ def _state_rows(
                     dp[k] = z[b, i, k] - z[b, j, k]
                     dv[k] = z[b, i, 5 + k] - z[b, j, 5 + k]
                     rel[k] = drift[b, i, k]
-                g[row, slot], h[row, slot], clearance[row, slot], valid[row, slot], inside[
-                    row, slot
-                ] = barrier_row(
-                    dp, dv, rel, agent_distance, 2.0 * u_max, share, alpha, u_max, True, 2.0,
-                    hold, G[row, slot], direction[row, slot],
+                barrier_row(
+                    dp, dv, rel, agent_distance, 2.0 * u_max, 0.0, share, alpha, u_max, on,
+                    2.0, hold, row, slot,
+                    G, g, h, clearance, valid, inside, direction, g_safe,
                 )  # fmt: skip
                 slot += 1
 
 
 def state_rows(sim: Simulation, cbf: CBFConfig, hold: HoldModel | None = None) -> BarrierRows:
     """Every barrier row of every agent of ``sim`` from the privileged state, (B * n, K):
-    all obstacles, and the other AUVs when ``agent_collision_distance > 0``."""
+    all obstacles, and the other AUVs when ``agent_collision_distance > 0`` (none for an
+    agent whose actuators are off over the coming step: see :func:`_state_rows`)."""
     config = sim.config
     B, n = sim.num_envs, sim.n_agents
     distance = config.agent_collision_distance if n > 1 else 0.0
@@ -127,11 +132,13 @@ def state_rows(sim: Simulation, cbf: CBFConfig, hold: HoldModel | None = None) -
     _state_rows(
         sim.z,
         sim.drift,
+        sim.window_active,
         sim.obstacle_positions,
         sim.obstacle_velocities,
         sim.obstacle_accelerations,
         sim.obstacles.safety_distances,
         sim.obstacles.acceleration_bounds,
+        sim.obstacles.speed_bounds,
         float(config.dynamics.u_max),
         float(cbf.alpha),
         float(distance),
@@ -190,10 +197,13 @@ def input_box(
 def _record(
     status: np.ndarray,
     correction: np.ndarray,
+    safety_violation: np.ndarray,
+    tolerance: float,
     step_status: np.ndarray,
     step_correction: np.ndarray,
     episode_counts: np.ndarray,
     episode_correction: np.ndarray,
+    episode_unguarded: np.ndarray,
 ) -> None:
     n = step_status.shape[1]
     for p in range(status.shape[0]):
@@ -202,6 +212,8 @@ def _record(
         step_correction[b, i] = max(step_correction[b, i], correction[p])
         episode_counts[b, i, status[p]] += 1
         episode_correction[b, i] += correction[p]
+        if safety_violation[p] > tolerance or status[p] == FALLBACK:
+            episode_unguarded[b, i] += 1
 
 
 class Shield:
@@ -234,6 +246,9 @@ class Shield:
         self.step_correction = np.zeros((B, n))
         self.episode_counts = np.zeros((B, n, len(STATUSES)), dtype=np.int64)
         self.episode_correction = np.zeros((B, n))
+        self.episode_unguarded = np.zeros((B, n), dtype=np.int64)
+        """Agent-steps of the episode whose input misses the sampled-data condition (a
+        slack-relaxed QP or a fallback): where the guarantee was not kept."""
         self.last_result: FilterResult | None = None
         """The filter's result of the latest physics step, problem b * n + i."""
 
@@ -247,6 +262,7 @@ class Shield:
         envs = slice(None) if mask is None else np.asarray(mask, dtype=bool)
         self.episode_counts[envs] = 0
         self.episode_correction[envs] = 0.0
+        self.episode_unguarded[envs] = 0
         self.step_status[envs] = 0
         self.step_correction[envs] = 0.0
 
@@ -270,10 +286,13 @@ class Shield:
         _record(
             result.status,
             result.correction,
+            result.safety_violation,
+            self.cbf.tolerance,
             self.step_status,
             self.step_correction,
             self.episode_counts,
             self.episode_correction,
+            self.episode_unguarded,
         )
         filtered = np.array(u, dtype=float)
         filtered[..., :3] = result.u.reshape(B, n, 3)
@@ -296,7 +315,9 @@ class Shield:
     def statistics(self, env: int, agents: list[str]) -> dict[str, Any]:
         """Env ``env``'s episode figures: ``filtered_steps`` (agent-steps filtered),
         ``intervention_rate`` (fraction not passed through), ``mean_correction`` (m/s^2
-        per agent-step), ``status_counts`` and ``per_agent`` counts of each status."""
+        per agent-step), ``unguarded_steps`` (agent-steps whose input missed the
+        sampled-data condition: a slack-relaxed QP or a fallback), ``status_counts`` and
+        ``per_agent`` counts of each status."""
         counts_per_agent = self.episode_counts[env]
         total = int(counts_per_agent.sum())
         counts = counts_per_agent.sum(axis=0)
@@ -305,6 +326,7 @@ class Shield:
             "filtered_steps": total,
             "intervention_rate": float(1.0 - counts[0] / total) if total else 0.0,
             "mean_correction": correction / total if total else 0.0,
+            "unguarded_steps": int(self.episode_unguarded[env].sum()),
             "status_counts": dict(zip(STATUSES, counts.tolist(), strict=True)),
             "per_agent": {
                 agent: dict(zip(STATUSES, counts_per_agent[i].tolist(), strict=True))

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_marl._jit import njit
+from auv_marl.barrier import braking_table
 from auv_marl.comms import TriggerTerms, trigger_terms, window_tables
 from auv_marl.config import EnvConfig
 from auv_marl.dynamics import DelayBuffer, advance, make_residual, residual_rows
@@ -93,15 +94,26 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 
 @njit
 def _cannot_stop(
-    rel: np.ndarray, dv: np.ndarray, distance: float, clearance: float, coast: float, braking: float
+    rel: np.ndarray,
+    dv: np.ndarray,
+    distance: float,
+    clearance: float,
+    coast: float,
+    braking: float,
+    push: float,
 ) -> bool:
     """Whether an approach could not be stopped after coasting through an off-window.
 
-    With s the approach speed: clearance < s (T - omega) + s^2 / (2 braking).
+    Coasting ``coast`` seconds (T - omega) with the approach pushed by up to ``push``
+    (the drift and the obstacle's acceleration at their bounds), from approach speed s:
+    s' = s + push coast, c' = clearance - s coast - push coast^2 / 2; then braking at
+    ``braking`` (the shield's sampled-data braking b, :func:`auv_marl.barrier.braking_table`)
+    must still stop it: s'^2 <= 2 b c' (for s' > 0), with c' > 0.
     """
     approach = -(rel[0] * dv[0] + rel[1] * dv[1] + rel[2] * dv[2]) / max(distance, 1e-12)
-    approach = max(approach, 0.0)
-    return clearance < coast * approach + approach * approach / (2.0 * braking)
+    speed = max(approach + push * coast, 0.0)
+    left = clearance - approach * coast - 0.5 * push * coast * coast
+    return left <= 0.0 or speed * speed > 2.0 * braking * left
 
 
 @njit
@@ -113,7 +125,10 @@ def _proximity(
     near_radius: float,
     braking_rule: bool,
     coast: float,
-    u_max: float,
+    braking: np.ndarray,
+    push: np.ndarray,
+    pair_braking: float,
+    pair_push: float,
     agent_distance: float,
     distances: np.ndarray,
     near: np.ndarray,
@@ -123,13 +138,14 @@ def _proximity(
 
     Near an obstacle (off-windows suppressed): its centre within ``near_radius``, or
     (``braking_rule``) an approach that could not be stopped after coasting ``coast``
-    seconds with the braking u_m. Collided: closer than D_s. Between followers (when
-    ``agent_distance`` > 0): collided closer than it, near within twice it or an
-    approach that the relative braking 2 u_m could not stop.
+    seconds (:func:`_cannot_stop`, with each obstacle's ``braking`` and ``push``).
+    Collided: closer than D_s. Between followers (when ``agent_distance`` > 0): collided
+    closer than it, near within twice it or an approach that the pair's braking could
+    not stop after coasting.
 
     Args:
         z: (B, n, 10).  obstacle_positions, obstacle_velocities: (B, m, 3).
-        safety_distances: (B, m).  distances: (B, n, m) written, m.
+        safety_distances, braking, push: (B, m).  distances: (B, n, m) written, m.
         near, collided: (B, n) written.
     """
     B, n = z.shape[0], z.shape[1]
@@ -150,7 +166,7 @@ def _proximity(
                 is_collided |= clearance < 0.0
                 is_near |= d < near_radius
                 if braking_rule and not is_near:
-                    is_near = _cannot_stop(rel, dv, d, clearance, coast, u_max)
+                    is_near = _cannot_stop(rel, dv, d, clearance, coast, braking[b, o], push[b, o])
             if agent_distance > 0.0:
                 for j in range(n):
                     if j == i:
@@ -163,7 +179,9 @@ def _proximity(
                     is_collided |= clearance < 0.0
                     is_near |= clearance < agent_distance
                     if braking_rule and not is_near:
-                        is_near = _cannot_stop(rel, dv, gap, clearance, coast, 2.0 * u_max)
+                        is_near = _cannot_stop(
+                            rel, dv, gap, clearance, coast, pair_braking, pair_push
+                        )
             near[b, i] = is_near
             collided[b, i] = is_collided
 
@@ -231,7 +249,9 @@ def _instant(
     obstacle_positions: np.ndarray,
     obstacle_velocities: np.ndarray,
     safety_distances: np.ndarray,
-    proximity: tuple[float, bool, float, float, float],
+    braking: np.ndarray,
+    push: np.ndarray,
+    proximity: tuple[float, bool, float, float, float, float],
     in_window: np.ndarray,
     window_start: np.ndarray,
     on_beat: np.ndarray,
@@ -262,7 +282,9 @@ def _instant(
 
     Args:
         residual: (kind, c, d, k) of :class:`~auv_marl.dynamics.Residual`.
-        proximity: (near radius, braking rule, coast time, u_m, AUV-AUV distance).
+        braking, push: (B, m) each obstacle's braking b and coasting push (:func:`_proximity`).
+        proximity: (near radius, braking rule, coast time, the pairs' braking and push,
+            AUV-AUV distance).
         drift, distances, window_active: (B, n, 5), (B, n, m), (B, n) written for all envs.
         collided, broadcast, terms (4, B, n), hat_z and the broadcast bookkeeping:
             updated for the masked envs only.
@@ -272,7 +294,7 @@ def _instant(
     residual_rows(delayed.reshape(B * n, 10), kind, c, d, k, drift.reshape(B * n, 5))
     near = np.empty((B, n), dtype=np.bool_)
     collided_now = np.empty((B, n), dtype=np.bool_)
-    near_radius, braking_rule, coast, u_max, agent_distance = proximity
+    near_radius, braking_rule, coast, pair_braking, pair_push, agent_distance = proximity
     _proximity(
         z,
         obstacle_positions,
@@ -281,7 +303,10 @@ def _instant(
         near_radius,
         braking_rule,
         coast,
-        u_max,
+        braking,
+        push,
+        pair_braking,
+        pair_push,
         agent_distance,
         distances,
         near,
@@ -403,13 +428,18 @@ class Simulation:
         self._mode = MODES.index(comms.mode)
         residual = self.residual
         self._residual_parameters = (residual.kind, residual.c, residual.d, residual.k)
+        pair_braking, pair_push = braking_table(
+            config, np.zeros(1), np.zeros(1), np.array([config.agent_collision_distance]), 2.0
+        )
         self._proximity_parameters = (
             float(comms.near_obstacle_radius),
             bool(comms.near_obstacle_braking),
             float(comms.period - comms.window),
-            float(dyn.u_max),
+            float(pair_braking[0]),
+            float(pair_push[0]),
             float(config.agent_collision_distance) if n > 1 else 0.0,
         )
+        self._braking, self._push = self._braking_tables()
         # Tracking errors of the current instant, computed on first use (rewards and infos).
         self._errors: np.ndarray | None = None
         self._obstacle_positions = self.obstacles.centres
@@ -502,6 +532,8 @@ class Simulation:
         np.clip(z[..., 5:], -v_max, v_max, out=z[..., 5:])
         self.z = z
         self.obstacles.randomise_envs(rngs, self.trajectory, mask)
+        if self.obstacles.config.random_field is not None:
+            self._braking, self._push = self._braking_tables()
         self.step_index[mask] = 0
         self.buffer.reset(self.z, None if env_mask is None else mask)
         self.hat_z = np.where(mask[:, None, None], self.z, self.hat_z)
@@ -512,6 +544,20 @@ class Simulation:
         self.applied_u[mask] = 0.0
         self.broadcast[mask] = False
         self._sample_instant(mask)
+
+    def _braking_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """(braking, push) (B, m) of the off-window rule, from each obstacle's bounds."""
+        if not self.obstacles.count:
+            empty = np.zeros((self.num_envs, 0))
+            return empty, empty
+        obstacles = self.obstacles
+        return braking_table(
+            self.config,
+            obstacles.acceleration_bounds,
+            obstacles.speed_bounds,
+            obstacles.safety_distances,
+            1.0,
+        )
 
     def _draw_initial_state(
         self, rng: np.random.Generator, low: np.ndarray, high: np.ndarray
@@ -631,6 +677,8 @@ class Simulation:
             self._obstacle_positions,
             self._obstacle_velocities,
             self.obstacles.safety_distances,
+            self._braking,
+            self._push,
             self._proximity_parameters,
             self._in_window[phase],
             self._window_start[phase],

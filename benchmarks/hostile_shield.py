@@ -130,7 +130,12 @@ def run(config: EnvConfig, kind: str, seeds: list[int]) -> dict[str, Any]:
         sim.step(applied)
         worst = min(worst, float(_nearest(sim)[1].min()))
     counts = shield.episode_counts.sum(axis=(0, 1))
-    return {"min_clearance": worst, "relaxed": int(counts[2]), "fallback": int(counts[3])}
+    return {
+        "min_clearance": worst,
+        "relaxed": int(counts[2]),
+        "fallback": int(counts[3]),
+        "unguarded": int(shield.episode_unguarded.sum()),
+    }
 
 
 def cases(quick: bool, max_time: float) -> Iterator[tuple[str, EnvConfig]]:
@@ -146,6 +151,8 @@ def cases(quick: bool, max_time: float) -> Iterator[tuple[str, EnvConfig]]:
         if quick and agents and name != "obstacles_rl":
             continue
         base = _head_on(v_max) if name == "head_on" else auv_marl.scenarios.make(name)
+        if not base.obstacles.count and not agents:
+            continue  # nothing to avoid
         config = dataclasses.replace(
             base,
             max_time=min(base.max_time, max_time),
@@ -177,7 +184,7 @@ def sweep(quick: bool, seeds: int, max_time: float, log: Callable[[str], None] =
             flag = "  BELOW D_s - 1e-3" if row["min_clearance"] < -TOLERANCE else ""
             log(
                 f"{label} {kind:<9}: min clearance {row['min_clearance']:9.4f} m, relaxed "
-                f"{row['relaxed']}, fallback {row['fallback']}{flag}"
+                f"{row['relaxed']}, fallback {row['fallback']}, unguarded {row['unguarded']}{flag}"
             )
     breaches = [row for row in rows if row["min_clearance"] < -TOLERANCE]
     return {"episodes": episodes, "rows": rows, "refused": refused, "breaches": breaches}
@@ -196,7 +203,8 @@ def main() -> None:
         f"\n{result['episodes']} shielded episodes in {len(rows)} case x policy batches, "
         f"{len(result['refused'])} configurations refused; least clearance {least:.4f} m; "
         f"{len(result['breaches'])} batches below D_s - {TOLERANCE:g} m; relaxed QPs "
-        f"{sum(r['relaxed'] for r in rows)}, fallbacks {sum(r['fallback'] for r in rows)}"
+        f"{sum(r['relaxed'] for r in rows)}, fallbacks {sum(r['fallback'] for r in rows)}, "
+        f"unguarded agent-steps {sum(r['unguarded'] for r in rows)}"
     )
 
 

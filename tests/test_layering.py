@@ -14,7 +14,11 @@ PHYSICS = [
     "topology",
     "comms",
     "obstacles",
+    "barrier",
     "simulation",
+    "solvers",
+    "filter",
+    "shield",
 ]
 FORBIDDEN = ("gymnasium", "pettingzoo", "stable_baselines3", "torch")
 
@@ -31,11 +35,13 @@ def _imports(path: Path) -> set[str]:
 
 @pytest.mark.parametrize("module", PHYSICS)
 def test_physics_modules_do_not_import_rl_libraries(module):
-    imported = _imports(PACKAGE / f"{module}.py")
-    for name in imported:
-        assert not name.startswith(FORBIDDEN), f"{module}.py imports {name}"
-        if name.startswith("auv_marl."):
-            assert name.split(".")[1] in PHYSICS, f"{module}.py imports {name}"
+    folder = PACKAGE / module
+    paths = sorted(folder.glob("*.py")) if folder.is_dir() else [PACKAGE / f"{module}.py"]
+    for path in paths:
+        for name in _imports(path):
+            assert not name.startswith(FORBIDDEN), f"{path.name} imports {name}"
+            if name.startswith("auv_marl."):
+                assert name.split(".")[1] in PHYSICS, f"{path.name} imports {name}"
 
 
 def test_package_never_imports_stable_baselines3():

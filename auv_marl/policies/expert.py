@@ -59,12 +59,14 @@ def _observed_rows(
     valid: np.ndarray,
     inside: np.ndarray,
     direction: np.ndarray,
+    g_safe: np.ndarray,
 ) -> None:
     """(77) per agent and observed obstacle slot, from observations in SI units (n, size).
 
     The agent sits at the origin of its relative frame: dp = -(observed centre),
     dv = own velocity - (observed relative velocity + own velocity), and the relative
-    drift is its own f_T minus the obstacle's acceleration; a = u_m + u_mo.
+    drift is its own f_T minus the obstacle's acceleration; a = u_m + u_mo. The
+    observation holds no speed bound, so the sampled-data braking takes v_mo = 0.
     """
     dp = np.empty(3)
     dv = np.empty(3)
@@ -78,23 +80,11 @@ def _observed_rows(
                 dp[k] = 0.0 - row[base + k]
                 dv[k] = own - (row[base + 3 + k] + own)
                 relative_drift[k] = row[drift_start + k] - row[base + 6 + k]
-            g[i, slot], h[i, slot], clearance[i, slot], valid[i, slot], inside[i, slot] = (
-                barrier_row(
-                    dp,
-                    dv,
-                    relative_drift,
-                    row[base + 9],
-                    u_max + row[base + 10],
-                    1.0,
-                    alpha,
-                    u_max,
-                    row[mask_start + slot] > 0.5,
-                    1.0,
-                    hold,
-                    G[i, slot],
-                    direction[i, slot],
-                )
-            )
+            barrier_row(
+                dp, dv, relative_drift, row[base + 9], u_max + row[base + 10], 0.0, 1.0,
+                alpha, u_max, row[mask_start + slot] > 0.5, 1.0, hold, i, slot,
+                G, g, h, clearance, valid, inside, direction, g_safe,
+            )  # fmt: skip
 
 
 def rows_from_values(
