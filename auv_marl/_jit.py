@@ -18,7 +18,7 @@ from typing import Any, TypeVar, cast
 
 import numba
 
-__all__ = ["njit"]
+__all__ = ["inline_njit", "njit"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -26,3 +26,11 @@ F = TypeVar("F", bound=Callable[..., Any])
 def njit(function: F) -> F:
     """Compile ``function`` in nopython mode with the package's settings."""
     return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy")(function))
+
+
+def inline_njit(function: F) -> F:
+    """:func:`njit`, inlined into its compiled callers: for the small per-pair kernels that
+    run in the innermost loops, where a call costs more than their arithmetic."""
+    return cast(
+        F, numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(function)
+    )

@@ -55,7 +55,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from auv_marl._jit import njit
+from auv_marl._jit import inline_njit, njit
 from auv_marl.config import CBFConfig, ConfigError, EnvConfig
 
 __all__ = [
@@ -71,6 +71,7 @@ __all__ = [
     "obstacle_rows",
     "sampled_braking",
     "stack_rows",
+    "store_normal",
 ]
 
 INSIDE_EPS = 1e-9
@@ -128,7 +129,7 @@ class HoldModel(NamedTuple):
         return cls(dynamics.dt, dynamics.v_max, dynamics.translational_drift_bound, reach)
 
 
-@njit
+@inline_njit
 def sampled_braking(
     u_max: float,
     u_mo: float,
@@ -163,7 +164,7 @@ def sampled_braking(
     return pair * (push - drift_bound) - 3.0 * u_mo - turning / dt, accel
 
 
-@njit
+@inline_njit
 def _sampled_minimum(
     clearance: float,
     radial: float,
@@ -195,11 +196,17 @@ def _sampled_minimum(
     return max(least, domain) / dt
 
 
-@njit
+@inline_njit
 def barrier_row(
-    dp: np.ndarray,
-    dv: np.ndarray,
-    relative_drift: np.ndarray,
+    dp0: float,
+    dp1: float,
+    dp2: float,
+    dv0: float,
+    dv1: float,
+    dv2: float,
+    drift0: float,
+    drift1: float,
+    drift2: float,
     safety: float,
     braking: float,
     speed_bound: float,
@@ -209,58 +216,41 @@ def barrier_row(
     valid: bool,
     pair: float,
     hold: tuple[float, float, float, float],
-    p: int,
-    k: int,
-    G: np.ndarray,
-    g: np.ndarray,
-    h: np.ndarray,
-    clearance: np.ndarray,
-    valid_out: np.ndarray,
-    inside: np.ndarray,
-    direction: np.ndarray,
-    g_safe: np.ndarray,
-) -> None:
-    """(75)/(77) for one pair, with the sampled-data condition when ``hold[0]`` > 0, written
-    to row (p, k) of the :class:`BarrierRows` arrays ``G .. g_safe`` (in field order).
+) -> tuple[float, float, float, float, bool, bool, float, float, float]:
+    """(75)/(77) for one pair, with the sampled-data condition when ``hold[0]`` > 0.
+
+    Scalars in and out (the compiled callers write the arrays: passing arrays to a
+    function costs their reference counts, several times the arithmetic here).
 
     Args:
-        dp, dv, relative_drift: (3,) p - p_o, nu - nu_o, f - u_o (own f only for two AUVs).
+        dp*, dv*, drift*: p - p_o, nu - nu_o, f - u_o (own f only for two AUVs).
         safety: D_s, m.  braking: the relative braking a of (75).
         speed_bound: the object's speed bound v_mo, m/s (0 for an AUV).
-        share: the pair's part taken.
-        valid: a real pair (not padding).
+        share: the pair's part taken.  valid: a real pair (not padding).
         pair: 1 for an obstacle (u_mo = braking - u_m), 2 for two AUVs.
         hold: :class:`HoldModel` as a tuple; dt = 0 leaves (77) alone.
 
-    Written: G = -n (zero when unusable), direction n = dp / d; g = g_safe = inf and h = nan
-    when the row is unusable (padding or inside), clearance = inf for padding; valid_out is
-    False also for a row that cannot bind anywhere in the box (g exceeds u_m ||G||_1).
+    Returns:
+        (g, g_safe, h, clearance, valid row, inside, n): the row is G = -n with
+        n = dp / d; g = g_safe = inf and h = nan when the row is unusable (padding or
+        inside), clearance = inf for padding; "valid row" is False also for a row that
+        cannot bind anywhere in the box (g exceeds u_m ||G||_1).
     """
-    d = math.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2])
+    d = math.sqrt(dp0 * dp0 + dp1 * dp1 + dp2 * dp2)
     gap = d - safety
     entered = valid and gap <= INSIDE_EPS
-    scale = d if d > 0.0 else 1.0
-    for j in range(3):
-        direction[p, k, j] = dp[j] / scale
-    clearance[p, k] = gap if valid else math.inf
-    inside[p, k] = entered
+    inverse = 1.0 / d if d > 0.0 else 1.0
+    n0, n1, n2 = dp0 * inverse, dp1 * inverse, dp2 * inverse
     if not valid or entered:
-        G[p, k, :] = 0.0
-        g[p, k] = g_safe[p, k] = math.inf
-        h[p, k] = math.nan
-        valid_out[p, k] = False
-        return
-    radial = (dp[0] * dv[0] + dp[1] * dv[1] + dp[2] * dv[2]) / d  # n . dv
+        return math.inf, math.inf, math.nan, gap if valid else math.inf, False, entered, n0, n1, n2
+    radial = (dp0 * dv0 + dp1 * dv1 + dp2 * dv2) * inverse  # n . dv
     root = math.sqrt(2.0 * braking * gap)
     value = root + radial
-    speed_sq = dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]
-    rhs = (alpha * value**3 * d + speed_sq - radial**2 + braking * radial * d / root) / d
-    drift = 0.0
-    norm_1 = 0.0
-    for j in range(3):
-        drift += direction[p, k, j] * relative_drift[j]
-        G[p, k, j] = -direction[p, k, j]
-        norm_1 += abs(direction[p, k, j])
+    speed_sq = dv0 * dv0 + dv1 * dv1 + dv2 * dv2
+    # (77) divided by d; products, not powers (pow is a library call in the inner loop)
+    rhs = alpha * value * value * value + (speed_sq - radial * radial) * inverse
+    rhs += braking * radial / root
+    drift = n0 * drift0 + n1 * drift1 + n2 * drift2
     row = share * rhs + drift
     safe = row
     dt = hold[0]
@@ -271,11 +261,9 @@ def barrier_row(
             q_min = _sampled_minimum(gap, radial, math.sqrt(speed_sq), d, b, 2.0 * u_mo, accel, dt)
             safe = drift - share * q_min
             row = min(row, safe)
-    g[p, k] = row
-    g_safe[p, k] = safe
-    h[p, k] = value
     # Rows that cannot bind for any |u_k| <= u_m are dropped: max_u G.u = u_m ||G||_1.
-    valid_out[p, k] = row < u_max * norm_1
+    binds = row < u_max * (abs(n0) + abs(n1) + abs(n2))
+    return row, safe, value, gap, binds, False, n0, n1, n2
 
 
 @njit
@@ -303,11 +291,33 @@ def _pair_rows(
 ) -> None:
     for i in range(dp.shape[0]):
         for k in range(dp.shape[1]):
-            barrier_row(
-                dp[i, k], dv[i, k], relative_drift[i, k], safety[i, k], braking[i, k],
-                speed_bound[i, k], share, alpha, u_max, valid[i, k], pair, hold, i, k,
-                G, g, h, clearance, valid_out, inside, direction, g_safe,
+            a, b, c = dp[i, k], dv[i, k], relative_drift[i, k]
+            row, safe, value, gap, binds, entered, n0, n1, n2 = barrier_row(
+                a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2], safety[i, k],
+                braking[i, k], speed_bound[i, k], share, alpha, u_max, valid[i, k], pair, hold,
             )  # fmt: skip
+            g[i, k], g_safe[i, k], h[i, k], clearance[i, k] = row, safe, value, gap
+            valid_out[i, k], inside[i, k] = binds, entered
+            store_normal(G, direction, i, k, n0, n1, n2, valid[i, k] and not entered)
+
+
+@inline_njit
+def store_normal(
+    G: np.ndarray,
+    direction: np.ndarray,
+    p: int,
+    k: int,
+    n0: float,
+    n1: float,
+    n2: float,
+    usable: bool,
+) -> None:
+    """direction[p, k] = n and G[p, k] = -n (zero for an unusable row: padding or inside)."""
+    direction[p, k, 0], direction[p, k, 1], direction[p, k, 2] = n0, n1, n2
+    if usable:
+        G[p, k, 0], G[p, k, 1], G[p, k, 2] = -n0, -n1, -n2
+    else:
+        G[p, k, 0] = G[p, k, 1] = G[p, k, 2] = 0.0
 
 
 def empty_rows(N: int, K: int) -> BarrierRows:

@@ -41,7 +41,17 @@ from auv_marl.barrier import BarrierRows
 from auv_marl.config import CBFConfig
 from auv_marl.solvers import QPBatch
 
-__all__ = ["FALLBACK", "PASSTHROUGH", "RELAXED", "SOLVED", "STATUSES", "FilterResult", "QPFilter"]
+__all__ = [
+    "FALLBACK",
+    "PASSTHROUGH",
+    "RELAXED",
+    "SOLVED",
+    "STATUSES",
+    "FilterResult",
+    "QPFilter",
+    "bound_and_check",
+    "check",
+]
 
 STATUSES = ("passthrough", "solved", "relaxed", "fallback")
 """Status names, in order of severity; a status code indexes this tuple."""
@@ -76,7 +86,7 @@ class FilterResult(NamedTuple):
 
 
 @njit
-def _bound_and_check(
+def bound_and_check(
     u_nom: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
@@ -110,14 +120,14 @@ def _bound_and_check(
         for k in range(g.shape[1]):
             is_inside |= inside[i, k]
         within[i] = is_inside
-    _check(
+    check(
         G, g, g_safe, valid, inside, u, u_nom, tolerance,
         active, correction, max_violation, safety_violation, need,
     )  # fmt: skip
 
 
 @njit
-def _check(
+def check(
     G: np.ndarray,
     g: np.ndarray,
     g_safe: np.ndarray,
@@ -366,18 +376,37 @@ class QPFilter:
         need = np.empty(P, dtype=np.bool_)
         within = np.empty(P, dtype=np.bool_)
         G, g, g_safe = rows.G, rows.g, rows.g_safe
-        _bound_and_check(
+        bound_and_check(
             u_nom, lower, upper, self.norm, G, g, g_safe, valid, rows.inside, cfg.tolerance,
             u, active, correction, max_violation, safety_violation, need, within,
         )  # fmt: skip
-        status = np.zeros(P, dtype=np.int64)
+        result = FilterResult(
+            u, np.zeros(P, dtype=np.int64), active, correction, max_violation, safety_violation
+        )
         if need.any():  # else the fast path: every bounded nominal input meets its rows
-            self._solve(u_nom, rows, valid, lower, upper, need, within, status, u)
-            _check(
-                G, g, g_safe, valid, rows.inside, u, u_nom, cfg.tolerance,
-                active, correction, max_violation, safety_violation, need,
-            )  # fmt: skip
-        return FilterResult(u, status, active, correction, max_violation, safety_violation)
+            self.solve_needed(u_nom, rows, valid, lower, upper, need, within, result)
+        return result
+
+    def solve_needed(
+        self,
+        u_nom: np.ndarray,
+        rows: BarrierRows,
+        valid: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        need: np.ndarray,
+        within: np.ndarray,
+        result: FilterResult,
+    ) -> None:
+        """The slow path of :meth:`filter`, in place: the problems in ``need`` (``within``
+        a barrier or not) get their status and input in ``result``, whose bounded nominal
+        inputs and checks :func:`bound_and_check` wrote; then every figure is checked anew."""
+        self._solve(u_nom, rows, valid, lower, upper, need, within, result.status, result.u)
+        check(
+            rows.G, rows.g, rows.g_safe, valid, rows.inside, result.u, u_nom,
+            self.config.tolerance, result.active, result.correction, result.max_violation,
+            result.safety_violation, need,
+        )  # fmt: skip
 
     def _solve(
         self,

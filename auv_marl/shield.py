@@ -43,12 +43,13 @@ from auv_marl.barrier import (
     check_guarantee,
     empty_rows,
     hold_tuple,
+    store_normal,
 )
 from auv_marl.config import CBFConfig, EnvConfig
 from auv_marl.filter import FALLBACK, STATUSES, FilterResult, QPFilter
 from auv_marl.simulation import Simulation
 
-__all__ = ["SHIELD_STATUS_CODES", "Shield", "input_box", "state_rows"]
+__all__ = ["SHIELD_STATUS_CODES", "Shield", "input_box", "input_box_rows", "state_rows"]
 
 SHIELD_STATUS_CODES = {name: code for code, name in enumerate(STATUSES)}
 """Status name -> integer code (the order of severity)."""
@@ -85,38 +86,43 @@ def _state_rows(
     nothing it commands is applied, so there is nothing to filter."""
     B, n = z.shape[0], z.shape[1]
     m = obstacle_positions.shape[1]
-    dp = np.empty(3)
-    dv = np.empty(3)
-    rel = np.empty(3)
     for b in range(B):
         for i in range(n):
             row = b * n + i
             on = active[b, i]
+            x, v, f = z[b, i], z[b, i, 5:], drift[b, i]
             for o in range(m):
-                for k in range(3):
-                    dp[k] = z[b, i, k] - obstacle_positions[b, o, k]
-                    dv[k] = z[b, i, 5 + k] - obstacle_velocities[b, o, k]
-                    rel[k] = drift[b, i, k] - obstacle_accelerations[b, o, k]
-                barrier_row(
-                    dp, dv, rel, safety_distances[b, o], u_max + acceleration_bounds[b, o],
-                    speed_bounds[b, o], 1.0, alpha, u_max, on, 1.0, hold, row, o,
-                    G, g, h, clearance, valid, inside, direction, g_safe,
+                p, w, a = (
+                    obstacle_positions[b, o],
+                    obstacle_velocities[b, o],
+                    obstacle_accelerations[b, o],
+                )
+                rhs, safe, value, gap, binds, entered, n0, n1, n2 = barrier_row(
+                    x[0] - p[0], x[1] - p[1], x[2] - p[2], v[0] - w[0], v[1] - w[1], v[2] - w[2],
+                    f[0] - a[0], f[1] - a[1], f[2] - a[2], safety_distances[b, o],
+                    u_max + acceleration_bounds[b, o], speed_bounds[b, o], 1.0, alpha, u_max, on,
+                    1.0, hold,
                 )  # fmt: skip
+                g[row, o], g_safe[row, o], h[row, o], clearance[row, o] = rhs, safe, value, gap
+                valid[row, o], inside[row, o] = binds, entered
+                store_normal(G, direction, row, o, n0, n1, n2, on and not entered)
             if agent_distance <= 0.0:
                 continue
             slot = m
             for j in range(n):
                 if j == i:
                     continue
-                for k in range(3):
-                    dp[k] = z[b, i, k] - z[b, j, k]
-                    dv[k] = z[b, i, 5 + k] - z[b, j, 5 + k]
-                    rel[k] = drift[b, i, k]
-                barrier_row(
-                    dp, dv, rel, agent_distance, 2.0 * u_max, 0.0, share, alpha, u_max, on,
-                    2.0, hold, row, slot,
-                    G, g, h, clearance, valid, inside, direction, g_safe,
+                y, u = z[b, j], z[b, j, 5:]
+                rhs, safe, value, gap, binds, entered, n0, n1, n2 = barrier_row(
+                    x[0] - y[0], x[1] - y[1], x[2] - y[2], v[0] - u[0], v[1] - u[1], v[2] - u[2],
+                    f[0], f[1], f[2], agent_distance, 2.0 * u_max, 0.0, share, alpha, u_max, on,
+                    2.0, hold,
                 )  # fmt: skip
+                g[row, slot], g_safe[row, slot], h[row, slot], clearance[row, slot] = (
+                    rhs, safe, value, gap
+                )  # fmt: skip
+                valid[row, slot], inside[row, slot] = binds, entered
+                store_normal(G, direction, row, slot, n0, n1, n2, on and not entered)
                 slot += 1
 
 
@@ -150,7 +156,7 @@ def state_rows(sim: Simulation, cbf: CBFConfig, hold: HoldModel | None = None) -
 
 
 @njit
-def _input_box(
+def input_box_rows(
     velocity: np.ndarray,
     drift: np.ndarray,
     u_max: float,
@@ -159,6 +165,7 @@ def _input_box(
     lower: np.ndarray,
     upper: np.ndarray,
 ) -> None:
+    """:func:`input_box` into ``lower``, ``upper`` (compiled)."""
     for i in range(velocity.shape[0]):
         for k in range(3):
             high = min(u_max, (v_max - velocity[i, k]) / dt - drift[i, k])
@@ -181,7 +188,7 @@ def input_box(
     """
     velocity = np.ascontiguousarray(velocity, dtype=float)
     lower, upper = np.empty(velocity.shape), np.empty(velocity.shape)
-    _input_box(
+    input_box_rows(
         velocity,
         np.ascontiguousarray(drift, dtype=float),
         float(u_max),

@@ -171,7 +171,8 @@ def sweep(quick: bool, seeds: int, max_time: float, log: Callable[[str], None] =
     for label, config in cases(quick, max_time):
         try:
             Shield(config, 1)
-        except ConfigError as err:
+            Simulation(config, 1).reset([np.random.default_rng(0)])
+        except (ConfigError, ValueError) as err:  # refused, or no initial state without contact
             refused.append((label, str(err)))
             log(f"{label}: refused ({err})")
             continue

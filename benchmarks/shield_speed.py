@@ -1,199 +1,152 @@
-"""Speed of the CBF-QP: per QP solve, per shielded step, and a full `paper` run with the expert.
+"""Speed of the shield and the expert: the batched face with and without the shield, the
+filter's cost per agent, the expert's full `paper` run, and the QP backends side by side.
 
-    python benchmarks/shield_speed.py [--seed 0]
+    python benchmarks/shield_speed.py [--rounds 5] [--seed 0]
 
-1. QP solves with constraints active: every agent-QP the expert solves (status
-   "solved") during a 120 s `paper` run is recorded and solved again by a one-agent
-   filter, with the default settings (closed form where its KKT conditions hold, else
-   OSQP) and with OSQP only; median and p90 (fast-path check + solve + checks).
-2. Shielded steps (5 AUVs) with constraints active: CBFShield(paper) under a hostile
-   policy (full thrust at the nearest obstacle) for 15 s; median and p90 of the
-   filter alone and of the whole env.step, over the steps where the shield acted.
-3. The real-time factor of a full 120 s `paper` run with ExpertPolicy (reset and
-   every env.step + policy call through PettingZoo; nothing recorded), on one core:
-   the median of ``--repeats`` runs (the runs are listed: shared machines vary), with
-   the default filter and with OSQP solving every QP.
-4. With ``--breakdown``: the same run driven on the core directly (no PettingZoo
-   dicts), with the time per physics step of each part (where to optimise).
+1. ``VectorAUVEnv`` on ``obstacles_rl`` at B = 256 with random actions, shielded and
+   unshielded, in interleaved rounds: physics agent-steps per second (B x n agents x
+   10 physics steps per decision) and their ratio, medians over the rounds.
+2. The filter's cost at B = 1024: the time of the shield stage (rows, box, QP and
+   statistics for all B x n problems of a physics step) per agent, median over rounds.
+3. The expert's 120 s `paper` episode through the PettingZoo face (reset and every
+   ``env.step`` + policy call), real-time factor, median of the rounds; with the
+   default backend (active set) and with OSQP solving every QP.
+4. One batched call on 10^4 random QP scenes (tests/test_solvers.py's): microseconds
+   per QP of the active-set backend, and of OSQP, on the same problems.
+
+One core: every figure comes from this process alone (numba and BLAS single-threaded).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import platform
+import sys
 import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import auv_marl
-from auv_marl import cbf
+from auv_marl.config import CBFConfig
+from auv_marl.filter import QPFilter
 from auv_marl.policies import ExpertPolicy
-from auv_marl.wrappers import CBFShield
+from auv_marl.vector import VectorAUVEnv
+
+DECISIONS = 30
+"""Decisions (0.1 s each) per timed run of the batched face."""
 
 
-def _quantiles(seconds: list[float]) -> str:
-    us = np.array(seconds) * 1e6
-    return f"median {np.median(us):7.1f} us   p90 {np.percentile(us, 90):7.1f} us   (n = {len(us)})"
+def vector_rate(num_envs: int, shield: bool, seed: int) -> tuple[float, float]:
+    """(physics agent-steps per second, seconds in the shield stage per agent-step)."""
+    config = auv_marl.scenarios.make("obstacles_rl")
+    vector = VectorAUVEnv(config, num_envs, shield=shield)
+    vector.reset(list(range(seed, seed + num_envs)))
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1, 1, (DECISIONS + 1, num_envs, config.n_agents, vector.action_dim))
+    vector.step(actions[0])  # warm-up
+    in_shield = 0.0
+    if vector.shield is not None:
+        stage = vector.shield
+        call = stage.__call__
+
+        class Timed:
+            def __call__(self, sim, u):  # type: ignore[no-untyped-def]
+                nonlocal in_shield
+                start = time.perf_counter()
+                out = call(sim, u)
+                in_shield += time.perf_counter() - start
+                return out
+
+            def __getattr__(self, name):  # type: ignore[no-untyped-def]
+                return getattr(stage, name)
+
+        vector.shield = Timed()  # type: ignore[assignment]
+    start = time.perf_counter()
+    for k in range(1, DECISIONS + 1):
+        _, _, terminated, truncated = vector.step(actions[k])
+        ended = terminated | truncated
+        if ended.any():
+            vector.reset_envs(ended)
+    elapsed = time.perf_counter() - start
+    agent_steps = DECISIONS * config.decision_interval * num_envs * config.n_agents
+    return agent_steps / elapsed, in_shield / agent_steps
 
 
-def qp_solves(seed: int) -> dict[str, list[float]]:
-    """Seconds per QP with constraints active, each solved again by a one-agent filter.
-
-    Every agent-QP the expert met (status "solved") in a 120 s `paper` run is replayed
-    through ``QPFilter.filter`` (fast-path check, solve, checks) twice: with the default
-    settings (closed form where its KKT conditions hold, else OSQP) and with OSQP only.
-    """
-    recorded: list[tuple[np.ndarray, cbf.BarrierRows]] = []
-    original = cbf.QPFilter.filter
-
-    def record(self, u_nom, rows):  # type: ignore[no-untyped-def]
-        result = original(self, u_nom, rows)
-        for i in np.flatnonzero(result.status == cbf.SOLVED).tolist():
-            one = cbf.BarrierRows(*(np.array(field[i : i + 1]) for field in rows))
-            recorded.append((np.array(u_nom[i : i + 1]), one))
-        return result
-
-    cbf.QPFilter.filter = record  # type: ignore[method-assign]
-    try:
-        env = auv_marl.parallel_env("paper")
-        expert = ExpertPolicy(env)
-        obs, _ = env.reset(seed=seed)
-        while env.agents:
-            obs, *_ = env.step(expert(obs))
-    finally:
-        cbf.QPFilter.filter = original  # type: ignore[method-assign]
-    rows = env.config.obstacles.max_observed
-    times: dict[str, list[float]] = {}
-    for name, closed_form in (("default", True), ("osqp", False)):
-        config = dataclasses.replace(expert.cbf, closed_form=closed_form)
-        qp = cbf.QPFilter(1, rows, env.config.dynamics.u_max, config)
-        times[name] = []
-        for u_nom, one in recorded:
-            start = time.perf_counter()
-            qp.filter(u_nom, one)
-            times[name].append(time.perf_counter() - start)
-        times[f"{name}_counts"] = [float(v) for v in qp.solve_counts.values()]
-    return times
-
-
-def shielded_steps(seed: int) -> tuple[list[float], list[float]]:
-    env = CBFShield(auv_marl.parallel_env(config=auv_marl.scenarios.make("paper", max_time=15.0)))
-    sim = env.unwrapped.simulation
-    filter_times: list[float] = []
-    inner = env._filter
-
-    def timed(simulation, u):  # type: ignore[no-untyped-def]
-        start = time.perf_counter()
-        out = inner(simulation, u)
-        filter_times.append(time.perf_counter() - start)
-        return out
-
-    env.unwrapped._action_filters = [timed]
-    env.reset(seed=seed)
-    step_times, active_filter = [], []
-    while env.agents:
-        actions = {}
-        for i, agent in enumerate(env.agents):
-            k = int(np.argmin(sim.obstacle_distances[0, i]))
-            d = sim.obstacle_positions[0, k] - sim.x[0, i, :3]
-            actions[agent] = np.concatenate([d / np.abs(d).max(), [0.0, 0.0]]).astype(np.float32)
-        start = time.perf_counter()
-        _obs, _, _, _, infos = env.step(actions)
-        elapsed = time.perf_counter() - start
-        if any(info["shield_active"] for info in infos.values()):
-            step_times.append(elapsed)
-            active_filter.append(filter_times[-1])
-    return active_filter, step_times
-
-
-def full_run(seed: int, closed_form: bool = True) -> float:
-    """Wall seconds of a full 120 s `paper` episode with the expert (reset included)."""
+def expert_run(seed: int, solver: str) -> float:
+    """Real-time factor of a full 120 s `paper` episode with the expert (reset included)."""
     config = auv_marl.scenarios.make("paper")
-    config = dataclasses.replace(
-        config, cbf=dataclasses.replace(config.cbf, closed_form=closed_form)
-    )
-    env = auv_marl.parallel_env(config=config)
+    closed_form = solver != "osqp"
+    cbf = dataclasses.replace(config.cbf, solver=solver, closed_form=closed_form)
+    env = auv_marl.parallel_env(config=dataclasses.replace(config, cbf=cbf))
     expert = ExpertPolicy(env)
     start = time.perf_counter()
     obs, _ = env.reset(seed=seed)
     while env.agents:
         obs, *_ = env.step(expert(obs))
-    return time.perf_counter() - start
+    return config.max_time / (time.perf_counter() - start)
 
 
-def breakdown(seed: int) -> tuple[dict[str, float], float]:
-    """Microseconds per physics step of each part of the expert's loop on the core."""
-    from auv_marl.policies.expert import rows_from_values
+def qp_rates() -> dict[str, float]:
+    """Microseconds per QP of each backend on the same random scenes (solver only)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from test_solvers import _scenes
 
-    env = auv_marl.parallel_env("paper")
-    expert = ExpertPolicy(env)
-    sim, builder = env.simulation, env._observer
-    u_max, alpha = env.config.dynamics.u_max, expert.cbf.alpha
-    parts = dict.fromkeys(("observation", "si", "nominal", "rows", "filter", "action", "step"), 0.0)
-    clock = time.perf_counter
-    env.reset(seed=seed)
-    steps = env.config.steps_per_episode
-    for _ in range(steps):
-        t0 = clock()
-        obs = builder.build()[0]
-        t1 = clock()
-        values = expert.layout.si(obs)
-        t2 = clock()
-        u, fire = expert.nominal.control_and_trigger_values(values)
-        t3 = clock()
-        rows = rows_from_values(expert.layout, values, u_max, alpha)
-        t4 = clock()
-        result = expert.qp.filter(u[:, :3], rows)
-        t5 = clock()
-        u = u.copy()
-        u[:, :3] = result.u
-        action = expert.nominal.to_action(u, fire)
-        t6 = clock()
-        sim.step(action[None, :, :5] * u_max)
-        t7 = clock()
-        for name, a, b in zip(
-            parts, (t0, t1, t2, t3, t4, t5, t6), (t1, t2, t3, t4, t5, t6, t7), strict=True
-        ):
-            parts[name] += b - a
-    total = sum(parts.values())
-    return {name: value / steps * 1e6 for name, value in parts.items()}, 120.0 / total
+    u_nom, rows, lower, upper = _scenes(0, 10_000)
+    out = {}
+    for solver in ("active_set", "osqp"):
+        qp = QPFilter(10.0, CBFConfig(solver=solver, closed_form=False))
+        qp.filter(u_nom[:10], rows._replace(**{f: getattr(rows, f)[:10] for f in rows._fields}))
+        start = time.perf_counter()
+        qp.filter(u_nom, rows, lower, upper)
+        out[solver] = (time.perf_counter() - start) / qp.solve_counts["solver"] * 1e6
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds (medians)")
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
-    parser.add_argument("--repeats", type=int, default=5, help="full runs per setting")
-    parser.add_argument("--breakdown", action="store_true", help="also time each part on the core")
     args = parser.parse_args()
     print(
-        f"machine: {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}"
+        f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, "
+        f"Python {platform.python_version()}, numpy {np.__version__}; {args.rounds} rounds"
     )
-    qp = qp_solves(args.seed)
-    closed, osqp_count = qp["default_counts"]
+    vector_rate(8, True, args.seed)  # compile
+    plain, shielded, cost = [], [], []
+    for _ in range(args.rounds):
+        plain.append(vector_rate(256, False, args.seed)[0])
+        shielded.append(vector_rate(256, True, args.seed)[0])
+        cost.append(vector_rate(1024, True, args.seed)[1])
+    ratios = [s / p for s, p in zip(shielded, plain, strict=True)]
     print(
-        "QP solve, constraints active      :",
-        _quantiles(qp["default"]),
-        f"[{closed / (closed + osqp_count):.0%} in closed form]",
+        f"VectorAUVEnv obstacles_rl B=256, physics agent-steps/s: unshielded "
+        f"{np.median(plain) / 1e6:.2f} M, shielded {np.median(shielded) / 1e6:.2f} M, "
+        f"ratio {np.median(ratios):.0%} (rounds: {' '.join(f'{r:.0%}' for r in ratios)})"
     )
-    print("QP solve, constraints active, OSQP:", _quantiles(qp["osqp"]))
-    filters, steps = shielded_steps(args.seed)
-    print("shield filter, 5 AUVs, active     :", _quantiles(filters))
-    print("shielded env.step, 5 AUVs, active :", _quantiles(steps))
-    for label, closed_form in (("", True), (", OSQP only", False)):
-        walls = sorted(full_run(args.seed, closed_form) for _ in range(args.repeats))
-        factors = " ".join(f"{120.0 / w:.1f}x" for w in walls)
+    print(
+        f"shield stage at B=1024: {np.median(cost) * 1e6:.3f} us per agent per physics step "
+        f"(rounds: {' '.join(f'{c * 1e6:.3f}' for c in cost)})"
+    )
+    for solver in ("auto", "osqp"):
+        factors = [expert_run(args.seed, solver) for _ in range(args.rounds)]
         print(
-            f"paper, 120 s, ExpertPolicy{label:<11}: median {np.median(walls):.2f} s wall, "
-            f"real-time factor {120.0 / np.median(walls):.1f}x (runs: {factors})"
+            f"paper, 120 s, ExpertPolicy, solver={solver:<5}: real-time factor "
+            f"{np.median(factors):.1f}x (rounds: {' '.join(f'{f:.1f}x' for f in factors)})"
         )
-    if args.breakdown:
-        parts, factor = breakdown(args.seed)
-        print(
-            "core path, us per physics step    : "
-            + ", ".join(f"{name} {value:.0f}" for name, value in parts.items())
-            + f"; total {sum(parts.values()):.0f}, real-time factor {factor:.1f}x"
-        )
+    rates = qp_rates()
+    print(
+        "10^4 random QP scenes, us per QP given to the solver: "
+        + ", ".join(f"{name} {value:.2f}" for name, value in rates.items())
+        + f" ({rates['osqp'] / rates['active_set']:.0f}x)"
+    )
 
 
 if __name__ == "__main__":

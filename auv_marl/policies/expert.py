@@ -27,12 +27,13 @@ from auv_marl.barrier import (
     empty_rows,
     guarantee_problems,
     hold_tuple,
+    store_normal,
 )
 from auv_marl.config import CBFConfig
-from auv_marl.filter import STATUSES, FilterResult, QPFilter
+from auv_marl.filter import STATUSES, FilterResult, QPFilter, bound_and_check
 from auv_marl.observations import OBSTACLE_FEATURES
-from auv_marl.policies.nominal import PAPER_GAIN, NominalIETPolicy
-from auv_marl.shield import input_box
+from auv_marl.policies.nominal import PAPER_GAIN, NominalIETPolicy, nominal_rows
+from auv_marl.shield import input_box_rows
 
 if TYPE_CHECKING:
     from auv_marl.env import MultiAUVEnv
@@ -68,23 +69,21 @@ def _observed_rows(
     drift is its own f_T minus the obstacle's acceleration; a = u_m + u_mo. The
     observation holds no speed bound, so the sampled-data braking takes v_mo = 0.
     """
-    dp = np.empty(3)
-    dv = np.empty(3)
-    relative_drift = np.empty(3)
     for i in range(values.shape[0]):
         row = values[i]
         for slot in range(slots):
             base = obstacle_start + OBSTACLE_FEATURES * slot
-            for k in range(3):
-                own = row[velocity_start + k]
-                dp[k] = 0.0 - row[base + k]
-                dv[k] = own - (row[base + 3 + k] + own)
-                relative_drift[k] = row[drift_start + k] - row[base + 6 + k]
-            barrier_row(
-                dp, dv, relative_drift, row[base + 9], u_max + row[base + 10], 0.0, 1.0,
-                alpha, u_max, row[mask_start + slot] > 0.5, 1.0, hold, i, slot,
-                G, g, h, clearance, valid, inside, direction, g_safe,
+            o = row[base : base + OBSTACLE_FEATURES]
+            f = row[drift_start : drift_start + 3]
+            observed = row[mask_start + slot] > 0.5
+            # dp = -(observed centre); dv = own - (observed relative + own) = -(observed relative)
+            rhs, safe, value, gap, binds, entered, n0, n1, n2 = barrier_row(
+                -o[0], -o[1], -o[2], -o[3], -o[4], -o[5], f[0] - o[6], f[1] - o[7], f[2] - o[8],
+                o[9], u_max + o[10], 0.0, 1.0, alpha, u_max, observed, 1.0, hold,
             )  # fmt: skip
+            g[i, slot], g_safe[i, slot], h[i, slot], clearance[i, slot] = rhs, safe, value, gap
+            valid[i, slot], inside[i, slot] = binds, entered
+            store_normal(G, direction, i, slot, n0, n1, n2, observed and not entered)
 
 
 def rows_from_values(
@@ -139,6 +138,84 @@ def rows_from_observations(
     return rows_from_values(layout, layout.si(obs), u_max, alpha, hold)
 
 
+@njit
+def _act(
+    obs: np.ndarray,
+    scale: np.ndarray,
+    nominal: tuple[np.ndarray, int, int, int, int, int, float, float, float],
+    offsets: tuple[int, int, int, int, int],
+    u_max: float,
+    alpha: float,
+    hold: tuple[float, float, float, float],
+    norm: float,
+    tolerance: float,
+    values: np.ndarray,
+    u: np.ndarray,
+    fire: np.ndarray,
+    rows: tuple[
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+    ],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    u_nom: np.ndarray,
+    result: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    need: np.ndarray,
+    within: np.ndarray,
+    action: np.ndarray,
+) -> bool:
+    """One call of :meth:`ExpertPolicy.act`: observations (n, size) to SI ``values``, (27)
+    and (28) (``u``, ``fire``), the rows (77) (+ the sampled-data condition), the input
+    box, the bounded nominal input and its check (``result``: filtered u, active,
+    correction, max and safety violations), and the ``action`` (n, dim) of the bounded
+    input. True if some agent needs the QP (the filter's slow path: the translational
+    part of ``action`` is then to be written from the filtered input)."""
+    n, size = obs.shape
+    for i in range(n):
+        for k in range(size):
+            values[i, k] = obs[i, k] * scale[k]
+    gain, neighbour, degree, leader, error, time_index, beta1, threshold, sigma = nominal
+    nominal_rows(
+        values, gain, neighbour, degree, leader, error, time_index, beta1, threshold, sigma,
+        u, fire,
+    )  # fmt: skip
+    velocity, drift, obstacle, mask, slots = offsets
+    G, g, h, clearance, valid, inside, direction, g_safe = rows
+    _observed_rows(
+        values, velocity, drift, obstacle, mask, slots, u_max, alpha, hold,
+        G, g, h, clearance, valid, inside, direction, g_safe,
+    )  # fmt: skip
+    for i in range(n):
+        for k in range(3):
+            u_nom[i, k] = u[i, k]
+    if hold[0] > 0.0:
+        input_box_rows(
+            values[:, velocity : velocity + 3], values[:, drift : drift + 3],
+            u_max, hold[1], hold[0], lower, upper,
+        )  # fmt: skip
+    else:
+        lower[:] = -u_max
+        upper[:] = u_max
+    filtered, active, correction, max_violation, safety_violation = result
+    bound_and_check(
+        u_nom, lower, upper, norm, G, g, g_safe, valid, inside, tolerance,
+        filtered, active, correction, max_violation, safety_violation, need, within,
+    )  # fmt: skip
+    for i in range(n):
+        for k in range(5):
+            value = (filtered[i, k] if k < 3 else u[i, k]) / u_max
+            action[i, k] = min(max(value, -1.0), 1.0)
+        if action.shape[1] > 5:
+            action[i, 5] = 1.0 if fire[i] else -1.0
+    return need.any()
+
+
 class ExpertPolicy:
     """IET consensus + CBF-QP, acting from each agent's observation alone.
 
@@ -172,33 +249,61 @@ class ExpertPolicy:
                 stacklevel=2,
             )
         self.last_result: FilterResult | None = None
-        self.status_counts = dict.fromkeys(STATUSES, 0)
+        self._counts = np.zeros(len(STATUSES), dtype=np.int64)
         self._offsets = _offsets(self.layout)
-        self._velocity = self.layout["own_velocity"].slice.start
-        self._drift = self.layout["own_drift"].slice.start
+        n, size = env.config.n_agents, self.layout.size
+        # work arrays of one call, reused (nothing of them is handed out)
+        self._scale = self.layout.si(np.ones(size))
+        self._values = np.empty((n, size))
+        self._rows = empty_rows(n, self._offsets[-1])
+        self._box = (np.empty((n, 3)), np.empty((n, 3)))
+        self._nominal_parameters = self.nominal.kernel_parameters()
+        self._u, self._fire = np.empty((n, 5)), np.empty(n, dtype=np.bool_)
+        self._u_nom = np.empty((n, 3))
+        self._need, self._within = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+        self._action_dim = env.action_dim
+
+    @property
+    def status_counts(self) -> dict[str, int]:
+        """Agent-steps of each filter status since construction."""
+        return dict(zip(STATUSES, self._counts.tolist(), strict=True))
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for the stacked observations of all agents (n, size) -> (n, action_dim)."""
-        values = self.layout.si(obs)
-        u, fire = self.nominal.control_and_trigger_values(values)
-        rows = _rows_at(values, self._offsets, self.u_max, self.cbf.alpha, self._hold)
-        lower = upper = None
-        if self.hold is not None:
-            v, f = self._velocity, self._drift
-            lower, upper = input_box(
-                values[:, v : v + 3], values[:, f : f + 3], self.u_max, self._v_max, self._dt
-            )
-        result = self.qp.filter(u[:, :3], rows, lower, upper)
+        n = len(obs)
+        u, fire, u_nom, need, within = self._u, self._fire, self._u_nom, self._need, self._within
+        action = np.empty((n, self._action_dim), dtype=np.float32)
+        result = FilterResult(
+            np.empty((n, 3)),
+            np.zeros(n, dtype=np.int64),
+            np.empty(n, dtype=np.int64),
+            np.empty(n),
+            np.empty(n),
+            np.empty(n),
+        )
+        lower, upper = self._box
+        rows = self._rows
+        tolerance = self.cbf.tolerance
+        if _act(
+            np.asarray(obs), self._scale, self._nominal_parameters, self._offsets, self.u_max,
+            self.cbf.alpha, self._hold, self.qp.norm, tolerance, self._values, u, fire, rows,
+            lower, upper, u_nom, result[:1] + result[2:], need, within, action,
+        ):  # fmt: skip
+            self.qp.solve_needed(u_nom, rows, rows.valid, lower, upper, need, within, result)
+            self._counts += np.bincount(result.status, minlength=len(STATUSES))
+            action[:, :3] = np.clip(result.u / self.u_max, -1.0, 1.0)
+        else:
+            self._counts[0] += n  # all passed through
         self.last_result = result
-        for code in result.status.tolist():
-            self.status_counts[STATUSES[code]] += 1
-        u[:, :3] = result.u  # u is this call's own array
-        return self.nominal.to_action(u, fire)
+        return action
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        agents = [a for a in self.agents if a in observations]
-        if len(agents) != len(self.agents):
-            missing = [a for a in self.agents if a not in observations]
-            raise ValueError(f"ExpertPolicy needs every agent's observation; missing {missing}")
-        actions = self.act(np.stack([observations[a] for a in agents]))
-        return dict(zip(agents, actions, strict=True))
+        agents = self.agents
+        try:
+            stacked = np.array([observations[a] for a in agents])
+        except KeyError:
+            missing = [a for a in agents if a not in observations]
+            raise ValueError(
+                f"ExpertPolicy needs every agent's observation; missing {missing}"
+            ) from None
+        return dict(zip(agents, self.act(stacked), strict=True))

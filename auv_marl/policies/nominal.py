@@ -60,7 +60,7 @@ def iet_consensus_control(
 
 
 @njit
-def _nominal(
+def nominal_rows(
     values: np.ndarray,
     gain: np.ndarray,
     neighbour_start: int,
@@ -133,6 +133,22 @@ class NominalIETPolicy:
         self._error_start = layout["measurement_error"].start
         self._time_index = layout["window"].start + 3  # t / max_time, times max_time in SI
 
+    def kernel_parameters(self) -> tuple[np.ndarray, int, int, int, int, int, float, float, float]:
+        """What :func:`nominal_rows` takes after the observations: gain, the layout's
+        offsets, beta_1, beta_2 / divisor, sigma."""
+        comms = self.config.comms
+        return (
+            self.gain,
+            self._neighbour_start,
+            self._degree,
+            self._leader_start,
+            self._error_start,
+            self._time_index,
+            float(comms.beta1),
+            float(comms.beta2 / self.threshold_divisor),
+            float(comms.sigma),
+        )
+
     def control(self, obs: np.ndarray) -> np.ndarray:
         """Unsaturated (27) from stacked observations (..., size) -> (..., 5)."""
         return self.control_and_trigger(obs)[0]
@@ -152,7 +168,7 @@ class NominalIETPolicy:
         u = np.empty((rows.shape[0], 5))
         fire = np.empty(rows.shape[0], dtype=np.bool_)
         comms = self.config.comms
-        _nominal(
+        nominal_rows(
             rows,
             self.gain,
             self._neighbour_start,
