@@ -33,9 +33,14 @@ the next physics instant is still one from which braking succeeds:
 with b = ``sampled_braking`` the braking the AUV can always apply (u_m less the
 obstacle's acceleration bound, the drift bound and the step's error terms). Along
 the fixed normal n the one-step motion under the held relative acceleration
-q = n.(f + u - u_o) is exact, and d+ >= n.dp+, r+ >= n.dv+ - eps_rot (the normal
-turns by at most (||dv|| + A dt) dt / d_min, A the relative acceleration bound),
-so with E_v = 2 u_mo dt the obstacle's acceleration change over the step
+q = n.(f + u - u_o) is exact, and d+ >= n.dp+. The approach speed along the new
+normal n+ differs from the one along n by the turn of the normal: writing
+dp+ = alpha n + beta and dv+ = gamma n + omega (beta, omega perpendicular to n),
+r+ = (alpha gamma + beta.omega) / ||dp+||, where beta.omega >= -(9/16) A^2 dt^3 for
+every tangential speed (A the relative acceleration bound) and the gamma term only
+helps an approach; so s+ <= -(n.dv+) + eps_rot with eps_rot = (9/16) A^2 dt^3 / d_min,
+d_min the least distance within the step. With E_v = 2 u_mo dt the obstacle's
+acceleration change over the step
 
     c+ >= c + r dt + q dt^2 / 2 - E_v dt / 2,   s+ <= -(r + q dt - E_v) + eps_rot,
 
@@ -77,6 +82,8 @@ __all__ = [
 INSIDE_EPS = 1e-9
 """Clearance (m) at or below which an agent counts as inside a barrier."""
 _SQRT3 = math.sqrt(3.0)
+_TURNING = 9.0 / 16.0
+"""eps_rot = (9/16) A^2 dt^3 / d_min (module docstring)."""
 
 
 class BarrierRows(NamedTuple):
@@ -140,18 +147,22 @@ def sampled_braking(
 ) -> tuple[float, float]:
     """(b, A): the braking the sampled-data condition assumes and the relative acceleration bound.
 
-    b = pair (min(u_m, (v_max - v_mo) / dt) - f_bound) - 3 u_mo - eps / dt:
+    b = min(u_m, (v_max - v_mo) / dt) - f_bound - 3 u_mo - eps / dt:
 
-    - the push an agent can hold over a whole step: u_m, unless the velocity bound stops
+    - the push one agent can hold over a whole step: u_m, unless the velocity bound stops
       it first. Braking drives the agent's velocity towards the obstacle's (at most v_mo),
       so each component keeps at least v_max - v_mo of room, which a step's push of
       (v_max - v_mo) / dt uses up (the input box of :func:`auv_marl.shield.input_box`);
     - less the drift bound, the obstacle's acceleration now (u_mo) and its change over the
       step (2 u_mo), and eps / dt, eps the turning term of the module docstring at its
-      largest (relative speed 2 sqrt(3) v_max, the distance within one step of D_s).
+      largest (the distance within one step of D_s at the relative speed 2 sqrt(3) v_max).
 
-    ``pair`` is 1 for an obstacle and 2 for two AUVs (both brake; v_mo = 0 then). b <= 0
-    means no braking can be relied on (the configuration is refused).
+    ``pair`` is 1 for an obstacle and 2 for two AUVs (v_mo = u_mo = 0 then). Two AUVs
+    could brake with twice one's push, but an AUV between two others cannot brake for
+    both: counting on one AUV's push per pair lets either AUV of a pair resolve it alone
+    (the joint QP of :class:`auv_marl.shield.Shield` uses that). A, the relative
+    acceleration bound of the turning term, counts both AUVs. b <= 0 means no braking
+    can be relied on (the configuration is refused).
     """
     dt, v_max, drift_bound, reach = hold
     accel = pair * (reach + drift_bound) + u_mo
@@ -159,9 +170,9 @@ def sampled_braking(
     nearest = safety - speed * dt - 0.5 * accel * dt * dt
     if nearest <= 0.0 or v_mo >= v_max:
         return -math.inf, accel
-    turning = accel * speed * dt * dt / (2.0 * nearest)
+    turning = _TURNING * accel * accel * dt * dt * dt / nearest
     push = min(u_max, (v_max - v_mo) / dt)
-    return pair * (push - drift_bound) - 3.0 * u_mo - turning / dt, accel
+    return push - drift_bound - 3.0 * u_mo - turning / dt, accel
 
 
 @inline_njit
@@ -179,7 +190,7 @@ def _sampled_minimum(
     instant brakeable (module docstring). ``variation`` is the obstacle's E_v / dt."""
     e_v = variation * dt
     nearest = max(d - speed * dt - 0.5 * accel * dt * dt, 1e-9)
-    turning = accel * (speed + accel * dt) * dt * dt / (2.0 * nearest)
+    turning = _TURNING * accel * accel * dt * dt * dt / nearest
     x0 = clearance + radial * dt - 0.5 * e_v * dt  # c+ = x0 + w dt / 2, w = q dt
     y0 = e_v + turning - radial  # s+ = y0 - w
     domain = -2.0 * x0 / dt  # c+ >= 0

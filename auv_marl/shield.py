@@ -46,8 +46,18 @@ from auv_marl.barrier import (
     store_normal,
 )
 from auv_marl.config import CBFConfig, EnvConfig
-from auv_marl.filter import FALLBACK, STATUSES, FilterResult, QPFilter
+from auv_marl.filter import (
+    FALLBACK,
+    PASSTHROUGH,
+    RELAXED,
+    SOLVED,
+    STATUSES,
+    FilterResult,
+    QPFilter,
+    check,
+)
 from auv_marl.simulation import Simulation
+from auv_marl.solvers.active_set import project, workspace
 
 __all__ = ["SHIELD_STATUS_CODES", "Shield", "input_box", "input_box_rows", "state_rows"]
 
@@ -201,6 +211,97 @@ def input_box(
 
 
 @njit
+def _joint(
+    rescue: np.ndarray,
+    n: int,
+    m: int,
+    u_nom: np.ndarray,
+    G: np.ndarray,
+    g: np.ndarray,
+    valid: np.ndarray,
+    inside: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    tolerance: float,
+    u: np.ndarray,
+    solved: np.ndarray,
+) -> None:
+    """One QP per env in ``rescue`` (B,) over all its AUVs' inputs (3 n variables):
+    min sum_i ||u_i - u_nom,i||^2 s.t. every obstacle row of each AUV, each AUV pair's
+    whole row on u_i - u_j (the sum of its two halves: G_ij (u_i - u_j) <= g_ij + g_ji),
+    and each AUV's box. Where it is solved (and checked to ``tolerance``), the env's
+    inputs are written to ``u`` (B * n, 3) and ``solved`` (B,) is set.
+
+    Rows are (B * n, K): obstacles in slots 0 .. m - 1, then the other AUVs in index order.
+    An env with an AUV inside a barrier is left alone (its fallback pushes out).
+    """
+    dim = 3 * n
+    pairs = n * (n - 1) // 2
+    capacity = n * m + pairs + 6 * n
+    A = np.zeros((capacity, dim))
+    b = np.empty(capacity)
+    x0 = np.empty(dim)
+    x = np.empty(dim)
+    work = workspace(dim, capacity)
+    for env in range(rescue.shape[0]):
+        solved[env] = False
+        if not rescue[env]:
+            continue
+        first = env * n
+        entered = False
+        for i in range(n):
+            for k in range(G.shape[1]):
+                entered |= inside[first + i, k]
+        if entered:
+            continue
+        rows = 0
+        A[:] = 0.0
+        for i in range(n):
+            p = first + i
+            for j in range(3):
+                x0[3 * i + j] = u_nom[p, j]
+            for o in range(m):
+                if valid[p, o]:
+                    for j in range(3):
+                        A[rows, 3 * i + j] = G[p, o, j]
+                    b[rows] = g[p, o]
+                    rows += 1
+            for j in range(i + 1, n):
+                slot_i = m + j - 1  # j > i: j's slot in i's rows
+                slot_j = m + i  # i < j: i's slot in j's rows
+                q = first + j
+                if not (valid[p, slot_i] or valid[q, slot_j]):
+                    continue  # neither half can bind: nor can the whole
+                for c in range(3):
+                    A[rows, 3 * i + c] = G[p, slot_i, c]
+                    A[rows, 3 * j + c] = -G[p, slot_i, c]
+                b[rows] = g[p, slot_i] + g[q, slot_j]
+                rows += 1
+        for i in range(n):
+            for c in range(3):
+                A[rows, 3 * i + c] = 1.0
+                b[rows] = upper[first + i, c]
+                A[rows + 1, 3 * i + c] = -1.0
+                b[rows + 1] = -lower[first + i, c]
+                rows += 2
+        status, _ = project(A, b, rows, dim, x0, x, 20 * (rows + dim) + 50, work)
+        if status != 0:
+            continue
+        ok = True
+        for r in range(rows):
+            lhs = 0.0
+            for c in range(dim):
+                lhs += A[r, c] * x[c]
+            ok = ok and lhs - b[r] <= tolerance
+        if not ok:
+            continue
+        solved[env] = True
+        for i in range(n):
+            for c in range(3):
+                u[first + i, c] = x[3 * i + c]
+
+
+@njit
 def _record(
     status: np.ndarray,
     correction: np.ndarray,
@@ -258,6 +359,9 @@ class Shield:
         slack-relaxed QP or a fallback): where the guarantee was not kept."""
         self.last_result: FilterResult | None = None
         """The filter's result of the latest physics step, problem b * n + i."""
+        self._pairs = config.agent_collision_distance > 0 and n > 1
+        self.rescued = 0
+        """Env-steps where one QP over an env's AUVs resolved what the split rows could not."""
 
     def start_step(self) -> None:
         """Zero the per-env-step status and correction (call before each env step)."""
@@ -288,7 +392,10 @@ class Shield:
                 dynamics.v_max,
                 dynamics.dt,
             )
-        result = self.filter.filter(u[..., :3].reshape(B * n, 3), rows, lower, upper)
+        u_nom = np.ascontiguousarray(u[..., :3].reshape(B * n, 3))
+        result = self.filter.filter(u_nom, rows, lower, upper)
+        if self._pairs:
+            self._rescue(u_nom, rows, lower, upper, result)
         self.last_result = result
         _record(
             result.status,
@@ -304,6 +411,51 @@ class Shield:
         filtered = np.array(u, dtype=float)
         filtered[..., :3] = result.u.reshape(B, n, 3)
         return filtered
+
+    def _rescue(
+        self,
+        u_nom: np.ndarray,
+        rows: BarrierRows,
+        lower: np.ndarray | None,
+        upper: np.ndarray | None,
+        result: FilterResult,
+    ) -> None:
+        """AUV-AUV conflicts: where an env's split rows left an AUV without a solution
+        (relaxed beyond the guarantee, or a fallback), one QP over the env's AUVs
+        (:func:`_joint`) may still meet every whole pair row: with (77) where it can,
+        else with the sampled-data rows alone. Statuses: ``solved``, ``relaxed`` (77
+        yielded) for the AUVs whose input it changed."""
+        B, n, tol = self.num_envs, self.n_agents, self.cbf.tolerance
+        lost = (result.safety_violation > tol) | (result.status == FALLBACK)
+        rescue = lost.reshape(B, n).any(axis=1)
+        if not rescue.any():
+            return
+        if lower is None or upper is None:
+            u_max = self.config.dynamics.u_max
+            lower, upper = np.full((B * n, 3), -u_max), np.full((B * n, 3), u_max)
+        m = self.config.obstacles.count
+        u = result.u.copy()
+        for rhs, status in ((rows.g, SOLVED), (rows.g_safe, RELAXED)):
+            solved = np.zeros(B, dtype=np.bool_)
+            _joint(
+                rescue, n, m, u_nom, rows.G, rhs, rows.valid, rows.inside, lower, upper, tol,
+                u, solved,
+            )  # fmt: skip
+            if solved.any():
+                agents = np.repeat(solved, n)
+                moved = np.abs(u - result.u).max(axis=1) > 0.0
+                kept = (result.status == PASSTHROUGH) & ~moved  # untouched by either QP
+                result.u[agents] = u[agents]
+                result.status[agents & ~kept] = status
+                check(
+                    rows.G, rows.g, rows.g_safe, rows.valid, rows.inside, result.u, u_nom,
+                    tol, result.active, result.correction, result.max_violation,
+                    result.safety_violation, np.empty(B * n, dtype=np.bool_),
+                )  # fmt: skip
+                self.rescued += int(solved.sum())
+            rescue &= ~solved
+            if not rescue.any():
+                return
 
     def info(self, env: int = 0) -> list[dict[str, Any]]:
         """Per agent of env ``env``: ``shield_active``, ``shield_correction`` (the largest

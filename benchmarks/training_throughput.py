@@ -1,13 +1,15 @@
 """Agent-steps per second of SB3 PPO training (updates included), auv-marl beside mpe2.
 
     python benchmarks/training_throughput.py [--timesteps 81920] [--copies 16] [--rounds 3]
+        [--shield]
 
 Both sides train SB3 PPO ("MlpPolicy", n_steps 512, batch 256, 10 epochs: SB3's
 defaults but for a shorter rollout) with parameter sharing over ``--copies`` env
 copies of 5 agents (16 by default: 80 slots; ``--copies 4`` gives 20):
 
 - auv-marl: ``training.sb3_env.AUVVecEnv`` on ``consensus_rl`` and on ``obstacles_rl``
-  (one decision = 10 physics steps of 0.01 s), ``PPO(..., seed=0)``;
+  (one decision = 10 physics steps of 0.01 s), ``PPO(..., seed=0)``; with ``--shield``
+  also shielded (the CBF shield filtering every physics step), beside the unshielded rate;
 - the peer: mpe2's ``simple_spread_v3`` (N = 5, continuous actions) through SuperSuit
   (``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``), ``PPO(..., seed=None)``:
   the one way it runs (with a seed SB3 calls ``ConcatVecEnv.seed``, which is missing).
@@ -103,6 +105,9 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=81920, help="timed agent-steps per side")
     parser.add_argument("--copies", type=int, default=16, help="env copies (5 agents each)")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (median kept)")
+    parser.add_argument(
+        "--shield", action="store_true", help="also train on shielded envs, beside the plain ones"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     print(
@@ -119,6 +124,10 @@ def main() -> None:
         sides[f"auv-marl {scenario} (AUVVecEnv)"] = lambda c=config: AUVVecEnv(
             c, copies=args.copies
         )
+        if args.shield:
+            sides[f"auv-marl {scenario}, shielded"] = lambda c=config: AUVVecEnv(
+                c, copies=args.copies, shield=True
+            )
     rates: dict[str, list[float]] = {name: [] for name in sides}
     for round_ in range(args.rounds):  # interleaved: a shared machine's speed drifts
         for name, make in sides.items():

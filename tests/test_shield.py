@@ -227,3 +227,20 @@ def test_the_wrapper_does_not_change_the_env_it_wraps():
     shielded.reset(seed=0)
     shielded.step({a: np.ones(5, np.float32) for a in shielded.agents})
     assert shielded.episode_statistics()["filtered_steps"] == 5
+
+
+def test_hostile_sweep_quick():
+    """benchmarks/hostile_shield.py --quick: hostile policies on paper, obstacles_rl,
+    moving_obstacles and head_on at u_max 10 and 1000, v_max 2 and 20, AUV-AUV
+    avoidance on obstacles_rl: no physics instant below D_s - 1e-3, no lost guarantee;
+    what the shield refuses, it refuses with the reason."""
+    from benchmarks.hostile_shield import TOLERANCE, sweep
+
+    result = sweep(quick=True, seeds=2, max_time=12.0, log=lambda line: None)
+    assert result["episodes"] >= 100
+    assert min(row["min_clearance"] for row in result["rows"]) >= -TOLERANCE
+    assert not result["breaches"]
+    assert sum(row["unguarded"] for row in result["rows"]) == 0
+    reasons = " ".join(reason for _, reason in result["refused"])
+    assert "moving_obstacles" in " ".join(label for label, _ in result["refused"])
+    assert "it can run an AUV down" in reasons

@@ -213,7 +213,7 @@ def _act(
             action[i, k] = min(max(value, -1.0), 1.0)
         if action.shape[1] > 5:
             action[i, 5] = 1.0 if fire[i] else -1.0
-    return need.any()
+    return bool(need.any())
 
 
 class ExpertPolicy:

@@ -39,7 +39,7 @@ from auv_marl._jit import njit
 from auv_marl.config import CBFConfig
 from auv_marl.solvers import FAILED, SOLVED, QPBatch
 
-__all__ = ["ActiveSetSolver", "project"]
+__all__ = ["ActiveSetSolver", "project", "workspace"]
 
 OPTIMAL, INFEASIBLE, ITERATION_LIMIT = range(3)
 NORM_CUTS = 24
@@ -196,7 +196,7 @@ def project(
 
 
 @njit
-def _workspace(
+def workspace(
     dim: int, rows: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Scratch arrays of :func:`project` for ``dim`` variables and ``rows`` rows."""
@@ -246,7 +246,7 @@ def _solve_exact(
     A = np.empty((capacity, 3))
     b = np.empty(capacity)
     x = np.empty(3)
-    work = _workspace(3, capacity)
+    work = workspace(3, capacity)
     for i in range(P):
         if not select[i]:
             continue
@@ -303,7 +303,7 @@ def _solve_relaxed(
     b = np.empty(capacity)
     y0 = np.zeros(dim_max)
     y = np.empty(dim_max)
-    work = _workspace(dim_max, capacity)
+    work = workspace(dim_max, capacity)
     scale = 1.0 / math.sqrt(slack_weight)
     for i in range(P):
         if not select[i]:
