@@ -20,7 +20,7 @@ from auv_marl.observations import (
     build_state,
     state_size,
 )
-from auv_marl.rewards import BROADCAST, COLLISION, TERMS, RewardAccumulator
+from auv_marl.rewards import BROADCAST, COLLISION, RewardAccumulator, terms_dict
 from auv_marl.shield import Shield
 from auv_marl.simulation import Simulation, Snapshot
 
@@ -388,16 +388,16 @@ class MultiAUVEnv(ParallelEnv):
     ) -> dict[str, dict[str, Any]]:
         """Per-agent infos; ``terms`` (len(TERMS), n) weighted reward terms (None at reset)."""
         sim = self._sim
-        pos_err, vel_err, att_err = (e[0].tolist() for e in sim.tracking_errors())
         n = self.config.n_agents
+        pos_err, vel_err, att_err = sim.tracking_error_array()[:, 0].tolist()
         if sim.obstacles.count:
             min_distance = sim.obstacle_distances[0].min(axis=1).tolist()
         else:
-            min_distance = [float("inf")] * n
+            min_distance = [math.inf] * n
         reward_terms = (
             [{} for _ in range(n)]
             if terms is None
-            else [dict(zip(TERMS, row, strict=True)) for row in terms.T.tolist()]
+            else [terms_dict(row) for row in terms.T.tolist()]
         )
         time = float(sim.time[0])
         fired, counts = triggered.tolist(), sim.trigger_counts[0].tolist()
