@@ -73,6 +73,8 @@ __all__ = [
     "empty_rows",
     "guarantee_problems",
     "hold_tuple",
+    "input_box",
+    "input_box_rows",
     "obstacle_rows",
     "sampled_braking",
     "stack_rows",
@@ -152,7 +154,7 @@ def sampled_braking(
     - the push one agent can hold over a whole step: u_m, unless the velocity bound stops
       it first. Braking drives the agent's velocity towards the obstacle's (at most v_mo),
       so each component keeps at least v_max - v_mo of room, which a step's push of
-      (v_max - v_mo) / dt uses up (the input box of :func:`auv_marl.shield.input_box`);
+      (v_max - v_mo) / dt uses up (the input box of :func:`input_box`);
     - less the drift bound, the obstacle's acceleration now (u_mo) and its change over the
       step (2 u_mo), and eps / dt, eps the turning term of the module docstring at its
       largest (the distance within one step of D_s at the relative speed 2 sqrt(3) v_max).
@@ -521,6 +523,51 @@ def braking_table(
         braking[index] = b if b > 0.0 else pair * u_max
     push = pair * config.dynamics.translational_drift_bound + bounds
     return braking, push
+
+
+@njit
+def input_box_rows(
+    velocity: np.ndarray,
+    drift: np.ndarray,
+    u_max: float,
+    v_max: float,
+    dt: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+) -> None:
+    """:func:`input_box` into ``lower``, ``upper`` (compiled)."""
+    for i in range(velocity.shape[0]):
+        for k in range(3):
+            high = min(u_max, (v_max - velocity[i, k]) / dt - drift[i, k])
+            low = max(-u_max, (-v_max - velocity[i, k]) / dt - drift[i, k])
+            high = max(high, -u_max)
+            low = min(low, high)
+            lower[i, k] = low
+            upper[i, k] = high
+
+
+def input_box(
+    velocity: np.ndarray, drift: np.ndarray, u_max: float, v_max: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) (P, 3): the inputs within |u_k| <= u_m under which no velocity
+    component reaches v_max inside the coming step (v + (f + u) dt within the bound),
+    so that the held input acts exactly as the barrier rows assume.
+
+    Args:
+        velocity, drift: (P, 3) translational velocity (m/s) and drift f_T (m/s^2).
+    """
+    velocity = np.ascontiguousarray(velocity, dtype=float)
+    lower, upper = np.empty(velocity.shape), np.empty(velocity.shape)
+    input_box_rows(
+        velocity,
+        np.ascontiguousarray(drift, dtype=float),
+        float(u_max),
+        float(v_max),
+        float(dt),
+        lower,
+        upper,
+    )
+    return lower, upper
 
 
 def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[str]:

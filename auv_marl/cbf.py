@@ -24,6 +24,7 @@ from auv_marl.barrier import (
     agent_rows,
     barrier_row,
     empty_rows,
+    input_box,
     obstacle_rows,
     stack_rows,
 )
@@ -133,7 +134,9 @@ def safety_filter(
         closed_form: solve single-active-row QPs in closed form (else the solver solves all).
         solver: the QP backend ("auto", "active_set", "osqp", or a registered name).
         hold: the zero-order hold of your simulator (:class:`~auv_marl.barrier.HoldModel`),
-            to add the sampled-data condition; None (default) gives (77) as the paper writes it.
+            to add the sampled-data condition and bound the input so that no velocity
+            component passes ``hold.v_max`` within the step; None (default) gives (77) as
+            the paper writes it.
 
     Raises:
         ValueError: NaN or infinite values, wrong shapes, non-positive distances or
@@ -185,7 +188,10 @@ def safety_filter(
         float(alpha),
         hold=hold,
     )
-    result = _filter(float(u_max), config).filter(u_nom[None], rows)
+    lower = upper = None
+    if hold is not None:
+        lower, upper = input_box(velocity[None], drift[None], float(u_max), hold.v_max, hold.dt)
+    result = _filter(float(u_max), config).filter(u_nom[None], rows, lower, upper)
     return SafetyResult(
         u=result.u[0],
         status=STATUSES[int(result.status[0])],

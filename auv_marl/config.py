@@ -8,7 +8,7 @@ stored defaults. Variants are made with :func:`dataclasses.replace`, which
 re-runs the validation.
 
 The defaults are the paper's values (Sun & Lin 2025, Table 3) and the project's
-decisions where the paper is silent (``shared/paper/DIGEST.md`` section 9).
+decisions where the paper is silent (README, "Decisions where the paper is silent or garbled").
 """
 
 from __future__ import annotations

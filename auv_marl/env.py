@@ -235,7 +235,7 @@ class MultiAUVEnv(ParallelEnv):
         self.agents = self.possible_agents[:]
         shield = self.shield_stage
         if shield is not None:
-            shield.reset_envs()
+            shield.reset_envs(sim=self._sim)
         self._trail = [self._sim.x[0, :, :3].copy()]
         observations = self._observations()
         infos = self._infos(self._sim.broadcast[0], None, np.zeros(self.config.n_agents, bool))

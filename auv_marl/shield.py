@@ -31,6 +31,7 @@ summed corrections (``reset_envs`` zeroes them).
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,7 @@ from auv_marl.barrier import (
     check_guarantee,
     empty_rows,
     hold_tuple,
+    input_box,
     store_normal,
 )
 from auv_marl.config import CBFConfig, EnvConfig
@@ -59,7 +61,7 @@ from auv_marl.filter import (
 from auv_marl.simulation import Simulation
 from auv_marl.solvers.active_set import project, workspace
 
-__all__ = ["SHIELD_STATUS_CODES", "Shield", "input_box", "input_box_rows", "state_rows"]
+__all__ = ["SHIELD_STATUS_CODES", "Shield", "state_rows"]
 
 SHIELD_STATUS_CODES = {name: code for code, name in enumerate(STATUSES)}
 """Status name -> integer code (the order of severity)."""
@@ -166,51 +168,6 @@ def state_rows(sim: Simulation, cbf: CBFConfig, hold: HoldModel | None = None) -
 
 
 @njit
-def input_box_rows(
-    velocity: np.ndarray,
-    drift: np.ndarray,
-    u_max: float,
-    v_max: float,
-    dt: float,
-    lower: np.ndarray,
-    upper: np.ndarray,
-) -> None:
-    """:func:`input_box` into ``lower``, ``upper`` (compiled)."""
-    for i in range(velocity.shape[0]):
-        for k in range(3):
-            high = min(u_max, (v_max - velocity[i, k]) / dt - drift[i, k])
-            low = max(-u_max, (-v_max - velocity[i, k]) / dt - drift[i, k])
-            high = max(high, -u_max)
-            low = min(low, high)
-            lower[i, k] = low
-            upper[i, k] = high
-
-
-def input_box(
-    velocity: np.ndarray, drift: np.ndarray, u_max: float, v_max: float, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) (P, 3): the inputs within |u_k| <= u_m under which no velocity
-    component reaches v_max inside the coming step (v + (f + u) dt within the bound),
-    so that the held input acts exactly as the barrier rows assume.
-
-    Args:
-        velocity, drift: (P, 3) translational velocity (m/s) and drift f_T (m/s^2).
-    """
-    velocity = np.ascontiguousarray(velocity, dtype=float)
-    lower, upper = np.empty(velocity.shape), np.empty(velocity.shape)
-    input_box_rows(
-        velocity,
-        np.ascontiguousarray(drift, dtype=float),
-        float(u_max),
-        float(v_max),
-        float(dt),
-        lower,
-        upper,
-    )
-    return lower, upper
-
-
-@njit
 def _joint(
     rescue: np.ndarray,
     n: int,
@@ -301,6 +258,25 @@ def _joint(
                 u[first + i, c] = x[3 * i + c]
 
 
+def _unbrakeable(
+    rel: np.ndarray,
+    dv: np.ndarray,
+    safety: np.ndarray,
+    braking: np.ndarray | float,
+    mask: np.ndarray | None = None,
+) -> np.ndarray:
+    """Per env, the pairs (axes 1, 2) with approach speed above sqrt(2 b c) (or inside)."""
+    d = np.linalg.norm(rel, axis=-1)
+    clearance = d - safety
+    approach = -(rel * dv).sum(axis=-1) / np.maximum(d, 1e-12)
+    bad = (clearance <= 0.0) | (
+        (approach > 0.0) & (approach**2 > 2.0 * braking * np.maximum(clearance, 0.0))
+    )
+    if mask is not None:
+        bad &= mask
+    return bad.sum(axis=(1, 2))
+
+
 @njit
 def _record(
     status: np.ndarray,
@@ -355,6 +331,8 @@ class Shield:
         self.episode_counts = np.zeros((B, n, len(STATUSES)), dtype=np.int64)
         self.episode_correction = np.zeros((B, n))
         self.episode_unguarded = np.zeros((B, n), dtype=np.int64)
+        self.unbrakeable_start = np.zeros(B, dtype=np.int64)
+        """Per env, the pairs the episode started with that could not brake (no guarantee)."""
         """Agent-steps of the episode whose input misses the sampled-data condition (a
         slack-relaxed QP or a fallback): where the guarantee was not kept."""
         self.last_result: FilterResult | None = None
@@ -368,14 +346,50 @@ class Shield:
         self.step_status[:] = 0
         self.step_correction[:] = 0.0
 
-    def reset_envs(self, mask: np.ndarray | None = None) -> None:
-        """Zero every figure of the envs in ``mask`` (B,) (all by default): new episodes."""
+    def reset_envs(self, mask: np.ndarray | None = None, sim: Simulation | None = None) -> None:
+        """Zero every figure of the envs in ``mask`` (B,) (all by default): new episodes.
+
+        With ``sim`` (just reset), also check that each of these episodes starts
+        brakeable (:meth:`unbrakeable_pairs`): where it does not, the guarantee does not
+        hold for that episode; it is counted (``statistics()["unbrakeable_start"]``) and
+        warned about.
+        """
         envs = slice(None) if mask is None else np.asarray(mask, dtype=bool)
         self.episode_counts[envs] = 0
         self.episode_correction[envs] = 0.0
         self.episode_unguarded[envs] = 0
         self.step_status[envs] = 0
         self.step_correction[envs] = 0.0
+        if sim is None:
+            return
+        pairs = self.unbrakeable_pairs(sim)
+        self.unbrakeable_start[envs] = pairs[envs]
+        if np.any(pairs[envs]):
+            warnings.warn(
+                "the shield's guarantee does not hold for an episode that starts with an "
+                "approach too fast to brake (see Shield.unbrakeable_pairs); the shield "
+                "still filters, and counts the steps it cannot keep",
+                stacklevel=3,
+            )
+
+    def unbrakeable_pairs(self, sim: Simulation) -> np.ndarray:
+        """(B,) the number of AUV-obstacle (and AUV-AUV) pairs whose approach cannot be
+        stopped from the current state: approach speed s > sqrt(2 b c), b the
+        sampled-data braking (:func:`~auv_marl.barrier.sampled_braking`), c the clearance."""
+        p, v = sim.x[..., :3], sim.v[..., :3]
+        count = np.zeros(sim.num_envs, dtype=np.int64)
+        if sim.obstacles.count:
+            rel = p[:, :, None] - sim.obstacle_positions[:, None]
+            dv = v[:, :, None] - sim.obstacle_velocities[:, None]
+            braking = sim.off_window_braking[:, None, :]
+            count += _unbrakeable(rel, dv, sim.obstacles.safety_distances[:, None], braking)
+        if self._pairs:
+            rel = p[:, :, None] - p[:, None]
+            dv = v[:, :, None] - v[:, None]
+            distance = np.full((1, 1, 1), self.config.agent_collision_distance)
+            off = ~np.eye(self.n_agents, dtype=bool)[None]
+            count += _unbrakeable(rel, dv, distance, sim.pair_braking, off) // 2
+        return count
 
     def __call__(self, sim: Simulation, u: np.ndarray) -> np.ndarray:
         """The input to apply, (B, n, 5): u with its translational part filtered."""
@@ -475,8 +489,9 @@ class Shield:
         """Env ``env``'s episode figures: ``filtered_steps`` (agent-steps filtered),
         ``intervention_rate`` (fraction not passed through), ``mean_correction`` (m/s^2
         per agent-step), ``unguarded_steps`` (agent-steps whose input missed the
-        sampled-data condition: a slack-relaxed QP or a fallback), ``status_counts`` and
-        ``per_agent`` counts of each status."""
+        sampled-data condition: a slack-relaxed QP or a fallback), ``unbrakeable_start``
+        (pairs that started too fast to brake: no guarantee for the episode),
+        ``status_counts`` and ``per_agent`` counts of each status."""
         counts_per_agent = self.episode_counts[env]
         total = int(counts_per_agent.sum())
         counts = counts_per_agent.sum(axis=0)
@@ -486,6 +501,7 @@ class Shield:
             "intervention_rate": float(1.0 - counts[0] / total) if total else 0.0,
             "mean_correction": correction / total if total else 0.0,
             "unguarded_steps": int(self.episode_unguarded[env].sum()),
+            "unbrakeable_start": int(self.unbrakeable_start[env]),
             "status_counts": dict(zip(STATUSES, counts.tolist(), strict=True)),
             "per_agent": {
                 agent: dict(zip(STATUSES, counts_per_agent[i].tolist(), strict=True))

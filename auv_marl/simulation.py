@@ -545,6 +545,16 @@ class Simulation:
         self.broadcast[mask] = False
         self._sample_instant(mask)
 
+    @property
+    def off_window_braking(self) -> np.ndarray:
+        """(B, m) the braking b the off-window rule (and the shield) assume per obstacle."""
+        return self._braking
+
+    @property
+    def pair_braking(self) -> float:
+        """The braking b assumed for an AUV pair."""
+        return self._proximity_parameters[3]
+
     def _braking_tables(self) -> tuple[np.ndarray, np.ndarray]:
         """(braking, push) (B, m) of the off-window rule, from each obstacle's bounds."""
         if not self.obstacles.count:

@@ -1,4 +1,4 @@
-"""Communication graph of the followers and the leader's pinning (DIGEST section 1).
+"""Communication graph of the followers and the leader's pinning (the paper's Section 2).
 
 ``adjacency[i, j] = 1`` when follower i receives follower j's broadcasts
 (a directed edge j -> i); ``pinning[i] = 1`` when follower i receives the

@@ -70,7 +70,7 @@ class VectorAUVEnv:
         self._rngs = [np.random.default_rng(seed) for seed in seeds]
         self.sim.reset(self._rngs)
         if self.shield is not None:
-            self.shield.reset_envs()
+            self.shield.reset_envs(sim=self.sim)
         return self._observer.build()
 
     def reset_envs(self, mask: np.ndarray) -> np.ndarray:
@@ -78,7 +78,7 @@ class VectorAUVEnv:
         mask = np.asarray(mask, dtype=bool)
         self.sim.reset(self._rngs, env_mask=mask)
         if self.shield is not None:
-            self.shield.reset_envs(mask)
+            self.shield.reset_envs(mask, self.sim)
         return self._observer.build()
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -123,18 +123,21 @@ def run(config: EnvConfig, kind: str, seeds: list[int]) -> dict[str, Any]:
     sim = Simulation(config, len(seeds))
     shield = Shield(config, len(seeds))  # raises ConfigError if refused
     sim.reset([np.random.default_rng(seed) for seed in seeds])
+    unbrakeable = shield.unbrakeable_pairs(sim) > 0  # (B,): no guarantee for these episodes
     act = _policy(kind, np.random.default_rng(seeds[0] + 7919))
-    worst = np.inf
+    worst = _nearest(sim)[1].min(axis=1)
     for step in range(config.steps_per_episode):
         applied = shield(sim, act(sim, step))
         sim.step(applied)
-        worst = min(worst, float(_nearest(sim)[1].min()))
+        np.minimum(worst, _nearest(sim)[1].min(axis=1), out=worst)
     counts = shield.episode_counts.sum(axis=(0, 1))
     return {
-        "min_clearance": worst,
+        "min_clearance": float(worst[~unbrakeable].min(initial=np.inf)),
+        "min_clearance_unbrakeable": float(worst[unbrakeable].min(initial=np.inf)),
         "relaxed": int(counts[2]),
         "fallback": int(counts[3]),
         "unguarded": int(shield.episode_unguarded.sum()),
+        "unbrakeable_starts": int(unbrakeable.sum()),
     }
 
 
@@ -183,12 +186,19 @@ def sweep(quick: bool, seeds: int, max_time: float, log: Callable[[str], None] =
             row.update(case=label, policy=kind, seconds=time.perf_counter() - start)
             rows.append(row)
             flag = "  BELOW D_s - 1e-3" if row["min_clearance"] < -TOLERANCE else ""
+            if row["unbrakeable_starts"]:
+                flag += f"  ({row['unbrakeable_starts']} episodes start unbrakeable: no guarantee)"
             log(
                 f"{label} {kind:<9}: min clearance {row['min_clearance']:9.4f} m, relaxed "
                 f"{row['relaxed']}, fallback {row['fallback']}, unguarded {row['unguarded']}{flag}"
             )
     breaches = [row for row in rows if row["min_clearance"] < -TOLERANCE]
-    return {"episodes": episodes, "rows": rows, "refused": refused, "breaches": breaches}
+    return {
+        "episodes": episodes,
+        "rows": rows,
+        "refused": refused,
+        "breaches": breaches,
+    }
 
 
 def main() -> None:
@@ -200,9 +210,13 @@ def main() -> None:
     result = sweep(args.quick, args.seeds, args.max_time)
     rows = result["rows"]
     least = min(row["min_clearance"] for row in rows)
+    starts = sum(row["unbrakeable_starts"] for row in rows)
+    least_there = min(row["min_clearance_unbrakeable"] for row in rows)
     print(
         f"\n{result['episodes']} shielded episodes in {len(rows)} case x policy batches, "
-        f"{len(result['refused'])} configurations refused; least clearance {least:.4f} m; "
+        f"{len(result['refused'])} configurations refused, {starts} episodes started "
+        f"unbrakeable (no guarantee; least clearance there {least_there:.4f} m); in the "
+        f"others least clearance {least:.4f} m, "
         f"{len(result['breaches'])} batches below D_s - {TOLERANCE:g} m; relaxed QPs "
         f"{sum(r['relaxed'] for r in rows)}, fallbacks {sum(r['fallback'] for r in rows)}, "
         f"unguarded agent-steps {sum(r['unguarded'] for r in rows)}"

@@ -38,7 +38,7 @@ def _register_test_scenarios() -> None:
         lambda: _straight(
             max_time=8.0,
             obstacles=ObstacleConfig(obstacles=(blocker,)),
-            cbf=CBFConfig(closed_form=False),
+            cbf=CBFConfig(closed_form=False, solver="osqp"),
         ),
         "test_blocked, every QP through OSQP",
     )

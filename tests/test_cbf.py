@@ -266,3 +266,40 @@ def test_agent_rows_split_the_responsibility():
     np.testing.assert_allclose(rows.g[0, 0], rows.g[1, 0])
     full = cbf.agent_rows(p, v, np.zeros((2, 3)), 2.0, U_MAX, 0.1, share=1.0)
     np.testing.assert_allclose(full.g, 2 * rows.g)
+
+
+@settings(max_examples=EXAMPLES, deadline=None)
+@given(
+    seed=st.integers(0, 10**6),
+    u_max=st.sampled_from([10.0, 50.0, 200.0, 1000.0]),
+    clearance=st.floats(0.001, 5.0),
+)
+def test_sampled_data_row_keeps_the_next_instant_brakeable(seed, u_max, clearance):
+    """From a brakeable state, the input filtered with the hold model, held for one step
+    (the core's exact integration), ends brakeable: s+ <= sqrt(2 b c+) with the true
+    distance and normal, whatever the nominal input."""
+    from auv_marl.barrier import HoldModel, hold_tuple, sampled_braking
+    from auv_marl.dynamics import integrate_held_acceleration
+
+    rng = np.random.default_rng(seed)
+    dt, v_max, ds = 0.01, 20.0, 10.0
+    hold = HoldModel(dt, v_max, 0.0, np.sqrt(3.0) * u_max)
+    b, _ = sampled_braking(u_max, 0.0, 0.0, ds, 1.0, hold_tuple(hold))
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    p = direction * (ds + clearance)
+    approach = rng.uniform(0.0, 1.0) * np.sqrt(2.0 * b * clearance)  # brakeable start
+    tangent = np.cross(direction, rng.normal(size=3))
+    v = -approach * direction + rng.uniform(0, 5) * tangent / np.linalg.norm(tangent)
+    v = np.clip(v, -v_max, v_max)
+    u_nom = rng.uniform(-1.0, 1.0, size=3) * u_max * 3.0
+    res = safety_filter(
+        u_nom, p, v, [[0.0, 0.0, 0.0]], [[0.0, 0.0, 0.0]], safety_distance=ds,
+        u_max=u_max, hold=hold,
+    )  # fmt: skip
+    assert res.status in ("passthrough", "solved", "relaxed")
+    x_next, v_next = integrate_held_acceleration(p, v, res.u, dt, v_max)
+    d_next = np.linalg.norm(x_next)
+    assert d_next >= ds - 1e-9
+    s_next = -(x_next @ v_next) / d_next
+    assert s_next <= np.sqrt(2.0 * b * (d_next - ds)) + 1e-9

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import auv_marl
+from auv_marl.barrier import input_box
 from auv_marl.cbf import HoldModel, QPFilter, obstacle_rows
 from auv_marl.config import ObstacleConfig
 from auv_marl.policies import ExpertPolicy, iet_consensus_control
 from auv_marl.rollout import rollout
-from auv_marl.shield import input_box
 
 
 def _privileged_actions(env, qp):

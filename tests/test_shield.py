@@ -244,3 +244,23 @@ def test_hostile_sweep_quick():
     reasons = " ".join(reason for _, reason in result["refused"])
     assert "moving_obstacles" in " ".join(label for label, _ in result["refused"])
     assert "it can run an AUV down" in reasons
+
+
+@pytest.mark.parametrize("solver", ["active_set", "osqp"])
+def test_same_seed_same_run_with_every_backend(solver):
+    """Two shielded runs with the same seed are identical, whatever the backend (OSQP is
+    set up afresh for each QP, so no solver state carries over)."""
+    config = auv_marl.scenarios.make("obstacles_rl", max_time=6.0, agent_collision_distance=2.0)
+    config = dataclasses.replace(config, cbf=CBFConfig(solver=solver, closed_form=False))
+    runs = []
+    for _ in range(2):
+        env = auv_marl.parallel_env(config=config, shield=True)
+        policy = _hostile("toward_nearest", env, np.random.default_rng(3))
+        obs, _ = env.reset(seed=3)
+        states = []
+        while env.agents:
+            obs, *_ = env.step(policy(obs))
+            states.append(env.simulation.z.copy())
+        runs.append((np.array(states), env.episode_statistics()))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1] and runs[0][1]["status_counts"]["solved"] > 0

@@ -27,13 +27,13 @@ from auv_marl.barrier import (
     empty_rows,
     guarantee_problems,
     hold_tuple,
+    input_box_rows,
     store_normal,
 )
 from auv_marl.config import CBFConfig
 from auv_marl.filter import STATUSES, FilterResult, QPFilter, bound_and_check
 from auv_marl.observations import OBSTACLE_FEATURES
 from auv_marl.policies.nominal import PAPER_GAIN, NominalIETPolicy, nominal_rows
-from auv_marl.shield import input_box_rows
 
 if TYPE_CHECKING:
     from auv_marl.env import MultiAUVEnv
