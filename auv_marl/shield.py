@@ -61,10 +61,7 @@ from auv_marl.filter import (
 from auv_marl.simulation import Simulation
 from auv_marl.solvers.active_set import project, workspace
 
-__all__ = ["SHIELD_STATUS_CODES", "Shield", "state_rows"]
-
-SHIELD_STATUS_CODES = {name: code for code, name in enumerate(STATUSES)}
-"""Status name -> integer code (the order of severity)."""
+__all__ = ["Shield", "state_rows"]
 
 
 @njit

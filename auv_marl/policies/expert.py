@@ -20,7 +20,6 @@ import numpy as np
 
 from auv_marl._jit import njit
 from auv_marl.barrier import (
-    NO_HOLD,
     BarrierRows,
     HoldModel,
     barrier_row,
@@ -94,20 +93,16 @@ def rows_from_values(
     hold: HoldModel | None = None,
 ) -> BarrierRows:
     """:func:`rows_from_observations` from observations already in SI units (``layout.si``)."""
-    return _rows_at(
-        np.ascontiguousarray(values, dtype=float), _offsets(layout), u_max, alpha, hold_tuple(hold)
-    )
-
-
-def _rows_at(
-    values: np.ndarray,
-    offsets: tuple[int, int, int, int, int],
-    u_max: float,
-    alpha: float,
-    hold: tuple[float, float, float, float] = NO_HOLD,
-) -> BarrierRows:
+    offsets = _offsets(layout)
     rows = empty_rows(values.shape[0], offsets[-1])
-    _observed_rows(values, *offsets, float(u_max), float(alpha), hold, *rows)
+    _observed_rows(
+        np.ascontiguousarray(values, dtype=float),
+        *offsets,
+        float(u_max),
+        float(alpha),
+        hold_tuple(hold),
+        *rows,
+    )
     return rows
 
 
