@@ -167,21 +167,7 @@ class NominalIETPolicy:
         rows = np.ascontiguousarray(values, dtype=float).reshape(-1, values.shape[-1])
         u = np.empty((rows.shape[0], 5))
         fire = np.empty(rows.shape[0], dtype=np.bool_)
-        comms = self.config.comms
-        nominal_rows(
-            rows,
-            self.gain,
-            self._neighbour_start,
-            self._degree,
-            self._leader_start,
-            self._error_start,
-            self._time_index,
-            comms.beta1,
-            comms.beta2 / self.threshold_divisor,
-            comms.sigma,
-            u,
-            fire,
-        )
+        nominal_rows(rows, *self.kernel_parameters(), u, fire)
         return u.reshape(*lead, 5), fire.reshape(lead)
 
     def to_action(self, u: np.ndarray, fire: np.ndarray) -> np.ndarray:
