@@ -17,12 +17,15 @@ With ``CBFConfig.sampled_data`` (the default), at every physics instant every AU
 at least D_s from every obstacle centre (and ``agent_collision_distance`` from every
 other AUV), whatever the policy commands, for any u_max, v_max and obstacle motion the
 configuration admits, as long as the episode starts brakeable (approach speed below
-sqrt(2 b c) for each pair) and each QP is feasible (it is, from a brakeable state, up to
-the drift bound). Configurations under which no filter can guarantee it (an obstacle
-at least as fast as v_max; u_max too small to brake against an obstacle's acceleration
-and the drift) are refused at construction with a :class:`~auv_marl.config.ConfigError`
-(:func:`~auv_marl.barrier.guarantee_problems`). Any step where the guarantee could not
-be kept (a QP relaxed, or a fallback) is counted and reported in the statuses.
+sqrt(2 b c) for each pair; checked at each reset, warned and counted where not) and
+each QP is feasible (it is from a brakeable state, one object at a time). Configurations
+under which no filter can guarantee it (an obstacle at least as fast as v_max; u_max
+too small to brake against an obstacle's acceleration, the drift and one step's
+margins) are refused at construction with a :class:`~auv_marl.config.ConfigError`
+(:func:`~auv_marl.barrier.guarantee_problems`). A step where the guarantee could not be
+kept (the input missed the sampled-data condition: a slack-relaxed QP, a fallback) is
+counted (``unguarded_steps``). AUV-AUV conflicts that the split pair rows cannot meet
+(an AUV squeezed between others) go to one QP over all the env's AUVs (:func:`_joint`).
 
 Per env and agent it keeps the most severe status and the largest correction of the
 current env step (``start_step`` zeroes them), and the episode's status counts and
@@ -328,10 +331,10 @@ class Shield:
         self.episode_counts = np.zeros((B, n, len(STATUSES)), dtype=np.int64)
         self.episode_correction = np.zeros((B, n))
         self.episode_unguarded = np.zeros((B, n), dtype=np.int64)
-        self.unbrakeable_start = np.zeros(B, dtype=np.int64)
-        """Per env, the pairs the episode started with that could not brake (no guarantee)."""
         """Agent-steps of the episode whose input misses the sampled-data condition (a
         slack-relaxed QP or a fallback): where the guarantee was not kept."""
+        self.unbrakeable_start = np.zeros(B, dtype=np.int64)
+        """Per env, the pairs the episode started with that could not brake (no guarantee)."""
         self.last_result: FilterResult | None = None
         """The filter's result of the latest physics step, problem b * n + i."""
         self._pairs = config.agent_collision_distance > 0 and n > 1
