@@ -31,7 +31,13 @@ import numpy as np
 from auv_marl._jit import njit
 from auv_marl.config import DynamicsConfig
 
-__all__ = ["DelayBuffer", "Residual", "advance", "integrate_held_acceleration", "make_residual"]
+__all__ = [
+    "DelayBuffer",
+    "Residual",
+    "advance_controlled",
+    "integrate_held_acceleration",
+    "make_residual",
+]
 
 PITCH = 3
 ZERO, DAMPING, NONLINEAR = range(3)
@@ -109,18 +115,32 @@ def _held(x: float, v: float, acc: float, dt: float, v_max: float) -> tuple[floa
 
 
 @njit
-def advance(z: np.ndarray, a: np.ndarray, dt: float, v_max: float, out: np.ndarray) -> None:
-    """One physics step of stacked states with held accelerations (the core's kernel).
+def advance_controlled(
+    z: np.ndarray,
+    drift: np.ndarray,
+    u: np.ndarray,
+    active: np.ndarray,
+    dt: float,
+    v_max: float,
+    applied: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """One physics step of (23) for a batch, the core's kernel: applied = h(t) u, and
+    each component integrated exactly with a = f + applied held (:func:`_held`).
 
     Args:
-        z: (R, 10) states [x, v] at the start of the step, |v_k| <= v_max.
-        a: (R, 5) held accelerations.
-        dt: step length, s.  v_max: per-component velocity bound.
-        out: (R, 10) the states at the end of the step (written).
+        z: (B, n, 10) states.  drift: (B, n, 5) f of the delayed states.
+        u: (B, n, 5) commanded inputs.  active: (B, n) actuators on (h = 1).
+        applied: (B, n, 5) written: the input that acts.  out: (B, n, 10) written.
     """
-    for r in range(z.shape[0]):
-        for j in range(5):
-            out[r, j], out[r, 5 + j] = _held(z[r, j], z[r, 5 + j], a[r, j], dt, v_max)
+    for b in range(z.shape[0]):
+        for i in range(z.shape[1]):
+            on = 1.0 if active[b, i] else 0.0
+            for j in range(5):
+                applied[b, i, j] = u[b, i, j] * on
+                out[b, i, j], out[b, i, 5 + j] = _held(
+                    z[b, i, j], z[b, i, 5 + j], drift[b, i, j] + applied[b, i, j], dt, v_max
+                )
 
 
 @njit

@@ -35,7 +35,7 @@ from auv_marl._jit import njit
 from auv_marl.barrier import braking_table
 from auv_marl.comms import TriggerTerms, trigger_terms, window_tables
 from auv_marl.config import EnvConfig
-from auv_marl.dynamics import DelayBuffer, advance, make_residual, residual_rows
+from auv_marl.dynamics import DelayBuffer, advance_controlled, make_residual, residual_rows
 from auv_marl.obstacles import ObstacleField
 from auv_marl.topology import build_graph
 from auv_marl.trajectories import Trajectory
@@ -386,6 +386,7 @@ class Simulation:
         self.n_agents = n
         dyn, comms = config.dynamics, config.comms
         self.dt = dyn.dt
+        self._v_max = float(dyn.v_max)
         self.graph = build_graph(config.topology, n)
         self.laplacian = self.graph.laplacian
         self.pinning = self.graph.pinning
@@ -605,15 +606,17 @@ class Simulation:
         if self._mode == LEARNED and broadcast_request is not None:
             requested = broadcast_request & self.window_active
             self._deliver(requested)
-        self.applied_u = u * self.window_active[..., None]
-        acceleration = self.drift + self.applied_u
+        self.applied_u = np.empty(u.shape)
         z = np.empty_like(self.z)
-        advance(
-            self.z.reshape(-1, 10),
-            acceleration.reshape(-1, 5),
+        advance_controlled(
+            self.z,
+            self.drift,
+            np.ascontiguousarray(u, dtype=float),
+            self.window_active,
             self.dt,
-            self.config.dynamics.v_max,
-            z.reshape(-1, 10),
+            self._v_max,
+            self.applied_u,
+            z,
         )
         self.buffer.push(self.z)
         self.z = z
