@@ -123,19 +123,39 @@ class HoldModel(NamedTuple):
         v_max: the per-component velocity bound, m/s.
         drift_bound: a bound on ||f_T|| over admissible states, m/s^2.
         input_reach: the largest ||u|| admissible: sqrt(3) u_m (box) or u_m (norm), m/s^2.
+        neighbours: the most other AUVs an AUV avoids at once (n - 1; 1 without AUV-AUV
+            avoidance): each AUV's push is shared among its pairs.
     """
 
     dt: float
     v_max: float
     drift_bound: float
     input_reach: float
+    neighbours: float = 1.0
 
     @classmethod
     def from_config(cls, config: EnvConfig, cbf: CBFConfig | None = None) -> HoldModel:
         cbf = cbf if cbf is not None else config.cbf
         dynamics = config.dynamics
         reach = dynamics.u_max * (_SQRT3 if cbf.input_bound == "box" else 1.0)
-        return cls(dynamics.dt, dynamics.v_max, dynamics.translational_drift_bound, reach)
+        neighbours = max(config.n_agents - 1, 1) if config.agent_collision_distance > 0 else 1
+        return cls(
+            dynamics.dt, dynamics.v_max, dynamics.translational_drift_bound, reach, neighbours
+        )
+
+    def check(self) -> None:
+        """Raise ValueError naming the first field out of its range."""
+        for name, low, strict in (
+            ("dt", 0.0, True),
+            ("v_max", 0.0, True),
+            ("drift_bound", 0.0, False),
+            ("input_reach", 0.0, True),
+            ("neighbours", 1.0, False),
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and (value > low if strict else value >= low)):
+                sign = ">" if strict else ">="
+                raise ValueError(f"HoldModel.{name} = {value!r} is invalid: expected {sign} {low}")
 
 
 @inline_njit
@@ -145,7 +165,7 @@ def sampled_braking(
     v_mo: float,
     safety: float,
     pair: float,
-    hold: tuple[float, float, float, float],
+    hold: tuple[float, float, float, float, float],
 ) -> tuple[float, float]:
     """(b, A): the braking the sampled-data condition assumes and the relative acceleration bound.
 
@@ -159,14 +179,16 @@ def sampled_braking(
       step (2 u_mo), and eps / dt, eps the turning term of the module docstring at its
       largest (the distance within one step of D_s at the relative speed 2 sqrt(3) v_max).
 
-    ``pair`` is 1 for an obstacle and 2 for two AUVs (v_mo = u_mo = 0 then). Two AUVs
-    could brake with twice one's push, but an AUV between two others cannot brake for
-    both: counting on one AUV's push per pair lets either AUV of a pair resolve it alone
-    (the joint QP of :class:`auv_marl.shield.Shield` uses that). A, the relative
-    acceleration bound of the turning term, counts both AUVs. b <= 0 means no braking
-    can be relied on (the configuration is refused).
+    ``pair`` is 1 for an obstacle and 2 for two AUVs (v_mo = u_mo = 0 then). An AUV
+    squeezed between others cannot brake for both sides: the AUVs beyond it must, and at
+    the end of a chain of k AUVs closing on one more, the last one brakes k times a pair's
+    braking (the joint QP of :class:`auv_marl.shield.Shield` makes them). With the
+    ``neighbours`` (n - 1) as the longest chain, b = (push - f_bound) / neighbours - eps / dt
+    leaves every AUV the push it may need.
+    A, the relative acceleration bound of the turning term, counts both AUVs. b <= 0
+    means no braking can be relied on (the configuration is refused).
     """
-    dt, v_max, drift_bound, reach = hold
+    dt, v_max, drift_bound, reach, neighbours = hold
     accel = pair * (reach + drift_bound) + u_mo
     speed = 2.0 * _SQRT3 * v_max + accel * dt
     nearest = safety - speed * dt - 0.5 * accel * dt * dt
@@ -174,6 +196,8 @@ def sampled_braking(
         return -math.inf, accel
     turning = _TURNING * accel * accel * dt * dt * dt / nearest
     push = min(u_max, (v_max - v_mo) / dt)
+    if pair > 1.0:
+        return (push - drift_bound) / neighbours - turning / dt, accel
     return push - drift_bound - 3.0 * u_mo - turning / dt, accel
 
 
@@ -228,7 +252,7 @@ def barrier_row(
     u_max: float,
     valid: bool,
     pair: float,
-    hold: tuple[float, float, float, float],
+    hold: tuple[float, float, float, float, float],
 ) -> tuple[float, float, float, float, bool, bool, float, float, float]:
     """(75)/(77) for one pair, with the sampled-data condition when ``hold[0]`` > 0.
 
@@ -292,7 +316,7 @@ def _pair_rows(
     u_max: float,
     valid: np.ndarray,
     pair: float,
-    hold: tuple[float, float, float, float],
+    hold: tuple[float, float, float, float, float],
     G: np.ndarray,
     g: np.ndarray,
     h: np.ndarray,
@@ -347,11 +371,11 @@ def empty_rows(N: int, K: int) -> BarrierRows:
     )
 
 
-NO_HOLD = (0.0, 0.0, 0.0, 0.0)
+NO_HOLD = (0.0, 0.0, 0.0, 0.0, 1.0)
 """The hold tuple that leaves (77) as the paper writes it."""
 
 
-def hold_tuple(hold: HoldModel | None) -> tuple[float, float, float, float]:
+def hold_tuple(hold: HoldModel | None) -> tuple[float, float, float, float, float]:
     """``hold`` as the kernels take it (NO_HOLD for None)."""
     return NO_HOLD if hold is None else tuple(float(x) for x in hold)  # type: ignore[return-value]
 
@@ -606,16 +630,40 @@ def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[
     for u_mo, v_mo, safety, pair, what in pairs:
         if v_mo >= v_max:
             continue  # said above
-        braking, _ = sampled_braking(u_max, u_mo, v_mo, safety, pair, hold)
-        if not braking > 0.0:
-            problems.append(
-                f"DynamicsConfig.u_max = {u_max:.3g} m/s^2 leaves no braking for {what} "
-                f"(acceleration bound {u_mo:.3g} m/s^2, speed bound {v_mo:.3g} m/s against "
-                f"v_max = {v_max:.3g} m/s, drift bound "
-                f"{dynamics.translational_drift_bound:.3g} m/s^2, D_s {safety:.3g} m, "
-                f"dt {dynamics.dt:.3g} s): expected u_max, and (v_max - v_mo) / dt, above "
-                "the drift and acceleration bounds and the step's margins"
+        braking, accel = sampled_braking(u_max, u_mo, v_mo, safety, pair, hold)
+        if braking > 0.0:
+            continue
+        closing = (2.0 * _SQRT3 * v_max + accel * dynamics.dt) * dynamics.dt
+        causes = [f"u_max = {u_max:.3g} m/s^2"]
+        if dynamics.translational_drift_bound > 0:
+            causes.append(
+                f"a drift bound of {dynamics.translational_drift_bound:.3g} m/s^2 "
+                f"(DynamicsConfig.residual = {dynamics.residual!r} at v_max = {v_max:.3g} m/s)"
             )
+        if u_mo > 0:
+            causes.append(f"an obstacle acceleration bound of {u_mo:.3g} m/s^2")
+        if v_mo > 0:
+            causes.append(f"a step's push of only (v_max - v_mo) / dt with v_mo = {v_mo:.3g} m/s")
+        if pair > 1.0:
+            causes.append(f"each AUV's push shared among {hold[4]:g} neighbours")
+        problems.append(
+            f"no braking is left for {what} (D_s = {safety:.3g} m, closed by up to "
+            f"{closing:.3g} m within one step of dt = {dynamics.dt:.3g} s) with "
+            + ", ".join(causes)
+            + " (the turning margin grows as u_max^2 / D_s, the closing as v_max): expected "
+            "a smaller DynamicsConfig.v_max, a larger contact distance, or a u_max whose "
+            "braking outgrows its own one-step margin"
+        )
+    if (
+        config.agent_collision_distance > 0
+        and config.n_agents > 1
+        and cbf.sampled_data
+        and cbf.agent_share != 0.5
+    ):
+        problems.append(
+            f"CBFConfig.agent_share = {cbf.agent_share!r}: the two halves of an AUV pair's "
+            "row add up to the whole row only with 0.5"
+        )
     return problems
 
 

@@ -26,6 +26,7 @@ from auv_marl.barrier import (
     empty_rows,
     input_box,
     obstacle_rows,
+    sampled_braking,
     stack_rows,
 )
 from auv_marl.config import CBFConfig
@@ -90,6 +91,31 @@ def _array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     return array
 
 
+def _check_hold(
+    hold: HoldModel,
+    u_max: float,
+    acceleration_bounds: np.ndarray,
+    speed_bounds: np.ndarray,
+    safety_distances: np.ndarray,
+) -> None:
+    """ValueError unless ``hold`` is a valid HoldModel that leaves braking for every obstacle."""
+    if not isinstance(hold, HoldModel):
+        raise ValueError(
+            f"hold = {hold!r} is invalid: expected an auv_marl.barrier.HoldModel or None"
+        )
+    hold.check()
+    for k, (u_mo, v_mo, safety) in enumerate(
+        zip(acceleration_bounds, speed_bounds, safety_distances, strict=True)
+    ):
+        braking, _ = sampled_braking(u_max, float(u_mo), float(v_mo), float(safety), 1.0, hold)
+        if not braking > 0.0:
+            raise ValueError(
+                f"hold = {hold!r} leaves no braking against obstacle {k} (u_mo {u_mo:g} m/s^2, "
+                f"v_mo {v_mo:g} m/s, D_s {safety:g} m) with u_max = {u_max:g}: no filter can "
+                "keep it out of D_s under this hold"
+            )
+
+
 @functools.lru_cache(maxsize=16)
 def _filter(u_max: float, config: CBFConfig) -> QPFilter:
     """One filter per (bound, settings), the 16 most recent kept: a filter holds no state
@@ -109,6 +135,7 @@ def safety_filter(
     *,
     obstacle_accelerations: np.ndarray | None = None,
     obstacle_acceleration_bounds: float | np.ndarray = 0.0,
+    obstacle_speed_bounds: float | np.ndarray = 0.0,
     drift: np.ndarray | None = None,
     input_bound: str = "box",
     closed_form: bool = True,
@@ -129,6 +156,8 @@ def safety_filter(
         alpha: the kappa(h) = alpha h^3 gain.
         obstacle_accelerations: (m, 3) known obstacle accelerations (default zero).
         obstacle_acceleration_bounds: u_mo, m/s^2, a scalar or (m,).
+        obstacle_speed_bounds: v_mo, m/s, a scalar or (m,): the sampled-data braking's
+            room to the velocity bound (used with ``hold`` only).
         drift: (3,) known drift of the AUV's dynamics (default zero).
         input_bound: "box" or "norm".
         closed_form: solve single-active-row QPs in closed form (else the solver solves all).
@@ -140,7 +169,9 @@ def safety_filter(
 
     Raises:
         ValueError: NaN or infinite values, wrong shapes, non-positive distances or
-            bounds, negative acceleration bounds, an unknown input bound or solver.
+            bounds, negative acceleration or speed bounds, an unknown input bound or
+            solver; a ``hold`` that is no HoldModel, is out of range, or leaves no braking
+            (an obstacle not slower than its v_max, or u_max too small for its margins).
     """
     u_nom = _array("u_nom", u_nom, (3,))
     position = _array("position", position, (3,))
@@ -167,6 +198,11 @@ def safety_filter(
             f"obstacle_acceleration_bounds = {obstacle_acceleration_bounds!r} is invalid: "
             "expected values >= 0"
         )
+    speeds = _array("obstacle_speed_bounds", np.broadcast_to(obstacle_speed_bounds, (m,)), (m,))
+    if np.any(speeds < 0):
+        raise ValueError(
+            f"obstacle_speed_bounds = {obstacle_speed_bounds!r} is invalid: expected values >= 0"
+        )
     drift = np.zeros(3) if drift is None else _array("drift", drift, (3,))
     if not (isinstance(u_max, (int, float)) and np.isfinite(u_max) and u_max > 0):
         raise ValueError(f"u_max = {u_max!r} is invalid: expected a finite value > 0")
@@ -175,6 +211,8 @@ def safety_filter(
     config = CBFConfig(
         alpha=float(alpha), input_bound=input_bound, closed_form=closed_form, solver=solver
     )
+    if hold is not None:
+        _check_hold(hold, float(u_max), bounds, speeds, distances)
     rows = obstacle_rows(
         position[None],
         velocity[None],
@@ -187,6 +225,7 @@ def safety_filter(
         float(u_max),
         float(alpha),
         hold=hold,
+        speed_bounds=speeds[None],
     )
     lower = upper = None
     if hold is not None:

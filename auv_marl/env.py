@@ -184,6 +184,8 @@ class MultiAUVEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.config),), np.float32)
         self._rng: np.random.Generator | None = None
         self._action_filters: list[ActionFilter] = []
+        if isinstance(shield, np.bool_):
+            shield = bool(shield)
         if not isinstance(shield, (bool, CBFConfig)):
             raise TypeError(f"shield must be a bool or a CBFConfig, got {type(shield).__name__}")
         self._shield: Shield | None = None

@@ -34,6 +34,7 @@ summed corrections (``reset_envs`` zeroes them).
 
 from __future__ import annotations
 
+import math
 import warnings
 from typing import Any
 
@@ -82,7 +83,7 @@ def _state_rows(
     alpha: float,
     agent_distance: float,
     share: float,
-    hold: tuple[float, float, float, float],
+    hold: tuple[float, float, float, float, float],
     G: np.ndarray,
     g: np.ndarray,
     h: np.ndarray,
@@ -179,6 +180,8 @@ def _joint(
     inside: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
+    active: np.ndarray,
+    drift: np.ndarray,
     tolerance: float,
     u: np.ndarray,
     solved: np.ndarray,
@@ -190,7 +193,10 @@ def _joint(
     inputs are written to ``u`` (B * n, 3) and ``solved`` (B,) is set.
 
     Rows are (B * n, K): obstacles in slots 0 .. m - 1, then the other AUVs in index order.
-    An env with an AUV inside a barrier is left alone (its fallback pushes out).
+    An env with an AUV inside a barrier is left alone (its fallback pushes out). An AUV
+    whose actuators are off (``active`` (B * n,) False) has its input fixed at zero (none
+    acts) and no half-row of its own; its pairs' whole rows are then the other AUV's half
+    doubled (the bracket) plus the drift difference (``drift`` (B * n, 3) f_T).
     """
     dim = 3 * n
     pairs = n * (n - 1) // 2
@@ -229,17 +235,37 @@ def _joint(
                 q = first + j
                 if not (valid[p, slot_i] or valid[q, slot_j]):
                     continue  # neither half can bind: nor can the whole
+                whole = g[p, slot_i] + g[q, slot_j]
+                if not math.isfinite(whole):
+                    # one AUV is off: g_half = bracket / 2 + n.f_own, so the whole row is
+                    # 2 (g_half - n.f_own) + n.(f_p - f_q), n = -G[p, slot_i]
+                    normal_drift = 0.0
+                    for c in range(3):
+                        normal_drift -= G[p, slot_i, c] * (drift[p, c] - drift[q, c])
+                    if math.isfinite(g[p, slot_i]):
+                        own = 0.0
+                        for c in range(3):
+                            own -= G[p, slot_i, c] * drift[p, c]
+                        whole = 2.0 * (g[p, slot_i] - own) + normal_drift
+                    elif math.isfinite(g[q, slot_j]):
+                        own = 0.0
+                        for c in range(3):
+                            own -= G[q, slot_j, c] * drift[q, c]
+                        whole = 2.0 * (g[q, slot_j] - own) + normal_drift
+                    else:
+                        continue
                 for c in range(3):
                     A[rows, 3 * i + c] = G[p, slot_i, c]
                     A[rows, 3 * j + c] = -G[p, slot_i, c]
-                b[rows] = g[p, slot_i] + g[q, slot_j]
+                b[rows] = whole
                 rows += 1
         for i in range(n):
+            on = active[first + i]
             for c in range(3):
                 A[rows, 3 * i + c] = 1.0
-                b[rows] = upper[first + i, c]
+                b[rows] = upper[first + i, c] if on else 0.0
                 A[rows + 1, 3 * i + c] = -1.0
-                b[rows + 1] = -lower[first + i, c]
+                b[rows + 1] = -lower[first + i, c] if on else 0.0
                 rows += 2
         status, _ = project(A, b, rows, dim, x0, x, 20 * (rows + dim) + 50, work)
         if status != 0:
@@ -287,13 +313,18 @@ def _record(
     step_correction: np.ndarray,
     episode_counts: np.ndarray,
     episode_correction: np.ndarray,
+    episode_clipped: np.ndarray,
     episode_unguarded: np.ndarray,
 ) -> None:
+    """The figures of one physics step. ``episode_clipped`` counts the pass-through inputs
+    that were still moved: clipped to the velocity bound's box of the sampled-data condition."""
     n = step_status.shape[1]
     for p in range(status.shape[0]):
         b, i = p // n, p % n
         step_status[b, i] = max(step_status[b, i], status[p])
         step_correction[b, i] = max(step_correction[b, i], correction[p])
+        clipped = status[p] == 0 and correction[p] > 0.0
+        episode_clipped[b, i] += clipped
         episode_counts[b, i, status[p]] += 1
         episode_correction[b, i] += correction[p]
         if safety_violation[p] > tolerance or status[p] == FALLBACK:
@@ -328,6 +359,7 @@ class Shield:
         self.num_envs, self.n_agents = B, n
         self.step_status = np.zeros((B, n), dtype=np.int64)
         self.step_correction = np.zeros((B, n))
+        self.episode_clipped = np.zeros((B, n), dtype=np.int64)
         self.episode_counts = np.zeros((B, n, len(STATUSES)), dtype=np.int64)
         self.episode_correction = np.zeros((B, n))
         self.episode_unguarded = np.zeros((B, n), dtype=np.int64)
@@ -358,6 +390,7 @@ class Shield:
         self.episode_counts[envs] = 0
         self.episode_correction[envs] = 0.0
         self.episode_unguarded[envs] = 0
+        self.episode_clipped[envs] = 0
         self.step_status[envs] = 0
         self.step_correction[envs] = 0.0
         if sim is None:
@@ -409,7 +442,7 @@ class Shield:
         u_nom = np.ascontiguousarray(u[..., :3].reshape(B * n, 3))
         result = self.filter.filter(u_nom, rows, lower, upper)
         if self._pairs:
-            self._rescue(u_nom, rows, lower, upper, result)
+            self._rescue(sim, u_nom, rows, lower, upper, result)
         self.last_result = result
         _record(
             result.status,
@@ -420,6 +453,7 @@ class Shield:
             self.step_correction,
             self.episode_counts,
             self.episode_correction,
+            self.episode_clipped,
             self.episode_unguarded,
         )
         filtered = np.array(u, dtype=float)
@@ -428,6 +462,7 @@ class Shield:
 
     def _rescue(
         self,
+        sim: Simulation,
         u_nom: np.ndarray,
         rows: BarrierRows,
         lower: np.ndarray | None,
@@ -449,11 +484,13 @@ class Shield:
             lower, upper = np.full((B * n, 3), -u_max), np.full((B * n, 3), u_max)
         m = self.config.obstacles.count
         u = result.u.copy()
+        active = sim.window_active.reshape(B * n)
+        drift = np.ascontiguousarray(sim.drift[..., :3].reshape(B * n, 3))
         for rhs, status in ((rows.g, SOLVED), (rows.g_safe, RELAXED)):
             solved = np.zeros(B, dtype=np.bool_)
             _joint(
-                rescue, n, m, u_nom, rows.G, rhs, rows.valid, rows.inside, lower, upper, tol,
-                u, solved,
+                rescue, n, m, u_nom, rows.G, rhs, rows.valid, rows.inside, lower, upper,
+                active, drift, tol, u, solved,
             )  # fmt: skip
             if solved.any():
                 agents = np.repeat(solved, n)
@@ -472,8 +509,10 @@ class Shield:
                 return
 
     def info(self, env: int = 0) -> list[dict[str, Any]]:
-        """Per agent of env ``env``: ``shield_active``, ``shield_correction`` (the largest
-        ||u_filtered - u|| of this env step, m/s^2), ``shield_status`` (the most severe)."""
+        """Per agent of env ``env``: ``shield_active`` (a QP or a fallback changed its input
+        at some physics step of this env step), ``shield_correction`` (the largest
+        ||u_filtered - u|| of this env step, m/s^2: a pass-through input may still have been
+        clipped to the velocity bound's box), ``shield_status`` (the most severe)."""
         status = self.step_status[env].tolist()
         correction = self.step_correction[env].tolist()
         return [
@@ -487,7 +526,8 @@ class Shield:
 
     def statistics(self, env: int, agents: list[str]) -> dict[str, Any]:
         """Env ``env``'s episode figures: ``filtered_steps`` (agent-steps filtered),
-        ``intervention_rate`` (fraction not passed through), ``mean_correction`` (m/s^2
+        ``intervention_rate`` (fraction not passed through), ``clipped_steps`` (passed
+        through but clipped to the velocity bound's box), ``mean_correction`` (m/s^2
         per agent-step), ``unguarded_steps`` (agent-steps whose input missed the
         sampled-data condition: a slack-relaxed QP or a fallback), ``unbrakeable_start``
         (pairs that started too fast to brake: no guarantee for the episode),
@@ -499,6 +539,7 @@ class Shield:
         return {
             "filtered_steps": total,
             "intervention_rate": float(1.0 - counts[0] / total) if total else 0.0,
+            "clipped_steps": int(self.episode_clipped[env].sum()),
             "mean_correction": correction / total if total else 0.0,
             "unguarded_steps": int(self.episode_unguarded[env].sum()),
             "unbrakeable_start": int(self.unbrakeable_start[env]),

@@ -54,6 +54,8 @@ class VectorAUVEnv:
         self._observer = ObservationBuilder(self.sim, self.layout)
         self._rewards = RewardAccumulator(config.reward, self.sim)
         self.action_dim = 6 if config.comms.mode == "learned" else 5
+        if isinstance(shield, np.bool_):
+            shield = bool(shield)
         if not isinstance(shield, (bool, CBFConfig)):
             raise TypeError(f"shield must be a bool or a CBFConfig, got {type(shield).__name__}")
         self.shield: Shield | None = None

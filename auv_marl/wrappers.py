@@ -10,7 +10,9 @@ directly, or through another wrapper, is not shielded. A learned broadcast
 component passes through unchanged; so do the attitude inputs.
 
 It adds to ``infos[agent]`` every step:
-- ``shield_active``: the filter changed the action at some physics step of this step;
+- ``shield_active``: a QP or a fallback changed the action at some physics step of
+  this step (a pass-through action may still be clipped to the velocity bound's box:
+  ``shield_correction`` says by how much);
 - ``shield_correction``: the largest ||u_filtered - u|| of this step, m/s^2;
 - ``shield_status``: the most severe status of this step,
   ``"passthrough" < "solved" < "relaxed" < "fallback"``;
@@ -49,6 +51,11 @@ class CBFShield(BaseParallelWrapper):
     """
 
     def __init__(self, env: ParallelEnv, cbf: CBFConfig | None = None) -> None:
+        if not isinstance(env, ParallelEnv):
+            raise TypeError(
+                f"CBFShield wraps PettingZoo parallel envs; got {type(env).__name__} (for the "
+                "AEC face, build it shielded: auv_marl.env(..., shield=True))"
+            )
         super().__init__(env)
         base = env.unwrapped
         if not isinstance(base, MultiAUVEnv):
@@ -91,7 +98,10 @@ class CBFShield(BaseParallelWrapper):
         """This episode's shield figures, over every agent and physics step so far.
 
         ``filtered_steps`` (agent-steps filtered), ``intervention_rate`` (fraction not
-        passed through), ``mean_correction`` (m/s^2 per agent-step), ``status_counts``,
-        and ``per_agent`` counts of each status.
+        passed through), ``clipped_steps`` (passed through, clipped to the velocity
+        bound's box), ``mean_correction`` (m/s^2 per agent-step),
+        ``unguarded_steps`` (agent-steps whose input missed the sampled-data condition),
+        ``unbrakeable_start`` (pairs the episode started too fast to brake: no guarantee
+        for it), ``status_counts``, and ``per_agent`` counts of each status.
         """
         return self._shield.statistics(0, self._base.possible_agents)

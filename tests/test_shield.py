@@ -264,3 +264,38 @@ def test_same_seed_same_run_with_every_backend(solver):
         runs.append((np.array(states), env.episode_statistics()))
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     assert runs[0][1] == runs[1][1] and runs[0][1]["status_counts"]["solved"] > 0
+
+
+@pytest.mark.parametrize("u_max", [10.0, 200.0])
+def test_a_line_of_auvs_pressed_from_both_ends_keeps_apart(u_max):
+    """Five AUVs in a line 3.6 m apart (contact at 3 m), the outer two on each side driven
+    at full thrust towards the middle one: the split pair rows cannot hold the middle AUV
+    (pushed from both sides), the joint QP over the env's AUVs makes the outer ones brake."""
+    from auv_marl.shield import Shield
+    from auv_marl.simulation import Simulation
+
+    base = auv_marl.scenarios.make("consensus_rl")
+    config = dataclasses.replace(
+        base,
+        max_time=3.0,
+        dynamics=dataclasses.replace(base.dynamics, u_max=u_max),
+        agent_collision_distance=3.0,
+        terminate_on_collision=False,
+    )
+    sim, shield = Simulation(config, 1), Shield(config, 1)
+    start = np.zeros((1, 5, 10))
+    start[0, :, 0] = 3.6 * np.arange(5)
+    start[0, :, 2] = 10.0
+    start[0, :, 5] = [1.0, 1.0, 0.0, -1.0, -1.0]
+    sim.reset([np.random.default_rng(0)], initial_state=start)
+    shield.reset_envs(sim=sim)
+    assert shield.unbrakeable_start[0] == 0
+    push = np.zeros((1, 5, 5))
+    push[0, :2, 0], push[0, 3:, 0] = u_max, -u_max
+    closest = np.inf
+    for _ in range(config.steps_per_episode):
+        sim.step(shield(sim, push))
+        p = sim.x[0, :, :3]
+        closest = min(closest, float(np.linalg.norm(np.diff(p, axis=0), axis=1).min()))
+    assert closest >= 3.0 - 1e-3
+    assert shield.rescued > 0  # the joint QP acted
