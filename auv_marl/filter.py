@@ -171,23 +171,6 @@ def check(
 
 
 @njit
-def _nearest_rows(valid: np.ndarray, clearance: np.ndarray, max_rows: int) -> None:
-    """Keep, per problem, the ``max_rows`` valid rows of least clearance (in place)."""
-    K = valid.shape[1]
-    for i in range(valid.shape[0]):
-        count = 0
-        for k in range(K):
-            count += valid[i, k]
-        while count > max_rows:
-            far, worst = -1, -math.inf
-            for k in range(K):
-                if valid[i, k] and clearance[i, k] > worst:
-                    far, worst = k, clearance[i, k]
-            valid[i, far] = False
-            count -= 1
-
-
-@njit
 def _closed_form(
     G: np.ndarray,
     g: np.ndarray,
@@ -325,22 +308,17 @@ class QPFilter:
     Args:
         u_max: u_m, m/s^2: the box |u_k| <= u_m (and the ball's radius for a norm bound).
         config: tolerances, input bound, slack weight, closed form, the backend.
-        max_rows: keep at most this many rows per problem (those of least clearance);
-            None keeps every row.
 
     Raises:
-        ValueError: u_max not finite and > 0, max_rows < 1.
+        ValueError: u_max not finite and > 0.
         auv_marl.solvers.UnknownSolverError: an unregistered backend name.
     """
 
-    def __init__(self, u_max: float, config: CBFConfig, max_rows: int | None = None) -> None:
+    def __init__(self, u_max: float, config: CBFConfig) -> None:
         if not (isinstance(u_max, (int, float)) and math.isfinite(u_max) and u_max > 0):
             raise ValueError(f"u_max = {u_max!r} is invalid: expected a finite value > 0")
-        if max_rows is not None and (not isinstance(max_rows, int) or max_rows < 1):
-            raise ValueError(f"max_rows = {max_rows!r} is invalid: expected None or an int >= 1")
         self.u_max = float(u_max)
         self.config = config
-        self.max_rows = max_rows
         self.norm = self.u_max if config.input_bound == "norm" else math.inf
         self.solver = solvers.make(config.solver, config)
         self.solve_counts = {"closed_form": 0, "solver": 0}
@@ -366,10 +344,6 @@ class QPFilter:
         if lower is None or upper is None:
             lower = np.full((P, 3), -self.u_max)
             upper = np.full((P, 3), self.u_max)
-        valid = rows.valid
-        if self.max_rows is not None and rows.g.shape[1] > self.max_rows:
-            valid = valid.copy()
-            _nearest_rows(valid, rows.clearance, self.max_rows)
         u = np.empty((P, 3))
         active = np.empty(P, dtype=np.int64)
         correction, max_violation, safety_violation = np.empty(P), np.empty(P), np.empty(P)
@@ -377,21 +351,20 @@ class QPFilter:
         within = np.empty(P, dtype=np.bool_)
         G, g, g_safe = rows.G, rows.g, rows.g_safe
         bound_and_check(
-            u_nom, lower, upper, self.norm, G, g, g_safe, valid, rows.inside, cfg.tolerance,
+            u_nom, lower, upper, self.norm, G, g, g_safe, rows.valid, rows.inside, cfg.tolerance,
             u, active, correction, max_violation, safety_violation, need, within,
         )  # fmt: skip
         result = FilterResult(
             u, np.zeros(P, dtype=np.int64), active, correction, max_violation, safety_violation
         )
         if need.any():  # else the fast path: every bounded nominal input meets its rows
-            self.solve_needed(u_nom, rows, valid, lower, upper, need, within, result)
+            self.solve_needed(u_nom, rows, lower, upper, need, within, result)
         return result
 
     def solve_needed(
         self,
         u_nom: np.ndarray,
         rows: BarrierRows,
-        valid: np.ndarray,
         lower: np.ndarray,
         upper: np.ndarray,
         need: np.ndarray,
@@ -401,28 +374,27 @@ class QPFilter:
         """The slow path of :meth:`filter`, in place: the problems in ``need`` (``within``
         a barrier or not) get their status and input in ``result``, whose bounded nominal
         inputs and checks :func:`bound_and_check` wrote; then every figure is checked anew."""
-        self._solve(u_nom, rows, valid, lower, upper, need, within, result.status, result.u)
+        self._solve_statuses(u_nom, rows, lower, upper, need, within, result)
         check(
-            rows.G, rows.g, rows.g_safe, valid, rows.inside, result.u, u_nom,
+            rows.G, rows.g, rows.g_safe, rows.valid, rows.inside, result.u, u_nom,
             self.config.tolerance, result.active, result.correction, result.max_violation,
             result.safety_violation, need,
         )  # fmt: skip
 
-    def _solve(
+    def _solve_statuses(
         self,
         u_nom: np.ndarray,
         rows: BarrierRows,
-        valid: np.ndarray,
         lower: np.ndarray,
         upper: np.ndarray,
         need: np.ndarray,
         within: np.ndarray,
-        status: np.ndarray,
-        u: np.ndarray,
+        result: FilterResult,
     ) -> None:
-        """The statuses and inputs (written) of the problems in ``need``."""
+        """The statuses and inputs (written into ``result``) of the problems in ``need``."""
         cfg, norm, tol = self.config, self.norm, self.config.tolerance
-        G, g = rows.G, rows.g
+        G, g, valid = rows.G, rows.g, rows.valid
+        status, u = result.status, result.u
         status[need] = SOLVED
         bounded = u.copy()
 

@@ -284,7 +284,7 @@ class ExpertPolicy:
             self.cbf.alpha, self._hold, self.qp.norm, tolerance, self._values, u, fire, rows,
             lower, upper, u_nom, result[:1] + result[2:], need, within, action,
         ):  # fmt: skip
-            self.qp.solve_needed(u_nom, rows, rows.valid, lower, upper, need, within, result)
+            self.qp.solve_needed(u_nom, rows, lower, upper, need, within, result)
             self._counts += np.bincount(result.status, minlength=len(STATUSES))
             action[:, :3] = np.clip(result.u / self.u_max, -1.0, 1.0)
         else:
