@@ -199,5 +199,17 @@ class DelayBuffer:
 
     def push(self, z: np.ndarray) -> None:
         """Store the current state (overwriting the oldest, already read) and advance."""
-        self._z[self._head] = z
-        self._head = (self._head + 1) % self.delay_steps
+        write_slot, _ = self.advance()
+        self._z[write_slot] = z
+
+    @property
+    def history(self) -> np.ndarray:
+        """The ring itself, (delay_steps, num_envs, n_agents, 10), for compiled callers."""
+        return self._z
+
+    def advance(self) -> tuple[int, int]:
+        """Advance the ring for a caller that writes it itself: (the slot to store the
+        current state in, the slot that holds the delayed state of the next instant)."""
+        write_slot = self._head
+        self._head = (write_slot + 1) % self.delay_steps
+        return write_slot, self._head

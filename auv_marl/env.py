@@ -20,13 +20,15 @@ from auv_marl.observations import (
     build_state,
     state_size,
 )
-from auv_marl.rewards import BROADCAST, COLLISION, RewardAccumulator, terms_dict
+from auv_marl.rewards import BROADCAST, TERMS, RewardAccumulator
 from auv_marl.shield import Shield
 from auv_marl.simulation import Simulation, Snapshot
 
 __all__ = ["ActionError", "MultiAUVEnv"]
 
 RENDER_MODES = ("rgb_array", "human")
+# the infos spell the reward terms out in this order (a literal dict is the fastest to build)
+assert TERMS == ("tracking", "control_effort", "broadcast", "collision", "safety_margin")
 RESET_OPTIONS = ("initial_state",)
 
 
@@ -48,9 +50,12 @@ class ActionError(ValueError):
 
 
 @njit
-def _clip_actions(actions: np.ndarray, clipped: np.ndarray) -> bool:
-    """Clip actions (n, dim) to [-1, 1] in place, flag the clipped rows (n,) in ``clipped``;
-    False (nothing changed) if any entry is NaN or infinite."""
+def _scale_actions(
+    actions: np.ndarray, u_max: float, u: np.ndarray, request: np.ndarray, clipped: np.ndarray
+) -> bool:
+    """Clip actions (n, dim) to [-1, 1], flag the clipped rows (n,) in ``clipped``, write
+    u = clipped [:5] * u_max (1, n, 5) and (dim 6) the broadcast request [5] > 0 (1, n);
+    False (nothing written) if any entry is NaN or infinite."""
     for i in range(actions.shape[0]):
         for k in range(actions.shape[1]):
             if not math.isfinite(actions[i, k]):
@@ -61,7 +66,11 @@ def _clip_actions(actions: np.ndarray, clipped: np.ndarray) -> bool:
             value = actions[i, k]
             if value > 1.0 or value < -1.0:
                 clipped[i] = True
-                actions[i, k] = 1.0 if value > 1.0 else -1.0
+                value = 1.0 if value > 1.0 else -1.0
+            if k < 5:
+                u[0, i, k] = value * u_max
+            else:
+                request[0, i] = value > 0
     return True
 
 
@@ -173,6 +182,7 @@ class MultiAUVEnv(ParallelEnv):
         self._observer = ObservationBuilder(self._sim, self.observation_layout)
         self._rewards = RewardAccumulator(self.config.reward, self._sim)
         self.action_dim = 6 if self.config.comms.mode == "learned" else 5
+        self._u_max = float(self.config.dynamics.u_max)
         self._observation_spaces = {
             agent: spaces.Box(-np.inf, np.inf, (self.observation_layout.size,), np.float32)
             for agent in self.possible_agents
@@ -263,12 +273,12 @@ class MultiAUVEnv(ParallelEnv):
             if stacked is not None and stacked.shape != (n, dim):
                 stacked = None
         clipped = np.empty(n, dtype=np.bool_)
-        if stacked is None or not _clip_actions(stacked, clipped):
+        u, request = np.empty((1, n, 5)), np.empty((1, n), dtype=np.bool_)
+        u_max = self._u_max
+        if stacked is None or not _scale_actions(stacked, u_max, u, request, clipped):
             stacked = self._checked_actions(actions)  # raises on what the fast path refused
-            _clip_actions(stacked, clipped)
-        u = stacked[None, :, :5] * self.config.dynamics.u_max
-        request = stacked[None, :, 5] > 0 if dim == 6 else None
-        return u, request, clipped
+            _scale_actions(stacked, u_max, u, request, clipped)
+        return u, request if dim == 6 else None, clipped
 
     def _checked_actions(self, actions: dict[str, Any]) -> np.ndarray:
         """Stack the actions agent by agent, raising ActionError on the first problem."""
@@ -308,20 +318,23 @@ class MultiAUVEnv(ParallelEnv):
         if shield is not None:
             shield.start_step()
         accumulator.start()
-        for substep in range(cfg.decision_interval):
-            if sim.step_index[0] >= cfg.steps_per_episode:
-                break
+        steps_left = cfg.steps_per_episode - int(sim.step_index[0])
+        collision = False
+        for substep in range(min(cfg.decision_interval, steps_left)):
             applied = u if shield is None else shield(sim, u)
             for action_filter in self._action_filters:
                 applied = action_filter(sim, applied)
             sim.step(applied, request if substep == 0 else None)
             accumulator.add_physics_step()
-            if cfg.terminate_on_collision and sim.collided[0].any():
-                break  # the episode ends at the collision instant
+            steps_left -= 1
+            if sim.any_collision:
+                collision = True
+                if cfg.terminate_on_collision:
+                    break  # the episode ends at the collision instant
         terms, reward = accumulator.weighted()
         raw = accumulator.raw
-        terminated = bool(cfg.terminate_on_collision and raw[COLLISION, 0].any())
-        truncated = bool(not terminated and sim.step_index[0] >= cfg.steps_per_episode)
+        terminated = cfg.terminate_on_collision and collision
+        truncated = not terminated and steps_left <= 0
         observations = self._observations()
         infos = self._infos(raw[BROADCAST, 0] > 0, terms[:, 0], clipped)
         agents = self.agents
@@ -390,23 +403,17 @@ class MultiAUVEnv(ParallelEnv):
     ) -> dict[str, dict[str, Any]]:
         """Per-agent infos; ``terms`` (len(TERMS), n) weighted reward terms (None at reset)."""
         sim = self._sim
-        n = self.config.n_agents
         pos_err, vel_err, att_err = sim.tracking_error_array()[:, 0].tolist()
-        if sim.obstacles.count:
-            min_distance = sim.obstacle_distances[0].min(axis=1).tolist()
-        else:
-            min_distance = [math.inf] * n
-        reward_terms = (
-            [{} for _ in range(n)]
-            if terms is None
-            else [terms_dict(row) for row in terms.T.tolist()]
-        )
-        time = float(sim.time[0])
+        min_distance = sim.nearest_obstacle_distance[0].tolist()
+        time = float(sim.step_index[0] * sim.dt)
         fired, counts = triggered.tolist(), sim.trigger_counts[0].tolist()
         active, collision = sim.window_active[0].tolist(), sim.collided[0].tolist()
         clip = clipped.tolist()
+        # a literal dict per agent, the reward terms in TERMS order: the fastest to build
+        rows = [[]] * len(clip) if terms is None else terms.T.tolist()
         infos = {}
-        for i, agent in enumerate(self.possible_agents):  # a literal per agent: the fastest
+        for i, agent in enumerate(self.possible_agents):
+            row = rows[i]
             infos[agent] = {
                 "triggered": fired[i],
                 "trigger_count": counts[i],
@@ -418,7 +425,15 @@ class MultiAUVEnv(ParallelEnv):
                 "collision": collision[i],
                 "action_clipped": clip[i],
                 "time": time,
-                "reward_terms": reward_terms[i],
+                "reward_terms": {}
+                if terms is None
+                else {
+                    "tracking": row[0],
+                    "control_effort": row[1],
+                    "broadcast": row[2],
+                    "collision": row[3],
+                    "safety_margin": row[4],
+                },
             }
         if self._shield is not None:
             for info, extra in zip(infos.values(), self._shield.info(0), strict=True):

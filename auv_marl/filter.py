@@ -40,6 +40,7 @@ from auv_marl._jit import njit
 from auv_marl.barrier import BarrierRows
 from auv_marl.config import CBFConfig
 from auv_marl.solvers import QPBatch
+from auv_marl.solvers.active_set import solve_exact
 
 __all__ = [
     "FALLBACK",
@@ -302,6 +303,72 @@ def _push_out(
             u[i, k] = min(max(unit[k] * reach, lower[i, k]), upper[i, k])
 
 
+@njit
+def solve_outside(
+    u_nom: np.ndarray,
+    G: np.ndarray,
+    g: np.ndarray,
+    g_safe: np.ndarray,
+    valid: np.ndarray,
+    inside: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    norm: float,
+    tolerance: float,
+    closed_form: bool,
+    need: np.ndarray,
+    within: np.ndarray,
+    status: np.ndarray,
+    u: np.ndarray,
+    active: np.ndarray,
+    correction: np.ndarray,
+    max_violation: np.ndarray,
+    safety_violation: np.ndarray,
+    solve_counts: np.ndarray,
+) -> bool:
+    """:meth:`QPFilter.solve_needed` in one compiled call, for the active-set backend, where
+    it takes its common course: no problem in ``need`` is inside a barrier, and each is
+    solved exactly, in closed form (``closed_form``) or by
+    :func:`~auv_marl.solvers.active_set.solve_exact`, with a verified solution. Then the
+    statuses (SOLVED), inputs and checks are written as the Python path writes them, the
+    counts (closed form, backend) (2,) added to, and True returned; else nothing is
+    written and False returned (the Python path takes the problems)."""
+    P = u.shape[0]
+    for i in range(P):
+        if need[i] and within[i]:
+            return False
+    x = u.copy()  # committed only if every problem is solved
+    todo = need.copy()
+    requested = 0
+    for i in range(P):
+        requested += todo[i]
+    if closed_form:
+        _closed_form(G, g, valid, u_nom, lower, upper, norm, tolerance, todo, x)
+    remaining = 0
+    for i in range(P):
+        remaining += todo[i]
+    if remaining:
+        codes = np.full(P, solvers.FAILED, dtype=np.int64)
+        solve_exact(u_nom, G, g, valid, lower, upper, norm, todo, x, codes)
+        solved = todo & (codes == solvers.SOLVED)
+        _verify(G, g, valid, lower, upper, norm, tolerance, x, solved)
+        for i in range(P):
+            if todo[i] and not solved[i]:
+                return False
+    for i in range(P):
+        if need[i]:
+            status[i] = SOLVED
+            for k in range(3):
+                u[i, k] = x[i, k]
+    check(
+        G, g, g_safe, valid, inside, u, u_nom, tolerance, active, correction, max_violation,
+        safety_violation, need,
+    )  # fmt: skip
+    solve_counts[0] += requested - remaining
+    solve_counts[1] += remaining
+    return True
+
+
 class QPFilter:
     """The QP (78) of any number of problems per call (see the module docstring).
 
@@ -321,8 +388,21 @@ class QPFilter:
         self.config = config
         self.norm = self.u_max if config.input_bound == "norm" else math.inf
         self.solver = solvers.make(config.solver, config)
-        self.solve_counts = {"closed_form": 0, "solver": 0}
+        self.counts = np.zeros(2, dtype=np.int64)
+        """QPs solved since construction: in closed form, and given to the backend (see
+        :attr:`solve_counts`); compiled callers add to it."""
+
+    @property
+    def solve_counts(self) -> dict[str, int]:
         """QPs solved since construction: in closed form, and given to the backend."""
+        closed_form, solver = self.counts.tolist()
+        return {"closed_form": closed_form, "solver": solver}
+
+    @property
+    def compiled_backend(self) -> bool:
+        """Whether the backend's exact QP is the compiled active-set kernel, which
+        :func:`solve_outside` calls (the filter's fast course of its slow path)."""
+        return bool(getattr(self.solver, "compiled", False))
 
     def filter(
         self,
@@ -374,6 +454,13 @@ class QPFilter:
         """The slow path of :meth:`filter`, in place: the problems in ``need`` (``within``
         a barrier or not) get their status and input in ``result``, whose bounded nominal
         inputs and checks :func:`bound_and_check` wrote; then every figure is checked anew."""
+        if self.compiled_backend and solve_outside(
+            u_nom, rows.G, rows.g, rows.g_safe, rows.valid, rows.inside, lower, upper,
+            self.norm, self.config.tolerance, self.config.closed_form, need, within,
+            result.status, result.u, result.active, result.correction, result.max_violation,
+            result.safety_violation, self.counts,
+        ):  # fmt: skip
+            return
         self._solve_statuses(u_nom, rows, lower, upper, need, within, result)
         check(
             rows.G, rows.g, rows.g_safe, rows.valid, rows.inside, result.u, u_nom,
@@ -413,10 +500,10 @@ class QPFilter:
         if requested and cfg.closed_form:
             _closed_form(G, g, valid, u_nom, lower, upper, norm, tol, todo, u)
         remaining = int(todo.sum())
-        self.solve_counts["closed_form"] += requested - remaining
+        self.counts[0] += requested - remaining
         if not remaining:
             return
-        self.solve_counts["solver"] += remaining
+        self.counts[1] += remaining
         batch = QPBatch(u_nom, G, g, valid, lower, upper, norm)
         failed = self._exact(batch, todo, u)
         if not failed.any():

@@ -270,12 +270,17 @@ class ObservationBuilder:
         self.period = sim.config.comms.period
         self.max_observed = sim.config.obstacles.max_observed
         self.sensing_range = sim.config.obstacles.sensing_range
+        self._features = np.empty((0, 0, OBSTACLE_FEATURES))
+        self._features_version = -1
 
-    def build(self) -> np.ndarray:
-        """Every follower's observation, (B, n, layout.size) float32 (a new array)."""
+    def _obstacle_features(self) -> np.ndarray:
+        """(B, m, OBSTACLE_FEATURES) [centre, velocity, acceleration, D_s, u_mo] now; kept
+        while the obstacles stand still and the field is not drawn again."""
         sim = self.sim
         obstacles = sim.obstacles
-        features = np.concatenate(
+        if not obstacles.is_moving and self._features_version == obstacles.version:
+            return self._features
+        self._features = np.concatenate(
             [
                 sim.obstacle_positions,
                 sim.obstacle_velocities,
@@ -284,7 +289,13 @@ class ObservationBuilder:
                 obstacles.acceleration_bounds[..., None],
             ],
             axis=-1,
-        )  # (B, m, OBSTACLE_FEATURES)
+        )
+        self._features_version = obstacles.version if not obstacles.is_moving else -1
+        return self._features
+
+    def build(self) -> np.ndarray:
+        """Every follower's observation, (B, n, layout.size) float32 (a new array)."""
+        sim = self.sim
         out = np.empty((sim.num_envs, sim.n_agents, self.layout.size), dtype=np.float32)
         _observe(
             sim.z,
@@ -297,7 +308,7 @@ class ObservationBuilder:
             self.safe_neighbours,
             self.neighbour_inverse,
             self.neighbour_start,
-            features,
+            self._obstacle_features(),
             sim.obstacle_distances,
             self.max_observed,
             self.sensing_range,

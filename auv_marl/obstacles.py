@@ -58,6 +58,9 @@ class ObstacleField:
         """v_mo per obstacle, (B, m), m/s."""
         self.acceleration_bounds = np.zeros((num_envs, m))
         """u_mo per obstacle, (B, m), m/s^2."""
+        self.version = 0
+        """Counts the changes of the field (a draw of its random part), for callers that
+        cache what they derive from it."""
         for k, spec in enumerate(config.obstacles):
             self._set(slice(None), k, spec)
         self.is_moving = bool(np.any(self.drift) or np.any(self.amplitude))
@@ -67,6 +70,7 @@ class ObstacleField:
         return self.centres.shape[1]
 
     def _set(self, env: slice | int, k: int, spec: ObstacleSpec) -> None:
+        self.version += 1
         self.centres[env, k] = spec.centre
         self.drift[env, k] = spec.velocity
         self.amplitude[env, k] = spec.amplitude

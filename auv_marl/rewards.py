@@ -88,6 +88,22 @@ def _accumulate(
             raw[MARGIN, b, i] += min(max(1.0 - gap / margin, 0.0), 1.0) * dt
 
 
+@njit
+def _weigh(
+    raw: np.ndarray, negative_weights: np.ndarray, terms: np.ndarray, reward: np.ndarray
+) -> None:
+    """terms = raw * negative_weights (len(TERMS), B, n) and reward = their sum over the
+    terms, added in TERMS order (B, n)."""
+    for b in range(raw.shape[1]):
+        for i in range(raw.shape[2]):
+            total = 0.0
+            for t in range(raw.shape[0]):
+                value = raw[t, b, i] * negative_weights[t]
+                terms[t, b, i] = value
+                total = value if t == 0 else total + value
+            reward[b, i] = total
+
+
 class RewardAccumulator:
     """Accumulates the raw terms of a decision for a batch, then weights them.
 
@@ -104,7 +120,7 @@ class RewardAccumulator:
         self._effort_scale = sim.dt / sim.config.dynamics.u_max**2
         w = config
         weights = (w.tracking, w.control_effort, w.broadcast, w.collision, w.safety_margin)
-        self._negative_weights = -np.array(weights)[:, None, None]
+        self._negative_weights = -np.array(weights, dtype=float)
 
     def start(self) -> None:
         """Zero the accumulators at the start of a decision."""
@@ -130,8 +146,10 @@ class RewardAccumulator:
     def weighted(self) -> tuple[np.ndarray, np.ndarray]:
         """The weighted terms of the decision, (len(TERMS), B, n) in TERMS order (all <= 0),
         and the reward, their sum (B, n)."""
-        terms = self.raw * self._negative_weights
-        return terms, terms.sum(axis=0)
+        raw = self.raw
+        terms, reward = np.empty_like(raw), np.empty(raw.shape[1:])
+        _weigh(raw, self._negative_weights, terms, reward)
+        return terms, reward
 
     def terms(self) -> dict[str, np.ndarray]:
         """The weighted terms of the decision, name -> (B, n) (all <= 0)."""

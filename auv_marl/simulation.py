@@ -86,6 +86,16 @@ class Snapshot:
     window_active: np.ndarray
 
 
+InstantModel = tuple  # type: ignore[type-arg]
+"""What the instant's kernel reads that stays fixed over an episode: (mode, residual
+(kind, c, d, k) of :class:`~auv_marl.dynamics.Residual`, the leader table (S, 15)
+[x_0, v_0, a_0] per physics step, the threshold table (S,), offsets_z (n, 10), L (n, n),
+c (n,), beta_1, D_s (B, m), each obstacle's braking b and coasting push (B, m) (see
+:func:`_proximity`), proximity (near radius, braking rule, coast time, the pairs' braking
+and push, AUV-AUV distance), windows (the in-window and window-start tables per phase
+of a period, the periodic interval in steps, force_window_start))."""
+
+
 def _frozen(array: np.ndarray) -> np.ndarray:
     out = np.array(array, dtype=float, copy=True)
     out.flags.writeable = False
@@ -234,31 +244,21 @@ def _deliver(
 
 @njit
 def _instant(
-    mask: np.ndarray,
-    mode: int,
-    step_index: np.ndarray,
     z: np.ndarray,
     delayed: np.ndarray,
-    residual: tuple[int, float, float, float],
+    mask: np.ndarray,
+    step_index: np.ndarray,
+    from_table: bool,
     leader_z: np.ndarray,
+    leader_a: np.ndarray,
     threshold: np.ndarray,
-    offsets_z: np.ndarray,
-    laplacian: np.ndarray,
-    pinning: np.ndarray,
-    beta1: float,
     obstacle_positions: np.ndarray,
     obstacle_velocities: np.ndarray,
-    safety_distances: np.ndarray,
-    braking: np.ndarray,
-    push: np.ndarray,
-    proximity: tuple[float, bool, float, float, float, float],
-    in_window: np.ndarray,
-    window_start: np.ndarray,
-    on_beat: np.ndarray,
-    force_window_start: bool,
     drift: np.ndarray,
     distances: np.ndarray,
+    nearest: np.ndarray,
     window_active: np.ndarray,
+    errors: np.ndarray,
     collided: np.ndarray,
     broadcast: np.ndarray,
     terms: np.ndarray,
@@ -267,29 +267,45 @@ def _instant(
     last_broadcast_step: np.ndarray,
     min_inter_event_steps: np.ndarray,
     has_broadcast: np.ndarray,
-) -> None:
-    """Step 3 of the module docstring for the envs in ``mask`` (B,), in place.
+    model: InstantModel,
+) -> bool:
+    """Step 3 of the module docstring for the envs in ``mask`` (B,), in place; True if a
+    follower of a masked env is in collision.
 
-    Every env gets the drift f of its delayed state, its obstacle distances and its
-    window flags (``in_window`` (B,) of the phase, or near an obstacle or another AUV);
-    the masked envs also take this instant's collisions, trigger terms (28) (event mode)
-    and broadcasts, which are decided from the buffer as it was, then delivered.
+    Every env gets the leader's state (rows of the episode's tables when ``from_table``,
+    else ``leader_z``, ``leader_a`` and ``threshold`` as the caller wrote them), the drift
+    f of its delayed state, its obstacle distances, its window flags (of the phase, or
+    near an obstacle or another AUV) and its tracking errors; the masked envs also take
+    this instant's collisions, trigger terms (28) (event mode) and broadcasts, which are
+    decided from the buffer as it was, then delivered.
 
     Broadcasts by mode: event, g_i > 0 inside an active window or the forced sample at a
-    window start (``window_start`` (B,)); periodic, every active follower ``on_beat``
-    (B,); continuous, every active follower; learned, the forced samples only (the
+    window start; periodic, every active follower on a beat of ``periodic_interval``
+    steps; continuous, every active follower; learned, the forced samples only (the
     agents' requests are delivered in ``Simulation.step``).
 
     Args:
-        residual: (kind, c, d, k) of :class:`~auv_marl.dynamics.Residual`.
-        braking, push: (B, m) each obstacle's braking b and coasting push (:func:`_proximity`).
-        proximity: (near radius, braking rule, coast time, the pairs' braking and push,
-            AUV-AUV distance).
-        drift, distances, window_active: (B, n, 5), (B, n, m), (B, n) written for all envs.
+        leader_z, leader_a, threshold: (B, 10), (B, 5), (B,).
+        drift, distances, nearest, window_active, errors: (B, n, 5), (B, n, m), (B, n),
+            (B, n), (3, B, n) written for all envs (``nearest``: min over the obstacles of
+            ``distances``, inf without obstacles).
         collided, broadcast, terms (4, B, n), hat_z and the broadcast bookkeeping:
             updated for the masked envs only.
+        model: what stays fixed over an episode (:data:`InstantModel`).
     """
+    (
+        mode, residual, leader_table, threshold_table, offsets_z, laplacian, pinning, beta1,
+        safety_distances, braking, push, proximity, windows,
+    ) = model  # fmt: skip
     B, n = z.shape[0], z.shape[1]
+    if from_table:
+        for b in range(B):
+            row = leader_table[step_index[b]]
+            for k in range(10):
+                leader_z[b, k] = row[k]
+            for k in range(5):
+                leader_a[b, k] = row[10 + k]
+            threshold[b] = threshold_table[step_index[b]]
     kind, c, d, k = residual
     residual_rows(delayed.reshape(B * n, 10), kind, c, d, k, drift.reshape(B * n, 5))
     near = np.empty((B, n), dtype=np.bool_)
@@ -312,33 +328,45 @@ def _instant(
         near,
         collided_now,
     )
+    in_window, window_start, periodic_interval, force_window_start = windows
+    period = in_window.shape[0]
     for b in range(B):
         for i in range(n):
-            window_active[b, i] = in_window[b] or near[b, i]
+            window_active[b, i] = in_window[step_index[b] % period] or near[b, i]
+            closest = math.inf
+            for o in range(distances.shape[2]):
+                closest = min(closest, distances[b, i, o])
+            nearest[b, i] = closest
+    _tracking_errors(z, offsets_z, leader_z, errors)
     terms_now = np.empty((4, B, n))
     if mode == EVENT:
         trigger_terms(
             beta1, threshold, z, hat_z, offsets_z, laplacian, pinning, leader_z, terms_now
         )
     fire = np.zeros((B, n), dtype=np.bool_)
+    any_collision = False
     for b in range(B):
         if not mask[b]:
             continue
+        phase = step_index[b] % period
+        starts = window_start[phase] and force_window_start
+        on_beat = mode == PERIODIC and phase % periodic_interval == 0
         for i in range(n):
             active = window_active[b, i]
-            forced = window_start[b] and force_window_start and active
+            forced = starts and active
             if mode == EVENT:
                 fire[b, i] = forced or (active and terms_now[3, b, i] > 0.0)
                 for part in range(4):
                     terms[part, b, i] = terms_now[part, b, i]
             elif mode == PERIODIC:
-                fire[b, i] = active and on_beat[b]
+                fire[b, i] = active and on_beat
             elif mode == CONTINUOUS:
                 fire[b, i] = active
             else:
                 fire[b, i] = forced
             broadcast[b, i] = fire[b, i]
             collided[b, i] = collided_now[b, i]
+            any_collision |= collided_now[b, i]
     _deliver(
         fire,
         step_index,
@@ -349,6 +377,61 @@ def _instant(
         min_inter_event_steps,
         has_broadcast,
     )
+    return any_collision
+
+
+@njit
+def _physics_step(
+    u: np.ndarray,
+    z: np.ndarray,
+    drift: np.ndarray,
+    actuators_on: np.ndarray,
+    dt: float,
+    v_max: float,
+    applied: np.ndarray,
+    z_next: np.ndarray,
+    history: np.ndarray,
+    write_slot: int,
+    read_slot: int,
+    mask: np.ndarray,
+    step_index: np.ndarray,
+    from_table: bool,
+    leader_z: np.ndarray,
+    leader_a: np.ndarray,
+    threshold: np.ndarray,
+    obstacle_positions: np.ndarray,
+    obstacle_velocities: np.ndarray,
+    drift_next: np.ndarray,
+    distances: np.ndarray,
+    nearest: np.ndarray,
+    window_active: np.ndarray,
+    errors: np.ndarray,
+    collided: np.ndarray,
+    broadcast: np.ndarray,
+    terms: np.ndarray,
+    hat_z: np.ndarray,
+    trigger_counts: np.ndarray,
+    last_broadcast_step: np.ndarray,
+    min_inter_event_steps: np.ndarray,
+    has_broadcast: np.ndarray,
+    model: InstantModel,
+) -> bool:
+    """Steps 2 and 3 of the module docstring in one call (a physics step costs a few
+    microseconds, so the calls themselves would dominate): the held step
+    (:func:`~auv_marl.dynamics.advance_controlled`) from ``z`` to ``z_next``, the state
+    ``z`` stored in the delay history (``history[write_slot]``), the step counters, and
+    the new instant (:func:`_instant`, delayed state ``history[read_slot]``). True if a
+    follower is in collision at the new instant."""
+    advance_controlled(z, drift, u, actuators_on, dt, v_max, applied, z_next)
+    history[write_slot] = z
+    for b in range(step_index.shape[0]):
+        step_index[b] += 1
+    return _instant(
+        z_next, history[read_slot], mask, step_index, from_table, leader_z, leader_a,
+        threshold, obstacle_positions, obstacle_velocities, drift_next, distances, nearest,
+        window_active, errors, collided, broadcast, terms, hat_z, trigger_counts,
+        last_broadcast_step, min_inter_event_steps, has_broadcast, model,
+    )  # fmt: skip
 
 
 class Simulation:
@@ -372,6 +455,7 @@ class Simulation:
         min_inter_event_steps: (B, n) shortest gap between two broadcasts this episode,
             physics steps (NO_GAP before the second broadcast).
         obstacle_distances: (B, n, m) follower to obstacle-centre distances, m.
+        nearest_obstacle_distance: (B, n) the least of them (inf without obstacles), m.
         collided: (B, n) follower closer than D_s to an obstacle (or another follower).
         applied_u: (B, n, 5) the control applied over the last step (zero off-window).
         trigger_terms: the parts of g_i (28) at the current instant (event mode), or None.
@@ -423,10 +507,10 @@ class Simulation:
         self.collided = np.zeros((num_envs, n), dtype=bool)
         self._has_broadcast = np.zeros((num_envs, n), dtype=bool)
         self.applied_u = np.zeros((num_envs, n, 5))
-        self.trigger_terms: TriggerTerms | None = None
         self._terms = np.zeros((4, num_envs, n))
         self._every_env = np.ones(num_envs, dtype=np.bool_)
         self._mode = MODES.index(comms.mode)
+        self._beta1 = float(comms.beta1)
         residual = self.residual
         self._residual_parameters = (residual.kind, residual.c, residual.d, residual.k)
         pair_braking, pair_push = braking_table(
@@ -441,14 +525,25 @@ class Simulation:
             float(config.agent_collision_distance) if n > 1 else 0.0,
         )
         self._braking, self._push = self._braking_tables()
-        # Tracking errors of the current instant, computed on first use (rewards and infos).
-        self._errors: np.ndarray | None = None
+        self._windows = (
+            self._in_window,
+            self._window_start,
+            int(comms.periodic_interval),
+            bool(comms.force_window_start),
+        )
+        self._errors = np.zeros((3, num_envs, n))  # tracking errors of the current instant
+        self._any_collision = False
         self._obstacle_positions = self.obstacles.centres
-        self._obstacle_velocities = np.zeros_like(self.obstacles.centres)
-        self._obstacle_accelerations = np.zeros_like(self.obstacles.centres)
+        self._still = np.zeros_like(self.obstacles.centres)  # the motion of still obstacles
+        self._obstacle_velocities = self._obstacle_accelerations = self._still
         self.obstacle_distances = np.zeros((num_envs, n, self.obstacles.count))
+        self.nearest_obstacle_distance = np.full((num_envs, n), np.inf)
         self.drift = np.zeros((num_envs, n, 5))
-        self._set_leader()
+        self.leader_z = np.zeros((num_envs, 10))
+        self.leader_a = np.zeros((num_envs, 5))
+        self._threshold_now = np.zeros(num_envs)
+        self._new_leader_rows(self.step_index)
+        self._set_model()
 
     # ------------------------------------------------------------- state views
     @property
@@ -491,16 +586,24 @@ class Simulation:
         comms = self.config.comms
         return (comms.beta2 / self.threshold_divisor) * np.exp(-comms.sigma * t)
 
-    def _set_leader(self) -> None:
-        k = self.step_index
-        if (k[0] if self.num_envs == 1 else k.max()) < len(self._leader_table):
-            row = self._leader_table[k]
-            self._threshold_now = self._threshold_table[k]
-        else:
-            row = np.concatenate(self.trajectory.leader_state(self.time), axis=-1)
-            self._threshold_now = self._threshold(self.time)
-        self.leader_z = row[:, :10]
-        self.leader_a = row[:, 10:]
+    def _new_leader_rows(self, step_index: np.ndarray) -> bool:
+        """New leader arrays for the instant of ``step_index`` (B,); True if they are to be
+        read from the episode's tables (by the instant's kernel), False if they are written
+        here, from the trajectory (an instant beyond the tables, e.g. a long partial reset).
+        """
+        B = self.num_envs
+        self.leader_z = np.empty((B, 10))
+        self.leader_a = np.empty((B, 5))
+        self._threshold_now = np.empty(B)
+        last = step_index[0] if B == 1 else step_index.max()
+        if last < len(self._leader_table):
+            return True
+        time = step_index * self.dt
+        row = np.concatenate(self.trajectory.leader_state(time), axis=-1)
+        self.leader_z[:] = row[:, :10]
+        self.leader_a[:] = row[:, 10:]
+        self._threshold_now[:] = self._threshold(time)
+        return False
 
     # ----------------------------------------------------------------- reset
     def reset(
@@ -535,6 +638,7 @@ class Simulation:
         self.obstacles.randomise_envs(rngs, self.trajectory, mask)
         if self.obstacles.config.random_field is not None:
             self._braking, self._push = self._braking_tables()
+            self._set_model()
         self.step_index[mask] = 0
         self.buffer.reset(self.z, None if env_mask is None else mask)
         self.hat_z = np.where(mask[:, None, None], self.z, self.hat_z)
@@ -606,22 +710,26 @@ class Simulation:
         if self._mode == LEARNED and broadcast_request is not None:
             requested = broadcast_request & self.window_active
             self._deliver(requested)
-        self.applied_u = np.empty(u.shape)
-        z = np.empty_like(self.z)
-        advance_controlled(
-            self.z,
-            self.drift,
+        applied: np.ndarray = np.empty(u.shape)
+        z, z_next = self.z, np.empty_like(self.z)
+        drift, actuators_on = self.drift, self.window_active
+        write_slot, read_slot = self.buffer.advance()
+        self.z = z_next
+        self._any_collision = _physics_step(
             np.ascontiguousarray(u, dtype=float),
-            self.window_active,
+            z,
+            drift,
+            actuators_on,
             self.dt,
             self._v_max,
-            self.applied_u,
-            z,
+            applied,
+            z_next,
+            self.buffer.history,
+            write_slot,
+            read_slot,
+            *self._instant_arguments(self._every_env, self.step_index + 1),
         )
-        self.buffer.push(self.z)
-        self.z = z
-        self.step_index += 1
-        self._sample_instant(None)
+        self.applied_u = applied
         if requested is not None:
             self.broadcast |= requested
 
@@ -649,69 +757,98 @@ class Simulation:
         """Leader, obstacles, windows, broadcasts and collisions at the current instant.
 
         With ``mask`` (a partial reset), only the masked envs take this instant's
-        broadcasts and collisions: the others already sampled it. Every array the
-        instant changes is replaced by a new one (see the class docstring).
+        broadcasts and collisions: the others already sampled it.
         """
-        self._errors = None
-        self._set_leader()
+        self._any_collision = _instant(
+            self.z,
+            self.buffer.delayed(),
+            *self._instant_arguments(
+                self._every_env if mask is None else np.asarray(mask, dtype=np.bool_),
+                self.step_index,
+            ),
+        )
+
+    def _instant_arguments(self, mask: np.ndarray, step_index: np.ndarray) -> tuple:  # type: ignore[type-arg]
+        """The arguments of :func:`_instant` after the state and the delayed state, for the
+        instant of ``step_index`` (B,). Every array the instant changes is replaced by a new
+        one (see the class docstring)."""
+        B, n = self.num_envs, self.n_agents
+        from_table = self._new_leader_rows(step_index)
         if self.obstacles.is_moving:
-            state = self.obstacles.state(self.time)
+            state = self.obstacles.state(step_index * self.dt)
             self._obstacle_positions = state.positions
             self._obstacle_velocities = state.velocities
             self._obstacle_accelerations = state.accelerations
-        else:
+        else:  # (a field drawn again may have stopped moving)
             self._obstacle_positions = self.obstacles.centres
-        B, n = self.num_envs, self.n_agents
-        comms = self.config.comms
-        phase = self.step_index % self.steps_per_period
+            self._obstacle_velocities = self._obstacle_accelerations = self._still
         self.drift = np.empty((B, n, 5))
         self.obstacle_distances = np.empty((B, n, self.obstacles.count))
+        self.nearest_obstacle_distance = np.empty((B, n))
         self.window_active = np.empty((B, n), dtype=np.bool_)
+        self._errors = np.empty((3, B, n))
         self.collided = self.collided.copy()
         self.broadcast = self.broadcast.copy()
-        terms = self._terms.copy()
+        self._terms = self._terms.copy()
         self.hat_z = self.hat_z.copy()
         self.trigger_counts = self.trigger_counts.copy()
         self.last_broadcast_step = self.last_broadcast_step.copy()
         self.min_inter_event_steps = self.min_inter_event_steps.copy()
-        _instant(
-            self._every_env if mask is None else np.asarray(mask, dtype=np.bool_),
-            self._mode,
+        return (
+            mask,
             self.step_index,
-            self.z,
-            self.buffer.delayed(),
-            self._residual_parameters,
+            from_table,
             self.leader_z,
+            self.leader_a,
             self._threshold_now,
-            self.offsets_z,
-            self.laplacian,
-            self.pinning,
-            comms.beta1,
             self._obstacle_positions,
             self._obstacle_velocities,
-            self.obstacles.safety_distances,
-            self._braking,
-            self._push,
-            self._proximity_parameters,
-            self._in_window[phase],
-            self._window_start[phase],
-            (phase % comms.periodic_interval) == 0 if self._mode == PERIODIC else self._every_env,
-            comms.force_window_start,
             self.drift,
             self.obstacle_distances,
+            self.nearest_obstacle_distance,
             self.window_active,
+            self._errors,
             self.collided,
             self.broadcast,
-            terms,
+            self._terms,
             self.hat_z,
             self.trigger_counts,
             self.last_broadcast_step,
             self.min_inter_event_steps,
             self._has_broadcast,
+            self._model,
         )
-        self._terms = terms
-        if self._mode == EVENT:
-            self.trigger_terms = TriggerTerms(terms[0], terms[1], terms[2], terms[3])
+
+    def _set_model(self) -> None:
+        """The arguments of :func:`_instant` that stay fixed over an episode."""
+        self._model = (
+            self._mode,
+            self._residual_parameters,
+            self._leader_table,
+            self._threshold_table,
+            self.offsets_z,
+            self.laplacian,
+            self.pinning,
+            self._beta1,
+            self.obstacles.safety_distances,
+            self._braking,
+            self._push,
+            self._proximity_parameters,
+            self._windows,
+        )
+
+    @property
+    def trigger_terms(self) -> TriggerTerms | None:
+        """The parts of g_i (28) at the current instant (event mode), each (B, n); else None."""
+        if self._mode != EVENT:
+            return None
+        terms = self._terms
+        return TriggerTerms(terms[0], terms[1], terms[2], terms[3])
+
+    @property
+    def any_collision(self) -> bool:
+        """Whether a follower is in collision at the current instant (in an env that took it)."""
+        return self._any_collision
 
     # -------------------------------------------------------------- readouts
     def tracking_errors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -724,10 +861,7 @@ class Simulation:
         return errors[0], errors[1], errors[2]
 
     def tracking_error_array(self) -> np.ndarray:
-        """:meth:`tracking_errors` stacked, (3, B, n), computed once per instant."""
-        if self._errors is None:
-            self._errors = np.empty((3, self.num_envs, self.n_agents))
-            _tracking_errors(self.z, self.offsets_z, self.leader_z, self._errors)
+        """:meth:`tracking_errors` stacked, (3, B, n), computed at each instant."""
         return self._errors
 
     def delayed_drift(self) -> np.ndarray:

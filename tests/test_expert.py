@@ -68,6 +68,44 @@ def test_actions_from_observations_equal_the_privileged_ones(name):
     assert solved > 0 or name != "paper"
 
 
+def test_the_compiled_qp_course_acts_as_the_python_path(monkeypatch):
+    """The expert solves its QPs inside its own kernel when the backend is the compiled
+    active set; with that course closed it takes the filter's Python path: same actions,
+    statuses and counts, bit for bit, through the first obstacle of `paper`."""
+    from auv_marl.solvers.active_set import ActiveSetSolver
+
+    runs = []
+    for compiled in (True, False):
+        with monkeypatch.context() as patch:
+            patch.setattr(ActiveSetSolver, "compiled", compiled)
+            env = auv_marl.parallel_env("paper")
+            expert = ExpertPolicy(env)
+            obs, _ = env.reset(seed=0)
+            actions = []
+            for _ in range(2500):
+                act = expert(obs)
+                actions.append(np.stack([act[a] for a in env.possible_agents]))
+                obs, *_ = env.step(act)
+            runs.append((np.array(actions), expert.status_counts, expert.qp.solve_counts))
+    (a, counts_a, solves_a), (b, counts_b, solves_b) = runs
+    np.testing.assert_array_equal(a, b)
+    assert counts_a == counts_b and counts_a["solved"] > 0
+    assert solves_a == solves_b
+
+
+def test_last_result_is_a_copy_of_the_latest_call():
+    env = auv_marl.parallel_env("paper")
+    expert = ExpertPolicy(env)
+    assert expert.last_result is None
+    obs, _ = env.reset(seed=0)
+    expert(obs)
+    first = expert.last_result
+    first.u[:] = np.nan  # a user's copy: the policy's own arrays are not touched
+    assert np.isfinite(expert.last_result.u).all()
+    obs, *_ = env.step(expert(obs))
+    assert first.status.shape == (env.config.n_agents,)
+
+
 @pytest.fixture(scope="module")
 def paper_runs():
     env = auv_marl.parallel_env("paper")

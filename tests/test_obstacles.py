@@ -72,6 +72,24 @@ def test_env_random_field_changes_between_episodes():
     np.testing.assert_array_equal(first, again)
 
 
+def test_observations_and_infos_follow_a_new_draw_of_the_field():
+    """What is kept between steps of still obstacles (their features, the model of the
+    instant) is drawn anew with the field: a reset env sees what a fresh env sees."""
+    env = auv_marl.parallel_env("obstacles_rl")
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step({a: np.zeros(5, np.float32) for a in env.agents})
+    obs, infos = env.reset(seed=5)
+    fresh_obs, fresh_infos = auv_marl.parallel_env("obstacles_rl").reset(seed=5)
+    for agent in env.possible_agents:
+        np.testing.assert_array_equal(obs[agent], fresh_obs[agent])
+        assert infos[agent] == fresh_infos[agent]
+    sim = env.simulation
+    np.testing.assert_array_equal(
+        sim.nearest_obstacle_distance, sim.obstacle_distances.min(axis=-1)
+    )
+
+
 def test_random_field_keeps_clear_of_the_start():
     field = RandomObstacleFieldConfig(count=8, time_range=(0.0, 10.0), start_clearance=12.0)
     traj = Trajectory(TrajectoryConfig())

@@ -88,6 +88,36 @@ def test_active_set_equals_osqp_on_random_scenes(closed_form):
     assert fast.solve_counts["solver"] > SCENES // 10
 
 
+def test_the_compiled_course_writes_what_the_python_path_writes(monkeypatch):
+    """QPFilter's compiled course of the slow path (filter.solve_outside: closed form and
+    the active set in one call) gives the Python path's statuses, inputs, checks and
+    counts bit for bit, and hands every batch it cannot finish to that path."""
+    from auv_marl import filter as filter_module
+    from auv_marl.solvers.active_set import ActiveSetSolver
+
+    u_nom, rows, lower, upper = _scenes(1, 3000)
+    compiled, python = QPFilter(U_MAX, CBFConfig()), QPFilter(U_MAX, CBFConfig())
+    taken = []
+    original = filter_module.solve_outside
+
+    def counted(*args):
+        taken.append(original(*args))
+        return taken[-1]
+
+    monkeypatch.setattr(filter_module, "solve_outside", counted)
+    for start in range(0, len(u_nom), 3):
+        part = slice(start, start + 3)
+        scene = BarrierRows(*(field[part] for field in rows))
+        a = compiled.filter(u_nom[part], scene, lower[part], upper[part])
+        with monkeypatch.context() as patch:
+            patch.setattr(ActiveSetSolver, "compiled", False)
+            b = python.filter(u_nom[part], scene, lower[part], upper[part])
+        for got, expected in zip(a, b, strict=True):
+            np.testing.assert_array_equal(got, expected)
+    assert compiled.solve_counts == python.solve_counts
+    assert sum(taken) > 100 and not all(taken)  # both courses were taken
+
+
 def _enumerated(u0, A, b):
     """min ||u - u0||^2 s.t. A u <= b by enumerating active sets of up to 3 rows."""
     import itertools

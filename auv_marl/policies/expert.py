@@ -30,7 +30,7 @@ from auv_marl.barrier import (
     store_normal,
 )
 from auv_marl.config import CBFConfig
-from auv_marl.filter import STATUSES, FilterResult, QPFilter, bound_and_check
+from auv_marl.filter import STATUSES, FilterResult, QPFilter, bound_and_check, solve_outside
 from auv_marl.observations import OBSTACLE_FEATURES
 from auv_marl.policies.nominal import PAPER_GAIN, NominalIETPolicy, nominal_rows
 
@@ -144,6 +144,7 @@ def _act(
     hold: tuple[float, float, float, float, float],
     norm: float,
     tolerance: float,
+    solve: tuple[bool, bool],
     values: np.ndarray,
     u: np.ndarray,
     fire: np.ndarray,
@@ -160,17 +161,22 @@ def _act(
     lower: np.ndarray,
     upper: np.ndarray,
     u_nom: np.ndarray,
-    result: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    result: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     need: np.ndarray,
     within: np.ndarray,
+    solve_counts: np.ndarray,
+    status_counts: np.ndarray,
     action: np.ndarray,
 ) -> bool:
     """One call of :meth:`ExpertPolicy.act`: observations (n, size) to SI ``values``, (27)
     and (28) (``u``, ``fire``), the rows (77) (+ the sampled-data condition), the input
-    box, the bounded nominal input and its check (``result``: filtered u, active,
-    correction, max and safety violations), and the ``action`` (n, dim) of the bounded
-    input. True if some agent needs the QP (the filter's slow path: the translational
-    part of ``action`` is then to be written from the filtered input)."""
+    box, the bounded nominal input and its check, the QP where an agent needs it
+    (``solve`` = (the backend is the compiled active set, closed form): the filter's
+    common course, :func:`~auv_marl.filter.solve_outside`), the ``result`` (a
+    :class:`~auv_marl.filter.FilterResult`'s arrays), the filter's ``solve_counts`` and
+    the ``status_counts``, and the ``action`` (n, dim). True if the QP is left to the
+    filter's Python path (the ``action``'s translational part, the result's statuses and
+    the status counts are then still to be written from it)."""
     n, size = obs.shape
     for i in range(n):
         for k in range(size):
@@ -197,18 +203,31 @@ def _act(
     else:
         lower[:] = -u_max
         upper[:] = u_max
-    filtered, active, correction, max_violation, safety_violation = result
+    filtered, status, active, correction, max_violation, safety_violation = result
+    status[:] = 0  # PASSTHROUGH unless the QP says otherwise
     bound_and_check(
         u_nom, lower, upper, norm, G, g, g_safe, valid, inside, tolerance,
         filtered, active, correction, max_violation, safety_violation, need, within,
     )  # fmt: skip
+    compiled, closed_form = solve
+    python_path = bool(need.any()) and not (
+        compiled
+        and solve_outside(
+            u_nom, G, g, g_safe, valid, inside, lower, upper, norm, tolerance, closed_form,
+            need, within, status, filtered, active, correction, max_violation,
+            safety_violation, solve_counts,
+        )
+    )  # fmt: skip
+    if not python_path:
+        for i in range(n):
+            status_counts[status[i]] += 1
     for i in range(n):
         for k in range(5):
             value = (filtered[i, k] if k < 3 else u[i, k]) / u_max
             action[i, k] = min(max(value, -1.0), 1.0)
         if action.shape[1] > 5:
             action[i, 5] = 1.0 if fire[i] else -1.0
-    return bool(need.any())
+    return python_path
 
 
 class ExpertPolicy:
@@ -243,7 +262,7 @@ class ExpertPolicy:
                 "ExpertPolicy: no filter can guarantee D_s here (" + "; ".join(problems) + ")",
                 stacklevel=2,
             )
-        self.last_result: FilterResult | None = None
+        self._acted = False
         self._counts = np.zeros(len(STATUSES), dtype=np.int64)
         self._offsets = _offsets(self.layout)
         n, size = env.config.n_agents, self.layout.size
@@ -256,6 +275,14 @@ class ExpertPolicy:
         self._u, self._fire = np.empty((n, 5)), np.empty(n, dtype=np.bool_)
         self._u_nom = np.empty((n, 3))
         self._need, self._within = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+        self._result = FilterResult(
+            np.empty((n, 3)),
+            np.zeros(n, dtype=np.int64),
+            np.empty(n, dtype=np.int64),
+            np.empty(n),
+            np.empty(n),
+            np.empty(n),
+        )
         self._action_dim = env.action_dim
 
     @property
@@ -268,29 +295,28 @@ class ExpertPolicy:
         n = len(obs)
         u, fire, u_nom, need, within = self._u, self._fire, self._u_nom, self._need, self._within
         action = np.empty((n, self._action_dim), dtype=np.float32)
-        result = FilterResult(
-            np.empty((n, 3)),
-            np.zeros(n, dtype=np.int64),
-            np.empty(n, dtype=np.int64),
-            np.empty(n),
-            np.empty(n),
-            np.empty(n),
-        )
+        result = self._result
         lower, upper = self._box
         rows = self._rows
-        tolerance = self.cbf.tolerance
+        qp = self.qp
         if _act(
             np.asarray(obs), self._scale, self._nominal_parameters, self._offsets, self.u_max,
-            self.cbf.alpha, self._hold, self.qp.norm, tolerance, self._values, u, fire, rows,
-            lower, upper, u_nom, result[:1] + result[2:], need, within, action,
+            self.cbf.alpha, self._hold, qp.norm, self.cbf.tolerance,
+            (qp.compiled_backend, self.cbf.closed_form), self._values, u, fire, rows, lower,
+            upper, u_nom, result, need, within, qp.counts, self._counts, action,
         ):  # fmt: skip
-            self.qp.solve_needed(u_nom, rows, lower, upper, need, within, result)
+            qp.solve_needed(u_nom, rows, lower, upper, need, within, result)
             self._counts += np.bincount(result.status, minlength=len(STATUSES))
             action[:, :3] = np.clip(result.u / self.u_max, -1.0, 1.0)
-        else:
-            self._counts[0] += n  # all passed through
-        self.last_result = result
+        self._acted = True
         return action
+
+    @property
+    def last_result(self) -> FilterResult | None:
+        """The filter's result of the latest call (a copy; None before the first call)."""
+        if not self._acted:
+            return None
+        return FilterResult(*(array.copy() for array in self._result))
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         agents = self.agents

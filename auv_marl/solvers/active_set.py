@@ -39,7 +39,7 @@ from auv_marl._jit import njit
 from auv_marl.config import CBFConfig
 from auv_marl.solvers import FAILED, SOLVED, QPBatch
 
-__all__ = ["ActiveSetSolver", "project", "workspace"]
+__all__ = ["ActiveSetSolver", "project", "solve_exact", "workspace"]
 
 OPTIMAL, INFEASIBLE, ITERATION_LIMIT = range(3)
 NORM_CUTS = 24
@@ -227,7 +227,7 @@ def _box_rows(
 
 
 @njit
-def _solve_exact(
+def solve_exact(
     u_nom: np.ndarray,
     G: np.ndarray,
     g: np.ndarray,
@@ -239,7 +239,9 @@ def _solve_exact(
     u: np.ndarray,
     codes: np.ndarray,
 ) -> None:
-    """The exact QP (78) of every selected problem; ``codes`` SOLVED or FAILED."""
+    """The exact QP (78) of every selected problem (the arrays of a :class:`QPBatch`);
+    ``codes`` SOLVED or FAILED, u written where SOLVED. Compiled callers (the filter's
+    kernels) call it directly; :meth:`ActiveSetSolver.solve` is its Python face."""
     P, K = g.shape
     cuts = NORM_CUTS if math.isfinite(norm) else 0
     capacity = K + 6 + cuts
@@ -346,6 +348,8 @@ class ActiveSetSolver:
     """The compiled dual active-set backend: exact, batched, stateless (pickles as is)."""
 
     name = "active_set"
+    compiled = True
+    """:meth:`solve` is :func:`solve_exact`, so the filter may call that from its kernels."""
 
     def __init__(self, config: CBFConfig | None = None) -> None:
         # The method is finite: its iteration limit (a guard against cycling on degenerate
@@ -354,7 +358,7 @@ class ActiveSetSolver:
 
     def solve(self, batch: QPBatch, select: np.ndarray, u: np.ndarray) -> np.ndarray:
         codes = np.full(len(select), FAILED, dtype=np.int64)
-        _solve_exact(*batch, select, u, codes)
+        solve_exact(*batch, select, u, codes)
         return codes
 
     def solve_relaxed(
