@@ -338,7 +338,7 @@ class MultiAUVEnv(ParallelEnv):
         observations = self._observations()
         infos = self._infos(raw[BROADCAST, 0] > 0, terms[:, 0], clipped)
         agents = self.agents
-        rewards = dict(zip(agents, reward[0].tolist(), strict=True))
+        rewards = dict(zip(agents, reward[0].tolist(), strict=False))  # n each; strict costs
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
         if terminated or truncated:
@@ -393,7 +393,7 @@ class MultiAUVEnv(ParallelEnv):
     # ---------------------------------------------------------------- readouts
     def _observations(self) -> dict[str, np.ndarray]:
         obs = self._observer.build()[0]
-        return dict(zip(self.possible_agents, obs, strict=True))
+        return dict(zip(self.possible_agents, obs, strict=False))  # n each (strict is slower)
 
     def _infos(
         self,
@@ -405,7 +405,7 @@ class MultiAUVEnv(ParallelEnv):
         sim = self._sim
         pos_err, vel_err, att_err = sim.tracking_error_array()[:, 0].tolist()
         min_distance = sim.nearest_obstacle_distance[0].tolist()
-        time = float(sim.step_index[0] * sim.dt)
+        time = sim.step_index.item(0) * sim.dt  # a Python int: numpy scalar arithmetic is slow
         fired, counts = triggered.tolist(), sim.trigger_counts[0].tolist()
         active, collision = sim.window_active[0].tolist(), sim.collided[0].tolist()
         clip = clipped.tolist()
@@ -436,7 +436,7 @@ class MultiAUVEnv(ParallelEnv):
                 },
             }
         if self._shield is not None:
-            for info, extra in zip(infos.values(), self._shield.info(0), strict=True):
+            for info, extra in zip(infos.values(), self._shield.info(0), strict=False):
                 info.update(extra)
         return infos
 

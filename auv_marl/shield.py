@@ -521,7 +521,7 @@ class Shield:
                 "shield_correction": value,
                 "shield_status": STATUSES[code],
             }
-            for code, value in zip(status, correction, strict=True)
+            for code, value in zip(status, correction, strict=False)  # n each
         ]
 
     def statistics(self, env: int, agents: list[str]) -> dict[str, Any]:

@@ -86,14 +86,40 @@ class Snapshot:
     window_active: np.ndarray
 
 
-InstantModel = tuple  # type: ignore[type-arg]
-"""What the instant's kernel reads that stays fixed over an episode: (mode, residual
-(kind, c, d, k) of :class:`~auv_marl.dynamics.Residual`, the leader table (S, 15)
-[x_0, v_0, a_0] per physics step, the threshold table (S,), offsets_z (n, 10), L (n, n),
-c (n,), beta_1, D_s (B, m), each obstacle's braking b and coasting push (B, m) (see
-:func:`_proximity`), proximity (near radius, braking rule, coast time, the pairs' braking
-and push, AUV-AUV distance), windows (the in-window and window-start tables per phase
-of a period, the periodic interval in steps, force_window_start))."""
+MODEL = (
+    "mode",
+    "residual_kind",
+    "damping",
+    "drag",
+    "restoring",
+    "leader_table",
+    "threshold_table",
+    "offsets_z",
+    "laplacian",
+    "pinning",
+    "beta1",
+    "safety_distances",
+    "braking",
+    "push",
+    "near_radius",
+    "braking_rule",
+    "coast",
+    "pair_braking",
+    "pair_push",
+    "agent_distance",
+    "in_window",
+    "window_start",
+    "periodic_interval",
+    "force_window_start",
+)
+"""The last arguments of the instant's kernels, what stays fixed over an episode: the
+comms mode, the residual (kind, c, d, k) of :class:`~auv_marl.dynamics.Residual`, the
+leader table (S, 15) [x_0, v_0, a_0] per physics step and the threshold table (S,),
+offsets_z (n, 10), L (n, n), c (n,), beta_1, D_s (B, m), each obstacle's braking b and
+coasting push (B, m) and the proximity rule's parameters (see :func:`_proximity`), the
+in-window and window-start tables per phase of a period, the periodic interval (steps)
+and force_window_start. Passed flat: a nested tuple costs the call more than its
+elements (a physics step is a few microseconds)."""
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -267,7 +293,30 @@ def _instant(
     last_broadcast_step: np.ndarray,
     min_inter_event_steps: np.ndarray,
     has_broadcast: np.ndarray,
-    model: InstantModel,
+    mode: int,
+    residual_kind: int,
+    damping: float,
+    drag: float,
+    restoring: float,
+    leader_table: np.ndarray,
+    threshold_table: np.ndarray,
+    offsets_z: np.ndarray,
+    laplacian: np.ndarray,
+    pinning: np.ndarray,
+    beta1: float,
+    safety_distances: np.ndarray,
+    braking: np.ndarray,
+    push: np.ndarray,
+    near_radius: float,
+    braking_rule: bool,
+    coast: float,
+    pair_braking: float,
+    pair_push: float,
+    agent_distance: float,
+    in_window: np.ndarray,
+    window_start: np.ndarray,
+    periodic_interval: int,
+    force_window_start: bool,
 ) -> bool:
     """Step 3 of the module docstring for the envs in ``mask`` (B,), in place; True if a
     follower of a masked env is in collision.
@@ -291,12 +340,8 @@ def _instant(
             ``distances``, inf without obstacles).
         collided, broadcast, terms (4, B, n), hat_z and the broadcast bookkeeping:
             updated for the masked envs only.
-        model: what stays fixed over an episode (:data:`InstantModel`).
+        mode ... force_window_start: what stays fixed over an episode (:data:`MODEL`).
     """
-    (
-        mode, residual, leader_table, threshold_table, offsets_z, laplacian, pinning, beta1,
-        safety_distances, braking, push, proximity, windows,
-    ) = model  # fmt: skip
     B, n = z.shape[0], z.shape[1]
     if from_table:
         for b in range(B):
@@ -306,11 +351,12 @@ def _instant(
             for k in range(5):
                 leader_a[b, k] = row[10 + k]
             threshold[b] = threshold_table[step_index[b]]
-    kind, c, d, k = residual
-    residual_rows(delayed.reshape(B * n, 10), kind, c, d, k, drift.reshape(B * n, 5))
+    residual_rows(
+        delayed.reshape(B * n, 10), residual_kind, damping, drag, restoring,
+        drift.reshape(B * n, 5),
+    )  # fmt: skip
     near = np.empty((B, n), dtype=np.bool_)
     collided_now = np.empty((B, n), dtype=np.bool_)
-    near_radius, braking_rule, coast, pair_braking, pair_push, agent_distance = proximity
     _proximity(
         z,
         obstacle_positions,
@@ -328,7 +374,6 @@ def _instant(
         near,
         collided_now,
     )
-    in_window, window_start, periodic_interval, force_window_start = windows
     period = in_window.shape[0]
     for b in range(B):
         for i in range(n):
@@ -414,7 +459,30 @@ def _physics_step(
     last_broadcast_step: np.ndarray,
     min_inter_event_steps: np.ndarray,
     has_broadcast: np.ndarray,
-    model: InstantModel,
+    mode: int,
+    residual_kind: int,
+    damping: float,
+    drag: float,
+    restoring: float,
+    leader_table: np.ndarray,
+    threshold_table: np.ndarray,
+    offsets_z: np.ndarray,
+    laplacian: np.ndarray,
+    pinning: np.ndarray,
+    beta1: float,
+    safety_distances: np.ndarray,
+    braking: np.ndarray,
+    push: np.ndarray,
+    near_radius: float,
+    braking_rule: bool,
+    coast: float,
+    pair_braking: float,
+    pair_push: float,
+    agent_distance: float,
+    in_window: np.ndarray,
+    window_start: np.ndarray,
+    periodic_interval: int,
+    force_window_start: bool,
 ) -> bool:
     """Steps 2 and 3 of the module docstring in one call (a physics step costs a few
     microseconds, so the calls themselves would dominate): the held step
@@ -430,7 +498,11 @@ def _physics_step(
         z_next, history[read_slot], mask, step_index, from_table, leader_z, leader_a,
         threshold, obstacle_positions, obstacle_velocities, drift_next, distances, nearest,
         window_active, errors, collided, broadcast, terms, hat_z, trigger_counts,
-        last_broadcast_step, min_inter_event_steps, has_broadcast, model,
+        last_broadcast_step, min_inter_event_steps, has_broadcast, mode, residual_kind,
+        damping, drag, restoring, leader_table, threshold_table, offsets_z, laplacian, pinning,
+        beta1, safety_distances, braking, push, near_radius, braking_rule, coast,
+        pair_braking, pair_push, agent_distance, in_window, window_start, periodic_interval,
+        force_window_start,
     )  # fmt: skip
 
 
@@ -542,7 +614,7 @@ class Simulation:
         self.leader_z = np.zeros((num_envs, 10))
         self.leader_a = np.zeros((num_envs, 5))
         self._threshold_now = np.zeros(num_envs)
-        self._new_leader_rows(self.step_index)
+        self._new_leader_rows(0)
         self._set_model()
 
     # ------------------------------------------------------------- state views
@@ -586,19 +658,20 @@ class Simulation:
         comms = self.config.comms
         return (comms.beta2 / self.threshold_divisor) * np.exp(-comms.sigma * t)
 
-    def _new_leader_rows(self, step_index: np.ndarray) -> bool:
-        """New leader arrays for the instant of ``step_index`` (B,); True if they are to be
-        read from the episode's tables (by the instant's kernel), False if they are written
-        here, from the trajectory (an instant beyond the tables, e.g. a long partial reset).
+    def _new_leader_rows(self, ahead: int) -> bool:
+        """New leader arrays for the instant ``ahead`` (0 or 1) steps after ``step_index``;
+        True if they are to be read from the episode's tables (by the instant's kernel),
+        False if they are written here, from the trajectory (an instant beyond the tables).
         """
         B = self.num_envs
         self.leader_z = np.empty((B, 10))
         self.leader_a = np.empty((B, 5))
         self._threshold_now = np.empty(B)
-        last = step_index[0] if B == 1 else step_index.max()
+        # (a Python int: numpy scalar arithmetic costs a step more than the rest of this)
+        last = (self.step_index.item(0) if B == 1 else int(self.step_index.max())) + ahead
         if last < len(self._leader_table):
             return True
-        time = step_index * self.dt
+        time = (self.step_index + ahead) * self.dt
         row = np.concatenate(self.trajectory.leader_state(time), axis=-1)
         self.leader_z[:] = row[:, :10]
         self.leader_a[:] = row[:, 10:]
@@ -727,7 +800,7 @@ class Simulation:
             self.buffer.history,
             write_slot,
             read_slot,
-            *self._instant_arguments(self._every_env, self.step_index + 1),
+            *self._instant_arguments(self._every_env, 1),
         )
         self.applied_u = applied
         if requested is not None:
@@ -763,19 +836,19 @@ class Simulation:
             self.z,
             self.buffer.delayed(),
             *self._instant_arguments(
-                self._every_env if mask is None else np.asarray(mask, dtype=np.bool_),
-                self.step_index,
+                self._every_env if mask is None else np.asarray(mask, dtype=np.bool_), 0
             ),
         )
 
-    def _instant_arguments(self, mask: np.ndarray, step_index: np.ndarray) -> tuple:  # type: ignore[type-arg]
+    def _instant_arguments(self, mask: np.ndarray, ahead: int) -> tuple:  # type: ignore[type-arg]
         """The arguments of :func:`_instant` after the state and the delayed state, for the
-        instant of ``step_index`` (B,). Every array the instant changes is replaced by a new
-        one (see the class docstring)."""
+        instant ``ahead`` (0 or 1) steps after ``step_index`` (the step's kernel counts the
+        step). Every array the instant changes is replaced by a new one (see the class
+        docstring)."""
         B, n = self.num_envs, self.n_agents
-        from_table = self._new_leader_rows(step_index)
+        from_table = self._new_leader_rows(ahead)
         if self.obstacles.is_moving:
-            state = self.obstacles.state(step_index * self.dt)
+            state = self.obstacles.state((self.step_index + ahead) * self.dt)
             self._obstacle_positions = state.positions
             self._obstacle_velocities = state.velocities
             self._obstacle_accelerations = state.accelerations
@@ -816,14 +889,14 @@ class Simulation:
             self.last_broadcast_step,
             self.min_inter_event_steps,
             self._has_broadcast,
-            self._model,
+            *self._model,
         )
 
     def _set_model(self) -> None:
         """The arguments of :func:`_instant` that stay fixed over an episode."""
         self._model = (
             self._mode,
-            self._residual_parameters,
+            *self._residual_parameters,
             self._leader_table,
             self._threshold_table,
             self.offsets_z,
@@ -833,9 +906,10 @@ class Simulation:
             self.obstacles.safety_distances,
             self._braking,
             self._push,
-            self._proximity_parameters,
-            self._windows,
+            *self._proximity_parameters,
+            *self._windows,
         )
+        assert len(self._model) == len(MODEL)
 
     @property
     def trigger_terms(self) -> TriggerTerms | None:

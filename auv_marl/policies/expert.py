@@ -137,31 +137,51 @@ def rows_from_observations(
 def _act(
     obs: np.ndarray,
     scale: np.ndarray,
-    nominal: tuple[np.ndarray, int, int, int, int, int, float, float, float],
-    offsets: tuple[int, int, int, int, int],
+    gain: np.ndarray,
+    neighbour: int,
+    degree: int,
+    leader: int,
+    error: int,
+    time_index: int,
+    beta1: float,
+    threshold: float,
+    sigma: float,
+    velocity: int,
+    drift: int,
+    obstacle: int,
+    mask: int,
+    slots: int,
     u_max: float,
     alpha: float,
-    hold: tuple[float, float, float, float, float],
+    hold_dt: float,
+    hold_v_max: float,
+    hold_drift: float,
+    hold_reach: float,
+    hold_neighbours: float,
     norm: float,
     tolerance: float,
-    solve: tuple[bool, bool],
+    closed_form: bool,
+    compiled: bool,
     values: np.ndarray,
     u: np.ndarray,
     fire: np.ndarray,
-    rows: tuple[
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-    ],
+    G: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    clearance: np.ndarray,
+    valid: np.ndarray,
+    inside: np.ndarray,
+    direction: np.ndarray,
+    g_safe: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
     u_nom: np.ndarray,
-    result: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    filtered: np.ndarray,
+    status: np.ndarray,
+    active: np.ndarray,
+    correction: np.ndarray,
+    max_violation: np.ndarray,
+    safety_violation: np.ndarray,
     need: np.ndarray,
     within: np.ndarray,
     solve_counts: np.ndarray,
@@ -169,25 +189,26 @@ def _act(
     action: np.ndarray,
 ) -> bool:
     """One call of :meth:`ExpertPolicy.act`: observations (n, size) to SI ``values``, (27)
-    and (28) (``u``, ``fire``), the rows (77) (+ the sampled-data condition), the input
-    box, the bounded nominal input and its check, the QP where an agent needs it
-    (``solve`` = (the backend is the compiled active set, closed form): the filter's
-    common course, :func:`~auv_marl.filter.solve_outside`), the ``result`` (a
-    :class:`~auv_marl.filter.FilterResult`'s arrays), the filter's ``solve_counts`` and
-    the ``status_counts``, and the ``action`` (n, dim). True if the QP is left to the
-    filter's Python path (the ``action``'s translational part, the result's statuses and
-    the status counts are then still to be written from it)."""
+    and (28) (``u``, ``fire``; :meth:`NominalIETPolicy.kernel_parameters` from ``gain`` to
+    ``sigma``), the rows (77) (+ the sampled-data condition of the hold model's fields
+    ``hold_*``), the input box, the bounded nominal input and its check, the QP where an
+    agent needs it (if ``compiled``, the backend is the compiled active set: the filter's
+    common course, :func:`~auv_marl.filter.solve_outside`), the result (a
+    :class:`~auv_marl.filter.FilterResult`'s arrays, ``filtered`` to
+    ``safety_violation``), the filter's ``solve_counts`` and the ``status_counts``, and
+    the ``action`` (n, dim). True if the QP is left to the filter's Python path (the
+    ``action``'s translational part, the result's statuses and the status counts are
+    then still to be written from it). Arguments are flat: a tuple costs the call more
+    than its elements."""
     n, size = obs.shape
     for i in range(n):
         for k in range(size):
             values[i, k] = obs[i, k] * scale[k]
-    gain, neighbour, degree, leader, error, time_index, beta1, threshold, sigma = nominal
     nominal_rows(
         values, gain, neighbour, degree, leader, error, time_index, beta1, threshold, sigma,
         u, fire,
     )  # fmt: skip
-    velocity, drift, obstacle, mask, slots = offsets
-    G, g, h, clearance, valid, inside, direction, g_safe = rows
+    hold = (hold_dt, hold_v_max, hold_drift, hold_reach, hold_neighbours)
     _observed_rows(
         values, velocity, drift, obstacle, mask, slots, u_max, alpha, hold,
         G, g, h, clearance, valid, inside, direction, g_safe,
@@ -203,13 +224,11 @@ def _act(
     else:
         lower[:] = -u_max
         upper[:] = u_max
-    filtered, status, active, correction, max_violation, safety_violation = result
     status[:] = 0  # PASSTHROUGH unless the QP says otherwise
     bound_and_check(
         u_nom, lower, upper, norm, G, g, g_safe, valid, inside, tolerance,
         filtered, active, correction, max_violation, safety_violation, need, within,
     )  # fmt: skip
-    compiled, closed_form = solve
     python_path = bool(need.any()) and not (
         compiled
         and solve_outside(
@@ -283,6 +302,29 @@ class ExpertPolicy:
             np.empty(n),
             np.empty(n),
         )
+        # _act's arguments, but for the observations, the backend and the counts
+        self._settings = (
+            self._scale,
+            *self._nominal_parameters,
+            *self._offsets,
+            self.u_max,
+            self.cbf.alpha,
+            *self._hold,
+            self.qp.norm,
+            self.cbf.tolerance,
+            self.cbf.closed_form,
+        )
+        self._work = (
+            self._values,
+            self._u,
+            self._fire,
+            *self._rows,
+            *self._box,
+            self._u_nom,
+            *self._result,
+            self._need,
+            self._within,
+        )
         self._action_dim = env.action_dim
 
     @property
@@ -292,20 +334,14 @@ class ExpertPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for the stacked observations of all agents (n, size) -> (n, action_dim)."""
-        n = len(obs)
-        u, fire, u_nom, need, within = self._u, self._fire, self._u_nom, self._need, self._within
-        action = np.empty((n, self._action_dim), dtype=np.float32)
-        result = self._result
-        lower, upper = self._box
-        rows = self._rows
+        action = np.empty((len(obs), self._action_dim), dtype=np.float32)
         qp = self.qp
         if _act(
-            np.asarray(obs), self._scale, self._nominal_parameters, self._offsets, self.u_max,
-            self.cbf.alpha, self._hold, qp.norm, self.cbf.tolerance,
-            (qp.compiled_backend, self.cbf.closed_form), self._values, u, fire, rows, lower,
-            upper, u_nom, result, need, within, qp.counts, self._counts, action,
+            np.asarray(obs), *self._settings, qp.compiled_backend, *self._work, qp.counts,
+            self._counts, action,
         ):  # fmt: skip
-            qp.solve_needed(u_nom, rows, lower, upper, need, within, result)
+            result, lower, upper = self._result, *self._box
+            qp.solve_needed(self._u_nom, self._rows, lower, upper, self._need, self._within, result)
             self._counts += np.bincount(result.status, minlength=len(STATUSES))
             action[:, :3] = np.clip(result.u / self.u_max, -1.0, 1.0)
         self._acted = True
@@ -327,4 +363,4 @@ class ExpertPolicy:
             raise ValueError(
                 f"ExpertPolicy needs every agent's observation; missing {missing}"
             ) from None
-        return dict(zip(agents, self.act(stacked), strict=True))
+        return dict(zip(agents, self.act(stacked), strict=False))  # n each (strict is slower)
