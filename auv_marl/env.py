@@ -318,7 +318,7 @@ class MultiAUVEnv(ParallelEnv):
         if shield is not None:
             shield.start_step()
         accumulator.start()
-        steps_left = cfg.steps_per_episode - int(sim.step_index[0])
+        steps_left = cfg.steps_per_episode - sim.step_index.item(0)
         collision = False
         for substep in range(min(cfg.decision_interval, steps_left)):
             applied = u if shield is None else shield(sim, u)

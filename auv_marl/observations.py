@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from auv_marl._jit import njit
+from auv_marl._jit import inline_njit, njit
 from auv_marl.config import EnvConfig
 from auv_marl.simulation import Simulation
 
@@ -141,6 +141,24 @@ class ObservationLayout:
 _OWN_BLOCK = ("own_velocity", "own_attitude", "measurement_error", "own_drift", "leader_relative")
 
 
+@inline_njit
+def _nearest(distances: np.ndarray, take: int, order: np.ndarray) -> None:
+    """The indices of the ``take`` smallest ``distances`` (m,), nearest first (a tie goes to
+    the lower index), into ``order`` (>= take,): O(m take), no allocation (numpy's argsort
+    of a few obstacles costs more than the rest of an observation)."""
+    kept = 0
+    for o in range(distances.shape[0]):
+        d = distances[o]
+        if kept == take and d >= distances[order[kept - 1]]:
+            continue
+        slot = kept if kept < take else take - 1
+        while slot > 0 and distances[order[slot - 1]] > d:
+            order[slot] = order[slot - 1]
+            slot -= 1
+        order[slot] = o
+        kept = min(kept + 1, take)
+
+
 @njit
 def _observe(
     z: np.ndarray,
@@ -188,6 +206,7 @@ def _observe(
     m = obstacle_features.shape[1]
     take = min(max_observed, m)
     features = obstacle_features.shape[2]
+    order = np.empty(max(take, 1), dtype=np.int64)
     for b in range(B):
         t = step_index[b] * dt
         for i in range(n):
@@ -213,7 +232,7 @@ def _observe(
                     )
                     row[base + j] = relative * neighbour_inverse[i, slot, j]
             if take > 0:
-                order = np.argsort(distances[b, i])
+                _nearest(distances[b, i], take, order)
                 for slot in range(take):
                     o = order[slot]
                     if distances[b, i, o] >= sensing_range:

@@ -1,6 +1,8 @@
 """Obstacles: the paper's five, moving kinematics and bounds, seeded random fields."""
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import auv_marl
 from auv_marl.config import (
@@ -9,6 +11,7 @@ from auv_marl.config import (
     RandomObstacleFieldConfig,
     TrajectoryConfig,
 )
+from auv_marl.observations import _nearest
 from auv_marl.obstacles import PAPER_OBSTACLES, ObstacleField, random_obstacles
 from auv_marl.trajectories import Trajectory
 
@@ -113,3 +116,22 @@ def test_no_random_episode_starts_in_collision():
         _, infos = env.reset(seed=seed)
         assert not any(info["collision"] for info in infos.values())
         assert min(info["min_obstacle_distance"] for info in infos.values()) > 15.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    distances=st.lists(
+        st.sampled_from([0.0, 1.0, 2.5, 7.0, 40.0, 99.0]) | st.floats(0.0, 500.0),
+        min_size=1,
+        max_size=40,
+    ),
+    data=st.data(),
+)
+def test_the_observed_obstacles_are_the_nearest_first(distances, data):
+    """The observation's obstacle slots: the `take` nearest, nearest first, ties to the
+    lower index (numpy's stable argsort), ties and repeated distances included."""
+    d = np.array(distances)
+    take = data.draw(st.integers(1, len(d)))
+    order = np.empty(take, dtype=np.int64)
+    _nearest(d, take, order)
+    np.testing.assert_array_equal(order, np.argsort(d, kind="stable")[:take])
