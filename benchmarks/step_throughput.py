@@ -1,9 +1,10 @@
 """Env-steps per second of parallel_env("paper_nominal") with random actions, beside mpe2.
 
-The peer is mpe2's simple_spread_v3 parallel env with N = 5 and continuous actions,
-a multi-agent env users know. Both get the same treatment: random actions drawn
-from their action spaces beforehand (so sampling is not timed), episodes reset
-when they end (reset time included), best of ``--repeats`` timed runs.
+The peer is mpe2's simple_spread parallel env (``_v4`` since mpe2 1.2, ``_v3`` before)
+with N = 5 and continuous actions, a multi-agent env users know. Both get the same
+treatment: random actions drawn from their action spaces beforehand (so sampling is
+not timed), episodes reset when they end (reset time included), best of ``--repeats``
+timed runs.
 
     python benchmarks/step_throughput.py [--steps 5000] [--repeats 3]
 """
@@ -16,6 +17,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import _peers  # benchmarks/_peers.py, beside this script
 import numpy as np
 
 import auv_marl
@@ -48,7 +50,7 @@ def main() -> None:
     args = parser.parse_args()
     ours = _throughput(lambda: auv_marl.parallel_env("paper_nominal"), args.steps, args.repeats)
     try:
-        from mpe2 import simple_spread_v3
+        simple_spread = _peers.simple_spread()
     except ImportError:
         print(
             f"auv_marl paper_nominal: {ours:9.0f} env-steps/s "
@@ -57,7 +59,7 @@ def main() -> None:
         return
 
     def make_peer() -> Any:
-        return simple_spread_v3.parallel_env(N=5, continuous_actions=True, max_cycles=10**9)
+        return simple_spread.parallel_env(N=5, continuous_actions=True, max_cycles=10**9)
 
     peer = _throughput(make_peer, args.steps, args.repeats)
     print(
@@ -66,7 +68,7 @@ def main() -> None:
         f"numpy {np.__version__}"
     )
     print(f"auv_marl paper_nominal (5 AUVs): {ours:9.0f} env-steps/s")
-    print(f"mpe2 simple_spread_v3 (N=5)    : {peer:9.0f} env-steps/s")
+    print(f"{'mpe2 ' + _peers.name(simple_spread) + ' (N=5)':<31}: {peer:9.0f} env-steps/s")
     print(f"ratio                          : {ours / peer:9.2f}x")
 
 

@@ -10,7 +10,8 @@ copies of 5 agents (16 by default: 80 slots; ``--copies 4`` gives 20):
 - auv-marl: ``training.sb3_env.AUVVecEnv`` on ``consensus_rl`` and on ``obstacles_rl``
   (one decision = 10 physics steps of 0.01 s), ``PPO(..., seed=0)``; with ``--shield``
   also shielded (the CBF shield filtering every physics step), beside the unshielded rate;
-- the peer: mpe2's ``simple_spread_v3`` (N = 5, continuous actions) through SuperSuit
+- the peer: mpe2's ``simple_spread`` (``_v4`` since mpe2 1.2, ``_v3`` before; N = 5,
+  continuous actions) through SuperSuit
   (``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``), ``PPO(..., seed=None)``:
   the one way it runs (with a seed SB3 calls ``ConcatVecEnv.seed``, which is missing).
 
@@ -34,6 +35,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import _peers  # benchmarks/_peers.py, beside this script
 import numpy as np
 import torch
 from stable_baselines3 import PPO
@@ -93,9 +95,8 @@ class NullVecEnv(VecEnv):
 
 def _mpe2(copies: int) -> Any:
     import supersuit as ss
-    from mpe2 import simple_spread_v3
 
-    env = simple_spread_v3.parallel_env(N=5, continuous_actions=True, max_cycles=25)
+    env = _peers.simple_spread().parallel_env(N=5, continuous_actions=True, max_cycles=25)
     env = ss.pettingzoo_env_to_vec_env_v1(env)
     return ss.concat_vec_envs_v1(env, copies, num_cpus=0, base_class="stable_baselines3")
 
@@ -115,8 +116,9 @@ def main() -> None:
         f"torch {torch.__version__}; PPO {SETTINGS}, {args.copies} copies x 5 agents"
     )
     like = AUVVecEnv(auv_marl.scenarios.make("consensus_rl"), copies=args.copies)
+    peer_name = f"mpe2 {_peers.name(_peers.simple_spread())} via SuperSuit"
     sides: dict[str, Callable[[], Any]] = {
-        "mpe2 simple_spread_v3 via SuperSuit": lambda: _mpe2(args.copies),
+        peer_name: lambda: _mpe2(args.copies),
         "PPO alone (a zero-cost VecEnv)": lambda: NullVecEnv(like),
     }
     for scenario in ("consensus_rl", "obstacles_rl"):
@@ -134,12 +136,9 @@ def main() -> None:
             seed = None if name.startswith("mpe2") else 0
             rates[name].append(_rate(make, args.timesteps, seed))
         print(f"round {round_ + 1}: " + ", ".join(f"{v[-1]:.0f}" for v in rates.values()))
-    peer = float(np.median(rates["mpe2 simple_spread_v3 via SuperSuit"]))
+    peer = float(np.median(rates[peer_name]))
     for name, values in rates.items():
-        ratios = " ".join(
-            f"{v / p:.2f}x"
-            for v, p in zip(values, rates["mpe2 simple_spread_v3 via SuperSuit"], strict=True)
-        )
+        ratios = " ".join(f"{v / p:.2f}x" for v, p in zip(values, rates[peer_name], strict=True))
         print(
             f"{name:<37}: median {np.median(values):7.0f} agent-steps/s, "
             f"ratio {np.median(values) / peer:.2f}x (per round: {ratios})"
