@@ -410,10 +410,9 @@ class MultiAUVEnv(ParallelEnv):
         active, collision = sim.window_active[0].tolist(), sim.collided[0].tolist()
         clip = clipped.tolist()
         # a literal dict per agent, the reward terms in TERMS order: the fastest to build
-        rows = [[]] * len(clip) if terms is None else terms.T.tolist()
+        rows = terms.T.tolist() if terms is not None else None
         infos = {}
         for i, agent in enumerate(self.possible_agents):
-            row = rows[i]
             infos[agent] = {
                 "triggered": fired[i],
                 "trigger_count": counts[i],
@@ -426,13 +425,13 @@ class MultiAUVEnv(ParallelEnv):
                 "action_clipped": clip[i],
                 "time": time,
                 "reward_terms": {}
-                if terms is None
+                if rows is None
                 else {
-                    "tracking": row[0],
-                    "control_effort": row[1],
-                    "broadcast": row[2],
-                    "collision": row[3],
-                    "safety_margin": row[4],
+                    "tracking": rows[i][0],
+                    "control_effort": rows[i][1],
+                    "broadcast": rows[i][2],
+                    "collision": rows[i][3],
+                    "safety_margin": rows[i][4],
                 },
             }
         if self._shield is not None:

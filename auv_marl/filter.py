@@ -40,7 +40,7 @@ from auv_marl._jit import njit
 from auv_marl.barrier import BarrierRows
 from auv_marl.config import CBFConfig
 from auv_marl.solvers import QPBatch
-from auv_marl.solvers.active_set import solve_exact
+from auv_marl.solvers.active_set import is_compiled, solve_exact
 
 __all__ = [
     "FALLBACK",
@@ -52,6 +52,7 @@ __all__ = [
     "QPFilter",
     "bound_and_check",
     "check",
+    "solve_outside",
 ]
 
 STATUSES = ("passthrough", "solved", "relaxed", "fallback")
@@ -394,15 +395,17 @@ class QPFilter:
 
     @property
     def solve_counts(self) -> dict[str, int]:
-        """QPs solved since construction: in closed form, and given to the backend."""
+        """QPs solved since construction: in closed form, and given to the backend (a new
+        dict on each read, from :attr:`counts`; to reset them, zero ``counts``)."""
         closed_form, solver = self.counts.tolist()
         return {"closed_form": closed_form, "solver": solver}
 
     @property
     def compiled_backend(self) -> bool:
         """Whether the backend's exact QP is the compiled active-set kernel, which
-        :func:`solve_outside` calls (the filter's fast course of its slow path)."""
-        return bool(getattr(self.solver, "compiled", False))
+        :func:`solve_outside` calls (the filter's fast course of its slow path): the
+        active-set backend with its own ``solve`` (not a subclass's or a patched one)."""
+        return is_compiled(self.solver)
 
     def filter(
         self,
@@ -461,6 +464,20 @@ class QPFilter:
             result.safety_violation, self.counts,
         ):  # fmt: skip
             return
+        self.solve_in_python(u_nom, rows, lower, upper, need, within, result)
+
+    def solve_in_python(
+        self,
+        u_nom: np.ndarray,
+        rows: BarrierRows,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        need: np.ndarray,
+        within: np.ndarray,
+        result: FilterResult,
+    ) -> None:
+        """:meth:`solve_needed` without its compiled course, for a caller that has tried
+        :func:`solve_outside` already (every backend, fallbacks and relaxations)."""
         self._solve_statuses(u_nom, rows, lower, upper, need, within, result)
         check(
             rows.G, rows.g, rows.g_safe, rows.valid, rows.inside, result.u, u_nom,

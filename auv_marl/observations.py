@@ -144,7 +144,7 @@ _OWN_BLOCK = ("own_velocity", "own_attitude", "measurement_error", "own_drift", 
 @inline_njit
 def _nearest(distances: np.ndarray, take: int, order: np.ndarray) -> None:
     """The indices of the ``take`` smallest ``distances`` (m,), nearest first (a tie goes to
-    the lower index), into ``order`` (>= take,): O(m take), no allocation (numpy's argsort
+    the lower index), into ``order`` (>= take,): O(m take), no allocation (numba's argsort
     of a few obstacles costs more than the rest of an observation)."""
     kept = 0
     for o in range(distances.shape[0]):

@@ -59,8 +59,9 @@ class ObstacleField:
         self.acceleration_bounds = np.zeros((num_envs, m))
         """u_mo per obstacle, (B, m), m/s^2."""
         self.version = 0
-        """Counts the changes of the field (a draw of its random part), for callers that
-        cache what they derive from it."""
+        """Goes up whenever an obstacle is set (at construction, and for each obstacle of a
+        new draw of the random part), for callers that cache what they derive from the
+        field; writes into the arrays from outside are not counted."""
         for k, spec in enumerate(config.obstacles):
             self._set(slice(None), k, spec)
         self.is_moving = bool(np.any(self.drift) or np.any(self.amplitude))

@@ -25,24 +25,12 @@ from auv_marl._jit import njit
 from auv_marl.config import RewardConfig
 from auv_marl.simulation import Simulation
 
-__all__ = ["TERMS", "RewardAccumulator", "terms_dict"]
+__all__ = ["TERMS", "RewardAccumulator"]
 
 TERMS = ("tracking", "control_effort", "broadcast", "collision", "safety_margin")
 
 
 TRACKING, EFFORT, BROADCAST, COLLISION, MARGIN = range(len(TERMS))
-
-
-def terms_dict(row: list[float]) -> dict[str, float]:
-    """One agent's terms (a row in TERMS order) by name: a literal, the cheapest dict to
-    build at every step."""
-    return {
-        "tracking": row[TRACKING],
-        "control_effort": row[EFFORT],
-        "broadcast": row[BROADCAST],
-        "collision": row[COLLISION],
-        "safety_margin": row[MARGIN],
-    }
 
 
 @njit

@@ -12,7 +12,9 @@ One physics step of length h (:meth:`Simulation.step`), from instant t_k to t_{k
 2. The acceleration a = f(x(t_k - tau), v(t_k - tau)) + h_i(t_k) u is held over
    the step and integrated exactly (dynamics.py); h_i(t_k) = 1 inside an active
    window (or near an obstacle), else 0: the actuators are off.
-3. At the new instant t_{k+1} (:meth:`_sample_instant`): the leader's and the
+3. At the new instant t_{k+1} (:func:`_instant`; steps 2 and 3 are one compiled
+   call, :func:`_physics_step`, since a physics step costs a few microseconds and
+   every call's arguments cost their unboxing): the leader's and the
    obstacles' states, each agent's window flag, the broadcasts of this instant
    (event trigger (28), periodic, continuous, or the forced sample at a window
    start), and collisions. Broadcasts of one instant are decided simultaneously
@@ -380,7 +382,11 @@ def _instant(
             window_active[b, i] = in_window[step_index[b] % period] or near[b, i]
             closest = math.inf
             for o in range(distances.shape[2]):
-                closest = min(closest, distances[b, i, o])
+                d = distances[b, i, o]
+                if d < closest or math.isnan(d):  # NaN propagates, as in numpy's min
+                    closest = d
+                    if math.isnan(d):
+                        break
             nearest[b, i] = closest
     _tracking_errors(z, offsets_z, leader_z, errors)
     terms_now = np.empty((4, B, n))
@@ -529,6 +535,7 @@ class Simulation:
         obstacle_distances: (B, n, m) follower to obstacle-centre distances, m.
         nearest_obstacle_distance: (B, n) the least of them (inf without obstacles), m.
         collided: (B, n) follower closer than D_s to an obstacle (or another follower).
+        any_collision: whether ``collided`` holds anywhere (see the property).
         applied_u: (B, n, 5) the control applied over the last step (zero off-window).
         trigger_terms: the parts of g_i (28) at the current instant (event mode), or None.
     """
@@ -582,27 +589,12 @@ class Simulation:
         self._terms = np.zeros((4, num_envs, n))
         self._every_env = np.ones(num_envs, dtype=np.bool_)
         self._mode = MODES.index(comms.mode)
-        self._beta1 = float(comms.beta1)
-        residual = self.residual
-        self._residual_parameters = (residual.kind, residual.c, residual.d, residual.k)
         pair_braking, pair_push = braking_table(
             config, np.zeros(1), np.zeros(1), np.array([config.agent_collision_distance]), 2.0
         )
-        self._proximity_parameters = (
-            float(comms.near_obstacle_radius),
-            bool(comms.near_obstacle_braking),
-            float(comms.period - comms.window),
-            float(pair_braking[0]),
-            float(pair_push[0]),
-            float(config.agent_collision_distance) if n > 1 else 0.0,
-        )
+        self._pair_braking = float(pair_braking[0])
+        self._pair_push = float(pair_push[0])
         self._braking, self._push = self._braking_tables()
-        self._windows = (
-            self._in_window,
-            self._window_start,
-            int(comms.periodic_interval),
-            bool(comms.force_window_start),
-        )
         self._errors = np.zeros((3, num_envs, n))  # tracking errors of the current instant
         self._any_collision = False
         self._obstacle_positions = self.obstacles.centres
@@ -611,11 +603,12 @@ class Simulation:
         self.obstacle_distances = np.zeros((num_envs, n, self.obstacles.count))
         self.nearest_obstacle_distance = np.full((num_envs, n), np.inf)
         self.drift = np.zeros((num_envs, n, 5))
-        self.leader_z = np.zeros((num_envs, 10))
-        self.leader_a = np.zeros((num_envs, 5))
-        self._threshold_now = np.zeros(num_envs)
-        self._new_leader_rows(0)
         self._set_model()
+        self._sampled = False  # no instant yet (the first reset samples t = 0)
+        if self._new_leader_rows(0):  # the leader at t = 0 until then
+            self.leader_z[:] = self._leader_table[0, :10]
+            self.leader_a[:] = self._leader_table[0, 10:]
+            self._threshold_now[:] = self._threshold_table[0]
 
     # ------------------------------------------------------------- state views
     @property
@@ -731,7 +724,7 @@ class Simulation:
     @property
     def pair_braking(self) -> float:
         """The braking b assumed for an AUV pair."""
-        return self._proximity_parameters[3]
+        return self._pair_braking
 
     def _braking_tables(self) -> tuple[np.ndarray, np.ndarray]:
         """(braking, push) (B, m) of the off-window rule, from each obstacle's bounds."""
@@ -779,6 +772,9 @@ class Simulation:
             u: (B, n, 5) commanded accelerations, already within +/- u_m.
             broadcast_request: (B, n) bool, used in ``learned`` mode only.
         """
+        u = np.ascontiguousarray(u, dtype=float)
+        if u.shape != self.applied_u.shape:  # before anything changes (the kernel cannot tell)
+            raise ValueError(f"u has shape {u.shape}: expected {self.applied_u.shape} (B, n, 5)")
         requested = None
         if self._mode == LEARNED and broadcast_request is not None:
             requested = broadcast_request & self.window_active
@@ -788,8 +784,9 @@ class Simulation:
         drift, actuators_on = self.drift, self.window_active
         write_slot, read_slot = self.buffer.advance()
         self.z = z_next
+        self._sampled = True
         self._any_collision = _physics_step(
-            np.ascontiguousarray(u, dtype=float),
+            u,
             z,
             drift,
             actuators_on,
@@ -832,6 +829,7 @@ class Simulation:
         With ``mask`` (a partial reset), only the masked envs take this instant's
         broadcasts and collisions: the others already sampled it.
         """
+        self._sampled = True
         self._any_collision = _instant(
             self.z,
             self.buffer.delayed(),
@@ -893,35 +891,50 @@ class Simulation:
         )
 
     def _set_model(self) -> None:
-        """The arguments of :func:`_instant` that stay fixed over an episode."""
-        self._model = (
-            self._mode,
-            *self._residual_parameters,
-            self._leader_table,
-            self._threshold_table,
-            self.offsets_z,
-            self.laplacian,
-            self.pinning,
-            self._beta1,
-            self.obstacles.safety_distances,
-            self._braking,
-            self._push,
-            *self._proximity_parameters,
-            *self._windows,
-        )
-        assert len(self._model) == len(MODEL)
+        """The arguments of :func:`_instant` that stay fixed over an episode (:data:`MODEL`),
+        set anew when a reset draws the obstacle field again."""
+        config, comms, residual = self.config, self.config.comms, self.residual
+        values = {
+            "mode": self._mode,
+            "residual_kind": residual.kind,
+            "damping": residual.c,
+            "drag": residual.d,
+            "restoring": residual.k,
+            "leader_table": self._leader_table,
+            "threshold_table": self._threshold_table,
+            "offsets_z": self.offsets_z,
+            "laplacian": self.laplacian,
+            "pinning": self.pinning,
+            "beta1": float(comms.beta1),
+            "safety_distances": self.obstacles.safety_distances,
+            "braking": self._braking,
+            "push": self._push,
+            "near_radius": float(comms.near_obstacle_radius),
+            "braking_rule": bool(comms.near_obstacle_braking),
+            "coast": float(comms.period - comms.window),
+            "pair_braking": self._pair_braking,
+            "pair_push": self._pair_push,
+            "agent_distance": float(config.agent_collision_distance) if self.n_agents > 1 else 0.0,
+            "in_window": self._in_window,
+            "window_start": self._window_start,
+            "periodic_interval": int(comms.periodic_interval),
+            "force_window_start": bool(comms.force_window_start),
+        }
+        self._model = tuple(values[name] for name in MODEL)
 
     @property
     def trigger_terms(self) -> TriggerTerms | None:
-        """The parts of g_i (28) at the current instant (event mode), each (B, n); else None."""
-        if self._mode != EVENT:
+        """The parts of g_i (28) at the current instant (event mode), each (B, n); None in
+        the other modes and before the first reset. Views of arrays a step replaces."""
+        if self._mode != EVENT or not self._sampled:
             return None
         terms = self._terms
         return TriggerTerms(terms[0], terms[1], terms[2], terms[3])
 
     @property
     def any_collision(self) -> bool:
-        """Whether a follower is in collision at the current instant (in an env that took it)."""
+        """Whether a follower is in collision at the current instant: of any env after a
+        step or a full reset; of the reset envs only after a partial reset."""
         return self._any_collision
 
     # -------------------------------------------------------------- readouts

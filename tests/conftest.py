@@ -26,8 +26,6 @@ def fail_solver(monkeypatch):
         return np.full(len(select), FAILED, dtype=np.int64)
 
     def fail(relaxed: bool = False) -> None:
-        # the active set's compiled kernel is no longer its solve(): the filter calls solve()
-        monkeypatch.setattr(ActiveSetSolver, "compiled", False)
         for backend in (ActiveSetSolver, OSQPSolver):
             monkeypatch.setattr(backend, "solve", failed)
             if relaxed:

@@ -341,7 +341,9 @@ class ExpertPolicy:
             self._counts, action,
         ):  # fmt: skip
             result, lower, upper = self._result, *self._box
-            qp.solve_needed(self._u_nom, self._rows, lower, upper, self._need, self._within, result)
+            qp.solve_in_python(  # _act tried the compiled course
+                self._u_nom, self._rows, lower, upper, self._need, self._within, result
+            )
             self._counts += np.bincount(result.status, minlength=len(STATUSES))
             action[:, :3] = np.clip(result.u / self.u_max, -1.0, 1.0)
         self._acted = True
@@ -349,7 +351,9 @@ class ExpertPolicy:
 
     @property
     def last_result(self) -> FilterResult | None:
-        """The filter's result of the latest call (a copy; None before the first call)."""
+        """The filter's result of the latest call, None before the first call: a copy made
+        on each read (the policy works in buffers it reuses), so a result kept by a caller
+        keeps its values; read-only (assigning it is an error)."""
         if not self._acted:
             return None
         return FilterResult(*(array.copy() for array in self._result))

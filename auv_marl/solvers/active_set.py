@@ -39,7 +39,7 @@ from auv_marl._jit import njit
 from auv_marl.config import CBFConfig
 from auv_marl.solvers import FAILED, SOLVED, QPBatch
 
-__all__ = ["ActiveSetSolver", "project", "solve_exact", "workspace"]
+__all__ = ["ActiveSetSolver", "is_compiled", "project", "solve_exact", "workspace"]
 
 OPTIMAL, INFEASIBLE, ITERATION_LIMIT = range(3)
 NORM_CUTS = 24
@@ -348,8 +348,6 @@ class ActiveSetSolver:
     """The compiled dual active-set backend: exact, batched, stateless (pickles as is)."""
 
     name = "active_set"
-    compiled = True
-    """:meth:`solve` is :func:`solve_exact`, so the filter may call that from its kernels."""
 
     def __init__(self, config: CBFConfig | None = None) -> None:
         # The method is finite: its iteration limit (a guard against cycling on degenerate
@@ -367,3 +365,13 @@ class ActiveSetSolver:
         codes = np.full(len(select), FAILED, dtype=np.int64)
         _solve_relaxed(*batch, select, float(slack_weight), u, codes)
         return codes
+
+
+_SOLVE = ActiveSetSolver.solve
+
+
+def is_compiled(solver: object) -> bool:
+    """Whether ``solver`` is this backend with its own :meth:`ActiveSetSolver.solve` (not a
+    subclass's override or a patched one), so that a compiled caller may call
+    :func:`solve_exact` in its place."""
+    return getattr(type(solver), "solve", None) is _SOLVE
