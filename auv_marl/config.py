@@ -349,6 +349,10 @@ class RandomObstacleFieldConfig:
         _non_negative(owner, "start_clearance", self.start_clearance)
 
 
+SLOT_ORDERS = ("distance", "barrier")
+"""The orders of the observation's obstacle slots (``ObstacleConfig.slot_order``)."""
+
+
 @dataclass(frozen=True)
 class ObstacleConfig:
     """Fixed obstacles, a random field, or both."""
@@ -360,7 +364,12 @@ class ObstacleConfig:
     sensing_range: float = 60.0
     """An agent observes obstacles whose centre is within this distance, m."""
     max_observed: int = 3
-    """Obstacle slots in each observation (nearest first, padded with a mask)."""
+    """Obstacle slots in each observation (padded with a mask)."""
+    slot_order: str = "distance"
+    """Which sensed obstacles fill the slots, and in what order: ``"distance"``, the
+    nearest centres first; ``"barrier"``, the most critical first, by the barrier value
+    h (75) of the agent and the obstacle (lowest first; inside D_s before all), so an
+    obstacle approached fast is seen before a nearer one left behind."""
 
     def __post_init__(self) -> None:
         owner = "ObstacleConfig"
@@ -369,6 +378,7 @@ class ObstacleConfig:
                 _fail(owner, "obstacles", spec, "ObstacleSpec items")
         _positive(owner, "sensing_range", self.sensing_range)
         _integer(owner, "max_observed", self.max_observed, minimum=0)
+        _choice(owner, "slot_order", self.slot_order, SLOT_ORDERS)
 
     @property
     def count(self) -> int:

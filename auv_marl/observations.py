@@ -18,10 +18,12 @@ leader_relative        10         [tx_i - x_0(t), hat v_i - v_0(t)] if pinned, e
 pinned                 1          c_i
 neighbour_relative     10 * d     per in-neighbour slot: [tx_i - tx_j, hat v_i - hat v_j]
 neighbour_mask         d          1 for a real in-neighbour, 0 for padding
-obstacles              11 * k     per nearest obstacle within sensing range: centre minus own
-                                  position (m), its velocity minus own (m/s), its
+obstacles              11 * k     per observed obstacle within sensing range: centre minus
+                                  own position (m), its velocity minus own (m/s), its
                                   acceleration / u_m, D_s (m), its acceleration bound
-                                  u_mo / u_m; nearest first
+                                  u_mo / u_m; nearest first, or most critical first
+                                  (lowest barrier value h (75)) with
+                                  ``ObstacleConfig.slot_order = "barrier"``
 obstacle_mask          k          1 for a real obstacle slot
 window                 4          [window active, phase (t mod T) / T, time since own last
                                   broadcast / T, t / max_time]
@@ -32,6 +34,7 @@ d = the graph's maximum in-degree, k = ``ObstacleConfig.max_observed``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -159,6 +162,33 @@ def _nearest(distances: np.ndarray, take: int, order: np.ndarray) -> None:
         kept = min(kept + 1, take)
 
 
+@inline_njit
+def _barrier_keys(
+    z: np.ndarray,
+    features: np.ndarray,
+    distances: np.ndarray,
+    sensing_range: float,
+    u_max: float,
+    keys: np.ndarray,
+) -> None:
+    """Per obstacle (m,), into ``keys``: the barrier value h (75) of the agent (its state z
+    (10,)) and the obstacle (``features`` (m, 11)), with braking u_max + u_mo; -inf at or
+    inside D_s; +inf beyond ``sensing_range`` (never observed). The lowest is the most
+    critical."""
+    for o in range(features.shape[0]):
+        d = distances[o]
+        gap = d - features[o, 9]
+        if not d < sensing_range:
+            keys[o] = math.inf
+        elif gap <= 0.0:
+            keys[o] = -math.inf
+        else:
+            radial = 0.0
+            for k in range(3):
+                radial += (z[k] - features[o, k]) * (z[5 + k] - features[o, 3 + k])
+            keys[o] = math.sqrt(2.0 * (u_max + features[o, 10]) * gap) + radial / d
+
+
 @njit
 def _observe(
     z: np.ndarray,
@@ -175,6 +205,8 @@ def _observe(
     distances: np.ndarray,
     max_observed: int,
     sensing_range: float,
+    by_barrier: bool,
+    u_max: float,
     obstacle_inverse: np.ndarray,
     obstacle_start: int,
     mask_start: int,
@@ -198,6 +230,8 @@ def _observe(
         neighbour_inverse: (n, d, 10).
         obstacle_features: (B, m, 11) [centre, velocity, acceleration, D_s, u_mo].
         distances: (B, n, m) follower to obstacle-centre distances.
+        by_barrier: fill the slots by the barrier value h (75) (with braking u_max + u_mo),
+            lowest first (``ObstacleConfig.slot_order = "barrier"``), else nearest first.
         obstacle_inverse: (11,) 1 / scale per obstacle feature.
         window_active: (B, n).  step_index: (B,).  last_broadcast_step: (B, n).
     """
@@ -207,6 +241,7 @@ def _observe(
     take = min(max_observed, m)
     features = obstacle_features.shape[2]
     order = np.empty(max(take, 1), dtype=np.int64)
+    keys = np.empty(m)
     for b in range(B):
         t = step_index[b] * dt
         for i in range(n):
@@ -232,7 +267,12 @@ def _observe(
                     )
                     row[base + j] = relative * neighbour_inverse[i, slot, j]
             if take > 0:
-                _nearest(distances[b, i], take, order)
+                if by_barrier:
+                    _barrier_keys(z[b, i], obstacle_features[b], distances[b, i],
+                                  sensing_range, u_max, keys)  # fmt: skip
+                    _nearest(keys, take, order)
+                else:
+                    _nearest(distances[b, i], take, order)
                 for slot in range(take):
                     o = order[slot]
                     if distances[b, i, o] >= sensing_range:
@@ -289,6 +329,8 @@ class ObservationBuilder:
         self.period = sim.config.comms.period
         self.max_observed = sim.config.obstacles.max_observed
         self.sensing_range = sim.config.obstacles.sensing_range
+        self.by_barrier = sim.config.obstacles.slot_order == "barrier"
+        self.u_max = float(sim.config.dynamics.u_max)
         self._features = np.empty((0, 0, OBSTACLE_FEATURES))
         self._features_version = -1
 
@@ -331,6 +373,8 @@ class ObservationBuilder:
             sim.obstacle_distances,
             self.max_observed,
             self.sensing_range,
+            self.by_barrier,
+            self.u_max,
             self.obstacle_inverse,
             self.obstacle_start,
             self.mask_start,

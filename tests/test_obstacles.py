@@ -1,11 +1,13 @@
 """Obstacles: the paper's five, moving kinematics and bounds, seeded random fields."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import auv_marl
 from auv_marl.config import (
+    ConfigError,
     ObstacleConfig,
     ObstacleSpec,
     RandomObstacleFieldConfig,
@@ -135,3 +137,34 @@ def test_the_observed_obstacles_are_the_nearest_first(distances, data):
     order = np.empty(take, dtype=np.int64)
     _nearest(d, take, order)
     np.testing.assert_array_equal(order, np.argsort(d, kind="stable")[:take])
+
+
+def _slots_seen(slot_order: str) -> np.ndarray:
+    """AUV 1 at the origin moving +x at 3 m/s; obstacle 0 20 m behind it, obstacle 1 30 m
+    ahead, obstacle 2 beyond sensing range: the observed centres (relative), in slot order."""
+    obstacles = ObstacleConfig(
+        obstacles=(
+            ObstacleSpec(centre=(-20.0, 0.0, 0.0), safety_distance=5.0),
+            ObstacleSpec(centre=(30.0, 0.0, 0.0), safety_distance=5.0),
+            ObstacleSpec(centre=(0.0, 100.0, 0.0), safety_distance=5.0),
+        ),
+        max_observed=3,
+        slot_order=slot_order,
+    )
+    env = auv_marl.parallel_env(config=auv_marl.scenarios.make("paper", obstacles=obstacles))
+    state = np.zeros((env.config.n_agents, 10))
+    state[:, 1] = 200.0 + 50.0 * np.arange(env.config.n_agents)  # the others far away
+    state[0, 1] = 0.0
+    state[0, 5] = 3.0
+    obs, _ = env.reset(seed=0, options={"initial_state": state})
+    decoded = env.observation_layout.decode(obs["auv_1"])
+    assert decoded["obstacle_mask"].tolist() == [1.0, 1.0, 0.0]  # the far one is not seen
+    return decoded["obstacles"][:2, :3]
+
+
+def test_barrier_slot_order_puts_the_obstacle_approached_first():
+    # h (75), braking u_m = 10: behind, sqrt(2 10 15) + 3 = 20.3; ahead, sqrt(2 10 25) - 3 = 19.4
+    np.testing.assert_allclose(_slots_seen("distance"), [[-20, 0, 0], [30, 0, 0]], atol=1e-4)
+    np.testing.assert_allclose(_slots_seen("barrier"), [[30, 0, 0], [-20, 0, 0]], atol=1e-4)
+    with pytest.raises(ConfigError, match=r"ObstacleConfig.slot_order = 'nearest' is invalid"):
+        ObstacleConfig(slot_order="nearest")
