@@ -401,18 +401,28 @@ class RewardConfig:
     """Weight of -||u_i / u_m||^2, per second."""
     broadcast: float = 0.05
     """Cost of one broadcast."""
+    charge_forced_broadcasts: bool = True
+    """Whether the forced window-start samples (``CommsConfig.force_window_start``) pay the
+    broadcast cost too; no policy can avoid them, so False charges only the optional
+    broadcasts (the trigger's or the policy's)."""
     collision: float = 100.0
     """Penalty for a collision (d < D_s), once."""
     safety_margin: float = 1.0
     """Weight of -(1 - (d - D_s) / margin) inside the margin, per second."""
     margin: float = 5.0
     """Width of the safety margin beyond D_s, m."""
+    shield_correction: float = 0.0
+    """Weight of -||u_shielded - u|| / u_m, per second: what the CBF shield changed of the
+    policy's input (0 without a shield), so a shielded policy pays for leaning on it."""
 
     def __post_init__(self) -> None:
         owner = "RewardConfig"
-        for name in ("tracking", "control_effort", "broadcast", "collision", "safety_margin"):
+        weights = ("tracking", "control_effort", "broadcast", "collision", "safety_margin")
+        for name in (*weights, "shield_correction"):
             _non_negative(owner, name, getattr(self, name))
         _positive(owner, "margin", self.margin)
+        if not isinstance(self.charge_forced_broadcasts, bool):
+            _fail(owner, "charge_forced_broadcasts", self.charge_forced_broadcasts, "a bool")
 
 
 @dataclass(frozen=True)

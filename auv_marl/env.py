@@ -28,7 +28,14 @@ __all__ = ["ActionError", "MultiAUVEnv"]
 
 RENDER_MODES = ("rgb_array", "human")
 # the infos spell the reward terms out in this order (a literal dict is the fastest to build)
-assert TERMS == ("tracking", "control_effort", "broadcast", "collision", "safety_margin")
+assert TERMS == (
+    "tracking",
+    "control_effort",
+    "broadcast",
+    "collision",
+    "safety_margin",
+    "shield_correction",
+)
 RESET_OPTIONS = ("initial_state",)
 
 
@@ -116,9 +123,11 @@ class MultiAUVEnv(ParallelEnv):
     ================  ==============================================================
     tracking          -(position + velocity + attitude error), integrated over the step
     control_effort    -||u_applied / u_m||^2, integrated over the step
-    broadcast         -1 per broadcast
+    broadcast         -1 per broadcast (the forced window-start samples too, unless
+                      ``RewardConfig.charge_forced_broadcasts`` is False)
     collision         -1 for a step with a collision of this agent
     safety_margin     -(1 - (d - D_s) / margin) while d < D_s + margin, integrated
+    shield_correction -||u_shielded - u|| / u_m, integrated (0 without a shield)
     ================  ==============================================================
 
     ## Episode End
@@ -321,11 +330,15 @@ class MultiAUVEnv(ParallelEnv):
         steps_left = cfg.steps_per_episode - sim.step_index.item(0)
         collision = False
         for substep in range(min(cfg.decision_interval, steps_left)):
-            applied = u if shield is None else shield(sim, u)
+            shielded = u if shield is None else shield(sim, u)
+            applied = shielded
             for action_filter in self._action_filters:
                 applied = action_filter(sim, applied)
             sim.step(applied, request if substep == 0 else None)
-            accumulator.add_physics_step()
+            if shield is None:
+                accumulator.add_physics_step()
+            else:
+                accumulator.add_physics_step(None, u, shielded)
             steps_left -= 1
             if sim.any_collision:
                 collision = True
@@ -432,6 +445,7 @@ class MultiAUVEnv(ParallelEnv):
                     "broadcast": rows[i][2],
                     "collision": rows[i][3],
                     "safety_margin": rows[i][4],
+                    "shield_correction": rows[i][5],
                 },
             }
         if self._shield is not None:

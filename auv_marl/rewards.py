@@ -6,9 +6,12 @@ decision of ``decision_interval`` physics steps of h seconds:
 ================  ======================================================================
 tracking          -w * sum_k h (||p_i - delta_i - p_0|| + ||v_i - v_0|| + ||att_i - att_0||)
 control_effort    -w * sum_k h ||u_applied / u_m||^2
-broadcast         -w * (broadcasts during the decision)
+broadcast         -w * (broadcasts during the decision; the forced window-start samples
+                  only with ``charge_forced_broadcasts``)
 collision         -w if the follower was in collision at an instant of the decision
 safety_margin     -w * sum_k h clip(1 - (min_o (d_io - D_s,o)) / margin, 0, 1)
+shield_correction -w * sum_k h ||u_shielded - u|| / u_m (what the CBF shield changed of
+                  the commanded input u; 0 without a shield)
 ================  ======================================================================
 
 Running terms are time integrals, so their scale does not depend on the decision
@@ -27,10 +30,17 @@ from auv_marl.simulation import Simulation
 
 __all__ = ["TERMS", "RewardAccumulator"]
 
-TERMS = ("tracking", "control_effort", "broadcast", "collision", "safety_margin")
+TERMS = (
+    "tracking",
+    "control_effort",
+    "broadcast",
+    "collision",
+    "safety_margin",
+    "shield_correction",
+)
 
 
-TRACKING, EFFORT, BROADCAST, COLLISION, MARGIN = range(len(TERMS))
+TRACKING, EFFORT, BROADCAST, COLLISION, MARGIN, SHIELD = range(len(TERMS))
 
 
 @njit
@@ -40,9 +50,14 @@ def _accumulate(
     distances: np.ndarray,
     safety_distances: np.ndarray,
     broadcast: np.ndarray,
+    forced_broadcast: np.ndarray,
+    charge_forced: bool,
     collided: np.ndarray,
+    commanded: np.ndarray,
+    shielded: np.ndarray,
     dt: float,
     effort_scale: float,
+    correction_scale: float,
     margin: float,
     live: np.ndarray,
     raw: np.ndarray,
@@ -53,6 +68,10 @@ def _accumulate(
         errors: (3, B, n) tracking errors.  applied_u: (B, n, 5).
         distances: (B, n, m) to obstacle centres.  safety_distances: (B, m).
         broadcast, collided: (B, n) this step's broadcasts and collisions.
+        forced_broadcast: (B, n) broadcasts that were forced samples only; charged if
+            ``charge_forced``.
+        commanded, shielded: (B, n, 5) the input commanded and what the shield made of it
+            (the same array without a shield).
         live: (B,) the envs whose episode still runs in this decision (the others add nothing).
     """
     B, n = applied_u.shape[0], applied_u.shape[1]
@@ -65,7 +84,12 @@ def _accumulate(
             for k in range(applied_u.shape[2]):
                 square += applied_u[b, i, k] * applied_u[b, i, k]
             raw[EFFORT, b, i] += square * effort_scale
-            raw[BROADCAST, b, i] += 1.0 if broadcast[b, i] else 0.0
+            charged = broadcast[b, i] and (charge_forced or not forced_broadcast[b, i])
+            raw[BROADCAST, b, i] += 1.0 if charged else 0.0
+            change = 0.0
+            for k in range(commanded.shape[2]):
+                change += (shielded[b, i, k] - commanded[b, i, k]) ** 2
+            raw[SHIELD, b, i] += math.sqrt(change) * correction_scale
             if collided[b, i]:
                 raw[COLLISION, b, i] = 1.0
             if distances.shape[2] == 0:
@@ -96,8 +120,9 @@ class RewardAccumulator:
     """Accumulates the raw terms of a decision for a batch, then weights them.
 
     ``raw`` (len(TERMS), B, n) holds, in TERMS order, the integrated tracking error
-    (m s + ...), the integrated effort, the number of broadcasts, whether a collision
-    happened (0 or 1) and the integrated near-miss ramp.
+    (m s + ...), the integrated effort, the number of charged broadcasts, whether a
+    collision happened (0 or 1), the integrated near-miss ramp and the integrated
+    shield correction (s).
     """
 
     def __init__(self, config: RewardConfig, sim: Simulation) -> None:
@@ -106,26 +131,48 @@ class RewardAccumulator:
         self.raw = np.zeros((len(TERMS), sim.num_envs, sim.n_agents))
         self._every_env = np.ones(sim.num_envs, dtype=np.bool_)
         self._effort_scale = sim.dt / sim.config.dynamics.u_max**2
+        self._correction_scale = sim.dt / sim.config.dynamics.u_max
         w = config
-        weights = (w.tracking, w.control_effort, w.broadcast, w.collision, w.safety_margin)
+        weights = (
+            w.tracking,
+            w.control_effort,
+            w.broadcast,
+            w.collision,
+            w.safety_margin,
+            w.shield_correction,
+        )
         self._negative_weights = -np.array(weights, dtype=float)
 
     def start(self) -> None:
         """Zero the accumulators at the start of a decision."""
         self.raw.fill(0.0)
 
-    def add_physics_step(self, live: np.ndarray | None = None) -> None:
-        """Add the physics step the simulation just made (for the ``live`` (B,) envs)."""
+    def add_physics_step(
+        self,
+        live: np.ndarray | None = None,
+        commanded: np.ndarray | None = None,
+        shielded: np.ndarray | None = None,
+    ) -> None:
+        """Add the physics step the simulation just made (for the ``live`` (B,) envs);
+        ``commanded`` and ``shielded`` (B, n, 5): the input commanded and the shield's
+        (None: no shield, no correction)."""
         sim = self.sim
+        if commanded is None or shielded is None:
+            commanded = shielded = sim.applied_u
         _accumulate(
             sim.tracking_error_array(),
             sim.applied_u,
             sim.obstacle_distances,
             sim.obstacles.safety_distances,
             sim.broadcast,
+            sim.forced_broadcast,
+            self.config.charge_forced_broadcasts,
             sim.collided,
+            commanded,
+            shielded,
             sim.dt,
             self._effort_scale,
+            self._correction_scale,
             self.config.margin,
             self._every_env if live is None else live,
             self.raw,

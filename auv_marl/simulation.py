@@ -289,6 +289,7 @@ def _instant(
     errors: np.ndarray,
     collided: np.ndarray,
     broadcast: np.ndarray,
+    forced_broadcast: np.ndarray,
     terms: np.ndarray,
     hat_z: np.ndarray,
     trigger_counts: np.ndarray,
@@ -340,8 +341,9 @@ def _instant(
         drift, distances, nearest, window_active, errors: (B, n, 5), (B, n, m), (B, n),
             (B, n), (3, B, n) written for all envs (``nearest``: min over the obstacles of
             ``distances``, inf without obstacles).
-        collided, broadcast, terms (4, B, n), hat_z and the broadcast bookkeeping:
-            updated for the masked envs only.
+        collided, broadcast, forced_broadcast (the forced window-start samples among the
+            broadcasts), terms (4, B, n), hat_z and the broadcast bookkeeping: updated for
+            the masked envs only.
         mode ... force_window_start: what stays fixed over an episode (:data:`MODEL`).
     """
     B, n = z.shape[0], z.shape[1]
@@ -416,6 +418,7 @@ def _instant(
             else:
                 fire[b, i] = forced
             broadcast[b, i] = fire[b, i]
+            forced_broadcast[b, i] = forced and mode != PERIODIC and mode != CONTINUOUS
             collided[b, i] = collided_now[b, i]
             any_collision |= collided_now[b, i]
     _deliver(
@@ -459,6 +462,7 @@ def _physics_step(
     errors: np.ndarray,
     collided: np.ndarray,
     broadcast: np.ndarray,
+    forced_broadcast: np.ndarray,
     terms: np.ndarray,
     hat_z: np.ndarray,
     trigger_counts: np.ndarray,
@@ -503,7 +507,8 @@ def _physics_step(
     return _instant(
         z_next, history[read_slot], mask, step_index, from_table, leader_z, leader_a,
         threshold, obstacle_positions, obstacle_velocities, drift_next, distances, nearest,
-        window_active, errors, collided, broadcast, terms, hat_z, trigger_counts,
+        window_active, errors, collided, broadcast, forced_broadcast, terms, hat_z,
+        trigger_counts,
         last_broadcast_step, min_inter_event_steps, has_broadcast, mode, residual_kind,
         damping, drag, restoring, leader_table, threshold_table, offsets_z, laplacian, pinning,
         beta1, safety_distances, braking, push, near_radius, braking_rule, coast,
@@ -528,6 +533,9 @@ class Simulation:
         offsets, offsets_z: (n, 5) formation offsets delta, and [delta, 0] (n, 10).
         window_active: (B, n) actuators on over the next step.
         broadcast: (B, n) broadcasts made during the last physics step (or at reset).
+        forced_broadcast: (B, n) the followers whose broadcasts of the last physics step
+            were forced window-start samples only (``CommsConfig.force_window_start``;
+            event and learned modes), which no policy can avoid.
         trigger_counts: (B, n) broadcasts this episode.
         last_broadcast_step: (B, n) physics step of each follower's latest broadcast.
         min_inter_event_steps: (B, n) shortest gap between two broadcasts this episode,
@@ -580,6 +588,7 @@ class Simulation:
         self.buffer = DelayBuffer(dyn.delay_steps, shape)
         self.window_active = np.ones((num_envs, n), dtype=bool)
         self.broadcast = np.zeros((num_envs, n), dtype=bool)
+        self.forced_broadcast = np.zeros((num_envs, n), dtype=bool)
         self.trigger_counts = np.zeros((num_envs, n), dtype=np.int64)
         self.last_broadcast_step = np.zeros((num_envs, n), dtype=np.int64)
         self.min_inter_event_steps = np.full((num_envs, n), NO_GAP, dtype=np.int64)
@@ -714,6 +723,7 @@ class Simulation:
         self._has_broadcast[mask] = False
         self.applied_u[mask] = 0.0
         self.broadcast[mask] = False
+        self.forced_broadcast[mask] = False
         self._sample_instant(mask)
 
     @property
@@ -802,6 +812,7 @@ class Simulation:
         self.applied_u = applied
         if requested is not None:
             self.broadcast |= requested
+            self.forced_broadcast &= ~requested  # a requested broadcast is optional
 
     def _deliver(self, fire: np.ndarray) -> None:
         """Sample and broadcast the current state of the followers in ``fire`` (B, n)."""
@@ -860,6 +871,7 @@ class Simulation:
         self._errors = np.empty((3, B, n))
         self.collided = self.collided.copy()
         self.broadcast = self.broadcast.copy()
+        self.forced_broadcast = self.forced_broadcast.copy()
         self._terms = self._terms.copy()
         self.hat_z = self.hat_z.copy()
         self.trigger_counts = self.trigger_counts.copy()
@@ -881,6 +893,7 @@ class Simulation:
             self._errors,
             self.collided,
             self.broadcast,
+            self.forced_broadcast,
             self._terms,
             self.hat_z,
             self.trigger_counts,

@@ -124,7 +124,7 @@ class VectorAUVEnv:
                 break
             applied = u if self.shield is None else self.shield(sim, u)
             sim.step(applied, request if substep == 0 else None)
-            accumulator.add_physics_step(live)
+            accumulator.add_physics_step(live, u, applied)
             if cfg.terminate_on_collision:
                 hit = live & sim.collided.any(axis=1)
                 terminated |= hit

@@ -9,7 +9,7 @@ from pettingzoo.test import parallel_api_test
 
 import auv_marl
 from auv_marl import ActionError
-from auv_marl.config import CommsConfig
+from auv_marl.config import CommsConfig, RewardConfig
 
 ALL = auv_marl.scenarios.names()
 
@@ -327,6 +327,66 @@ def test_reward_terms_match_their_definitions():
         count = infos["auv_1"]["trigger_count"]
     assert infos["auv_1"]["reward_terms"]["collision"] == 0.0
     assert count > 0
+
+
+def _broadcast_costs(charge_forced: bool, request: float) -> tuple[float, int, np.ndarray]:
+    """A `learned`-mode episode of `consensus_rl` (3 s), every agent requesting a broadcast
+    at every decision (request = 1) or never (-1): the summed broadcast terms, the charged
+    count they imply, and the trigger counts."""
+    reward = RewardConfig(charge_forced_broadcasts=charge_forced)
+    cfg = auv_marl.scenarios.make(
+        "consensus_rl", comms=CommsConfig(mode="learned"), reward=reward, max_time=3.0
+    )
+    env = auv_marl.parallel_env(config=cfg)
+    env.reset(seed=0)
+    action = np.array([0, 0, 0, 0, 0, request], np.float32)
+    total = 0.0
+    while env.agents:
+        _, _, _, _, infos = env.step({a: action for a in env.agents})
+        total += sum(info["reward_terms"]["broadcast"] for info in infos.values())
+    return total, round(-total / reward.broadcast), env.simulation.trigger_counts[0]
+
+
+def test_forced_samples_are_charged_only_if_asked():
+    """The forced window-start samples pay the broadcast cost only with
+    charge_forced_broadcasts; a requested broadcast always pays, also when a forced sample
+    falls in the same physics step."""
+    _, charged, forced = _broadcast_costs(True, -1.0)  # every broadcast is a forced sample
+    assert charged == (forced - 1).sum() > 0  # all but the one at reset, which no step pays
+    total, charged, _ = _broadcast_costs(False, -1.0)
+    assert total == 0.0 and charged == 0
+    _, charged, counts = _broadcast_costs(False, 1.0)
+    # 3 s of 0.1 s decisions, windows of 0.8 s per 1 s period: 24 decisions start in one
+    assert charged == (counts - forced).sum() == 24 * len(counts)
+
+
+def test_the_shield_correction_term_is_what_the_shield_changed():
+    reward = RewardConfig(shield_correction=2.0)
+    cfg = auv_marl.scenarios.make("obstacles_rl", reward=reward)
+    env = auv_marl.parallel_env(config=cfg, shield=True)
+    applied = []
+    env.add_action_filter(lambda sim, u: applied.append(u.copy()) or u)
+    env.reset(seed=3)
+    u_max, h = cfg.dynamics.u_max, cfg.dynamics.dt
+    rng = np.random.default_rng(0)
+    seen = 0.0
+    for _ in range(60):
+        if not env.agents:
+            break
+        actions = {a: rng.uniform(-1, 1, 5).astype(np.float32) for a in env.agents}
+        commanded = np.stack([actions[a] for a in env.possible_agents]).astype(float) * u_max
+        applied.clear()
+        _, _, _, _, infos = env.step(actions)
+        for i, agent in enumerate(env.possible_agents):
+            change = sum(np.linalg.norm(u[0, i] - commanded[i]) for u in applied)
+            expected = -2.0 * change * h / u_max
+            assert infos[agent]["reward_terms"]["shield_correction"] == pytest.approx(expected)
+            seen += expected
+    assert seen < 0  # the shield did correct some inputs
+    unshielded = auv_marl.parallel_env(config=cfg)
+    unshielded.reset(seed=3)
+    _, _, _, _, infos = unshielded.step(actions)
+    assert all(info["reward_terms"]["shield_correction"] == 0.0 for info in infos.values())
 
 
 def test_collisions_without_termination_keep_the_episode_going():
