@@ -55,6 +55,7 @@ class TrainOptions:
     eval_episodes: int = 3
     checkpoint_freq: int = 50_000
     resume: str | None = None
+    init: str | None = None
     progress: bool = True
     n_steps: int = 512
     batch_size: int = 256
@@ -88,6 +89,13 @@ class TrainOptions:
             raise ValueError(f"--comm-mode {self.comm_mode!r} is invalid: expected {COMM_MODES}")
         if self.resume is not None and not Path(self.resume).is_file():
             raise ValueError(f"--resume {self.resume!r}: no such checkpoint file")
+        if self.init is not None:
+            if self.algo != "ppo":
+                raise ValueError(f"--init needs --algo ppo (got {self.algo!r})")
+            if self.resume is not None:
+                raise ValueError("--init and --resume exclude each other")
+            if not Path(self.init).is_file():
+                raise ValueError(f"--init {self.init!r}: no such model file")
 
 
 class EnvMetricsCallback(BaseCallback):
@@ -166,9 +174,23 @@ def train(options: TrainOptions) -> Path:
         settings: dict[str, Any] = {"batch_size": options.batch_size}
         if options.algo == "ppo":
             settings["n_steps"] = options.n_steps
+        start = None
+        if options.init is not None:  # e.g. training/imitate.py's policy: its network, weights
+            start = PPO.load(options.init, device="cpu")
+            if start.observation_space.shape != env.observation_space.shape or (
+                start.action_space.shape != env.action_space.shape
+            ):
+                raise ValueError(
+                    f"--init {options.init!r}: observations {start.observation_space.shape} "
+                    f"and actions {start.action_space.shape}, but this env has "
+                    f"{env.observation_space.shape} and {env.action_space.shape}"
+                )
+            settings["policy_kwargs"] = start.policy_kwargs
         model = algorithm(
             "MlpPolicy", env, seed=options.seed, tensorboard_log=str(out / "tb"), **settings
         )
+        if start is not None:
+            model.policy.load_state_dict(start.policy.state_dict())
     (out / "config.json").write_text(
         json.dumps({"options": dataclasses.asdict(options), "env_config": repr(config)}, indent=2)
     )
@@ -254,6 +276,11 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         help="agent-steps between checkpoints (OUT/checkpoints/)",
     )
     parser.add_argument("--resume", default=None, help="continue from this checkpoint (.zip)")
+    parser.add_argument(
+        "--init",
+        default=None,
+        help="start PPO from this model's policy (network and weights; e.g. imitate.py's)",
+    )
     parser.add_argument(
         "--n-steps",
         type=int,

@@ -1,0 +1,93 @@
+"""Imitation of the expert (training/imitate.py): the fit reduces the action error, the
+saved model starts PPO (train.py --init), bad options are clear errors."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from training.imitate import ImitationOptions, action_error, collect, fit, imitate, new_model
+from training.train import TrainOptions, train
+
+
+def test_a_tiny_fit_reduces_the_action_error():
+    options = ImitationOptions(scenario="consensus_rl", epochs=20, seed=0)
+    observations, labels = collect(options, None, [0])
+    assert observations.shape[0] == labels.shape[0] > 500
+    assert np.abs(labels).max() <= 1.0
+    model = new_model(options)
+    held_out = collect(options, None, [1])
+    before = action_error(model, *held_out)
+    loss = fit(model, observations, labels, options)
+    after = action_error(model, *held_out)
+    assert after < 0.7 * before, (before, after)
+    assert np.isfinite(loss) and loss < before**2
+    # the log-std is the option's (exploration near the mean when PPO starts from it)
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), -2.0)
+
+
+def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
+    out = tmp_path / "imitate"
+    options = ImitationOptions(
+        scenario="consensus_rl",
+        comm_mode="learned",
+        rounds=1,
+        episodes=1,
+        epochs=2,
+        eval_episodes=1,
+        out=str(out),
+    )
+    path = imitate(options)
+    history = json.loads((out / "imitation.json").read_text())
+    assert [row["round"] for row in history] == [0, 1]
+    assert history[1]["samples"] > history[0]["samples"]  # the learner's visits were added
+    assert {"held_out_action_error", "eval_final_error", "eval_collided"} <= set(history[0])
+    config = json.loads((out / "config.json").read_text())
+    assert config["options"]["comm_mode"] == "learned" and config["options"]["shield"]
+    started = train(
+        TrainOptions(
+            scenario="consensus_rl",
+            comm_mode="learned",
+            total_timesteps=64,
+            n_steps=8,
+            batch_size=8,
+            copies=1,
+            eval_freq=10_000,
+            eval_episodes=1,
+            init=str(path),
+            out=str(tmp_path / "ppo"),
+            progress=False,
+        )
+    )
+    from stable_baselines3 import PPO
+
+    imitated, tuned = PPO.load(path, device="cpu"), PPO.load(started, device="cpu")
+    assert tuned.policy_kwargs["log_std_init"] == -2.0
+    # 64 agent-steps of PPO move the weights only a little from the imitated ones
+    for a, b in zip(imitated.policy.parameters(), tuned.policy.parameters(), strict=True):
+        assert torch.allclose(a, b, atol=0.05)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"scenario": "nowhere"}, "--scenario 'nowhere' is unknown"),
+        ({"comm_mode": "radio"}, "--comm-mode 'radio'"),
+        ({"rounds": -1}, "--rounds -1"),
+        ({"episodes": 0}, "--episodes 0"),
+        ({"learning_rate": 2.0}, "--learning-rate 2.0"),
+        ({"net": ()}, "--net []"),
+        ({"log_std": 5.0}, "--log-std 5.0"),
+    ],
+)
+def test_bad_imitation_options_are_clear_errors(kwargs, needle):
+    with pytest.raises(ValueError, match=needle.replace("[", r"\[").replace("]", r"\]")):
+        ImitationOptions(**kwargs)
+
+
+def test_init_must_fit_the_env(tmp_path):
+    with pytest.raises(ValueError, match="--init needs --algo ppo"):
+        TrainOptions(algo="sac", init=str(tmp_path / "x.zip"))
+    with pytest.raises(ValueError, match="no such model file"):
+        TrainOptions(init=str(tmp_path / "missing.zip"))

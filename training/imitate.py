@@ -1,0 +1,319 @@
+"""Imitate the expert: behaviour cloning, then DAgger, into the policy network train.py uses.
+
+    python training/imitate.py --scenario obstacles_rl --comm-mode learned --rounds 3 \\
+        --episodes 8 --epochs 30 --seed 0 --out runs/imitate
+
+Round 0 rolls out the expert (IET consensus + CBF-QP, acting from each agent's own
+observation) and records every agent's (observation, expert action) at every decision.
+Each later round rolls out the current learner under the CBF shield (so its early
+mistakes do not end the episodes it learns from), labels every observation it visits
+with the expert's action, adds them to the data and fits again (DAgger: Ross, Gordon
+& Bagnell 2011, "A reduction of imitation learning ... to no-regret online learning").
+
+The learner is the actor of SB3's PPO ``MlpPolicy`` (the network ``train.py`` trains;
+``--net`` sets its hidden layers), fitted by mean-squared error of its mean action to
+the expert's (in the action space's [-1, 1] units; in ``learned`` communication mode
+the 6th component is +1 where the expert's trigger (28) fires, else -1). Its log-std
+is set to ``--log-std`` (default -2: exploration near the mean, as RL Zoo's
+continuous-control settings start), so PPO fine-tuning (``train.py --init``) starts
+from the imitated policy rather than from noise 10 times larger than useful actions.
+
+Writes OUT/model.zip (a PPO model: ``train.py --init``, ``training/evaluate.py`` and
+``auv-marl benchmark --checkpoint`` take it), OUT/config.json (the env options, as
+train.py writes them, and the imitation settings) and OUT/imitation.json (per round:
+samples, training loss, held-out action error, the learner's episode metrics under the
+shield on the evaluation seeds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+
+import auv_marl
+from auv_marl.config import EnvConfig
+from auv_marl.policies import ExpertPolicy
+from training.common import COMM_MODES, build_config, evaluate_episodes, summarise_episodes
+from training.sb3_env import AUVVecEnv
+from training.train import EVAL_SEED, TrainOptions
+
+__all__ = ["ImitationOptions", "action_error", "collect", "fit", "imitate"]
+
+
+@dataclass(frozen=True)
+class ImitationOptions:
+    """Every option of an imitation run (see ``--help``)."""
+
+    scenario: str = "obstacles_rl"
+    comm_mode: str = "event"
+    decision_interval: int | None = None
+    rounds: int = 3
+    episodes: int = 8
+    epochs: int = 30
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    net: tuple[int, ...] = (64, 64)
+    log_std: float = -2.0
+    seed: int = 0
+    eval_episodes: int = 5
+    out: str = "runs/imitate"
+
+    def __post_init__(self) -> None:
+        if self.scenario not in auv_marl.scenarios.names():
+            raise ValueError(
+                f"--scenario {self.scenario!r} is unknown: expected one of "
+                f"{auv_marl.scenarios.names()}"
+            )
+        if self.comm_mode not in COMM_MODES:
+            raise ValueError(f"--comm-mode {self.comm_mode!r} is invalid: expected {COMM_MODES}")
+        for name, minimum in (
+            ("rounds", 0),
+            ("episodes", 1),
+            ("epochs", 1),
+            ("batch_size", 1),
+            ("eval_episodes", 0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                flag = "--" + name.replace("_", "-")
+                raise ValueError(f"{flag} {value!r} is invalid: expected an integer >= {minimum}")
+        if self.decision_interval is not None and (
+            isinstance(self.decision_interval, bool) or self.decision_interval < 1
+        ):
+            raise ValueError(
+                f"--decision-interval {self.decision_interval!r} is invalid: "
+                "expected an integer >= 1"
+            )
+        if not (isinstance(self.learning_rate, float) and 0 < self.learning_rate < 1):
+            raise ValueError(
+                f"--learning-rate {self.learning_rate!r} is invalid: expected a value in (0, 1)"
+            )
+        if not self.net or any(isinstance(w, bool) or int(w) != w or w < 1 for w in self.net):
+            raise ValueError(f"--net {list(self.net)} is invalid: expected widths >= 1")
+        if not -10 <= self.log_std <= 2:
+            raise ValueError(f"--log-std {self.log_std!r} is invalid: expected a value in [-10, 2]")
+
+    @property
+    def env_config(self) -> EnvConfig:
+        return build_config(self.scenario, self.comm_mode, self.decision_interval)
+
+
+def new_model(options: ImitationOptions) -> PPO:
+    """The PPO model whose actor is imitated (its critic is left to train.py's PPO)."""
+    env = AUVVecEnv(options.env_config, copies=1)
+    policy_kwargs = {"net_arch": list(options.net), "log_std_init": options.log_std}
+    return PPO("MlpPolicy", env, seed=options.seed, policy_kwargs=policy_kwargs, device="cpu")
+
+
+def _mean_action(model: PPO, obs: torch.Tensor) -> torch.Tensor:
+    """The policy's mean action (before the action space's clipping), differentiable."""
+    policy = model.policy
+    features = policy.extract_features(obs, policy.pi_features_extractor)
+    latent_pi = policy.mlp_extractor.forward_actor(features)
+    mean: torch.Tensor = policy.action_net(latent_pi)
+    return mean
+
+
+def collect(
+    options: ImitationOptions, model: PPO | None, seeds: list[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Observations of every agent at every decision of one episode per seed, and the
+    expert's actions for them: (samples, size) float32, (samples, action_dim) float32.
+
+    ``model`` None: the expert acts (behaviour cloning data). Otherwise the learner acts
+    (deterministically), under the CBF shield, and the expert labels what it visits.
+    """
+    config = options.env_config
+    observations, labels = [], []
+    for seed in seeds:
+        env = auv_marl.parallel_env(config=config, shield=model is not None)
+        expert = ExpertPolicy(env)
+        agents = env.possible_agents
+        obs, _ = env.reset(seed=seed)
+        while env.agents:
+            stacked = np.stack([obs[a] for a in agents])
+            expert_action = expert.act(stacked)
+            observations.append(stacked)
+            labels.append(expert_action)
+            if model is None:
+                action = expert_action
+            else:
+                action = model.policy.predict(stacked, deterministic=True)[0]
+            obs, *_ = env.step(dict(zip(agents, action, strict=True)))
+    return np.concatenate(observations), np.concatenate(labels)
+
+
+def action_error(model: PPO, observations: np.ndarray, labels: np.ndarray) -> float:
+    """Root-mean-square difference of the learner's clipped mean action and the labels."""
+    with torch.no_grad():
+        mean = _mean_action(model, torch.as_tensor(observations)).clamp(-1.0, 1.0)
+    return float(torch.sqrt(torch.mean((mean - torch.as_tensor(labels)) ** 2)))
+
+
+def fit(
+    model: PPO, observations: np.ndarray, labels: np.ndarray, options: ImitationOptions
+) -> float:
+    """Fit the actor's mean to the labels by minibatch MSE (Adam); the final epoch's loss."""
+    generator = torch.Generator().manual_seed(options.seed)
+    actor = [
+        *model.policy.pi_features_extractor.parameters(),
+        *model.policy.mlp_extractor.policy_net.parameters(),
+        *model.policy.action_net.parameters(),
+    ]
+    optimiser = torch.optim.Adam(actor, lr=options.learning_rate)
+    x, y = torch.as_tensor(observations), torch.as_tensor(labels)
+    loss_value = float("nan")
+    for _ in range(options.epochs):
+        order = torch.randperm(len(x), generator=generator)
+        total = 0.0
+        for start in range(0, len(x), options.batch_size):
+            batch = order[start : start + options.batch_size]
+            loss = torch.mean((_mean_action(model, x[batch]) - y[batch]) ** 2)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += float(loss.detach()) * len(batch)
+        loss_value = total / len(x)
+    return loss_value
+
+
+def imitate(options: ImitationOptions) -> Path:
+    """Run behaviour cloning and the DAgger rounds; save and return OUT/model.zip."""
+    out = Path(options.out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(options.seed)
+    model = new_model(options)
+    held_out = collect(options, None, [EVAL_SEED + 500])  # an expert episode never trained on
+    history: list[dict[str, Any]] = []
+    observations, labels = np.empty((0, held_out[0].shape[1]), np.float32), None
+    for round_ in range(options.rounds + 1):
+        start = time.perf_counter()
+        first = options.seed * 1000 + round_ * options.episodes  # training seeds, never EVAL_SEED's
+        seeds = list(range(first, first + options.episodes))
+        new_obs, new_labels = collect(options, None if round_ == 0 else model, seeds)
+        observations = np.concatenate([observations, new_obs])
+        labels = new_labels if labels is None else np.concatenate([labels, new_labels])
+        loss = fit(model, observations, labels, options)
+        row: dict[str, Any] = {
+            "round": round_,
+            "samples": len(observations),
+            "loss": loss,
+            "held_out_action_error": action_error(model, *held_out),
+            "seconds": 0.0,
+        }
+        if options.eval_episodes:
+
+            def act(obs: np.ndarray) -> np.ndarray:
+                return model.policy.predict(obs, deterministic=True)[0]
+
+            episodes = evaluate_episodes(
+                act, options.env_config, options.eval_episodes, EVAL_SEED, shield=True
+            )
+            row.update({f"eval_{k}": v for k, v in summarise_episodes(episodes).items()})
+        row["seconds"] = time.perf_counter() - start
+        history.append(row)
+        print(
+            f"round {round_}: {row['samples']} samples, loss {loss:.4f}, held-out action "
+            f"error {row['held_out_action_error']:.4f}"
+            + (
+                f", shielded final error {row['eval_final_error']:.2f} m"
+                if options.eval_episodes
+                else ""
+            ),
+            flush=True,
+        )
+        (out / "imitation.json").write_text(json.dumps(history, indent=2))
+    path = out / "model.zip"
+    model.save(path)
+    env_options = TrainOptions(
+        algo="ppo",
+        scenario=options.scenario,
+        comm_mode=options.comm_mode,
+        decision_interval=options.decision_interval,
+        shield=True,
+        seed=options.seed,
+        out=options.out,
+    )
+    (out / "config.json").write_text(
+        json.dumps(
+            {
+                "options": dataclasses.asdict(env_options),
+                "imitation": dataclasses.asdict(options),
+                "env_config": repr(options.env_config),
+            },
+            indent=2,
+        )
+    )
+    return path
+
+
+def parse(argv: list[str] | None = None) -> ImitationOptions:
+    defaults = ImitationOptions()
+    parser = argparse.ArgumentParser(
+        prog="imitate.py",
+        description="Behaviour cloning and DAgger from the expert into SB3's PPO policy.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--scenario", default=defaults.scenario, help="an auv-marl scenario")
+    parser.add_argument("--comm-mode", default=defaults.comm_mode, help=f"one of {COMM_MODES}")
+    parser.add_argument(
+        "--decision-interval",
+        type=int,
+        default=defaults.decision_interval,
+        help="physics steps per decision (default: the scenario's)",
+    )
+    parser.add_argument(
+        "--rounds", type=int, default=defaults.rounds, help="DAgger rounds after cloning"
+    )
+    parser.add_argument(
+        "--episodes", type=int, default=defaults.episodes, help="episodes collected per round"
+    )
+    parser.add_argument("--epochs", type=int, default=defaults.epochs, help="epochs per fit")
+    parser.add_argument("--batch-size", type=int, default=defaults.batch_size, help="minibatch")
+    parser.add_argument(
+        "--learning-rate", type=float, default=defaults.learning_rate, help="Adam's step size"
+    )
+    parser.add_argument(
+        "--net", type=int, nargs="+", default=list(defaults.net), help="hidden layer widths"
+    )
+    parser.add_argument(
+        "--log-std", type=float, default=defaults.log_std, help="the policy's initial log-std"
+    )
+    parser.add_argument("--seed", type=int, default=defaults.seed, help="seed of data and fit")
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=defaults.eval_episodes,
+        help="shielded evaluation episodes after each round (0: none)",
+    )
+    parser.add_argument("--out", default=defaults.out, help="output folder")
+    args = vars(parser.parse_args(argv))
+    args["net"] = tuple(args["net"])
+    return ImitationOptions(**args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        options = parse(argv)
+    except ValueError as err:
+        print(f"imitate.py: error: {err}", file=sys.stderr)
+        return 2
+    path = imitate(options)
+    print(f"saved {path} and {path.parent / 'config.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
