@@ -206,3 +206,53 @@ def test_build_config_applies_mode_and_interval():
     assert config.comms.mode == "learned" and config.decision_interval == 5
     with pytest.raises(ValueError, match="comm_mode"):
         build_config("obstacles_rl", "radio", None)
+
+
+def test_config_files_resolve_with_the_flags_winning(tmp_path):
+    from training.train import TrainOptions
+
+    path = tmp_path / "run.toml"
+    path.write_text(
+        "[algo]\nn_steps = 64\nbatch_size = 32\ngae_lambda = 0.9\n"
+        "[policy]\nnet_arch = [32, 32]\n[reward]\nshield_correction = 2.0\n"
+    )
+    settings = TrainOptions(config=str(path), batch_size=16).settings()
+    assert settings["algo"] == {"n_steps": 64, "batch_size": 16, "gae_lambda": 0.9}
+    assert settings["policy"] == {"net_arch": [32, 32]}
+    assert settings["reward"] == {"shield_correction": 2.0}
+    assert TrainOptions().settings()["algo"] == {"n_steps": 512, "batch_size": 256}
+    # every shipped file is valid for its algorithm
+    for algo in ("ppo", "sac"):
+        shipped = Path(__file__).resolve().parents[1] / "training" / "configs" / f"{algo}.toml"
+        assert TrainOptions(algo=algo, config=str(shipped)).settings()["reward"]
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("[algo\n", "not valid TOML"),
+        ("[optimiser]\nlr = 1\n", "unknown tables ['optimiser']"),
+        ("algo = 3\n", "[algo] must be a table"),
+        ("[reward]\nbroadcats = 0.1\n", "reward settings ['broadcats'] are unknown"),
+        ("[reward]\nbroadcast = -1.0\n", "RewardConfig.broadcast = -1.0 is invalid"),
+        ("[algo]\nlearning_rat = 0.1\n", "learning_rat"),
+    ],
+)
+def test_bad_config_files_are_clear_errors(tmp_path, text, needle):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    done = _run(
+        "train.py",
+        "--config",
+        str(path),
+        "--scenario",
+        "consensus_rl",
+        "--total-timesteps",
+        "40",
+        *TINY,
+        "--out",
+        str(tmp_path / "out"),
+        "--no-progress",
+    )
+    assert done.returncode == 2, done.stderr
+    assert needle in done.stderr

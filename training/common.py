@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 import auv_marl
-from auv_marl.config import EnvConfig
+from auv_marl.config import EnvConfig, RewardConfig
 from auv_marl.wrappers import CBFShield
 
 __all__ = ["COMM_MODES", "build_config", "evaluate_episodes", "summarise_episodes"]
@@ -21,17 +21,31 @@ Act = Callable[[np.ndarray], np.ndarray]
 """Stacked observations of all agents (n, size) -> their actions (n, action_dim)."""
 
 
-def build_config(scenario: str, comm_mode: str, decision_interval: int | None) -> EnvConfig:
-    """The scenario's config with the communication mode and decision interval applied.
+def build_config(
+    scenario: str,
+    comm_mode: str,
+    decision_interval: int | None,
+    reward: dict[str, Any] | None = None,
+) -> EnvConfig:
+    """The scenario's config with the communication mode, decision interval and reward
+    settings (``RewardConfig`` fields, e.g. a training config file's ``[reward]``) applied.
 
     Raises:
         auv_marl.scenarios.UnknownScenarioError: unknown scenario.
-        ValueError: a bad mode or interval.
+        ValueError: a bad mode, interval or reward setting (naming it).
     """
     config = auv_marl.scenarios.make(scenario)
     if comm_mode not in COMM_MODES:
         raise ValueError(f"comm_mode = {comm_mode!r} is invalid: expected one of {COMM_MODES}")
     changes: dict[str, Any] = {"comms": dataclasses.replace(config.comms, mode=comm_mode)}
+    if reward:
+        fields = {f.name for f in dataclasses.fields(RewardConfig)}
+        unknown = sorted(set(reward) - fields)
+        if unknown:
+            raise ValueError(
+                f"reward settings {unknown} are unknown: expected among {sorted(fields)}"
+            )
+        changes["reward"] = dataclasses.replace(config.reward, **reward)
     if decision_interval is not None:
         changes["decision_interval"] = decision_interval
     return dataclasses.replace(config, **changes)

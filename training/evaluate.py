@@ -72,7 +72,9 @@ def evaluate(
     if episodes < 1:
         raise ValueError(f"--episodes {episodes} is invalid: expected an integer >= 1")
     options = load_options(model_path)
-    config = build_config(options["scenario"], options["comm_mode"], options["decision_interval"])
+    config = build_config(
+        options["scenario"], options["comm_mode"], options["decision_interval"], options["reward"]
+    )
     shielded = options["shield"] if shield is None else shield
     model = ALGORITHMS[options["algo"]].load(model_path, device="cpu")
 

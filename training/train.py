@@ -1,7 +1,12 @@
 """Train an SB3 policy (parameter sharing: one policy for every AUV) on an auv-marl scenario.
 
     python training/train.py --algo ppo --scenario obstacles_rl --total-timesteps 200000 \\
-        --seed 0 --out runs/ppo --shield --comm-mode learned
+        --seed 0 --out runs/ppo --shield --comm-mode learned [--config training/configs/ppo.toml]
+
+``--config FILE.toml`` gives the algorithm's hyper-parameters in a file (tables
+``[algo]``: keyword arguments of the SB3 algorithm, ``[policy]``: its
+``policy_kwargs``, ``[reward]``: ``RewardConfig`` fields); ``training/configs/`` holds one
+per algorithm. ``--n-steps`` and ``--batch-size``, when given, win over the file.
 
 Writes OUT/model.zip, OUT/config.json (every option, so evaluate.py rebuilds the same
 env), OUT/checkpoints/, OUT/tb/ (TensorBoard: `tensorboard --logdir OUT/tb`),
@@ -20,6 +25,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python 3.10: the same parser, from PyPI
+    import tomli as tomllib
+
 # run as a script (python training/train.py): make the repository's root importable
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -36,6 +46,33 @@ from training.sb3_env import AUVVecEnv
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 EVAL_SEED = 10_000
 """Evaluation episodes use seeds EVAL_SEED, EVAL_SEED + 1, ...: never the training seeds."""
+SECTIONS = ("algo", "policy", "reward")
+"""The tables of a training config file."""
+BUILT_IN = {"ppo": {"n_steps": 512, "batch_size": 256}, "sac": {"batch_size": 256}}
+"""The algorithms' settings without a config file or flags (SB3's defaults otherwise)."""
+
+
+def load_settings(path: str | None) -> dict[str, dict[str, Any]]:
+    """The ``[algo]``, ``[policy]`` and ``[reward]`` tables of a TOML file (empty without one).
+
+    Raises:
+        ValueError: an unreadable file, invalid TOML, an unknown table or a non-table entry.
+    """
+    if path is None:
+        return {section: {} for section in SECTIONS}
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except OSError as err:
+        raise ValueError(f"--config {path!r}: cannot read it ({err.strerror})") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"--config {path!r}: not valid TOML ({err})") from err
+    unknown = sorted(set(data) - set(SECTIONS))
+    if unknown:
+        raise ValueError(f"--config {path!r}: unknown tables {unknown}; expected {SECTIONS}")
+    for section, table in data.items():
+        if not isinstance(table, dict):
+            raise ValueError(f"--config {path!r}: [{section}] must be a table")
+    return {section: dict(data.get(section, {})) for section in SECTIONS}
 
 
 @dataclass(frozen=True)
@@ -56,9 +93,10 @@ class TrainOptions:
     checkpoint_freq: int = 50_000
     resume: str | None = None
     init: str | None = None
+    config: str | None = None
     progress: bool = True
-    n_steps: int = 512
-    batch_size: int = 256
+    n_steps: int | None = None
+    batch_size: int | None = None
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -78,6 +116,8 @@ class TrainOptions:
             "batch_size",
         ):
             value = getattr(self, name)
+            if value is None and name in ("n_steps", "batch_size"):
+                continue  # from the config file, else BUILT_IN
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} {value!r} is invalid: expected an integer >= 1")
@@ -96,6 +136,21 @@ class TrainOptions:
                 raise ValueError("--init and --resume exclude each other")
             if not Path(self.init).is_file():
                 raise ValueError(f"--init {self.init!r}: no such model file")
+        settings = load_settings(self.config)  # a bad file fails here, before any training
+        if self.init is not None and settings["policy"]:
+            raise ValueError("--init gives the policy's network: drop the file's [policy] table")
+        build_config(self.scenario, self.comm_mode, self.decision_interval, settings["reward"])
+
+    def settings(self) -> dict[str, dict[str, Any]]:
+        """The algorithm's keyword arguments (built-in, then the file's, then the flags'),
+        the policy_kwargs and the reward settings of this run."""
+        settings = load_settings(self.config)
+        algo = {**BUILT_IN[self.algo], **settings["algo"]}
+        for name in ("n_steps", "batch_size"):
+            value = getattr(self, name)
+            if value is not None and (name != "n_steps" or self.algo == "ppo"):
+                algo[name] = value
+        return {"algo": algo, "policy": settings["policy"], "reward": settings["reward"]}
 
 
 class EnvMetricsCallback(BaseCallback):
@@ -106,7 +161,10 @@ class EnvMetricsCallback(BaseCallback):
         self.options = options
         self.freq = freq
         self.path = path
-        self.config = build_config(options.scenario, options.comm_mode, options.decision_interval)
+        reward = options.settings()["reward"]
+        self.config = build_config(
+            options.scenario, options.comm_mode, options.decision_interval, reward
+        )
         self.history: list[dict[str, float]] = []
         self._next = freq
 
@@ -158,7 +216,10 @@ def train(options: TrainOptions) -> Path:
     """Train and save; returns OUT/model.zip."""
     out = Path(options.out)
     out.mkdir(parents=True, exist_ok=True)
-    config = build_config(options.scenario, options.comm_mode, options.decision_interval)
+    resolved = options.settings()
+    config = build_config(
+        options.scenario, options.comm_mode, options.decision_interval, resolved["reward"]
+    )
     # rewards are integrated tracking errors (tens to thousands per episode): SB3 learns
     # on normalised rewards; observations are already scaled by the env's layout
     env = VecNormalize(
@@ -171,9 +232,9 @@ def train(options: TrainOptions) -> Path:
         model = algorithm.load(options.resume, env=env, tensorboard_log=str(out / "tb"))
         model.set_random_seed(options.seed)
     else:
-        settings: dict[str, Any] = {"batch_size": options.batch_size}
-        if options.algo == "ppo":
-            settings["n_steps"] = options.n_steps
+        settings: dict[str, Any] = dict(resolved["algo"])
+        if resolved["policy"]:
+            settings["policy_kwargs"] = resolved["policy"]
         start = None
         if options.init is not None:  # e.g. training/imitate.py's policy: its network, weights
             start = PPO.load(options.init, device="cpu")
@@ -186,13 +247,23 @@ def train(options: TrainOptions) -> Path:
                     f"{env.observation_space.shape} and {env.action_space.shape}"
                 )
             settings["policy_kwargs"] = start.policy_kwargs
-        model = algorithm(
-            "MlpPolicy", env, seed=options.seed, tensorboard_log=str(out / "tb"), **settings
-        )
+        try:
+            model = algorithm(
+                "MlpPolicy", env, seed=options.seed, tensorboard_log=str(out / "tb"), **settings
+            )
+        except TypeError as err:  # an unknown key of the file's [algo] or [policy]
+            raise ValueError(f"--config {options.config!r}: {err}") from err
         if start is not None:
             model.policy.load_state_dict(start.policy.state_dict())
     (out / "config.json").write_text(
-        json.dumps({"options": dataclasses.asdict(options), "env_config": repr(config)}, indent=2)
+        json.dumps(
+            {
+                "options": dataclasses.asdict(options),
+                "settings": resolved,
+                "env_config": repr(config),
+            },
+            indent=2,
+        )
     )
     metrics = EnvMetricsCallback(options, options.eval_freq, out / "evaluations.json")
     checkpoints = CheckpointCallback(
@@ -282,13 +353,23 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         help="start PPO from this model's policy (network and weights; e.g. imitate.py's)",
     )
     parser.add_argument(
-        "--n-steps",
-        type=int,
-        default=defaults.n_steps,
-        help="PPO: steps per slot per rollout (a rollout is n_steps x copies x n_agents samples)",
+        "--config",
+        default=None,
+        help="a TOML file of the algorithm's settings: [algo], [policy], [reward] "
+        "(training/configs/ holds one per algorithm)",
     )
     parser.add_argument(
-        "--batch-size", type=int, default=defaults.batch_size, help="minibatch size (PPO, SAC)"
+        "--n-steps",
+        type=int,
+        default=None,
+        help="PPO: steps per slot per rollout (a rollout is n_steps x copies x n_agents "
+        "samples); default the file's, else 512",
+    )
+    parser.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="minibatch size (PPO, SAC); default the file's, else 256",
     )
     parser.add_argument(
         "--progress",
@@ -306,17 +387,25 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"train.py: error: {err}", file=sys.stderr)
         return 2
-    path = train(options)
+    try:
+        path = train(options)
+    except ValueError as err:  # what only building the model shows (--init, SB3 settings)
+        print(f"train.py: error: {err}", file=sys.stderr)
+        return 2
     print(f"saved {path} and {path.parent / 'config.json'}")
     return 0
 
 
 def load_options(model: str | Path) -> dict[str, Any]:
-    """The options a saved model was trained with (from config.json beside it)."""
+    """The options a saved model was trained with (from config.json beside it); its
+    reward settings (a config file's ``[reward]``, empty for older runs) under
+    ``"reward"``."""
     config = Path(model).parent / "config.json"
     if not config.is_file():
         raise ValueError(f"{config}: missing (it is written beside model.zip by train.py)")
-    options: dict[str, Any] = json.loads(config.read_text())["options"]
+    data = json.loads(config.read_text())
+    options: dict[str, Any] = dict(data["options"])
+    options["reward"] = dict(data.get("settings", {}).get("reward", {}))
     return options
 
 
