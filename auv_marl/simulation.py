@@ -293,6 +293,7 @@ def _instant(
     terms: np.ndarray,
     hat_z: np.ndarray,
     trigger_counts: np.ndarray,
+    forced_counts: np.ndarray,
     last_broadcast_step: np.ndarray,
     min_inter_event_steps: np.ndarray,
     has_broadcast: np.ndarray,
@@ -342,8 +343,8 @@ def _instant(
             (B, n), (3, B, n) written for all envs (``nearest``: min over the obstacles of
             ``distances``, inf without obstacles).
         collided, broadcast, forced_broadcast (the forced window-start samples among the
-            broadcasts), terms (4, B, n), hat_z and the broadcast bookkeeping: updated for
-            the masked envs only.
+            broadcasts), terms (4, B, n), hat_z and the broadcast bookkeeping (trigger and
+            forced counts, ...): updated for the masked envs only.
         mode ... force_window_start: what stays fixed over an episode (:data:`MODEL`).
     """
     B, n = z.shape[0], z.shape[1]
@@ -418,7 +419,9 @@ def _instant(
             else:
                 fire[b, i] = forced
             broadcast[b, i] = fire[b, i]
-            forced_broadcast[b, i] = forced and mode != PERIODIC and mode != CONTINUOUS
+            is_forced = forced and mode in (EVENT, LEARNED)  # (a forced sample fires)
+            forced_broadcast[b, i] = is_forced
+            forced_counts[b, i] += 1 if is_forced else 0
             collided[b, i] = collided_now[b, i]
             any_collision |= collided_now[b, i]
     _deliver(
@@ -466,6 +469,7 @@ def _physics_step(
     terms: np.ndarray,
     hat_z: np.ndarray,
     trigger_counts: np.ndarray,
+    forced_counts: np.ndarray,
     last_broadcast_step: np.ndarray,
     min_inter_event_steps: np.ndarray,
     has_broadcast: np.ndarray,
@@ -508,12 +512,11 @@ def _physics_step(
         z_next, history[read_slot], mask, step_index, from_table, leader_z, leader_a,
         threshold, obstacle_positions, obstacle_velocities, drift_next, distances, nearest,
         window_active, errors, collided, broadcast, forced_broadcast, terms, hat_z,
-        trigger_counts,
-        last_broadcast_step, min_inter_event_steps, has_broadcast, mode, residual_kind,
-        damping, drag, restoring, leader_table, threshold_table, offsets_z, laplacian, pinning,
-        beta1, safety_distances, braking, push, near_radius, braking_rule, coast,
-        pair_braking, pair_push, agent_distance, in_window, window_start, periodic_interval,
-        force_window_start,
+        trigger_counts, forced_counts, last_broadcast_step, min_inter_event_steps,
+        has_broadcast, mode, residual_kind, damping, drag, restoring, leader_table,
+        threshold_table, offsets_z, laplacian, pinning, beta1, safety_distances, braking,
+        push, near_radius, braking_rule, coast, pair_braking, pair_push, agent_distance,
+        in_window, window_start, periodic_interval, force_window_start,
     )  # fmt: skip
 
 
@@ -537,6 +540,8 @@ class Simulation:
             were forced window-start samples only (``CommsConfig.force_window_start``;
             event and learned modes), which no policy can avoid.
         trigger_counts: (B, n) broadcasts this episode.
+        forced_counts: (B, n) the forced window-start samples among them (event and
+            learned modes); the rest, ``trigger_counts - forced_counts``, are optional.
         last_broadcast_step: (B, n) physics step of each follower's latest broadcast.
         min_inter_event_steps: (B, n) shortest gap between two broadcasts this episode,
             physics steps (NO_GAP before the second broadcast).
@@ -590,6 +595,7 @@ class Simulation:
         self.broadcast = np.zeros((num_envs, n), dtype=bool)
         self.forced_broadcast = np.zeros((num_envs, n), dtype=bool)
         self.trigger_counts = np.zeros((num_envs, n), dtype=np.int64)
+        self.forced_counts = np.zeros((num_envs, n), dtype=np.int64)
         self.last_broadcast_step = np.zeros((num_envs, n), dtype=np.int64)
         self.min_inter_event_steps = np.full((num_envs, n), NO_GAP, dtype=np.int64)
         self.collided = np.zeros((num_envs, n), dtype=bool)
@@ -718,6 +724,7 @@ class Simulation:
         self.buffer.reset(self.z, None if env_mask is None else mask)
         self.hat_z = np.where(mask[:, None, None], self.z, self.hat_z)
         self.trigger_counts[mask] = 0
+        self.forced_counts[mask] = 0
         self.last_broadcast_step[mask] = 0
         self.min_inter_event_steps[mask] = NO_GAP
         self._has_broadcast[mask] = False
@@ -875,6 +882,7 @@ class Simulation:
         self._terms = self._terms.copy()
         self.hat_z = self.hat_z.copy()
         self.trigger_counts = self.trigger_counts.copy()
+        self.forced_counts = self.forced_counts.copy()
         self.last_broadcast_step = self.last_broadcast_step.copy()
         self.min_inter_event_steps = self.min_inter_event_steps.copy()
         return (
@@ -897,6 +905,7 @@ class Simulation:
             self._terms,
             self.hat_z,
             self.trigger_counts,
+            self.forced_counts,
             self.last_broadcast_step,
             self.min_inter_event_steps,
             self._has_broadcast,

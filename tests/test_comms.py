@@ -161,3 +161,17 @@ def test_threshold_divisor_changes_the_counts():
     literal = _counts("event")
     assert np.all(_counts("event", threshold_divisor=1.0) <= literal)
     assert np.any(_counts("event", threshold_divisor=50.0) > literal)
+
+
+def test_forced_samples_are_counted_apart():
+    """forced_counts: one per window start per follower (the first at t = 0), in event and
+    learned modes; none in periodic mode; never more than the trigger counts."""
+    for mode, forced in (("event", 4), ("learned", 4), ("periodic", 0)):
+        cfg = auv_marl.scenarios.make("paper_nominal", comms=CommsConfig(mode=mode), max_time=3.0)
+        env = auv_marl.parallel_env(config=cfg)
+        env.reset(seed=0)
+        while env.agents:
+            env.step({a: np.zeros(env.action_dim, np.float32) for a in env.agents})
+        sim = env.simulation
+        assert sim.forced_counts[0].tolist() == [forced] * cfg.n_agents  # t = 0, 1, 2, 3 s
+        assert np.all(sim.trigger_counts >= sim.forced_counts)

@@ -64,7 +64,8 @@ def evaluate_episodes(
     ``make_act(env)``, if given, builds the policy from the env (as the expert needs);
     otherwise ``act`` is used. Per episode: ``final_error`` and ``mean_error`` (team max
     of ||p_i - p_0||, m, at the end and averaged over the steps), ``collided``,
-    ``broadcasts_per_agent_per_s``, ``min_clearance`` (m), ``return`` (mean over agents),
+    ``broadcasts_per_agent_per_s`` and ``optional_broadcasts_per_agent_per_s`` (those that
+    were not forced window-start samples), ``min_clearance`` (m), ``return`` (mean over agents),
     ``shield_intervention_rate`` and ``shield_fallbacks`` (0 without the shield).
     """
     rows = []
@@ -86,8 +87,10 @@ def evaluate_episodes(
             if sim.obstacles.count:
                 gap = sim.obstacle_distances[0] - sim.obstacles.safety_distances[0]
                 clearance = min(clearance, float(gap.min()))
-        duration = float(env.unwrapped.simulation.time[0])
+        sim = env.unwrapped.simulation
+        duration = float(sim.time[0])
         counts = sum(infos[a]["trigger_count"] for a in agents)
+        optional = int((sim.trigger_counts[0] - sim.forced_counts[0]).sum())
         stats = env.episode_statistics() if shield else {}
         rows.append(
             {
@@ -95,6 +98,7 @@ def evaluate_episodes(
                 "mean_error": float(np.mean(errors)),
                 "collided": float(collided),
                 "broadcasts_per_agent_per_s": counts / len(agents) / duration,
+                "optional_broadcasts_per_agent_per_s": optional / len(agents) / duration,
                 "min_clearance": clearance,
                 "return": total,
                 "shield_intervention_rate": stats.get("intervention_rate", 0.0),

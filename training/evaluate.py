@@ -32,6 +32,7 @@ METRICS = (
     ("collided", "collision rate"),
     ("min_clearance", "min clearance d - D_s (m)"),
     ("broadcasts_per_agent_per_s", "broadcasts / agent / s"),
+    ("optional_broadcasts_per_agent_per_s", "optional broadcasts / agent / s"),
     ("return", "episode return (mean over agents)"),
     ("shield_intervention_rate", "shield intervention rate"),
     ("shield_fallbacks", "shield fallbacks / episode"),
