@@ -24,7 +24,7 @@ def test_a_tiny_fit_reduces_the_action_error():
     assert after < 0.7 * before, (before, after)
     assert np.isfinite(loss) and loss < before**2
     # the log-std is the option's (exploration near the mean when PPO starts from it)
-    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), -2.0)
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), -2.0)  # event mode: 5
 
 
 def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
@@ -91,3 +91,8 @@ def test_init_must_fit_the_env(tmp_path):
         TrainOptions(algo="sac", init=str(tmp_path / "x.zip"))
     with pytest.raises(ValueError, match="no such model file"):
         TrainOptions(init=str(tmp_path / "missing.zip"))
+
+
+def test_learned_mode_explores_the_broadcast_decision_more():
+    model = new_model(ImitationOptions(scenario="consensus_rl", comm_mode="learned"))
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), [-2.0] * 5 + [-0.5])

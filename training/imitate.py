@@ -16,7 +16,9 @@ the expert's (in the action space's [-1, 1] units; in ``learned`` communication 
 the 6th component is +1 where the expert's trigger (28) fires, else -1). Its log-std
 is set to ``--log-std`` (default -2: exploration near the mean, as RL Zoo's
 continuous-control settings start), so PPO fine-tuning (``train.py --init``) starts
-from the imitated policy rather than from noise 10 times larger than useful actions.
+from the imitated policy rather than from noise 10 times larger than useful actions;
+the broadcast component's to ``--broadcast-log-std`` (default -0.5), so that PPO tries
+the other choice of a binary decision often enough to learn the broadcast economy.
 
 Writes OUT/model.zip (a PPO model: ``train.py --init``, ``training/evaluate.py`` and
 ``auv-marl benchmark --checkpoint`` take it), OUT/config.json (the env options, as
@@ -66,6 +68,7 @@ class ImitationOptions:
     learning_rate: float = 1e-3
     net: tuple[int, ...] = (64, 64)
     log_std: float = -2.0
+    broadcast_log_std: float = -0.5
     seed: int = 0
     eval_episodes: int = 5
     out: str = "runs/imitate"
@@ -102,8 +105,11 @@ class ImitationOptions:
             )
         if not self.net or any(isinstance(w, bool) or int(w) != w or w < 1 for w in self.net):
             raise ValueError(f"--net {list(self.net)} is invalid: expected widths >= 1")
-        if not -10 <= self.log_std <= 2:
-            raise ValueError(f"--log-std {self.log_std!r} is invalid: expected a value in [-10, 2]")
+        for name in ("log_std", "broadcast_log_std"):
+            value = getattr(self, name)
+            if not -10 <= value <= 2:
+                flag = "--" + name.replace("_", "-")
+                raise ValueError(f"{flag} {value!r} is invalid: expected a value in [-10, 2]")
 
     @property
     def env_config(self) -> EnvConfig:
@@ -114,7 +120,11 @@ def new_model(options: ImitationOptions) -> PPO:
     """The PPO model whose actor is imitated (its critic is left to train.py's PPO)."""
     env = AUVVecEnv(options.env_config, copies=1)
     policy_kwargs = {"net_arch": list(options.net), "log_std_init": options.log_std}
-    return PPO("MlpPolicy", env, seed=options.seed, policy_kwargs=policy_kwargs, device="cpu")
+    model = PPO("MlpPolicy", env, seed=options.seed, policy_kwargs=policy_kwargs, device="cpu")
+    if env.action_space.shape[0] == 6:  # learned mode: explore the broadcast decision more
+        with torch.no_grad():
+            model.policy.log_std[5] = options.broadcast_log_std
+    return model
 
 
 def _mean_action(model: PPO, obs: torch.Tensor) -> torch.Tensor:
@@ -290,6 +300,13 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
     )
     parser.add_argument(
         "--log-std", type=float, default=defaults.log_std, help="the policy's initial log-std"
+    )
+    parser.add_argument(
+        "--broadcast-log-std",
+        type=float,
+        default=defaults.broadcast_log_std,
+        help="learned mode: the log-std of the broadcast component (a binary decision, "
+        "explored more than the accelerations)",
     )
     parser.add_argument("--seed", type=int, default=defaults.seed, help="seed of data and fit")
     parser.add_argument(
