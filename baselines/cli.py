@@ -32,7 +32,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=None,
         help=f"names from {policies.names()}, or all (default: the analytic ones, "
-        "plus learned and learned_shield with --checkpoint)",
+        "plus learned and learned_shield with --checkpoint); NAME@K: NAME deciding every "
+        "K physics steps",
+    )
+    parser.add_argument(
+        "--like-learned",
+        action="store_true",
+        help="with --checkpoint: also run every analytic row at the checkpoint's decision "
+        "interval (NAME@K rows), so the tables compare like with like",
     )
     parser.add_argument(
         "--checkpoint", default=None, help="model.zip of the learned policies (train.py's OUT/)"
@@ -78,6 +85,36 @@ def _policy_names(requested: list[str] | None, checkpoint: str | None) -> list[s
     return [n for n in policies.names() if checkpoint is not None or not policies.get(n).learned]
 
 
+def _like_learned(names: list[str], checkpoint: str | None, suite: suites.Suite) -> list[str]:
+    """``names`` with, after each analytic row, its twin at the checkpoint's interval.
+
+    Raises:
+        ValueError: no ``--checkpoint``.
+    """
+    if checkpoint is None:
+        raise ValueError("--like-learned needs --checkpoint (the interval is the checkpoint's)")
+    from baselines.learned import Checkpoint
+
+    interval = Checkpoint(checkpoint).decision_interval
+    if interval is None:  # the scenario's: the same for every case of the suite?
+        intervals = {case.config().decision_interval for case in suite.cases}
+        if len(intervals) != 1:
+            raise ValueError(
+                "--like-learned: the checkpoint keeps each scenario's decision interval, "
+                f"which differ in this suite ({sorted(intervals)}); name NAME@K rows instead"
+            )
+        interval = intervals.pop()
+    out = []
+    for name in names:
+        out.append(name)
+        entry = policies.get(name)
+        if not entry.learned and entry.decision_interval is None:
+            twin = f"{name}@{interval}"
+            if twin not in names:
+                out.append(twin)
+    return out
+
+
 def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     """Run the benchmark the options describe; print the tables; write the files."""
     from baselines import report, runner
@@ -95,6 +132,8 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         return 0
     suite = suites.get(args.suite).select(_names(args.scenarios), args.seeds)
     names = _policy_names(_names(args.policies), args.checkpoint)
+    if args.like_learned:
+        names = _like_learned(names, args.checkpoint, suite)
     started = time.perf_counter()
     rows = runner.run_suite(
         suite,

@@ -27,6 +27,8 @@ Users add their own with :func:`register`::
 A learned entry runs every scenario with the communication mode and decision
 interval its checkpoint was trained with (its action space depends on the mode,
 and it acts at the rate it learned at); the analytic entries keep the scenario's.
+``NAME@K`` is entry NAME deciding every K physics steps instead (``expert@10``: the
+expert at 0.1 s, a learned row's rate), so a table can compare like with like.
 """
 
 from __future__ import annotations
@@ -88,6 +90,8 @@ class PolicyEntry:
         comm_mode: the communication mode the env must use (None: the scenario's).
         shield: wrap the env in :class:`~auv_marl.wrappers.CBFShield`.
         learned: needs the ``--checkpoint``; mode and decision interval come from it.
+        decision_interval: physics steps per decision (None: the scenario's); set by a
+            ``NAME@K`` name.
     """
 
     name: str
@@ -96,6 +100,7 @@ class PolicyEntry:
     comm_mode: str | None = None
     shield: bool = False
     learned: bool = False
+    decision_interval: int | None = None
 
     def configure(self, config: EnvConfig, checkpoint: Any = None) -> EnvConfig:
         """The scenario's config as this policy runs it."""
@@ -105,7 +110,9 @@ class PolicyEntry:
             return checkpoint.configure(config)
         if self.comm_mode is not None and self.comm_mode != config.comms.mode:
             comms = dataclasses.replace(config.comms, mode=self.comm_mode)
-            return dataclasses.replace(config, comms=comms)
+            config = dataclasses.replace(config, comms=comms)
+        if self.decision_interval is not None:
+            config = dataclasses.replace(config, decision_interval=self.decision_interval)
         return config
 
 
@@ -139,8 +146,10 @@ def register(
     learned: bool = False,
 ) -> PolicyEntry:
     """Register a policy under ``name`` (see :class:`PolicyEntry`) and return its entry."""
-    if not name or not isinstance(name, str) or "," in name:
-        raise ValueError(f"policy name = {name!r} is invalid: expected a non-empty string, no ','")
+    if not name or not isinstance(name, str) or "," in name or "@" in name:
+        raise ValueError(
+            f"policy name = {name!r} is invalid: expected a non-empty string, no ',' or '@'"
+        )
     if name in _REGISTRY:
         raise ValueError(f"policy {name!r} is already registered")
     if comm_mode is not None and comm_mode not in COMM_MODES:
@@ -158,12 +167,28 @@ def names() -> list[str]:
 def get(name: str) -> PolicyEntry:
     """The entry of ``name``.
 
+    ``NAME@K`` is NAME's entry deciding every K physics steps.
+
     Raises:
         UnknownPolicyError: no such policy; the message lists the registered ones.
+        ValueError: a bad ``@K`` (not an integer >= 1, or on a learned entry).
     """
-    if name not in _REGISTRY:
+    base, at, interval = name.partition("@")
+    if base not in _REGISTRY:
         raise UnknownPolicyError(f"unknown policy {name!r}: expected one of {names()}")
-    return _REGISTRY[name]
+    entry = _REGISTRY[base]
+    if not at:
+        return entry
+    if not interval.isdigit() or int(interval) < 1:
+        raise ValueError(
+            f"policy {name!r}: the decision interval after '@' must be an integer >= 1 "
+            "(physics steps)"
+        )
+    if entry.learned:
+        raise ValueError(
+            f"policy {name!r}: a learned policy acts at its checkpoint's decision interval"
+        )
+    return dataclasses.replace(entry, name=name, decision_interval=int(interval))
 
 
 def describe() -> dict[str, str]:

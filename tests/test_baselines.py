@@ -166,6 +166,31 @@ def test_registry_has_the_baselines_and_rejects_bad_entries():
         policies.register("a,b", lambda env, _: None, "x")
 
 
+def test_a_row_at_another_decision_interval():
+    """NAME@K: the entry deciding every K physics steps (like-for-like with learned rows)."""
+    entry = policies.get("expert@10")
+    assert entry.name == "expert@10" and entry.decision_interval == 10
+    case = Case("test_open_water", max_time=2.0)
+    slow, fast = run_episode(Cell("expert@10", case, 0)), run_episode(Cell("expert", case, 0))
+    assert (slow["decision_s"], slow["env_steps"]) == (pytest.approx(0.1), 20)
+    assert (fast["decision_s"], fast["env_steps"]) == (pytest.approx(0.01), 200)
+    assert slow["policy"] == "expert@10"
+    for bad, needle in (("expert@0", "integer >= 1"), ("expert@x", "integer >= 1")):
+        with pytest.raises(ValueError, match=needle):
+            policies.get(bad)
+    with pytest.raises(ValueError, match="acts at its checkpoint's decision interval"):
+        policies.get("learned@10")
+    with pytest.raises(policies.UnknownPolicyError):
+        policies.get("nobody@10")
+    with pytest.raises(ValueError, match="no ',' or '@'"):
+        policies.register("a@b", lambda env, _: None, "no")
+
+
+def test_like_learned_needs_a_checkpoint(capsys):
+    assert cli_main(["benchmark", "--like-learned", "--out", "/tmp/never"]) == 2
+    assert "--like-learned needs --checkpoint" in capsys.readouterr().err
+
+
 def test_suites_and_their_errors():
     assert suites.names() == ["quick", "full"]
     full = suites.get("full")
@@ -317,3 +342,16 @@ def test_the_analytic_benchmark_needs_no_rl_library():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def test_like_learned_adds_the_analytic_rows_at_the_checkpoints_interval(tiny_checkpoint, tmp_path):
+    out = tmp_path / "like"
+    code = cli_main(
+        ["benchmark", "--suite", "quick", "--scenarios", "paper", "--seeds", "1", "--policies",
+         "expert,learned_shield", "--checkpoint", str(tiny_checkpoint), "--like-learned",
+         "--out", str(out), "--workers", "0", "--no-progress"]
+    )  # fmt: skip
+    assert code == 0
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    assert [row["policy"] for row in rows] == ["expert", "expert@10", "learned_shield"]
+    assert [float(row["decision_s"]) for row in rows] == pytest.approx([0.01, 0.1, 0.1])
