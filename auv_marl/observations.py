@@ -44,6 +44,7 @@ from auv_marl.config import EnvConfig
 from auv_marl.simulation import Simulation
 
 __all__ = [
+    "OBSERVATION_VERSION",
     "OBSTACLE_FEATURES",
     "ObservationBuilder",
     "ObservationLayout",
@@ -52,6 +53,10 @@ __all__ = [
     "state_size",
 ]
 
+OBSERVATION_VERSION = 1
+"""The version of the layout below. A learned checkpoint records the version it was
+trained on, and one trained on another is refused with a clear error
+(:class:`baselines.learned.Checkpoint`): the same sizes may mean other things."""
 OBSTACLE_FEATURES = 11
 """Per obstacle slot: relative position (3), relative velocity (3), acceleration (3), D_s, u_mo."""
 

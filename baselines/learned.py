@@ -5,7 +5,11 @@ A checkpoint is a ``model.zip`` written by ``training/train.py`` with its
 communication mode, decision interval). A model trained some other way can be
 benchmarked by writing that file by hand::
 
-    {"options": {"algo": "ppo", "comm_mode": "event", "decision_interval": 10}}
+    {"options": {"algo": "ppo", "comm_mode": "event", "decision_interval": 10},
+     "observation_version": 1}
+
+(``observation_version``: :data:`auv_marl.observations.OBSERVATION_VERSION` of the
+layout it was trained on; 1 if absent. A checkpoint of another version is refused.)
 
 One policy acts for every AUV (parameter sharing, as train.py trains it): the
 stacked observations (n, size) go through ``model.predict`` deterministically.
@@ -22,6 +26,7 @@ import numpy as np
 
 from auv_marl.config import EnvConfig
 from auv_marl.env import MultiAUVEnv
+from auv_marl.observations import OBSERVATION_VERSION
 
 __all__ = ["Checkpoint", "CheckpointError", "LearnedPolicy"]
 
@@ -59,12 +64,22 @@ class Checkpoint:
                 '"decision_interval": ...}})'
             )
         try:
-            options = json.loads(config.read_text())["options"]
+            data = json.loads(config.read_text())
+            options = data["options"]
+            # files of the first layout carry no version
+            self.observation_version = data.get("observation_version", 1)
             self.algo = str(options["algo"])
             self.comm_mode = str(options["comm_mode"])
             interval = options.get("decision_interval")
         except (json.JSONDecodeError, KeyError, TypeError) as err:
             raise CheckpointError(f"{config}: unreadable training options ({err!r})") from err
+        if self.observation_version != OBSERVATION_VERSION:
+            raise CheckpointError(
+                f"{config}: trained on observation layout v{self.observation_version}, but "
+                f"this auv-marl builds v{OBSERVATION_VERSION} (the same sizes may mean other "
+                "things): train it again (training/train.py) or use the release it was "
+                "trained with"
+            )
         if self.algo not in ALGORITHMS:
             raise CheckpointError(f"{config}: algo = {self.algo!r}, expected one of {ALGORITHMS}")
         if self.comm_mode not in COMM_MODES:

@@ -228,6 +228,12 @@ def test_learned_policies_need_a_good_checkpoint(tmp_path):
     (lonely.parent / "config.json").write_text(json.dumps({"options": options}))
     with pytest.raises(CheckpointError, match="cannot load it as ppo"):
         _ = Checkpoint(lonely).model
+    # a checkpoint of another observation layout is refused before anything loads
+    (lonely.parent / "config.json").write_text(
+        json.dumps({"options": options, "observation_version": 99})
+    )
+    with pytest.raises(CheckpointError, match=r"layout v99, but this auv-marl builds v1"):
+        Checkpoint(lonely)
 
 
 # ---------------------------------------------------------------- learned rows and the CLI

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from auv_marl.observations import OBSERVATION_VERSION
 from training.imitate import ImitationOptions, action_error, collect, fit, imitate, new_model
 from training.train import TrainOptions, train
 
@@ -45,6 +46,7 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
     assert {"held_out_action_error", "eval_final_error", "eval_collided"} <= set(history[0])
     config = json.loads((out / "config.json").read_text())
     assert config["options"]["comm_mode"] == "learned" and config["options"]["shield"]
+    assert config["observation_version"] == OBSERVATION_VERSION
     started = train(
         TrainOptions(
             scenario="consensus_rl",

@@ -73,6 +73,9 @@ def evaluate(
     if episodes < 1:
         raise ValueError(f"--episodes {episodes} is invalid: expected an integer >= 1")
     options = load_options(model_path)
+    from baselines.learned import Checkpoint
+
+    Checkpoint(model_path)  # refuses a model of another observation layout (a ValueError)
     config = build_config(
         options["scenario"], options["comm_mode"], options["decision_interval"], options["reward"]
     )

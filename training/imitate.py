@@ -46,6 +46,7 @@ from stable_baselines3 import PPO
 
 import auv_marl
 from auv_marl.config import EnvConfig
+from auv_marl.observations import OBSERVATION_VERSION
 from auv_marl.policies import ExpertPolicy
 from training.common import COMM_MODES, build_config, evaluate_episodes, summarise_episodes
 from training.sb3_env import AUVVecEnv
@@ -261,6 +262,7 @@ def imitate(options: ImitationOptions) -> Path:
             {
                 "options": dataclasses.asdict(env_options),
                 "imitation": dataclasses.asdict(options),
+                "observation_version": OBSERVATION_VERSION,
                 "env_config": repr(options.env_config),
             },
             indent=2,

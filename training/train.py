@@ -40,6 +40,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import auv_marl
+from auv_marl.observations import OBSERVATION_VERSION
 from training.common import COMM_MODES, build_config, evaluate_episodes, summarise_episodes
 from training.sb3_env import AUVVecEnv
 
@@ -237,6 +238,10 @@ def train(options: TrainOptions) -> Path:
             settings["policy_kwargs"] = resolved["policy"]
         start = None
         if options.init is not None:  # e.g. training/imitate.py's policy: its network, weights
+            if (Path(options.init).parent / "config.json").is_file():
+                from baselines.learned import Checkpoint
+
+                Checkpoint(options.init)  # refuses a model of another observation layout
             start = PPO.load(options.init, device="cpu")
             if start.observation_space.shape != env.observation_space.shape or (
                 start.action_space.shape != env.action_space.shape
@@ -260,6 +265,7 @@ def train(options: TrainOptions) -> Path:
             {
                 "options": dataclasses.asdict(options),
                 "settings": resolved,
+                "observation_version": OBSERVATION_VERSION,
                 "env_config": repr(config),
             },
             indent=2,
