@@ -414,11 +414,15 @@ class RewardConfig:
     shield_correction: float = 0.0
     """Weight of -||u_shielded - u|| / u_m, per second: what the CBF shield changed of the
     policy's input (0 without a shield), so a shielded policy pays for leaning on it."""
+    neighbour_tracking: float = 0.0
+    """Weight of the mean weighted tracking term of the followers that receive this one's
+    broadcasts (its out-neighbours; 0 for a follower nobody listens to): credit for the
+    broadcasts a follower makes, which help their tracking, not its own."""
 
     def __post_init__(self) -> None:
         owner = "RewardConfig"
         weights = ("tracking", "control_effort", "broadcast", "collision", "safety_margin")
-        for name in (*weights, "shield_correction"):
+        for name in (*weights, "shield_correction", "neighbour_tracking"):
             _non_negative(owner, name, getattr(self, name))
         _positive(owner, "margin", self.margin)
         if not isinstance(self.charge_forced_broadcasts, bool):

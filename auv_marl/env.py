@@ -35,6 +35,7 @@ assert TERMS == (
     "collision",
     "safety_margin",
     "shield_correction",
+    "neighbour_tracking",
 )
 RESET_OPTIONS = ("initial_state",)
 
@@ -128,6 +129,8 @@ class MultiAUVEnv(ParallelEnv):
     collision         -1 for a step with a collision of this agent
     safety_margin     -(1 - (d - D_s) / margin) while d < D_s + margin, integrated
     shield_correction -||u_shielded - u|| / u_m, integrated (0 without a shield)
+    neighbour_        the mean tracking term of the followers receiving this one's
+    tracking          broadcasts (weight 0 by default)
     ================  ==============================================================
 
     ## Episode End
@@ -446,6 +449,7 @@ class MultiAUVEnv(ParallelEnv):
                     "collision": rows[i][3],
                     "safety_margin": rows[i][4],
                     "shield_correction": rows[i][5],
+                    "neighbour_tracking": rows[i][6],
                 },
             }
         if self._shield is not None:

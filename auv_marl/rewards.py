@@ -12,6 +12,8 @@ collision         -w if the follower was in collision at an instant of the decis
 safety_margin     -w * sum_k h clip(1 - (min_o (d_io - D_s,o)) / margin, 0, 1)
 shield_correction -w * sum_k h ||u_shielded - u|| / u_m (what the CBF shield changed of
                   the commanded input u; 0 without a shield)
+neighbour_        w * mean over i's out-neighbours j (the followers receiving i's
+tracking          broadcasts) of j's weighted tracking term (<= 0; 0 without out-neighbours)
 ================  ======================================================================
 
 Running terms are time integrals, so their scale does not depend on the decision
@@ -37,10 +39,11 @@ TERMS = (
     "collision",
     "safety_margin",
     "shield_correction",
+    "neighbour_tracking",
 )
 
 
-TRACKING, EFFORT, BROADCAST, COLLISION, MARGIN, SHIELD = range(len(TERMS))
+TRACKING, EFFORT, BROADCAST, COLLISION, MARGIN, SHIELD, NEIGHBOURS = range(len(TERMS))
 
 
 @njit
@@ -140,8 +143,15 @@ class RewardAccumulator:
             w.collision,
             w.safety_margin,
             w.shield_correction,
+            0.0,  # neighbour_tracking: no raw term of its own, formed from the others'
         )
         self._negative_weights = -np.array(weights, dtype=float)
+        # mean over out-neighbours: row i averages the followers j with a_ji = 1
+        receives = sim.graph.adjacency.T.astype(float)  # [i, j] = a_ji
+        listeners = receives.sum(axis=1, keepdims=True)
+        self._credit = config.neighbour_tracking * np.divide(
+            receives, listeners, out=np.zeros_like(receives), where=listeners > 0
+        )
 
     def start(self) -> None:
         """Zero the accumulators at the start of a decision."""
@@ -184,6 +194,9 @@ class RewardAccumulator:
         raw = self.raw
         terms, reward = np.empty_like(raw), np.empty(raw.shape[1:])
         _weigh(raw, self._negative_weights, terms, reward)
+        if self.config.neighbour_tracking:  # (weight 0: the term is zero, nothing to add)
+            terms[NEIGHBOURS] = terms[TRACKING] @ self._credit.T
+            reward += terms[NEIGHBOURS]
         return terms, reward
 
     def terms(self) -> dict[str, np.ndarray]:

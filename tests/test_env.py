@@ -360,6 +360,24 @@ def test_forced_samples_are_charged_only_if_asked():
     assert charged == (counts - forced).sum() == 24 * len(counts)
 
 
+def test_neighbour_tracking_credits_the_followers_a_broadcast_reaches():
+    cfg = auv_marl.scenarios.make("consensus_rl", reward=RewardConfig(neighbour_tracking=0.5))
+    env = auv_marl.parallel_env(config=cfg)
+    env.reset(seed=0)
+    adjacency = env.simulation.graph.adjacency  # [j, i] = 1: j receives i's broadcasts
+    agents = env.possible_agents
+    for _ in range(5):
+        rewards, infos = env.step({a: np.full(5, 0.3, np.float32) for a in agents})[1::3]
+        tracking = np.array([infos[a]["reward_terms"]["tracking"] for a in agents])
+        for i, agent in enumerate(agents):
+            listeners = np.flatnonzero(adjacency[:, i])
+            expected = 0.5 * tracking[listeners].mean() if len(listeners) else 0.0
+            terms = infos[agent]["reward_terms"]
+            assert terms["neighbour_tracking"] == pytest.approx(expected, rel=1e-12)
+            assert rewards[agent] == pytest.approx(sum(terms.values()), rel=1e-12)
+    assert any(adjacency[:, i].any() for i in range(len(agents)))
+
+
 def test_the_shield_correction_term_is_what_the_shield_changed():
     reward = RewardConfig(shield_correction=2.0)
     cfg = auv_marl.scenarios.make("obstacles_rl", reward=reward)
