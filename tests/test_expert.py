@@ -8,7 +8,7 @@ import pytest
 import auv_marl
 from auv_marl.barrier import input_box
 from auv_marl.cbf import HoldModel, QPFilter, obstacle_rows
-from auv_marl.config import ObstacleConfig
+from auv_marl.config import CommsConfig, ObstacleConfig
 from auv_marl.policies import ExpertPolicy, iet_consensus_control
 from auv_marl.rollout import rollout
 
@@ -163,3 +163,19 @@ def test_expert_needs_every_agent():
     obs.pop("auv_2")
     with pytest.raises(ValueError, match="auv_2"):
         ExpertPolicy(env)(obs)
+
+
+def test_the_trigger_margin_has_the_sign_of_the_broadcast_decision():
+    cfg = auv_marl.scenarios.make("consensus_rl", comms=CommsConfig(mode="learned"))
+    env = auv_marl.parallel_env(config=cfg)
+    expert = ExpertPolicy(env)
+    obs, _ = env.reset(seed=0)
+    fired = 0
+    for _ in range(100):
+        stacked = np.stack([obs[a] for a in env.possible_agents])
+        action = expert.act(stacked)
+        margin = expert.trigger_margin
+        np.testing.assert_array_equal(margin > 0, action[:, 5] > 0)
+        fired += int((margin > 0).sum())
+        obs, *_ = env.step(dict(zip(env.possible_agents, action, strict=True)))
+    assert 0 < fired < 100 * cfg.n_agents  # both decisions were met

@@ -13,7 +13,9 @@ with the expert's action, adds them to the data and fits again (DAgger: Ross, Go
 The learner is the actor of SB3's PPO ``MlpPolicy`` (the network ``train.py`` trains;
 ``--net`` sets its hidden layers), fitted by mean-squared error of its mean action to
 the expert's (in the action space's [-1, 1] units; in ``learned`` communication mode
-the 6th component is +1 where the expert's trigger (28) fires, else -1). Its log-std
+the 6th component is tanh of how far the expert's trigger (28) is from firing,
+``ExpertPolicy.trigger_margin``: its sign is the expert's decision, and a decision on
+the edge gets a label near 0, where PPO's exploration can flip it). Its log-std
 is set to ``--log-std`` (default -2: exploration near the mean, as RL Zoo's
 continuous-control settings start), so PPO fine-tuning (``train.py --init``) starts
 from the imitated policy rather than from noise 10 times larger than useful actions;
@@ -157,7 +159,10 @@ def collect(
             stacked = np.stack([obs[a] for a in agents])
             expert_action = expert.act(stacked)
             observations.append(stacked)
-            labels.append(expert_action)
+            label = expert_action.copy()
+            if label.shape[1] == 6:  # the broadcast decision as a soft label (its sign acts)
+                label[:, 5] = np.tanh(expert.trigger_margin)
+            labels.append(label)
             if model is None:
                 action = expert_action
             else:

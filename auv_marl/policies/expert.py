@@ -165,6 +165,7 @@ def _act(
     values: np.ndarray,
     u: np.ndarray,
     fire: np.ndarray,
+    margin: np.ndarray,
     G: np.ndarray,
     g: np.ndarray,
     h: np.ndarray,
@@ -206,7 +207,7 @@ def _act(
             values[i, k] = obs[i, k] * scale[k]
     nominal_rows(
         values, gain, neighbour, degree, leader, error, time_index, beta1, threshold, sigma,
-        u, fire,
+        u, fire, margin,
     )  # fmt: skip
     hold = (hold_dt, hold_v_max, hold_drift, hold_reach, hold_neighbours)
     _observed_rows(
@@ -292,6 +293,7 @@ class ExpertPolicy:
         self._box = (np.empty((n, 3)), np.empty((n, 3)))
         self._nominal_parameters = self.nominal.kernel_parameters()
         self._u, self._fire = np.empty((n, 5)), np.empty(n, dtype=np.bool_)
+        self._margin = np.empty(n)
         self._u_nom = np.empty((n, 3))
         self._need, self._within = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
         self._result = FilterResult(
@@ -318,6 +320,7 @@ class ExpertPolicy:
             self._values,
             self._u,
             self._fire,
+            self._margin,
             *self._rows,
             *self._box,
             self._u_nom,
@@ -348,6 +351,12 @@ class ExpertPolicy:
             action[:, :3] = np.clip(result.u / self.u_max, -1.0, 1.0)
         self._acted = True
         return action
+
+    @property
+    def trigger_margin(self) -> np.ndarray:
+        """(n,) of the latest call: how far each agent's trigger (28) is from firing,
+        log ||e||^2 - log(beta_1 Theta + threshold) (> 0 where it fires); a copy."""
+        return self._margin.copy()
 
     @property
     def last_result(self) -> FilterResult | None:

@@ -73,6 +73,7 @@ def nominal_rows(
     sigma: float,
     u: np.ndarray,
     fire: np.ndarray,
+    margin: np.ndarray,
 ) -> None:
     """(27) and g_i > 0 of (28) per observation row, from observations in SI units.
 
@@ -84,6 +85,9 @@ def nominal_rows(
         gain: (5,) diag K.  *_start, time_index: offsets of the layout's slices.
         threshold_scale: beta_2 / divisor.
         u: (R, 5) written, unsaturated control.  fire: (R,) written.
+        margin: (R,) written, how far the trigger is from firing, scale-free:
+            log ||e||^2 - log(beta_1 Theta + threshold) (> 0 where it fires; -inf without
+            error), a soft label of the broadcast decision for imitation.
     """
     s = np.empty(10)
     for r in range(values.shape[0]):
@@ -101,6 +105,13 @@ def nominal_rows(
             u[r, k] = -gain[k] * (s[k] + s[5 + k])
         threshold = threshold_scale * math.exp(-sigma * row[time_index])
         fire[r] = error_sq - beta1 * theta - threshold > 0.0
+        bound = beta1 * theta + threshold
+        if error_sq <= 0.0:
+            margin[r] = -math.inf
+        elif bound <= 0.0:
+            margin[r] = math.inf
+        else:
+            margin[r] = math.log(error_sq) - math.log(bound)
 
 
 class NominalIETPolicy:
@@ -167,7 +178,7 @@ class NominalIETPolicy:
         rows = np.ascontiguousarray(values, dtype=float).reshape(-1, values.shape[-1])
         u = np.empty((rows.shape[0], 5))
         fire = np.empty(rows.shape[0], dtype=np.bool_)
-        nominal_rows(rows, *self.kernel_parameters(), u, fire)
+        nominal_rows(rows, *self.kernel_parameters(), u, fire, np.empty(len(rows)))
         return u.reshape(*lead, 5), fire.reshape(lead)
 
     def to_action(self, u: np.ndarray, fire: np.ndarray) -> np.ndarray:
