@@ -98,3 +98,14 @@ def test_init_must_fit_the_env(tmp_path):
 def test_learned_mode_explores_the_broadcast_decision_more():
     model = new_model(ImitationOptions(scenario="consensus_rl", comm_mode="learned"))
     np.testing.assert_allclose(model.policy.log_std.detach().numpy(), [-2.0] * 5 + [-0.5])
+
+
+def test_soft_broadcast_labels_keep_the_decision_s_sign():
+    options = ImitationOptions(scenario="consensus_rl", comm_mode="learned")
+    hard = collect(options, None, [0])[1][:, 5]
+    soft = collect(
+        ImitationOptions(**{**options.__dict__, "soft_broadcast_labels": True}), None, [0]
+    )[1][:, 5]
+    assert set(np.unique(hard)) == {-1.0, 1.0}
+    np.testing.assert_array_equal(soft > 0, hard > 0)
+    assert np.abs(soft).max() <= 1.0 and (np.abs(soft) < 0.9).any()

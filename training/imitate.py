@@ -13,9 +13,11 @@ with the expert's action, adds them to the data and fits again (DAgger: Ross, Go
 The learner is the actor of SB3's PPO ``MlpPolicy`` (the network ``train.py`` trains;
 ``--net`` sets its hidden layers), fitted by mean-squared error of its mean action to
 the expert's (in the action space's [-1, 1] units; in ``learned`` communication mode
-the 6th component is tanh of how far the expert's trigger (28) is from firing,
-``ExpertPolicy.trigger_margin``: its sign is the expert's decision, and a decision on
-the edge gets a label near 0, where PPO's exploration can flip it). Its log-std
+the 6th component is +1 where the expert's trigger (28) fires, else -1; with
+``--soft-broadcast-labels``, tanh of how far the trigger is from firing,
+``ExpertPolicy.trigger_margin``, so that a decision on the edge gets a label near 0,
+where PPO's exploration can flip it; measured worse on one seed, so off by default).
+Its log-std
 is set to ``--log-std`` (default -2: exploration near the mean, as RL Zoo's
 continuous-control settings start), so PPO fine-tuning (``train.py --init``) starts
 from the imitated policy rather than from noise 10 times larger than useful actions;
@@ -72,6 +74,7 @@ class ImitationOptions:
     net: tuple[int, ...] = (64, 64)
     log_std: float = -2.0
     broadcast_log_std: float = -0.5
+    soft_broadcast_labels: bool = False
     seed: int = 0
     eval_episodes: int = 5
     out: str = "runs/imitate"
@@ -160,7 +163,7 @@ def collect(
             expert_action = expert.act(stacked)
             observations.append(stacked)
             label = expert_action.copy()
-            if label.shape[1] == 6:  # the broadcast decision as a soft label (its sign acts)
+            if label.shape[1] == 6 and options.soft_broadcast_labels:  # (its sign acts)
                 label[:, 5] = np.tanh(expert.trigger_margin)
             labels.append(label)
             if model is None:
@@ -314,6 +317,13 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         default=defaults.broadcast_log_std,
         help="learned mode: the log-std of the broadcast component (a binary decision, "
         "explored more than the accelerations)",
+    )
+    parser.add_argument(
+        "--soft-broadcast-labels",
+        action=argparse.BooleanOptionalAction,
+        default=defaults.soft_broadcast_labels,
+        help="learned mode: label the broadcast decision with tanh(ExpertPolicy.trigger_margin) "
+        "instead of +-1",
     )
     parser.add_argument("--seed", type=int, default=defaults.seed, help="seed of data and fit")
     parser.add_argument(
