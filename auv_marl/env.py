@@ -124,8 +124,9 @@ class MultiAUVEnv(ParallelEnv):
     ================  ==============================================================
     tracking          -(position + velocity + attitude error), integrated over the step
     control_effort    -||u_applied / u_m||^2, integrated over the step
-    broadcast         -1 per broadcast (the forced window-start samples too, unless
-                      ``RewardConfig.charge_forced_broadcasts`` is False)
+    broadcast         -1 per physics step with a broadcast (the forced window-start
+                      samples too, unless ``RewardConfig.charge_forced_broadcasts``
+                      is False)
     collision         -1 for a step with a collision of this agent
     safety_margin     -(1 - (d - D_s) / margin) while d < D_s + margin, integrated
     shield_correction -||u_shielded - u|| / u_m, integrated (0 without a shield)
@@ -330,6 +331,7 @@ class MultiAUVEnv(ParallelEnv):
         if shield is not None:
             shield.start_step()
         accumulator.start()
+        counts_before = sim.trigger_counts  # (a step replaces it, so this one stays)
         steps_left = cfg.steps_per_episode - sim.step_index.item(0)
         collision = False
         for substep in range(min(cfg.decision_interval, steps_left)):
@@ -352,7 +354,13 @@ class MultiAUVEnv(ParallelEnv):
         terminated = cfg.terminate_on_collision and collision
         truncated = not terminated and steps_left <= 0
         observations = self._observations()
-        infos = self._infos(raw[BROADCAST, 0] > 0, terms[:, 0], clipped)
+        # broadcasts during the decision: the raw term counts them, unless it leaves the
+        # uncharged forced samples out
+        if cfg.reward.charge_forced_broadcasts:
+            triggered = raw[BROADCAST, 0] > 0
+        else:
+            triggered = sim.trigger_counts[0] > counts_before[0]
+        infos = self._infos(triggered, terms[:, 0], clipped)
         agents = self.agents
         rewards = dict(zip(agents, reward[0].tolist(), strict=False))  # n each; strict costs
         terminations = dict.fromkeys(agents, terminated)

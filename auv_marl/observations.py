@@ -177,16 +177,16 @@ def _barrier_keys(
     keys: np.ndarray,
 ) -> None:
     """Per obstacle (m,), into ``keys``: the barrier value h (75) of the agent (its state z
-    (10,)) and the obstacle (``features`` (m, 11)), with braking u_max + u_mo; -inf at or
-    inside D_s; +inf beyond ``sensing_range`` (never observed). The lowest is the most
-    critical."""
+    (10,)) and the obstacle (``features`` (m, 11)), with braking u_max + u_mo; at or inside
+    D_s, gap - 1e9 (before all others, the deepest first); +inf beyond ``sensing_range``
+    (never observed). The lowest is the most critical."""
     for o in range(features.shape[0]):
         d = distances[o]
         gap = d - features[o, 9]
         if not d < sensing_range:
             keys[o] = math.inf
         elif gap <= 0.0:
-            keys[o] = -math.inf
+            keys[o] = gap - 1e9  # before every h (which is far smaller), deepest first
         else:
             radial = 0.0
             for k in range(3):

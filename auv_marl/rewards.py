@@ -6,8 +6,9 @@ decision of ``decision_interval`` physics steps of h seconds:
 ================  ======================================================================
 tracking          -w * sum_k h (||p_i - delta_i - p_0|| + ||v_i - v_0|| + ||att_i - att_0||)
 control_effort    -w * sum_k h ||u_applied / u_m||^2
-broadcast         -w * (broadcasts during the decision; the forced window-start samples
-                  only with ``charge_forced_broadcasts``)
+broadcast         -w * (physics steps of the decision with a broadcast; those whose only
+                  broadcasts were forced window-start samples only with
+                  ``charge_forced_broadcasts``)
 collision         -w if the follower was in collision at an instant of the decision
 safety_margin     -w * sum_k h clip(1 - (min_o (d_io - D_s,o)) / margin, 0, 1)
 shield_correction -w * sum_k h ||u_shielded - u|| / u_m (what the CBF shield changed of
@@ -123,7 +124,8 @@ class RewardAccumulator:
     """Accumulates the raw terms of a decision for a batch, then weights them.
 
     ``raw`` (len(TERMS), B, n) holds, in TERMS order, the integrated tracking error
-    (m s + ...), the integrated effort, the number of charged broadcasts, whether a
+    (m s + ...), the integrated effort, the number of physics steps with a charged
+    broadcast (a step may hold two: a request at its start, the instant's at its end), whether a
     collision happened (0 or 1), the integrated near-miss ramp and the integrated
     shield correction (s).
     """

@@ -104,13 +104,16 @@ def _like_learned(names: list[str], checkpoint: str | None, suite: suites.Suite)
                 f"which differ in this suite ({sorted(intervals)}); name NAME@K rows instead"
             )
         interval = intervals.pop()
+    if all(case.config().decision_interval == interval for case in suite.cases):
+        return names  # the analytic rows already decide at the learned rows' rate
+    canonical = [policies.get(name).name for name in names]  # expert@05 is expert@5
     out = []
-    for name in names:
+    for name in canonical:
         out.append(name)
         entry = policies.get(name)
         if not entry.learned and entry.decision_interval is None:
             twin = f"{name}@{interval}"
-            if twin not in names:
+            if twin not in canonical:
                 out.append(twin)
     return out
 

@@ -68,6 +68,8 @@ class Checkpoint:
             options = data["options"]
             # files of the first layout carry no version
             self.observation_version = data.get("observation_version", 1)
+            # the obstacle slots' order (the same sizes, other meanings); distance if absent
+            self.slot_order = str(data.get("observation_slot_order", "distance"))
             self.algo = str(options["algo"])
             self.comm_mode = str(options["comm_mode"])
             interval = options.get("decision_interval")
@@ -132,7 +134,8 @@ class LearnedPolicy:
     """A checkpoint acting for every agent of ``env`` (deterministic actions).
 
     Raises:
-        CheckpointError: the model's observation or action size is not the env's.
+        CheckpointError: the model's observation or action size is not the env's, or its
+            obstacle slots were ordered otherwise.
     """
 
     def __init__(self, checkpoint: Checkpoint, env: MultiAUVEnv) -> None:
@@ -142,6 +145,12 @@ class LearnedPolicy:
         want_act = env.action_space(self.agents[0]).shape
         have_obs = self.model.observation_space.shape
         have_act = self.model.action_space.shape
+        if env.config.obstacles.slot_order != checkpoint.slot_order:
+            raise CheckpointError(
+                f"checkpoint = {str(checkpoint.path)!r} was trained with the obstacle slots "
+                f"ordered by {checkpoint.slot_order}; this environment orders them by "
+                f"{env.config.obstacles.slot_order} (ObstacleConfig.slot_order)"
+            )
         if have_obs != want_obs or have_act != want_act:
             raise CheckpointError(
                 f"checkpoint = {str(checkpoint.path)!r} takes observations {have_obs} and gives "

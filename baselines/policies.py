@@ -179,7 +179,7 @@ def get(name: str) -> PolicyEntry:
     entry = _REGISTRY[base]
     if not at:
         return entry
-    if not interval.isdigit() or int(interval) < 1:
+    if not (interval.isascii() and interval.isdecimal()) or int(interval) < 1:
         raise ValueError(
             f"policy {name!r}: the decision interval after '@' must be an integer >= 1 "
             "(physics steps)"
@@ -188,7 +188,8 @@ def get(name: str) -> PolicyEntry:
         raise ValueError(
             f"policy {name!r}: a learned policy acts at its checkpoint's decision interval"
         )
-    return dataclasses.replace(entry, name=name, decision_interval=int(interval))
+    canonical = f"{base}@{int(interval)}"  # expert@05 is expert@5
+    return dataclasses.replace(entry, name=canonical, decision_interval=int(interval))
 
 
 def describe() -> dict[str, str]:

@@ -175,7 +175,12 @@ def test_a_row_at_another_decision_interval():
     assert (slow["decision_s"], slow["env_steps"]) == (pytest.approx(0.1), 20)
     assert (fast["decision_s"], fast["env_steps"]) == (pytest.approx(0.01), 200)
     assert slow["policy"] == "expert@10"
-    for bad, needle in (("expert@0", "integer >= 1"), ("expert@x", "integer >= 1")):
+    assert policies.get("expert@010").name == "expert@10"  # one name per interval
+    for bad, needle in (
+        ("expert@0", "integer >= 1"),
+        ("expert@x", "integer >= 1"),
+        ("expert@\u00b2", "integer >= 1"),
+    ):
         with pytest.raises(ValueError, match=needle):
             policies.get(bad)
     with pytest.raises(ValueError, match="acts at its checkpoint's decision interval"):
@@ -259,6 +264,12 @@ def test_checkpoint_of_another_layout_is_a_clear_error(tiny_checkpoint):
     with pytest.raises(CheckpointError, match="takes observations"):
         checkpoint.policy(auv_marl.parallel_env(config=config))
     assert config.comms.mode == "learned" and config.decision_interval == 10
+    # the same sizes, other meanings: slots ordered by barrier value
+    reordered = checkpoint.configure(
+        auv_marl.scenarios.make("paper", obstacles=ObstacleConfig(slot_order="barrier"))
+    )
+    with pytest.raises(CheckpointError, match="ordered by distance; this environment"):
+        checkpoint.policy(auv_marl.parallel_env(config=reordered))
 
 
 def test_cells_are_reproducible_across_processes(tiny_checkpoint):

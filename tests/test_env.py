@@ -355,6 +355,18 @@ def test_forced_samples_are_charged_only_if_asked():
     assert charged == (forced - 1).sum() > 0  # all but the one at reset, which no step pays
     total, charged, _ = _broadcast_costs(False, -1.0)
     assert total == 0.0 and charged == 0
+    # the infos still report the uncharged broadcasts
+    reward = RewardConfig(charge_forced_broadcasts=False)
+    cfg = auv_marl.scenarios.make(
+        "consensus_rl", comms=CommsConfig(mode="learned"), reward=reward, max_time=3.0
+    )
+    env = auv_marl.parallel_env(config=cfg)
+    env.reset(seed=0)
+    reported = 0
+    while env.agents:
+        _, _, _, _, infos = env.step({a: -np.ones(6, np.float32) for a in env.agents})
+        reported += sum(info["triggered"] for info in infos.values())
+    assert reported == (env.simulation.trigger_counts - 1).sum() > 0
     _, charged, counts = _broadcast_costs(False, 1.0)
     # 3 s of 0.1 s decisions, windows of 0.8 s per 1 s period: 24 decisions start in one
     assert charged == (counts - forced).sum() == 24 * len(counts)

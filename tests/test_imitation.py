@@ -81,6 +81,8 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
         ({"learning_rate": 2.0}, "--learning-rate 2.0"),
         ({"net": ()}, "--net []"),
         ({"log_std": 5.0}, "--log-std 5.0"),
+        ({"seed": 10}, "--seed 10 is invalid"),
+        ({"rounds": 9, "episodes": 101}, "at most 1000 episodes"),
     ],
 )
 def test_bad_imitation_options_are_clear_errors(kwargs, needle):

@@ -166,5 +166,15 @@ def test_barrier_slot_order_puts_the_obstacle_approached_first():
     # h (75), braking u_m = 10: behind, sqrt(2 10 15) + 3 = 20.3; ahead, sqrt(2 10 25) - 3 = 19.4
     np.testing.assert_allclose(_slots_seen("distance"), [[-20, 0, 0], [30, 0, 0]], atol=1e-4)
     np.testing.assert_allclose(_slots_seen("barrier"), [[30, 0, 0], [-20, 0, 0]], atol=1e-4)
+    # inside D_s comes before everything, the deepest first
+    from auv_marl.observations import _barrier_keys
+
+    z = np.zeros(10)
+    features = np.zeros((3, 11))
+    features[:, 0] = [4.0, 2.0, 30.0]  # centres on the x axis
+    features[:, 9] = [5.0, 5.0, 5.0]  # D_s: the first two are entered, the second deeper
+    keys = np.empty(3)
+    _barrier_keys(z, features, np.abs(features[:, 0]), 60.0, 10.0, keys)
+    assert keys[1] < keys[0] < keys[2]
     with pytest.raises(ConfigError, match=r"ObstacleConfig.slot_order = 'nearest' is invalid"):
         ObstacleConfig(slot_order="nearest")

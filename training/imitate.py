@@ -109,6 +109,20 @@ class ImitationOptions:
             raise ValueError(
                 f"--learning-rate {self.learning_rate!r} is invalid: expected a value in (0, 1)"
             )
+        if (self.rounds + 1) * self.episodes > 1000:
+            raise ValueError(
+                f"--rounds {self.rounds} --episodes {self.episodes}: at most 1000 episodes "
+                "per run (its seeds are seed * 1000 + 0 .. 999)"
+            )
+        if (
+            isinstance(self.seed, bool)
+            or not isinstance(self.seed, int)
+            or not (self.seed >= 0 and (self.seed + 1) * 1000 <= EVAL_SEED)
+        ):
+            raise ValueError(
+                f"--seed {self.seed!r} is invalid: expected an integer in 0 .. "
+                f"{EVAL_SEED // 1000 - 1} (training seeds stay below the evaluation seeds)"
+            )
         if not self.net or any(isinstance(w, bool) or int(w) != w or w < 1 for w in self.net):
             raise ValueError(f"--net {list(self.net)} is invalid: expected widths >= 1")
         for name in ("log_std", "broadcast_log_std"):
@@ -116,6 +130,12 @@ class ImitationOptions:
             if not -10 <= value <= 2:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} {value!r} is invalid: expected a value in [-10, 2]")
+
+    def training_seeds(self, round_: int) -> list[int]:
+        """The episodes' seeds of round ``round_``: seed * 1000 + ..., so that runs of
+        different ``--seed`` never share one and none reaches the evaluation seeds."""
+        first = self.seed * 1000 + round_ * self.episodes
+        return list(range(first, first + self.episodes))
 
     @property
     def env_config(self) -> EnvConfig:
@@ -219,8 +239,7 @@ def imitate(options: ImitationOptions) -> Path:
     observations, labels = np.empty((0, held_out[0].shape[1]), np.float32), None
     for round_ in range(options.rounds + 1):
         start = time.perf_counter()
-        first = options.seed * 1000 + round_ * options.episodes  # training seeds, never EVAL_SEED's
-        seeds = list(range(first, first + options.episodes))
+        seeds = options.training_seeds(round_)
         new_obs, new_labels = collect(options, None if round_ == 0 else model, seeds)
         observations = np.concatenate([observations, new_obs])
         labels = new_labels if labels is None else np.concatenate([labels, new_labels])
@@ -271,6 +290,7 @@ def imitate(options: ImitationOptions) -> Path:
                 "options": dataclasses.asdict(env_options),
                 "imitation": dataclasses.asdict(options),
                 "observation_version": OBSERVATION_VERSION,
+                "observation_slot_order": options.env_config.obstacles.slot_order,
                 "env_config": repr(options.env_config),
             },
             indent=2,

@@ -266,6 +266,7 @@ def train(options: TrainOptions) -> Path:
                 "options": dataclasses.asdict(options),
                 "settings": resolved,
                 "observation_version": OBSERVATION_VERSION,
+                "observation_slot_order": config.obstacles.slot_order,
                 "env_config": repr(config),
             },
             indent=2,

@@ -293,7 +293,7 @@ class ExpertPolicy:
         self._box = (np.empty((n, 3)), np.empty((n, 3)))
         self._nominal_parameters = self.nominal.kernel_parameters()
         self._u, self._fire = np.empty((n, 5)), np.empty(n, dtype=np.bool_)
-        self._margin = np.empty(n)
+        self._margin = np.full(n, np.nan)  # NaN before the first call
         self._u_nom = np.empty((n, 3))
         self._need, self._within = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
         self._result = FilterResult(
@@ -355,7 +355,8 @@ class ExpertPolicy:
     @property
     def trigger_margin(self) -> np.ndarray:
         """(n,) of the latest call: how far each agent's trigger (28) is from firing,
-        log ||e||^2 - log(beta_1 Theta + threshold) (> 0 where it fires); a copy."""
+        log ||e||^2 - log(beta_1 Theta + threshold) (> 0 where it fires); a copy; NaN
+        before the first call."""
         return self._margin.copy()
 
     @property
