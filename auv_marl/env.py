@@ -20,23 +20,13 @@ from auv_marl.observations import (
     build_state,
     state_size,
 )
-from auv_marl.rewards import BROADCAST, TERMS, RewardAccumulator
+from auv_marl.rewards import BROADCAST, RewardAccumulator
 from auv_marl.shield import Shield
 from auv_marl.simulation import Simulation, Snapshot
 
 __all__ = ["ActionError", "MultiAUVEnv"]
 
 RENDER_MODES = ("rgb_array", "human")
-# the infos spell the reward terms out in this order (a literal dict is the fastest to build)
-assert TERMS == (
-    "tracking",
-    "control_effort",
-    "broadcast",
-    "collision",
-    "safety_margin",
-    "shield_correction",
-    "neighbour_tracking",
-)
 RESET_OPTIONS = ("initial_state",)
 
 
@@ -434,6 +424,7 @@ class MultiAUVEnv(ParallelEnv):
         active, collision = sim.window_active[0].tolist(), sim.collided[0].tolist()
         clip = clipped.tolist()
         # a literal dict per agent, the reward terms in TERMS order: the fastest to build
+        # (tests/test_env.py holds its keys to TERMS)
         rows = terms.T.tolist() if terms is not None else None
         infos = {}
         for i, agent in enumerate(self.possible_agents):

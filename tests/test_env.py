@@ -10,6 +10,7 @@ from pettingzoo.test import parallel_api_test
 import auv_marl
 from auv_marl import ActionError
 from auv_marl.config import CommsConfig, RewardConfig
+from auv_marl.rewards import TERMS
 
 ALL = auv_marl.scenarios.names()
 
@@ -277,6 +278,7 @@ def test_reward_terms_sum_to_the_reward():
         _, rewards, _, _, infos = env.step(acts)
         for agent, reward in rewards.items():
             assert reward == pytest.approx(sum(infos[agent]["reward_terms"].values()))
+            assert tuple(infos[agent]["reward_terms"]) == TERMS  # the infos' literal dict
             assert infos[agent]["reward_terms"]["tracking"] < 0
 
 

@@ -13,12 +13,53 @@ import auv_marl
 from auv_marl.config import EnvConfig, RewardConfig
 from auv_marl.wrappers import CBFShield
 
-__all__ = ["COMM_MODES", "build_config", "evaluate_episodes", "summarise_episodes"]
+__all__ = [
+    "COMM_MODES",
+    "build_config",
+    "check_env_options",
+    "check_integers",
+    "evaluate_episodes",
+    "summarise_episodes",
+]
 
 COMM_MODES = ("event", "learned")
 
 Act = Callable[[np.ndarray], np.ndarray]
 """Stacked observations of all agents (n, size) -> their actions (n, action_dim)."""
+
+
+def check_env_options(scenario: str, comm_mode: str, decision_interval: int | None) -> None:
+    """The environment's options of a script (train.py, imitate.py), checked by flag name.
+
+    Raises:
+        ValueError: an unknown scenario, a bad mode or interval.
+    """
+    if scenario not in auv_marl.scenarios.names():
+        raise ValueError(
+            f"--scenario {scenario!r} is unknown: expected one of {auv_marl.scenarios.names()}"
+        )
+    if comm_mode not in COMM_MODES:
+        raise ValueError(f"--comm-mode {comm_mode!r} is invalid: expected {COMM_MODES}")
+    if decision_interval is not None and (
+        isinstance(decision_interval, bool)
+        or not isinstance(decision_interval, int)
+        or decision_interval < 1
+    ):
+        raise ValueError(
+            f"--decision-interval {decision_interval!r} is invalid: expected an integer >= 1"
+        )
+
+
+def check_integers(options: Any, minimums: dict[str, int]) -> None:
+    """Each named field of ``options`` an integer >= its minimum (None is skipped: a
+    default resolved later), else a ValueError naming the flag."""
+    for name, minimum in minimums.items():
+        value = getattr(options, name)
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            flag = "--" + name.replace("_", "-")
+            raise ValueError(f"{flag} {value!r} is invalid: expected an integer >= {minimum}")
 
 
 def build_config(

@@ -52,7 +52,14 @@ import auv_marl
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
 from auv_marl.policies import ExpertPolicy
-from training.common import COMM_MODES, build_config, evaluate_episodes, summarise_episodes
+from training.common import (
+    COMM_MODES,
+    build_config,
+    check_env_options,
+    check_integers,
+    evaluate_episodes,
+    summarise_episodes,
+)
 from training.sb3_env import AUVVecEnv
 from training.train import EVAL_SEED, TrainOptions
 
@@ -80,31 +87,10 @@ class ImitationOptions:
     out: str = "runs/imitate"
 
     def __post_init__(self) -> None:
-        if self.scenario not in auv_marl.scenarios.names():
-            raise ValueError(
-                f"--scenario {self.scenario!r} is unknown: expected one of "
-                f"{auv_marl.scenarios.names()}"
-            )
-        if self.comm_mode not in COMM_MODES:
-            raise ValueError(f"--comm-mode {self.comm_mode!r} is invalid: expected {COMM_MODES}")
-        for name, minimum in (
-            ("rounds", 0),
-            ("episodes", 1),
-            ("epochs", 1),
-            ("batch_size", 1),
-            ("eval_episodes", 0),
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-                flag = "--" + name.replace("_", "-")
-                raise ValueError(f"{flag} {value!r} is invalid: expected an integer >= {minimum}")
-        if self.decision_interval is not None and (
-            isinstance(self.decision_interval, bool) or self.decision_interval < 1
-        ):
-            raise ValueError(
-                f"--decision-interval {self.decision_interval!r} is invalid: "
-                "expected an integer >= 1"
-            )
+        check_env_options(self.scenario, self.comm_mode, self.decision_interval)
+        check_integers(
+            self, {"rounds": 0, "episodes": 1, "epochs": 1, "batch_size": 1, "eval_episodes": 0}
+        )
         if not (isinstance(self.learning_rate, float) and 0 < self.learning_rate < 1):
             raise ValueError(
                 f"--learning-rate {self.learning_rate!r} is invalid: expected a value in (0, 1)"

@@ -39,9 +39,15 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-import auv_marl
+from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
-from training.common import COMM_MODES, build_config, evaluate_episodes, summarise_episodes
+from training.common import (
+    build_config,
+    check_env_options,
+    check_integers,
+    evaluate_episodes,
+    summarise_episodes,
+)
 from training.sb3_env import AUVVecEnv
 
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
@@ -102,32 +108,10 @@ class TrainOptions:
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ValueError(f"--algo {self.algo!r} is invalid: expected one of {list(ALGORITHMS)}")
-        if self.scenario not in auv_marl.scenarios.names():
-            raise ValueError(
-                f"--scenario {self.scenario!r} is unknown: expected one of "
-                f"{auv_marl.scenarios.names()}"
-            )
-        for name in (
-            "total_timesteps",
-            "copies",
-            "eval_freq",
-            "eval_episodes",
-            "checkpoint_freq",
-            "n_steps",
-            "batch_size",
-        ):
-            value = getattr(self, name)
-            if value is None and name in ("n_steps", "batch_size"):
-                continue  # from the config file, else BUILT_IN
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                flag = "--" + name.replace("_", "-")
-                raise ValueError(f"{flag} {value!r} is invalid: expected an integer >= 1")
-        if self.decision_interval is not None and self.decision_interval < 1:
-            raise ValueError(
-                f"--decision-interval {self.decision_interval} is invalid: expected an integer >= 1"
-            )
-        if self.comm_mode not in COMM_MODES:
-            raise ValueError(f"--comm-mode {self.comm_mode!r} is invalid: expected {COMM_MODES}")
+        check_env_options(self.scenario, self.comm_mode, self.decision_interval)
+        names = ("total_timesteps", "copies", "eval_freq", "eval_episodes", "checkpoint_freq")
+        # n_steps and batch_size may be None: from the config file, else BUILT_IN
+        check_integers(self, dict.fromkeys((*names, "n_steps", "batch_size"), 1))
         if self.resume is not None and not Path(self.resume).is_file():
             raise ValueError(f"--resume {self.resume!r}: no such checkpoint file")
         if self.init is not None:
@@ -157,15 +141,12 @@ class TrainOptions:
 class EnvMetricsCallback(BaseCallback):
     """Every ``freq`` agent-steps: the env's own metrics on fixed seeds, logged and kept."""
 
-    def __init__(self, options: TrainOptions, freq: int, path: Path) -> None:
+    def __init__(self, options: TrainOptions, config: EnvConfig, freq: int, path: Path) -> None:
         super().__init__()
         self.options = options
         self.freq = freq
         self.path = path
-        reward = options.settings()["reward"]
-        self.config = build_config(
-            options.scenario, options.comm_mode, options.decision_interval, reward
-        )
+        self.config = config
         self.history: list[dict[str, float]] = []
         self._next = freq
 
@@ -272,7 +253,7 @@ def train(options: TrainOptions) -> Path:
             indent=2,
         )
     )
-    metrics = EnvMetricsCallback(options, options.eval_freq, out / "evaluations.json")
+    metrics = EnvMetricsCallback(options, config, options.eval_freq, out / "evaluations.json")
     checkpoints = CheckpointCallback(
         save_freq=max(options.checkpoint_freq // env.num_envs, 1),
         save_path=str(out / "checkpoints"),
