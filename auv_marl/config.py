@@ -365,11 +365,12 @@ class ObstacleConfig:
     """An agent observes obstacles whose centre is within this distance, m."""
     max_observed: int = 3
     """Obstacle slots in each observation (padded with a mask)."""
-    slot_order: str = "distance"
-    """Which sensed obstacles fill the slots, and in what order: ``"distance"``, the
-    nearest centres first; ``"barrier"``, the most critical first, by the barrier value
-    h (75) of the agent and the obstacle (lowest first; inside D_s before all), so an
-    obstacle approached fast is seen before a nearer one left behind."""
+    slot_order: str = "barrier"
+    """Which sensed obstacles fill the slots, and in what order: ``"barrier"`` (the
+    default since observation v2), the most critical first, by the barrier value h (75)
+    of the agent and the obstacle (lowest first; inside D_s before all), so an obstacle
+    approached fast is seen before a nearer one left behind; ``"distance"``, the nearest
+    centres first (v1's only order)."""
 
     def __post_init__(self) -> None:
         owner = "ObstacleConfig"

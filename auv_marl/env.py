@@ -406,7 +406,8 @@ class MultiAUVEnv(ParallelEnv):
 
     # ---------------------------------------------------------------- readouts
     def _observations(self) -> dict[str, np.ndarray]:
-        obs = self._observer.build()[0]
+        shield = self.shield_stage
+        obs = self._observer.build(None if shield is None else shield.last_correction)[0]
         return dict(zip(self.possible_agents, obs, strict=False))  # n each (strict is slower)
 
     def _infos(

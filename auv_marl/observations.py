@@ -18,16 +18,33 @@ leader_relative        10         [tx_i - x_0(t), hat v_i - v_0(t)] if pinned, e
 pinned                 1          c_i
 neighbour_relative     10 * d     per in-neighbour slot: [tx_i - tx_j, hat v_i - hat v_j]
 neighbour_mask         d          1 for a real in-neighbour, 0 for padding
+neighbour_age          d          per in-neighbour slot: time since its latest broadcast / T
+                                  (how stale hat x_j is; 0 for padding)
 obstacles              11 * k     per observed obstacle within sensing range: centre minus
                                   own position (m), its velocity minus own (m/s), its
                                   acceleration / u_m, D_s (m), its acceleration bound
-                                  u_mo / u_m; nearest first, or most critical first
-                                  (lowest barrier value h (75)) with
-                                  ``ObstacleConfig.slot_order = "barrier"``
+                                  u_mo / u_m; most critical first (lowest barrier value h
+                                  (75); inside D_s, deepest first), or nearest first with
+                                  ``ObstacleConfig.slot_order = "distance"``
 obstacle_mask          k          1 for a real obstacle slot
-window                 4          [window active, phase (t mod T) / T, time since own last
-                                  broadcast / T, t / max_time]
+window                 3          [window active, phase (t mod T) / T, time since own last
+                                  broadcast / T]
+trigger_decay          1          exp(-sigma t), the decay of the trigger's threshold (28)
+shield_correction      3          the shield's last correction of the translational input,
+                                  (u_shielded - u) / u_m at the latest physics step (0
+                                  without a shield)
 =====================  =========  ==========================================================
+
+Version 2 (:data:`OBSERVATION_VERSION`) against 1: no episode-fraction clock t / max_time
+(it meant other things in 30 s and 120 s episodes; the trigger's own decay
+exp(-sigma t) replaces it), the in-neighbours' broadcast ages, the shield's correction,
+and the obstacle slots ordered by criticality by default.
+
+The vectors are in the world frame (the analytic policies and the shield work there).
+:class:`HeadingFrame` gives the same observation in the agent's own heading frame
+(every horizontal pair rotated by -psi_i, psi_i itself removed) and turns actions given
+in that frame back into the world's: a policy that acts in it is invariant to the
+path's heading.
 
 d = the graph's maximum in-degree, k = ``ObstacleConfig.max_observed``.
 """
@@ -44,8 +61,10 @@ from auv_marl.config import EnvConfig
 from auv_marl.simulation import Simulation
 
 __all__ = [
+    "FRAMES",
     "OBSERVATION_VERSION",
     "OBSTACLE_FEATURES",
+    "HeadingFrame",
     "ObservationBuilder",
     "ObservationLayout",
     "Slot",
@@ -53,7 +72,7 @@ __all__ = [
     "state_size",
 ]
 
-OBSERVATION_VERSION = 1
+OBSERVATION_VERSION = 2
 """The version of the layout below. A learned checkpoint records the version it was
 trained on, and one trained on another is refused with a clear error
 (:class:`baselines.learned.Checkpoint`): the same sizes may mean other things."""
@@ -100,14 +119,12 @@ class ObservationLayout:
             ("pinned", (1,), "1", np.ones(1)),
             ("neighbour_relative", (max_in_degree, 10), "m, rad, m/s, rad/s", state_scale),
             ("neighbour_mask", (max_in_degree,), "1", np.ones(1)),
+            ("neighbour_age", (max_in_degree,), "s", np.full(1, config.comms.period)),
             ("obstacles", (k, OBSTACLE_FEATURES), "m, m/s, m/s^2, m, m/s^2", obstacle_scale),
             ("obstacle_mask", (k,), "1", np.ones(1)),
-            (
-                "window",
-                (4,),
-                "1, 1, periods, 1",
-                np.array([1.0, 1.0, config.comms.period, config.max_time]),
-            ),
+            ("window", (3,), "1, 1, s", np.array([1.0, 1.0, config.comms.period])),
+            ("trigger_decay", (1,), "1", np.ones(1)),
+            ("shield_correction", (3,), "m/s^2", np.full(3, u_m)),
         ]
         self.slots: dict[str, Slot] = {}
         start = 0
@@ -143,6 +160,91 @@ class ObservationLayout:
             span = f"{slot.start}:{slot.start + slot.size}"
             rows.append(f"{slot.name:<20} {span:<12} {slot.shape!s:<10} {slot.unit}")
         return "\n".join(rows)
+
+
+FRAMES = ("world", "heading")
+"""The frames a policy may see observations and give actions in (:class:`HeadingFrame`)."""
+
+
+class HeadingFrame:
+    """Observations and actions in each agent's own heading frame.
+
+    The frame turns with the agent's yaw psi_i about the vertical: every horizontal (x, y)
+    pair of the observation (own velocity and drift, measurement error, leader and
+    neighbour relatives, the obstacles' relative position, velocity and acceleration,
+    the shield's correction) is rotated by -psi_i, and psi_i itself is set to 0 (the yaw
+    differences, pitch and rates do not change with the heading). A policy that sees
+    :meth:`observe` and acts through :meth:`to_world` does the same thing on a path
+    heading 0 rad as on one heading 1.6 rad.
+
+    The action's horizontal pair is rotated back by psi_i and clipped to the world's
+    box: a frame action in [-sqrt 2, sqrt 2] (:attr:`action_bound`) reaches every corner
+    of the world's [-1, 1] box.
+
+    Args:
+        layout: the observation layout (world frame) the env builds.
+    """
+
+    def __init__(self, layout: ObservationLayout) -> None:
+        pairs: list[tuple[int, int]] = []
+
+        def add(name: str, offsets: tuple[int, ...], stride: int = 0) -> None:
+            slot = layout[name]
+            rows = slot.shape[0] if len(slot.shape) == 2 else 1
+            for row in range(rows):
+                for offset in offsets:
+                    first = slot.start + row * stride + offset
+                    pairs.append((first, first + 1))
+
+        add("own_velocity", (0,))
+        add("measurement_error", (0, 5))
+        add("own_drift", (0,))
+        add("leader_relative", (0, 5))
+        add("neighbour_relative", (0, 5), stride=10)
+        add("obstacles", (0, 3, 6), stride=OBSTACLE_FEATURES)
+        add("shield_correction", (0,))
+        self.layout = layout
+        self.first = np.array([p[0] for p in pairs], dtype=np.int64)
+        self.second = np.array([p[1] for p in pairs], dtype=np.int64)
+        self.yaw_index = layout["own_attitude"].start + 1  # psi_i, rad (scale 1)
+
+    action_bound = math.sqrt(2.0)
+    """Bound of the frame action's horizontal components."""
+
+    def yaw(self, obs: np.ndarray) -> np.ndarray:
+        """(...,) psi_i, rad, from world-frame observations (..., size)."""
+        return np.asarray(obs)[..., self.yaw_index]
+
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """World-frame observations (..., size) in the heading frame (a new array, its dtype)."""
+        obs = np.asarray(obs)
+        psi = obs[..., self.yaw_index : self.yaw_index + 1]
+        c, s = np.cos(psi), np.sin(psi)
+        x, y = obs[..., self.first], obs[..., self.second]
+        out = obs.copy()
+        out[..., self.first] = c * x + s * y
+        out[..., self.second] = c * y - s * x
+        out[..., self.yaw_index] = 0.0
+        return out
+
+    def to_world(self, action: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Frame actions (..., dim) of the agents whose world-frame observations are ``obs``
+        (..., size) as world actions, clipped to [-1, 1] (a new float32 array)."""
+        return np.clip(self._rotate(action, self.yaw(obs)), -1.0, 1.0).astype(np.float32)
+
+    def to_frame(self, action: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """World actions (..., dim) in the heading frame (float32; the horizontal pair within
+        +/- :attr:`action_bound`): the labels an imitating policy is fitted to."""
+        return self._rotate(action, -self.yaw(obs)).astype(np.float32)
+
+    @staticmethod
+    def _rotate(action: np.ndarray, angle: np.ndarray) -> np.ndarray:
+        action = np.array(action, dtype=float)
+        c, s = np.cos(angle), np.sin(angle)
+        x, y = action[..., 0].copy(), action[..., 1].copy()
+        action[..., 0] = c * x - s * y
+        action[..., 1] = s * x + c * y
+        return action
 
 
 # The per-agent 5-vectors lead the layout, in this order, so they are written as one block.
@@ -206,6 +308,8 @@ def _observe(
     neighbours: np.ndarray,
     neighbour_inverse: np.ndarray,
     neighbour_start: int,
+    neighbour_age: np.ndarray,
+    age_start: int,
     obstacle_features: np.ndarray,
     distances: np.ndarray,
     max_observed: int,
@@ -220,8 +324,10 @@ def _observe(
     last_broadcast_step: np.ndarray,
     dt: float,
     period: float,
-    max_time: float,
+    sigma: float,
     window_start: int,
+    correction: np.ndarray,
+    correction_inverse: float,
     out: np.ndarray,
 ) -> None:
     """Write every follower's observation (the module's layout) into out (B, n, size).
@@ -232,13 +338,16 @@ def _observe(
         template: (n, size) the constant entries (pinned, neighbour mask), zero elsewhere.
         own_inverse: (n, 32) 1 / scale of the leading own block (zero leader part if unpinned).
         neighbours: (n, d) in-neighbour per slot (any index for padding, whose inverse is 0).
-        neighbour_inverse: (n, d, 10).
+        neighbour_inverse: (n, d, 10).  neighbour_age: (n, d) dt / T for a real
+            in-neighbour, 0 for padding.
         obstacle_features: (B, m, 11) [centre, velocity, acceleration, D_s, u_mo].
         distances: (B, n, m) follower to obstacle-centre distances.
         by_barrier: fill the slots by the barrier value h (75) (with braking u_max + u_mo),
             lowest first (``ObstacleConfig.slot_order = "barrier"``), else nearest first.
         obstacle_inverse: (11,) 1 / scale per obstacle feature.
         window_active: (B, n).  step_index: (B,).  last_broadcast_step: (B, n).
+        correction: (B, n, 3) the shield's last correction, m/s^2 (zeros without one);
+            written times ``correction_inverse`` (1 / u_m) after the window's entries.
     """
     B, n = z.shape[0], z.shape[1]
     d = neighbours.shape[1]
@@ -271,6 +380,8 @@ def _observe(
                         hat_z[b, nb, j] - offsets_z[nb, j]
                     )
                     row[base + j] = relative * neighbour_inverse[i, slot, j]
+                age = step_index[b] - last_broadcast_step[b, nb]
+                row[age_start + slot] = age * neighbour_age[i, slot]
             if take > 0:
                 if by_barrier:
                     _barrier_keys(z[b, i], obstacle_features[b], distances[b, i],
@@ -294,7 +405,9 @@ def _observe(
             row[window_start] = 1.0 if window_active[b, i] else 0.0
             row[window_start + 1] = (t % period) / period
             row[window_start + 2] = (step_index[b] - last_broadcast_step[b, i]) * (dt / period)
-            row[window_start + 3] = t / max_time
+            row[window_start + 3] = math.exp(-sigma * t)  # trigger_decay follows window
+            for k in range(3):  # shield_correction follows trigger_decay
+                row[window_start + 4 + k] = correction[b, i, k] * correction_inverse
 
 
 class ObservationBuilder:
@@ -328,6 +441,14 @@ class ObservationBuilder:
         self.obstacle_inverse = 1.0 / layout["obstacles"].scale
         self.mask_start = layout["obstacle_mask"].start
         self.window_start = layout["window"].start
+        assert (
+            layout["trigger_decay"].start == self.window_start + 3
+            and layout["shield_correction"].start == self.window_start + 4
+        ), "trigger_decay and shield_correction must follow the window, as _observe writes them"
+        self.age_start = layout["neighbour_age"].start
+        self.neighbour_age = np.ascontiguousarray(valid * (sim.dt / sim.config.comms.period))
+        self.correction_inverse = 1.0 / float(sim.config.dynamics.u_max)
+        self._no_correction = np.zeros((sim.num_envs, n, 3))
         self.template = np.zeros((n, layout.size))
         self.template[:, layout["pinned"].slice] = sim.pinning[:, None]
         self.template[:, layout["neighbour_mask"].slice] = valid.astype(float)
@@ -359,8 +480,14 @@ class ObservationBuilder:
         self._features_version = obstacles.version if not obstacles.is_moving else -1
         return self._features
 
-    def build(self) -> np.ndarray:
-        """Every follower's observation, (B, n, layout.size) float32 (a new array)."""
+    def build(self, correction: np.ndarray | None = None) -> np.ndarray:
+        """Every follower's observation, (B, n, layout.size) float32 (a new array).
+
+        Args:
+            correction: (B, n, 3) the shield's last correction of the translational
+                input, m/s^2 (:attr:`Shield.last_correction
+                <auv_marl.shield.Shield.last_correction>`); None: no shield, zeros.
+        """
         sim = self.sim
         out = np.empty((sim.num_envs, sim.n_agents, self.layout.size), dtype=np.float32)
         _observe(
@@ -374,6 +501,8 @@ class ObservationBuilder:
             self.safe_neighbours,
             self.neighbour_inverse,
             self.neighbour_start,
+            self.neighbour_age,
+            self.age_start,
             self._obstacle_features(),
             sim.obstacle_distances,
             self.max_observed,
@@ -388,8 +517,10 @@ class ObservationBuilder:
             sim.last_broadcast_step,
             sim.dt,
             self.period,
-            sim.config.max_time,
+            float(sim.config.comms.sigma),
             self.window_start,
+            self._no_correction if correction is None else correction,
+            self.correction_inverse,
             out,
         )
         return out

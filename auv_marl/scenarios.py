@@ -111,6 +111,32 @@ def _obstacles_rl() -> EnvConfig:
     )
 
 
+# Wider than _RL_START: the paper's initial speeds (up to 5 m/s) and yaw offsets.
+_GENERALIST_START = InitialStateConfig(
+    low=(-10.0, -10.0, -4.0, -0.3, -math.pi / 2, -3.0, -3.0, -0.5, -0.2, -0.2),
+    high=(10.0, 10.0, 4.0, 0.3, math.pi / 2, 3.0, 3.0, 0.5, 0.2, 0.2),
+    relative_to_leader=True,
+)
+
+
+def _generalist_rl() -> EnvConfig:
+    # What the benchmark suite holds, drawn at random: wider starts, the paper's
+    # (undamped) residual, denser and drifting obstacles of all sizes, a longer episode.
+    return EnvConfig(
+        max_time=40.0,
+        decision_interval=10,
+        initial_state=_GENERALIST_START,
+        obstacles=ObstacleConfig(
+            random_field=RandomObstacleFieldConfig(
+                count=7,
+                time_range=(5.0, 36.0),
+                safety_distance_range=(6.0, 15.0),
+                max_speed=0.5,
+            ),
+        ),
+    )
+
+
 def _moving_obstacles() -> EnvConfig:
     moving = (
         ObstacleSpec(centre=(60.0, 25.0, 10.0), safety_distance=10.0, velocity=(0.0, -0.5, 0.0)),
@@ -169,6 +195,11 @@ register(
     "obstacles_rl",
     _obstacles_rl,
     "RL: as consensus_rl, 30 s, with four seeded random obstacles on the path",
+)
+register(
+    "generalist_rl",
+    _generalist_rl,
+    "RL: 40 s, wider starts, the paper's residual, seven random obstacles of 6-15 m, drifting",
 )
 register(
     "moving_obstacles",

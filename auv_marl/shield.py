@@ -359,6 +359,9 @@ class Shield:
         self.num_envs, self.n_agents = B, n
         self.step_status = np.zeros((B, n), dtype=np.int64)
         self.step_correction = np.zeros((B, n))
+        self.last_correction = np.zeros((B, n, 3))
+        """(B, n, 3) u_shielded - u of the translational input at the latest physics step,
+        m/s^2 (what observation v2's ``shield_correction`` shows); zero after a reset."""
         self.episode_clipped = np.zeros((B, n), dtype=np.int64)
         self.episode_counts = np.zeros((B, n, len(STATUSES)), dtype=np.int64)
         self.episode_correction = np.zeros((B, n))
@@ -393,6 +396,7 @@ class Shield:
         self.episode_clipped[envs] = 0
         self.step_status[envs] = 0
         self.step_correction[envs] = 0.0
+        self.last_correction[envs] = 0.0
         if sim is None:
             return
         pairs = self.unbrakeable_pairs(sim)
@@ -458,6 +462,7 @@ class Shield:
         )
         filtered = np.array(u, dtype=float)
         filtered[..., :3] = result.u.reshape(B, n, 3)
+        np.subtract(filtered[..., :3], u[..., :3], out=self.last_correction)
         return filtered
 
     def _rescue(

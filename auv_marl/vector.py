@@ -73,7 +73,7 @@ class VectorAUVEnv:
         self.sim.reset(self._rngs)
         if self.shield is not None:
             self.shield.reset_envs(sim=self.sim)
-        return self._observer.build()
+        return self._observe()
 
     def reset_envs(self, mask: np.ndarray) -> np.ndarray:
         """New episodes for the envs in ``mask`` (B,), each from its own generator."""
@@ -81,7 +81,11 @@ class VectorAUVEnv:
         self.sim.reset(self._rngs, env_mask=mask)
         if self.shield is not None:
             self.shield.reset_envs(mask, self.sim)
-        return self._observer.build()
+        return self._observe()
+
+    def _observe(self) -> np.ndarray:
+        shield = self.shield
+        return self._observer.build(None if shield is None else shield.last_correction)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One decision of every env.
@@ -113,7 +117,7 @@ class VectorAUVEnv:
 
         def end(envs: np.ndarray) -> None:
             if envs.any():
-                rows = self._observer.build()
+                rows = self._observe()
                 for env in np.flatnonzero(envs).tolist():
                     final[env] = rows[env]
                 live[envs] = False
@@ -134,7 +138,7 @@ class VectorAUVEnv:
                     live &= ~hit
         _, reward = accumulator.weighted()
         truncated = ~terminated & (sim.step_index >= cfg.steps_per_episode)
-        observations = self._observer.build()
+        observations = self._observe()
         for env, row in final.items():
             observations[env] = row
         return observations, reward, terminated, truncated

@@ -5,11 +5,14 @@ A checkpoint is a ``model.zip`` written by ``training/train.py`` with its
 communication mode, decision interval). A model trained some other way can be
 benchmarked by writing that file by hand::
 
-    {"options": {"algo": "ppo", "comm_mode": "event", "decision_interval": 10},
-     "observation_version": 1}
+    {"options": {"algo": "ppo", "comm_mode": "event", "decision_interval": 10,
+                 "frame": "heading"},
+     "observation_version": 2, "observation_slot_order": "barrier"}
 
 (``observation_version``: :data:`auv_marl.observations.OBSERVATION_VERSION` of the
-layout it was trained on; 1 if absent. A checkpoint of another version is refused.)
+layout it was trained on; 1 if absent. A checkpoint of another version is refused.
+``frame``: ``"heading"`` if the model sees and acts in each agent's heading frame
+(:class:`auv_marl.observations.HeadingFrame`), ``"world"`` (the default) if not.)
 
 One policy acts for every AUV (parameter sharing, as train.py trains it): the
 stacked observations (n, size) go through ``model.predict`` deterministically.
@@ -26,7 +29,7 @@ import numpy as np
 
 from auv_marl.config import EnvConfig
 from auv_marl.env import MultiAUVEnv
-from auv_marl.observations import OBSERVATION_VERSION
+from auv_marl.observations import FRAMES, OBSERVATION_VERSION, HeadingFrame
 
 __all__ = ["Checkpoint", "CheckpointError", "LearnedPolicy"]
 
@@ -72,6 +75,7 @@ class Checkpoint:
             self.slot_order = str(data.get("observation_slot_order", "distance"))
             self.algo = str(options["algo"])
             self.comm_mode = str(options["comm_mode"])
+            self.frame = str(options.get("frame", "world"))
             interval = options.get("decision_interval")
         except (json.JSONDecodeError, KeyError, TypeError) as err:
             raise CheckpointError(f"{config}: unreadable training options ({err!r})") from err
@@ -84,6 +88,8 @@ class Checkpoint:
             )
         if self.algo not in ALGORITHMS:
             raise CheckpointError(f"{config}: algo = {self.algo!r}, expected one of {ALGORITHMS}")
+        if self.frame not in FRAMES:
+            raise CheckpointError(f"{config}: frame = {self.frame!r}, expected one of {FRAMES}")
         if self.comm_mode not in COMM_MODES:
             raise CheckpointError(
                 f"{config}: comm_mode = {self.comm_mode!r}, expected one of {COMM_MODES}"
@@ -157,8 +163,13 @@ class LearnedPolicy:
                 f"actions {have_act}; this environment has {want_obs} and {want_act} "
                 "(the observation size depends on max_observed and the graph's in-degree)"
             )
+        self.frame = HeadingFrame(env.observation_layout) if checkpoint.frame == "heading" else None
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         stacked = np.stack([observations[a] for a in self.agents])
-        actions = self.model.predict(stacked, deterministic=True)[0]
+        frame = self.frame
+        seen = stacked if frame is None else frame.observe(stacked)
+        actions = self.model.predict(seen, deterministic=True)[0]
+        if frame is not None:
+            actions = frame.to_world(actions, stacked)
         return dict(zip(self.agents, np.asarray(actions, dtype=np.float32), strict=True))

@@ -230,14 +230,25 @@ def test_learned_policies_need_a_good_checkpoint(tmp_path):
     with pytest.raises(CheckpointError, match="unreadable"):
         Checkpoint(lonely)
     options = {"algo": "ppo", "comm_mode": "event", "decision_interval": 10}
-    (lonely.parent / "config.json").write_text(json.dumps({"options": options}))
+    (lonely.parent / "config.json").write_text(
+        json.dumps({"options": options, "observation_version": 2})
+    )
     with pytest.raises(CheckpointError, match="cannot load it as ppo"):
         _ = Checkpoint(lonely).model
-    # a checkpoint of another observation layout is refused before anything loads
+    # a checkpoint of another observation layout is refused before anything loads: a file
+    # without a version is of the first layout (v1, with the episode clock), and so on
+    for written, version in (({}, 1), ({"observation_version": 99}, 99)):
+        (lonely.parent / "config.json").write_text(json.dumps({"options": options, **written}))
+        with pytest.raises(
+            CheckpointError, match=rf"layout v{version}, but this auv-marl builds v2"
+        ):
+            Checkpoint(lonely)
+    # an unknown frame is named
+    bad_frame = {**options, "frame": "body"}
     (lonely.parent / "config.json").write_text(
-        json.dumps({"options": options, "observation_version": 99})
+        json.dumps({"options": bad_frame, "observation_version": 2})
     )
-    with pytest.raises(CheckpointError, match=r"layout v99, but this auv-marl builds v1"):
+    with pytest.raises(CheckpointError, match="frame = 'body'"):
         Checkpoint(lonely)
 
 
@@ -264,11 +275,11 @@ def test_checkpoint_of_another_layout_is_a_clear_error(tiny_checkpoint):
     with pytest.raises(CheckpointError, match="takes observations"):
         checkpoint.policy(auv_marl.parallel_env(config=config))
     assert config.comms.mode == "learned" and config.decision_interval == 10
-    # the same sizes, other meanings: slots ordered by barrier value
+    # the same sizes, other meanings: slots ordered by distance
     reordered = checkpoint.configure(
-        auv_marl.scenarios.make("paper", obstacles=ObstacleConfig(slot_order="barrier"))
+        auv_marl.scenarios.make("paper", obstacles=ObstacleConfig(slot_order="distance"))
     )
-    with pytest.raises(CheckpointError, match="ordered by distance; this environment"):
+    with pytest.raises(CheckpointError, match="ordered by barrier; this environment"):
         checkpoint.policy(auv_marl.parallel_env(config=reordered))
 
 

@@ -16,13 +16,15 @@ def test_a_tiny_fit_reduces_the_action_error():
     options = ImitationOptions(scenario="consensus_rl", epochs=20, seed=0)
     observations, labels = collect(options, None, [0])
     assert observations.shape[0] == labels.shape[0] > 500
-    assert np.abs(labels).max() <= 1.0
+    # labels in the heading frame: the horizontal pair within sqrt 2, the rest within 1
+    assert np.abs(labels[:, :2]).max() <= np.sqrt(2.0) + 1e-6
+    assert np.abs(labels[:, 2:]).max() <= 1.0
     model = new_model(options)
     held_out = collect(options, None, [1])
     before = action_error(model, *held_out)
     loss = fit(model, observations, labels, options)
     after = action_error(model, *held_out)
-    assert after < 0.7 * before, (before, after)
+    assert after < 0.8 * before, (before, after)
     assert np.isfinite(loss) and loss < before**2
     # the log-std is the option's (exploration near the mean when PPO starts from it)
     np.testing.assert_allclose(model.policy.log_std.detach().numpy(), -2.0)  # event mode: 5

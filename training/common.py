@@ -11,6 +11,7 @@ import numpy as np
 
 import auv_marl
 from auv_marl.config import EnvConfig, RewardConfig
+from auv_marl.observations import FRAMES, HeadingFrame
 from auv_marl.wrappers import CBFShield
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "check_env_options",
     "check_integers",
     "evaluate_episodes",
+    "framed",
     "summarise_episodes",
 ]
 
@@ -48,6 +50,25 @@ def check_env_options(scenario: str, comm_mode: str, decision_interval: int | No
         raise ValueError(
             f"--decision-interval {decision_interval!r} is invalid: expected an integer >= 1"
         )
+
+
+def framed(predict: Act, frame: str, config: EnvConfig) -> Act:
+    """A policy that sees observations in ``frame`` and acts in it (``predict``), as an
+    :data:`Act` on the env's own world-frame observations and actions.
+
+    Raises:
+        ValueError: an unknown frame.
+    """
+    if frame not in FRAMES:
+        raise ValueError(f"frame = {frame!r} is invalid: expected one of {FRAMES}")
+    if frame == "world":
+        return predict
+    heading = HeadingFrame(auv_marl.parallel_env(config=config).observation_layout)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return heading.to_world(predict(heading.observe(obs)), obs)
+
+    return act
 
 
 def check_integers(options: Any, minimums: dict[str, int]) -> None:

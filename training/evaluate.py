@@ -23,7 +23,7 @@ import numpy as np
 import auv_marl
 from auv_marl.policies import ExpertPolicy
 from auv_marl.wrappers import CBFShield
-from training.common import build_config, evaluate_episodes, summarise_episodes
+from training.common import build_config, evaluate_episodes, framed, summarise_episodes
 from training.train import ALGORITHMS, EVAL_SEED, load_options
 
 METRICS = (
@@ -75,15 +75,17 @@ def evaluate(
     options = load_options(model_path)
     from baselines.learned import Checkpoint
 
-    Checkpoint(model_path)  # refuses a model of another observation layout (a ValueError)
+    checkpoint = Checkpoint(model_path)  # refuses another observation layout (a ValueError)
     config = build_config(
         options["scenario"], options["comm_mode"], options["decision_interval"], options["reward"]
     )
     shielded = options["shield"] if shield is None else shield
     model = ALGORITHMS[options["algo"]].load(model_path, device="cpu")
 
-    def act(obs: np.ndarray) -> np.ndarray:
+    def predict(obs: np.ndarray) -> np.ndarray:
         return model.predict(obs, deterministic=True)[0]
+
+    act = framed(predict, checkpoint.frame, config)
 
     learned = summarise_episodes(evaluate_episodes(act, config, episodes, seed, shield=shielded))
     expert = summarise_episodes(

@@ -50,7 +50,7 @@ from stable_baselines3 import PPO
 
 import auv_marl
 from auv_marl.config import EnvConfig
-from auv_marl.observations import OBSERVATION_VERSION
+from auv_marl.observations import FRAMES, OBSERVATION_VERSION, HeadingFrame
 from auv_marl.policies import ExpertPolicy
 from training.common import (
     COMM_MODES,
@@ -58,12 +58,18 @@ from training.common import (
     check_env_options,
     check_integers,
     evaluate_episodes,
+    framed,
     summarise_episodes,
 )
 from training.sb3_env import AUVVecEnv
 from training.train import EVAL_SEED, TrainOptions
 
-__all__ = ["ImitationOptions", "action_error", "collect", "fit", "imitate"]
+__all__ = ["TEACHERS", "ImitationOptions", "action_error", "collect", "fit", "imitate"]
+
+TEACHERS = ("predictive", "paper")
+"""``paper``: the paper's controller; ``predictive``: the same with every held broadcast
+extrapolated and, in learned mode, a trigger on the neighbours' prediction error shifted
+by ``--teacher-margin`` (``ExpertPolicy(extrapolate=True, broadcast_margin=...)``)."""
 
 
 @dataclass(frozen=True)
@@ -82,12 +88,16 @@ class ImitationOptions:
     log_std: float = -2.0
     broadcast_log_std: float = -0.5
     soft_broadcast_labels: bool = False
+    frame: str = "heading"
+    teacher: str = "predictive"
+    teacher_margin: float = -2.0
     seed: int = 0
     eval_episodes: int = 5
     out: str = "runs/imitate"
 
     def __post_init__(self) -> None:
-        check_env_options(self.scenario, self.comm_mode, self.decision_interval)
+        for scenario in self.scenarios:
+            check_env_options(scenario, self.comm_mode, self.decision_interval)
         check_integers(
             self, {"rounds": 0, "episodes": 1, "epochs": 1, "batch_size": 1, "eval_episodes": 0}
         )
@@ -111,6 +121,15 @@ class ImitationOptions:
             )
         if not self.net or any(isinstance(w, bool) or int(w) != w or w < 1 for w in self.net):
             raise ValueError(f"--net {list(self.net)} is invalid: expected widths >= 1")
+        if self.frame not in FRAMES:
+            raise ValueError(f"--frame {self.frame!r} is invalid: expected one of {FRAMES}")
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"--teacher {self.teacher!r} is invalid: expected one of {TEACHERS}")
+        if not (isinstance(self.teacher_margin, float) and -20 <= self.teacher_margin <= 20):
+            raise ValueError(
+                f"--teacher-margin {self.teacher_margin!r} is invalid: expected a value in "
+                "[-20, 20]"
+            )
         for name in ("log_std", "broadcast_log_std"):
             value = getattr(self, name)
             if not -10 <= value <= 2:
@@ -124,13 +143,32 @@ class ImitationOptions:
         return list(range(first, first + self.episodes))
 
     @property
+    def scenarios(self) -> tuple[str, ...]:
+        """``--scenario``'s names (comma-separated: the rounds' episodes cycle through them)."""
+        return tuple(name.strip() for name in self.scenario.split(","))
+
+    @property
     def env_config(self) -> EnvConfig:
-        return build_config(self.scenario, self.comm_mode, self.decision_interval)
+        """The first scenario's config (the evaluations' and the model's spaces')."""
+        return self.configs[0]
+
+    @property
+    def configs(self) -> list[EnvConfig]:
+        return [
+            build_config(name, self.comm_mode, self.decision_interval) for name in self.scenarios
+        ]
+
+    def make_teacher(self, env: Any) -> ExpertPolicy:
+        """The expert that labels: the paper's controller, or the predictive one with
+        its broadcast margin (:class:`~auv_marl.policies.ExpertPolicy`)."""
+        if self.teacher == "paper":
+            return ExpertPolicy(env)
+        return ExpertPolicy(env, broadcast_margin=self.teacher_margin, extrapolate=True)
 
 
 def new_model(options: ImitationOptions) -> PPO:
     """The PPO model whose actor is imitated (its critic is left to train.py's PPO)."""
-    env = AUVVecEnv(options.env_config, copies=1)
+    env = AUVVecEnv(options.env_config, copies=1, frame=options.frame)
     policy_kwargs = {"net_arch": list(options.net), "log_std_init": options.log_std}
     model = PPO("MlpPolicy", env, seed=options.seed, policy_kwargs=policy_kwargs, device="cpu")
     if env.action_space.shape[0] == 6:  # learned mode: explore the broadcast decision more
@@ -157,33 +195,40 @@ def collect(
     ``model`` None: the expert acts (behaviour cloning data). Otherwise the learner acts
     (deterministically), under the CBF shield, and the expert labels what it visits.
     """
-    config = options.env_config
+    configs = options.configs
     observations, labels = [], []
     for seed in seeds:
+        config = configs[seed % len(configs)]
         env = auv_marl.parallel_env(config=config, shield=model is not None)
-        expert = ExpertPolicy(env)
+        expert = options.make_teacher(env)
+        heading = HeadingFrame(env.observation_layout) if options.frame == "heading" else None
         agents = env.possible_agents
         obs, _ = env.reset(seed=seed)
         while env.agents:
             stacked = np.stack([obs[a] for a in agents])
             expert_action = expert.act(stacked)
-            observations.append(stacked)
+            seen = stacked if heading is None else heading.observe(stacked)
+            observations.append(seen)
             label = expert_action.copy()
             if label.shape[1] == 6 and options.soft_broadcast_labels:  # (its sign acts)
-                label[:, 5] = np.tanh(expert.trigger_margin)
-            labels.append(label)
+                label[:, 5] = np.tanh(expert.trigger_margin - expert.broadcast_margin)
+            labels.append(label if heading is None else heading.to_frame(label, stacked))
             if model is None:
                 action = expert_action
             else:
-                action = model.policy.predict(stacked, deterministic=True)[0]
+                action = model.policy.predict(seen, deterministic=True)[0]
+                if heading is not None:
+                    action = heading.to_world(action, stacked)
             obs, *_ = env.step(dict(zip(agents, action, strict=True)))
     return np.concatenate(observations), np.concatenate(labels)
 
 
 def action_error(model: PPO, observations: np.ndarray, labels: np.ndarray) -> float:
     """Root-mean-square difference of the learner's clipped mean action and the labels."""
+    bound = torch.as_tensor(model.action_space.high)
     with torch.no_grad():
-        mean = _mean_action(model, torch.as_tensor(observations)).clamp(-1.0, 1.0)
+        mean = _mean_action(model, torch.as_tensor(observations))
+        mean = torch.maximum(torch.minimum(mean, bound), -bound)
     return float(torch.sqrt(torch.mean((mean - torch.as_tensor(labels)) ** 2)))
 
 
@@ -239,9 +284,10 @@ def imitate(options: ImitationOptions) -> Path:
         }
         if options.eval_episodes:
 
-            def act(obs: np.ndarray) -> np.ndarray:
+            def predict(obs: np.ndarray) -> np.ndarray:
                 return model.policy.predict(obs, deterministic=True)[0]
 
+            act = framed(predict, options.frame, options.env_config)
             episodes = evaluate_episodes(
                 act, options.env_config, options.eval_episodes, EVAL_SEED, shield=True
             )
@@ -263,12 +309,13 @@ def imitate(options: ImitationOptions) -> Path:
     model.save(path)
     env_options = TrainOptions(
         algo="ppo",
-        scenario=options.scenario,
+        scenario=options.scenarios[0],
         comm_mode=options.comm_mode,
         decision_interval=options.decision_interval,
         shield=True,
         seed=options.seed,
         out=options.out,
+        frame=options.frame,
     )
     (out / "config.json").write_text(
         json.dumps(
@@ -292,7 +339,12 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         description="Behaviour cloning and DAgger from the expert into SB3's PPO policy.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--scenario", default=defaults.scenario, help="an auv-marl scenario")
+    parser.add_argument(
+        "--scenario",
+        default=defaults.scenario,
+        help="an auv-marl scenario, or several, comma-separated (the episodes cycle through "
+        "them; the first is evaluated on)",
+    )
     parser.add_argument("--comm-mode", default=defaults.comm_mode, help=f"one of {COMM_MODES}")
     parser.add_argument(
         "--decision-interval",
@@ -330,6 +382,22 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         default=defaults.soft_broadcast_labels,
         help="learned mode: label the broadcast decision with tanh(ExpertPolicy.trigger_margin) "
         "instead of +-1",
+    )
+    parser.add_argument(
+        "--frame",
+        default=defaults.frame,
+        help=f"one of {FRAMES}: the learner sees and acts in the world frame or in each "
+        "agent's own heading frame",
+    )
+    parser.add_argument(
+        "--teacher", default=defaults.teacher, help=f"the expert that labels: one of {TEACHERS}"
+    )
+    parser.add_argument(
+        "--teacher-margin",
+        type=float,
+        default=defaults.teacher_margin,
+        help="predictive teacher, learned mode: ask for a broadcast where the trigger margin "
+        "log ||e||^2 - log(bound) exceeds this (below 0: more often than (28) alone)",
     )
     parser.add_argument("--seed", type=int, default=defaults.seed, help="seed of data and fit")
     parser.add_argument(

@@ -20,6 +20,10 @@ is given (``PPO(..., seed=0)``: ``'ConcatVecEnv' object has no attribute 'seed'`
   the whole team's episode at that instant, before the time limit; every slot of
   the copy is done with ``TimeLimit.truncated = False`` and its terminal observation
   is the one at the collision instant (not after the rest of the decision).
+- Frames: with ``frame="heading"`` the policy sees every observation in its agent's
+  own heading frame and acts in it (:class:`~auv_marl.observations.HeadingFrame`): the
+  actions' horizontal pair, within +/- sqrt 2 there, is turned back into the world's
+  box before the core steps; terminal observations are in the frame too.
 - Infos carry only what SB3 needs; the environment's own metrics are measured on the
   PettingZoo face (``training/common.py``), which the copies equal exactly.
 """
@@ -40,6 +44,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from auv_marl.config import EnvConfig
+from auv_marl.observations import FRAMES, HeadingFrame
 from auv_marl.vector import VectorAUVEnv
 
 __all__ = ["AUVVecEnv"]
@@ -56,14 +61,20 @@ class AUVVecEnv(VecEnv):
         config: the environment's configuration (e.g. ``auv_marl.scenarios.make(name)``).
         copies: number of independent env copies (>= 1).
         shield: filter every action with the CBF shield.
+        frame: ``"world"`` (the env's own observations and actions) or ``"heading"``
+            (each agent's heading frame, :class:`~auv_marl.observations.HeadingFrame`).
 
     Raises:
-        ValueError: ``copies`` is not an integer >= 1.
+        ValueError: ``copies`` is not an integer >= 1, or an unknown ``frame``.
     """
 
-    def __init__(self, config: EnvConfig, copies: int = 1, shield: bool = False) -> None:
+    def __init__(
+        self, config: EnvConfig, copies: int = 1, shield: bool = False, frame: str = "world"
+    ) -> None:
         if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
             raise ValueError(f"copies = {copies!r} is invalid: expected an integer >= 1")
+        if frame not in FRAMES:
+            raise ValueError(f"frame = {frame!r} is invalid: expected one of {FRAMES}")
         self.config = config
         self.copies = copies
         self.shield = shield
@@ -72,12 +83,18 @@ class AUVVecEnv(VecEnv):
         self.agents = [f"auv_{i + 1}" for i in range(self.n_agents)]
         self.render_mode = None
         size = self.vector.layout.size
+        self.frame = frame
+        self._heading = HeadingFrame(self.vector.layout) if frame == "heading" else None
+        bound = np.ones(self.vector.action_dim, dtype=np.float32)
+        if self._heading is not None:
+            bound[:2] = self._heading.action_bound
         super().__init__(
             copies * self.n_agents,
             spaces.Box(-np.inf, np.inf, (size,), np.float32),
-            spaces.Box(-1.0, 1.0, (self.vector.action_dim,), np.float32),
+            spaces.Box(-bound, bound, dtype=np.float32),
         )
         self._actions: np.ndarray | None = None
+        self._world_obs: np.ndarray | None = None  # (B, n, size): what the frame turns with
         self._copy_seeds: list[int | None] = [None] * copies
 
     # ------------------------------------------------------------------ seeding
@@ -90,7 +107,13 @@ class AUVVecEnv(VecEnv):
         obs = self.vector.reset(self._copy_seeds)
         self._copy_seeds = [None] * self.copies  # later episodes continue each copy's generator
         self._reset_seeds()
-        return obs.reshape(self.num_envs, -1)
+        return self._policy_view(obs).reshape(self.num_envs, -1)
+
+    def _policy_view(self, obs: np.ndarray) -> np.ndarray:
+        """The core's observations (B, n, size) as the policy sees them (its frame); keeps
+        them for the next actions' frame."""
+        self._world_obs = obs
+        return obs if self._heading is None else self._heading.observe(obs)
 
     # --------------------------------------------------------------------- step
     def step_async(self, actions: np.ndarray) -> None:
@@ -105,9 +128,13 @@ class AUVVecEnv(VecEnv):
             raise RuntimeError("step_wait() called without step_async()")
         actions = self._actions.reshape(self.copies, self.n_agents, -1)
         self._actions = None
+        if self._heading is not None:
+            if self._world_obs is None:
+                raise RuntimeError("step() called before reset()")
+            actions = self._heading.to_world(actions, self._world_obs)
         obs, rewards, terminated, truncated = self.vector.step(actions)
         ended = terminated | truncated
-        flat = obs.reshape(self.num_envs, -1)
+        flat = self._policy_view(obs).reshape(self.num_envs, -1)
         dones = np.repeat(ended, self.n_agents)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if ended.any():
@@ -115,7 +142,7 @@ class AUVVecEnv(VecEnv):
                 copy = slot // self.n_agents
                 infos[slot]["terminal_observation"] = flat[slot].copy()
                 infos[slot]["TimeLimit.truncated"] = bool(truncated[copy])
-            flat = self.vector.reset_envs(ended).reshape(self.num_envs, -1)
+            flat = self._policy_view(self.vector.reset_envs(ended)).reshape(self.num_envs, -1)
         return flat, rewards.reshape(-1).astype(np.float32), dones, infos
 
     # ---------------------------------------------------------------- plumbing

@@ -40,12 +40,13 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from auv_marl.config import EnvConfig
-from auv_marl.observations import OBSERVATION_VERSION
+from auv_marl.observations import FRAMES, OBSERVATION_VERSION
 from training.common import (
     build_config,
     check_env_options,
     check_integers,
     evaluate_episodes,
+    framed,
     summarise_episodes,
 )
 from training.sb3_env import AUVVecEnv
@@ -104,10 +105,13 @@ class TrainOptions:
     progress: bool = True
     n_steps: int | None = None
     batch_size: int | None = None
+    frame: str = "heading"
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ValueError(f"--algo {self.algo!r} is invalid: expected one of {list(ALGORITHMS)}")
+        if self.frame not in FRAMES:
+            raise ValueError(f"--frame {self.frame!r} is invalid: expected one of {FRAMES}")
         check_env_options(self.scenario, self.comm_mode, self.decision_interval)
         names = ("total_timesteps", "copies", "eval_freq", "eval_episodes", "checkpoint_freq")
         # n_steps and batch_size may be None: from the config file, else BUILT_IN
@@ -157,9 +161,10 @@ class EnvMetricsCallback(BaseCallback):
         return True
 
     def evaluate(self) -> dict[str, float]:
-        def act(obs: np.ndarray) -> np.ndarray:
+        def predict(obs: np.ndarray) -> np.ndarray:
             return self.model.predict(obs, deterministic=True)[0]
 
+        act = framed(predict, self.options.frame, self.config)
         rows = evaluate_episodes(
             act, self.config, self.options.eval_episodes, EVAL_SEED, shield=self.options.shield
         )
@@ -205,7 +210,9 @@ def train(options: TrainOptions) -> Path:
     # rewards are integrated tracking errors (tens to thousands per episode): SB3 learns
     # on normalised rewards; observations are already scaled by the env's layout
     env = VecNormalize(
-        VecMonitor(AUVVecEnv(config, copies=options.copies, shield=options.shield)),
+        VecMonitor(
+            AUVVecEnv(config, copies=options.copies, shield=options.shield, frame=options.frame)
+        ),
         norm_obs=False,
         norm_reward=True,
     )
@@ -222,7 +229,12 @@ def train(options: TrainOptions) -> Path:
             if (Path(options.init).parent / "config.json").is_file():
                 from baselines.learned import Checkpoint
 
-                Checkpoint(options.init)  # refuses a model of another observation layout
+                initial = Checkpoint(options.init)  # refuses another observation layout
+                if initial.frame != options.frame:
+                    raise ValueError(
+                        f"--init {options.init!r} acts in the {initial.frame} frame; this run "
+                        f"trains in the {options.frame} frame (--frame {initial.frame})"
+                    )
             start = PPO.load(options.init, device="cpu")
             if start.observation_space.shape != env.observation_space.shape or (
                 start.action_space.shape != env.action_space.shape
@@ -300,6 +312,13 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         action=argparse.BooleanOptionalAction,
         default=defaults.shield,
         help="filter every action with the CBF shield (--no-shield: off)",
+    )
+    parser.add_argument(
+        "--frame",
+        default=defaults.frame,
+        help=f"one of {FRAMES}: the policy sees and acts in the world frame or in each "
+        "agent's own heading frame (auv_marl.observations.HeadingFrame: invariant to the "
+        "path's heading)",
     )
     parser.add_argument(
         "--comm-mode",

@@ -13,6 +13,7 @@ paper's parameters neither binds, so it is the paper's controller.
 
 from __future__ import annotations
 
+import math
 import warnings
 from typing import TYPE_CHECKING
 
@@ -32,7 +33,13 @@ from auv_marl.barrier import (
 from auv_marl.config import CBFConfig
 from auv_marl.filter import STATUSES, FilterResult, QPFilter, bound_and_check, solve_outside
 from auv_marl.observations import OBSTACLE_FEATURES
-from auv_marl.policies.nominal import PAPER_GAIN, NominalIETPolicy, nominal_rows
+from auv_marl.policies.nominal import (
+    PAPER_GAIN,
+    NominalIETPolicy,
+    extrapolate_rows,
+    extrapolation_offsets,
+    nominal_rows,
+)
 
 if TYPE_CHECKING:
     from auv_marl.env import MultiAUVEnv
@@ -142,10 +149,12 @@ def _act(
     degree: int,
     leader: int,
     error: int,
-    time_index: int,
+    decay_index: int,
     beta1: float,
     threshold: float,
-    sigma: float,
+    broadcast_margin: float,
+    extrapolate: bool,
+    extrapolation: np.ndarray,
     velocity: int,
     drift: int,
     obstacle: int,
@@ -191,7 +200,10 @@ def _act(
 ) -> bool:
     """One call of :meth:`ExpertPolicy.act`: observations (n, size) to SI ``values``, (27)
     and (28) (``u``, ``fire``; :meth:`NominalIETPolicy.kernel_parameters` from ``gain`` to
-    ``sigma``), the rows (77) (+ the sampled-data condition of the hold model's fields
+    ``threshold``; in learned mode the broadcast is asked for where the trigger margin
+    exceeds ``broadcast_margin``, or where (28) fires if it is 0; with ``extrapolate``, on
+    the predicted rows, :func:`extrapolate_rows` at the offsets ``extrapolation``), the
+    rows (77) (+ the sampled-data condition of the hold model's fields
     ``hold_*``), the input box, the bounded nominal input and its check, the QP where an
     agent needs it (if ``compiled``, the backend is the compiled active set: the filter's
     common course, :func:`~auv_marl.filter.solve_outside`), the result (a
@@ -205,8 +217,11 @@ def _act(
     for i in range(n):
         for k in range(size):
             values[i, k] = obs[i, k] * scale[k]
+    if extrapolate:
+        e = extrapolation
+        extrapolate_rows(values, e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7])
     nominal_rows(
-        values, gain, neighbour, degree, leader, error, time_index, beta1, threshold, sigma,
+        values, gain, neighbour, degree, leader, error, decay_index, beta1, threshold,
         u, fire, margin,
     )  # fmt: skip
     hold = (hold_dt, hold_v_max, hold_drift, hold_reach, hold_neighbours)
@@ -246,7 +261,8 @@ def _act(
             value = (filtered[i, k] if k < 3 else u[i, k]) / u_max
             action[i, k] = min(max(value, -1.0), 1.0)
         if action.shape[1] > 5:
-            action[i, 5] = 1.0 if fire[i] else -1.0
+            ask = fire[i] if broadcast_margin == 0.0 else margin[i] > broadcast_margin
+            action[i, 5] = 1.0 if ask else -1.0
     return python_path
 
 
@@ -262,11 +278,34 @@ class ExpertPolicy:
         env: the environment (layout, bounds, gains are read from it).
         gain: the diagonal of K in (27).
         cbf: the filter's settings (default: ``env.config.cbf``).
+        broadcast_margin: in ``learned`` communication mode, ask for a broadcast only where
+            :attr:`trigger_margin` exceeds it: 0 (default) is the trigger (28); log 4
+            waits until ||e||^2 is four times the trigger's bound, -2 asks once it is
+            e^-2 of it (any finite value). Ignored in event mode, where the environment
+            runs (28) itself.
+        extrapolate: act on each held broadcast's constant-velocity prediction
+            (:func:`~auv_marl.policies.nominal.extrapolate_rows`): the consensus on
+            where the neighbours are expected to be, and in ``learned`` mode the trigger
+            (28) on the error of the prediction its neighbours make of it, so it
+            broadcasts when the extrapolation fails. False (default): the paper's
+            controller.
     """
 
     def __init__(
-        self, env: MultiAUVEnv, gain: tuple[float, ...] = PAPER_GAIN, cbf: CBFConfig | None = None
+        self,
+        env: MultiAUVEnv,
+        gain: tuple[float, ...] = PAPER_GAIN,
+        cbf: CBFConfig | None = None,
+        broadcast_margin: float = 0.0,
+        extrapolate: bool = False,
     ) -> None:
+        self.extrapolate = bool(extrapolate)
+        margin = float(broadcast_margin)
+        if not math.isfinite(margin):
+            raise ValueError(
+                f"broadcast_margin = {broadcast_margin!r} is invalid: expected a finite number"
+            )
+        self.broadcast_margin = margin
         self.nominal = NominalIETPolicy(env, gain)
         self.layout = env.observation_layout
         self.agents = list(env.possible_agents)
@@ -308,6 +347,9 @@ class ExpertPolicy:
         self._settings = (
             self._scale,
             *self._nominal_parameters,
+            self.broadcast_margin,
+            self.extrapolate,
+            np.array(extrapolation_offsets(self.layout), dtype=np.int64),
             *self._offsets,
             self.u_max,
             self.cbf.alpha,

@@ -25,8 +25,15 @@ from auv_marl.comms import consensus_disagreement
 
 if TYPE_CHECKING:
     from auv_marl.env import MultiAUVEnv
+    from auv_marl.observations import ObservationLayout
 
-__all__ = ["PAPER_GAIN", "NominalIETPolicy", "iet_consensus_control"]
+__all__ = [
+    "PAPER_GAIN",
+    "NominalIETPolicy",
+    "extrapolate_rows",
+    "extrapolation_offsets",
+    "iet_consensus_control",
+]
 
 PAPER_GAIN = (2.0, 2.0, 2.0, 1.0, 1.0)
 """K = diag(2, 2, 2, 1, 1), the paper's Table 3."""
@@ -67,10 +74,9 @@ def nominal_rows(
     degree: int,
     leader_start: int,
     error_start: int,
-    time_index: int,
+    decay_index: int,
     beta1: float,
     threshold_scale: float,
-    sigma: float,
     u: np.ndarray,
     fire: np.ndarray,
     margin: np.ndarray,
@@ -82,7 +88,8 @@ def nominal_rows(
 
     Args:
         values: (R, size) observations times their scales.
-        gain: (5,) diag K.  *_start, time_index: offsets of the layout's slices.
+        gain: (5,) diag K.  *_start, decay_index: offsets of the layout's slices (the
+            last: ``trigger_decay``, exp(-sigma t)).
         threshold_scale: beta_2 / divisor.
         u: (R, 5) written, unsaturated control.  fire: (R,) written.
         margin: (R,) written, how far the trigger is from firing, scale-free:
@@ -103,7 +110,7 @@ def nominal_rows(
             error_sq += row[error_start + k] * row[error_start + k]
         for k in range(5):
             u[r, k] = -gain[k] * (s[k] + s[5 + k])
-        threshold = threshold_scale * math.exp(-sigma * row[time_index])
+        threshold = threshold_scale * row[decay_index]  # beta_2 / divisor exp(-sigma t)
         fire[r] = error_sq - beta1 * theta - threshold > 0.0
         bound = beta1 * theta + threshold
         if error_sq <= 0.0:
@@ -112,6 +119,70 @@ def nominal_rows(
             margin[r] = math.inf
         else:
             margin[r] = math.log(error_sq) - math.log(bound)
+
+
+@njit
+def extrapolate_rows(
+    values: np.ndarray,
+    velocity_start: int,
+    error_start: int,
+    leader_start: int,
+    pinned_index: int,
+    neighbour_start: int,
+    mask_start: int,
+    age_start: int,
+    own_age_index: int,
+) -> None:
+    """Replace each held broadcast by its first-order prediction, in place (SI rows (R, size)).
+
+    A follower's broadcast hat x_j is known with the time a_j since it was sent
+    (observation v2's ages), so hat x_j + hat v_j a_j predicts x_j(t) at constant
+    velocity. Here every held position (the own broadcast in the measurement error and
+    the leader relative, each in-neighbour's in the neighbour relative) becomes its
+    prediction: the consensus (27) then acts on where the neighbours are expected to
+    be, and the trigger (28) measures the error of the prediction the neighbours make
+    (a model-based trigger: it fires when the extrapolation is off, not merely because
+    time passed). The velocity parts are left as held.
+
+    Offsets as in the layout: own velocity, measurement error, leader relative, pinned,
+    neighbour relative, neighbour mask, neighbour age, the window's own age (all in SI).
+    """
+    degree = age_start - mask_start
+    for r in range(values.shape[0]):
+        row = values[r]
+        own_age = row[own_age_index]
+        pinned = row[pinned_index]
+        for k in range(10):
+            # the own held state -> the own true state (hat z_i - (hat z_i - z_i))
+            own = row[error_start + k]
+            if pinned > 0.0:
+                row[leader_start + k] -= own
+            for slot in range(degree):
+                if row[mask_start + slot] > 0.0:
+                    row[neighbour_start + 10 * slot + k] -= own
+        for k in range(5):
+            hat_v = row[velocity_start + k] + row[error_start + 5 + k]  # v_i + (hat v_i - v_i)
+            row[error_start + k] += hat_v * own_age  # what the listeners predict, minus x_i
+            for slot in range(degree):
+                if row[mask_start + slot] <= 0.0:
+                    continue
+                base = neighbour_start + 10 * slot
+                neighbour_v = row[velocity_start + k] - row[base + 5 + k]  # v_i - (v_i - hat v_j)
+                row[base + k] -= neighbour_v * row[age_start + slot]
+
+
+def extrapolation_offsets(layout: ObservationLayout) -> tuple[int, ...]:
+    """:func:`extrapolate_rows`' offsets in ``layout``."""
+    return (
+        layout["own_velocity"].start,
+        layout["measurement_error"].start,
+        layout["leader_relative"].start,
+        layout["pinned"].start,
+        layout["neighbour_relative"].start,
+        layout["neighbour_mask"].start,
+        layout["neighbour_age"].start,
+        layout["window"].start + 2,
+    )
 
 
 class NominalIETPolicy:
@@ -142,11 +213,11 @@ class NominalIETPolicy:
         self._degree = layout["neighbour_relative"].shape[0]
         self._leader_start = layout["leader_relative"].start
         self._error_start = layout["measurement_error"].start
-        self._time_index = layout["window"].start + 3  # t / max_time, times max_time in SI
+        self._decay_index = layout["trigger_decay"].start  # exp(-sigma t)
 
-    def kernel_parameters(self) -> tuple[np.ndarray, int, int, int, int, int, float, float, float]:
+    def kernel_parameters(self) -> tuple[np.ndarray, int, int, int, int, int, float, float]:
         """What :func:`nominal_rows` takes after the observations: gain, the layout's
-        offsets, beta_1, beta_2 / divisor, sigma."""
+        offsets, beta_1, beta_2 / divisor (sigma is in the observation's decay)."""
         comms = self.config.comms
         return (
             self.gain,
@@ -154,10 +225,9 @@ class NominalIETPolicy:
             self._degree,
             self._leader_start,
             self._error_start,
-            self._time_index,
+            self._decay_index,
             float(comms.beta1),
             float(comms.beta2 / self.threshold_divisor),
-            float(comms.sigma),
         )
 
     def control(self, obs: np.ndarray) -> np.ndarray:

@@ -1,0 +1,190 @@
+"""Observation v2 by hand: broadcast ages, the trigger's decay instead of a clock, the
+shield's correction, the heading frame, and the predictive expert's extrapolation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import auv_marl
+from auv_marl.config import CommsConfig, ObstacleConfig, ObstacleSpec
+from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame
+from auv_marl.policies import ExpertPolicy
+from auv_marl.policies.nominal import extrapolate_rows, extrapolation_offsets
+from auv_marl.wrappers import CBFShield
+
+
+def _silent_env(**overrides):
+    """consensus_rl in learned mode (decisions of 10 physics steps of 0.01 s)."""
+    config = auv_marl.scenarios.make("consensus_rl", comms=CommsConfig(mode="learned"), **overrides)
+    return auv_marl.parallel_env(config=config)
+
+
+def _silent_step(env, obs):
+    """Every agent holds still and asks for no broadcast."""
+    action = np.zeros(6, dtype=np.float32)
+    action[5] = -1.0
+    return env.step({a: action for a in env.agents})[0]
+
+
+def test_the_layout_is_version_2_without_the_episode_clock():
+    env = _silent_env()
+    layout = env.observation_layout
+    assert OBSERVATION_VERSION == 2
+    assert layout["window"].shape == (3,)
+    names = list(layout.slots)
+    for name in ("neighbour_age", "trigger_decay", "shield_correction"):
+        assert name in names
+    assert env.config.obstacles.slot_order == "barrier"  # v2's default order
+
+
+def test_broadcast_ages_and_trigger_decay_by_hand():
+    env = _silent_env()
+    obs, _ = env.reset(seed=3)
+    layout = env.observation_layout
+    decoded = {a: layout.decode(o) for a, o in obs.items()}
+    for values in decoded.values():
+        np.testing.assert_allclose(values["neighbour_age"], 0.0)  # everyone sampled at t = 0
+        np.testing.assert_allclose(values["trigger_decay"], [1.0])
+    for _ in range(3):  # 0.3 s inside the first window, no request: only the t = 0 samples
+        obs = _silent_step(env, obs)
+    mask = env.observation_layout["neighbour_mask"]
+    for o in obs.values():
+        values = layout.decode(o)
+        real = o[mask.slice] > 0
+        assert real.any()
+        np.testing.assert_allclose(values["neighbour_age"][real], 0.3, atol=1e-6)  # seconds
+        np.testing.assert_allclose(values["neighbour_age"][~real], 0.0)
+        np.testing.assert_allclose(values["window"][2], 0.3, atol=1e-6)  # own age
+        np.testing.assert_allclose(values["trigger_decay"], [math.exp(-0.1 * 0.3)], rtol=1e-6)
+
+
+def test_the_observation_does_not_depend_on_the_episode_length():
+    short, long = _silent_env(max_time=10.0), _silent_env(max_time=40.0)
+    a, _ = short.reset(seed=5)
+    b, _ = long.reset(seed=5)
+    for _ in range(4):
+        a, b = _silent_step(short, a), _silent_step(long, b)
+    for agent in a:
+        np.testing.assert_array_equal(a[agent], b[agent])
+
+
+def _blocked_env(shield: bool):
+    """consensus_rl with one obstacle (D_s = 5 m) at the origin."""
+    blocker = ObstacleSpec(centre=(0.0, 0.0, 0.0), safety_distance=5.0)
+    config = auv_marl.scenarios.make("consensus_rl", obstacles=ObstacleConfig(obstacles=(blocker,)))
+    env = auv_marl.parallel_env(config=config)
+    return CBFShield(env) if shield else env
+
+
+def test_the_shield_correction_is_observed():
+    for shielded in (False, True):
+        env = _blocked_env(shielded)
+        base = env.unwrapped
+        obs, _ = env.reset(seed=0)
+        sim = base.simulation
+        state = np.concatenate([sim.x[0], sim.v[0]], axis=1)
+        state[0, :3] = (7.0, 0.0, 0.0)  # 2 m outside D_s, heading at the centre at 3 m/s
+        state[0, 5:8] = (-3.0, 0.0, 0.0)
+        obs, _ = env.reset(seed=0, options={"initial_state": state})
+        action = np.zeros(5, dtype=np.float32)
+        action[0] = -1.0  # full thrust at the obstacle
+        obs = env.step({a: action for a in env.agents})[0]
+        seen = base.observation_layout.decode(obs["auv_1"])["shield_correction"]
+        if not shielded:
+            np.testing.assert_array_equal(seen, 0.0)
+            continue
+        expected = env.shield.last_correction[0, 0]
+        np.testing.assert_allclose(seen, expected, rtol=1e-5, atol=1e-6)
+        assert seen[0] > 1.0  # pushed back, away from the obstacle (m/s^2)
+        env.reset(seed=1)
+        np.testing.assert_array_equal(env.shield.last_correction, 0.0)
+
+
+def _rotate_pairs(frame: HeadingFrame, obs: np.ndarray, angle: float) -> np.ndarray:
+    """The same scene turned by ``angle`` about the vertical."""
+    out = obs.copy()
+    c, s = math.cos(angle), math.sin(angle)
+    x, y = obs[..., frame.first], obs[..., frame.second]
+    out[..., frame.first] = c * x - s * y
+    out[..., frame.second] = s * x + c * y
+    out[..., frame.yaw_index] += angle
+    return out
+
+
+def test_the_heading_frame_is_invariant_to_the_scene_s_heading():
+    env = auv_marl.parallel_env("obstacles_rl")
+    obs, _ = env.reset(seed=2)
+    stacked = np.stack(list(obs.values())).astype(float)
+    frame = HeadingFrame(env.observation_layout)
+    turned = _rotate_pairs(frame, stacked, 1.1)
+    np.testing.assert_allclose(frame.observe(turned), frame.observe(stacked), atol=1e-9)
+    assert not np.allclose(turned, stacked)
+    # by hand: an AUV heading north (psi = pi / 2) moving north sees its velocity ahead (+x)
+    row = np.zeros(env.observation_layout.size)
+    row[frame.yaw_index] = math.pi / 2
+    velocity = env.observation_layout["own_velocity"]
+    row[velocity.start + 1] = 1.0
+    seen = frame.observe(row)
+    np.testing.assert_allclose(seen[velocity.start : velocity.start + 2], [1.0, 0.0], atol=1e-12)
+    assert seen[frame.yaw_index] == 0.0
+    # ... and a frame action "ahead" is north in the world
+    np.testing.assert_allclose(frame.to_world(np.array([0.5, 0, 0, 0, 0]), row)[:2], [0, 0.5],
+                               atol=1e-7)  # fmt: skip
+
+
+def test_frame_actions_round_trip_and_reach_the_box_corners():
+    env = auv_marl.parallel_env("obstacles_rl")
+    frame = HeadingFrame(env.observation_layout)
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(50, env.observation_layout.size))
+    world = rng.uniform(-1, 1, size=(50, 6))
+    in_frame = frame.to_frame(world, obs)
+    assert np.abs(in_frame[:, :2]).max() <= frame.action_bound + 1e-6
+    np.testing.assert_allclose(frame.to_world(in_frame, obs), world, atol=1e-6)
+
+
+def test_extrapolation_by_hand():
+    env = _silent_env()
+    layout = env.observation_layout
+    row = np.zeros(layout.size)
+    names = ("velocity", "error", "leader", "pinned", "neighbour", "mask", "age", "own_age")
+    o = dict(zip(names, extrapolation_offsets(layout), strict=True))
+    row[o["velocity"]] = 2.0  # v_i,x = 2 m/s
+    row[o["error"]] = 0.5  # hat x_i - x_i = 0.5 m, sent 0.2 s ago with hat v = v = 2 m/s
+    row[o["own_age"]] = 0.2
+    row[o["pinned"]] = 1.0
+    row[o["leader"]] = 3.0  # hat x_i - delta_i - x_0 = 3 m
+    row[o["mask"]] = 1.0
+    row[o["neighbour"]] = 4.0  # tx_i - tx_j = 4 m
+    row[o["neighbour"] + 5] = 1.0  # hat v_i - hat v_j = 1 m/s: hat v_j = 1 m/s (hat v_i = 2)
+    row[o["age"]] = 0.5  # j's broadcast is 0.5 s old
+    rows = row[None].copy()
+    extrapolate_rows(rows, *extrapolation_offsets(layout))
+    out = rows[0]
+    # the listeners predict hat x_i + hat v_i a_i = x_i + 0.5 + 0.4: error 0.9 m
+    assert out[o["error"]] == pytest.approx(0.9)
+    # the own true state against the leader: 3 - 0.5
+    assert out[o["leader"]] == pytest.approx(2.5)
+    # x_i - (hat x_j + hat v_j a_j) = (4 - 0.5) - 1 * 0.5, velocity v_i - hat v_j = 1 - 0
+    assert out[o["neighbour"]] == pytest.approx(3.0)
+    assert out[o["neighbour"] + 5] == pytest.approx(1.0)
+
+
+def test_the_predictive_expert_broadcasts_less_for_a_shifted_margin():
+    counts = {}
+    for margin in (-4.0, 0.0):
+        env = _silent_env(max_time=6.0)
+        expert = ExpertPolicy(env, extrapolate=True, broadcast_margin=margin)
+        obs, _ = env.reset(seed=4)
+        asked = 0
+        while env.agents:
+            actions = expert(obs)
+            asked += sum(int(a[5] > 0) for a in actions.values())
+            obs = env.step(actions)[0]
+        counts[margin] = asked
+    assert counts[0.0] < counts[-4.0]
+    with pytest.raises(ValueError, match="broadcast_margin"):
+        ExpertPolicy(_silent_env(), broadcast_margin=math.nan)
