@@ -11,6 +11,8 @@ expert            the paper's IET consensus (27) + CBF-QP (78), from observation
 nominal           the IET consensus controller (27) alone, no obstacle avoidance   scenario's
 continuous_cbf    consensus (27) + CBF-QP, broadcasting at every physics step      continuous
 periodic_cbf      consensus (27) + CBF-QP, time-triggered broadcasts in windows    periodic
+predictive_cbf    consensus on extrapolated broadcasts + CBF-QP, a trigger on the  learned
+                  neighbours' prediction error (the reference pipeline's teacher)
 apf               consensus (27) + artificial potential fields (Khatib)            scenario's
 random            uniform random actions in the action box                         scenario's
 learned           an SB3 checkpoint (``--checkpoint``), no shield                  as trained
@@ -42,7 +44,12 @@ import numpy as np
 
 from auv_marl.config import COMM_MODES, EnvConfig
 from auv_marl.env import MultiAUVEnv
-from auv_marl.policies import ExpertPolicy, NominalIETPolicy, PotentialFieldPolicy
+from auv_marl.policies import (
+    PREDICTIVE_MARGIN,
+    ExpertPolicy,
+    NominalIETPolicy,
+    PotentialFieldPolicy,
+)
 from auv_marl.rollout import Policy
 
 __all__ = [
@@ -222,6 +229,13 @@ register(
     "apf",
     lambda env, _: PotentialFieldPolicy(env),
     "IET consensus + artificial potential fields, no guarantee",
+)
+register(
+    "predictive_cbf",
+    lambda env, _: ExpertPolicy(env, extrapolate=True, broadcast_margin=PREDICTIVE_MARGIN),
+    "consensus on extrapolated broadcasts + CBF-QP, broadcasting when the neighbours' "
+    "prediction fails (the reference pipeline's teacher)",
+    comm_mode="learned",
 )
 register("random", lambda env, context: RandomPolicy(env, context.seed), "uniform random actions")
 register("learned", _learned, "an SB3 checkpoint, unshielded", learned=True)

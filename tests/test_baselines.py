@@ -20,7 +20,15 @@ from baselines.statistics import mean_interval, summarise, wilson_interval
 from baselines.suites import Case, Suite
 from tests import benchmark_plugins  # noqa: F401 - registers the hand-made scenarios, policy
 
-ANALYTIC = ["expert", "nominal", "continuous_cbf", "periodic_cbf", "apf", "random"]
+ANALYTIC = [
+    "expert",
+    "nominal",
+    "continuous_cbf",
+    "periodic_cbf",
+    "predictive_cbf",
+    "apf",
+    "random",
+]
 TINY_TRAINING = [
     "--copies", "1", "--n-steps", "40", "--batch-size", "40", "--eval-episodes", "1",
     "--eval-freq", "200", "--total-timesteps", "200", "--no-progress",

@@ -2,6 +2,9 @@
 saved model starts PPO (train.py --init), bad options are clear errors."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,7 +12,10 @@ import torch
 
 from auv_marl.observations import OBSERVATION_VERSION
 from training.imitate import ImitationOptions, action_error, collect, fit, imitate, new_model
-from training.train import TrainOptions, train
+from training.sb3_env import AUVVecEnv
+from training.train import TrainOptions, train, warm_up_critic
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_a_tiny_fit_reduces_the_action_error():
@@ -71,6 +77,25 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
     # 64 agent-steps of PPO move the weights only a little from the imitated ones
     for a, b in zip(imitated.policy.parameters(), tuned.policy.parameters(), strict=True):
         assert torch.allclose(a, b, atol=0.05)
+    # a critic warm-up trains the value function and leaves the actor as imitated
+    warmed = PPO.load(path, env=AUVVecEnv(options.env_config, frame="heading"), device="cpu")
+    warmed.n_steps, warmed.batch_size = 8, 8
+    warmed._setup_model()  # the rollout buffer of the smaller n_steps
+    warmed.policy.load_state_dict(imitated.policy.state_dict())
+    warm_up_critic(warmed, 64)
+    policy, start = warmed.policy, imitated.policy
+    for a, b in zip(start.action_net.parameters(), policy.action_net.parameters(), strict=True):
+        assert torch.equal(a, b)
+    assert torch.equal(start.log_std, policy.log_std) and policy.log_std.requires_grad
+    moved = [
+        not torch.equal(a, b)
+        for a, b in zip(start.value_net.parameters(), policy.value_net.parameters(), strict=True)
+    ]
+    assert all(moved)
+    with pytest.raises(ValueError, match="--critic-warmup needs --init"):
+        TrainOptions(critic_warmup=10)
+    with pytest.raises(ValueError, match="--critic-warmup -1"):
+        TrainOptions(critic_warmup=-1, init=str(path))
 
 
 @pytest.mark.parametrize(
@@ -85,6 +110,11 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
         ({"log_std": 5.0}, "--log-std 5.0"),
         ({"seed": 10}, "--seed 10 is invalid"),
         ({"rounds": 9, "episodes": 101}, "at most 1000 episodes"),
+        ({"frame": "body"}, "--frame 'body'"),
+        ({"teacher": "oracle"}, "--teacher 'oracle'"),
+        ({"teacher_margin": 50.0}, "--teacher-margin 50.0"),
+        ({"labels": "raw"}, "--labels 'raw'"),
+        ({"scenario": "obstacles_rl,nowhere"}, "--scenario 'nowhere' is unknown"),
     ],
 )
 def test_bad_imitation_options_are_clear_errors(kwargs, needle):
@@ -113,3 +143,47 @@ def test_soft_broadcast_labels_keep_the_decision_s_sign():
     assert set(np.unique(hard)) == {-1.0, 1.0}
     np.testing.assert_array_equal(soft > 0, hard > 0)
     assert np.abs(soft).max() <= 1.0 and (np.abs(soft) < 0.9).any()
+
+
+def test_teachers_and_labels():
+    """The paper's teacher labels its trigger (28); the predictive one fewer broadcasts at a
+    positive margin; nominal labels are the consensus before the CBF-QP."""
+    base = {"scenario": "obstacles_rl", "comm_mode": "learned", "frame": "world"}
+    paper = collect(ImitationOptions(**base, teacher="paper"), None, [0])[1]
+    sparse = collect(ImitationOptions(**base, teacher_margin=3.0), None, [0])[1]
+    assert (sparse[:, 5] > 0).sum() < (paper[:, 5] > 0).sum()
+    nominal = collect(ImitationOptions(**base, labels="nominal"), None, [0])[1]
+    filtered = collect(ImitationOptions(**base), None, [0])[1]
+    np.testing.assert_array_equal(nominal[:, 3:], filtered[:, 3:])  # the QP filters x, y, z
+    assert not np.allclose(nominal[:, :3], filtered[:, :3])  # the obstacles made it act
+
+
+def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
+    from training.export import VALIDATION_SEED, export, select
+
+    first = imitate(
+        ImitationOptions(
+            scenario="consensus_rl", rounds=0, episodes=1, epochs=2, eval_episodes=0,
+            out=str(tmp_path / "a"),
+        )
+    )  # fmt: skip
+    tuned = train(
+        TrainOptions(
+            scenario="consensus_rl", total_timesteps=64, n_steps=8, batch_size=8, copies=1,
+            eval_freq=10_000, eval_episodes=1, init=str(first), out=str(tmp_path / "ppo"),
+            progress=False,
+        )
+    )  # fmt: skip
+    out = export(tuned, tmp_path / "shipped")  # (export checks the actions are the same)
+    assert out.stat().st_size < 0.7 * tuned.stat().st_size  # without Adam's moments
+    config = json.loads((out.parent / "config.json").read_text())
+    assert config["exported_from"] == str(tuned) and config["observation_version"] == 2
+    chosen, figures = select([str(out), str(tuned)], episodes=1, seed=VALIDATION_SEED)
+    assert chosen == str(out)  # the same policy: the first of equals
+    assert figures[0]["final_error"] == figures[1]["final_error"]
+    done = subprocess.run(
+        [sys.executable, "training/export.py", str(first), str(tmp_path / "x"),
+         "--validation-seed", "5"],
+        capture_output=True, text=True, check=False, cwd=ROOT,
+    )  # fmt: skip
+    assert done.returncode == 2 and "--validation-seed 5 is invalid" in done.stderr

@@ -11,6 +11,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecCheckNan
 
 import auv_marl
+from auv_marl.observations import HeadingFrame
 from training.common import build_config
 from training.sb3_env import AUVVecEnv
 
@@ -44,6 +45,26 @@ def test_same_seed_same_rollout_and_different_seeds_differ():
 
 def _stacked(observations: dict) -> np.ndarray:
     return np.stack([observations[f"auv_{i + 1}"] for i in range(len(observations))])
+
+
+def test_the_heading_frame_vec_env_is_the_world_env_seen_turned():
+    config = build_config("obstacles_rl", "learned", None)
+    framed, world = AUVVecEnv(config, copies=2, frame="heading"), AUVVecEnv(config, copies=2)
+    assert framed.action_space.high[:2] == pytest.approx([np.sqrt(2.0)] * 2)
+    assert framed.action_space.high[2:] == pytest.approx([1.0] * 4)
+    heading = HeadingFrame(world.vector.layout)
+    framed.seed(3)
+    world.seed(3)
+    seen, obs = framed.reset(), world.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        np.testing.assert_allclose(seen, heading.observe(obs), atol=1e-6)
+        action = rng.uniform(-1, 1, size=(framed.num_envs, 6)).astype(np.float32)
+        seen, r1, *_ = framed.step(action)
+        obs, r2, *_ = world.step(heading.to_world(action, obs))
+        np.testing.assert_allclose(r1, r2, rtol=1e-6)
+    with pytest.raises(ValueError, match="frame = 'body'"):
+        AUVVecEnv(config, frame="body")
 
 
 def test_slots_are_copy_major_and_stable():
@@ -188,6 +209,7 @@ def test_resume_and_video(tmp_path):
         (["--total-timesteps", "-5"], "--total-timesteps -5"),
         (["--comm-mode", "radio"], "--comm-mode 'radio'"),
         (["--resume", "missing.zip"], "no such checkpoint"),
+        (["--frame", "body"], "--frame 'body' is invalid"),
     ],
 )
 def test_bad_training_options_are_clear_errors(args, needle):

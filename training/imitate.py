@@ -1,22 +1,34 @@
 """Imitate the expert: behaviour cloning, then DAgger, into the policy network train.py uses.
 
-    python training/imitate.py --scenario obstacles_rl --comm-mode learned --rounds 3 \\
-        --episodes 8 --epochs 30 --seed 0 --out runs/imitate
+    python training/imitate.py --scenario obstacles_rl --comm-mode learned --rounds 8 \
+        --episodes 12 --epochs 30 --net 128 128 --seed 0 --out runs/imitate
 
-Round 0 rolls out the expert (IET consensus + CBF-QP, acting from each agent's own
-observation) and records every agent's (observation, expert action) at every decision.
-Each later round rolls out the current learner under the CBF shield (so its early
-mistakes do not end the episodes it learns from), labels every observation it visits
-with the expert's action, adds them to the data and fits again (DAgger: Ross, Gordon
-& Bagnell 2011, "A reduction of imitation learning ... to no-regret online learning").
+Round 0 rolls out the teacher (acting from each agent's own observation) and records
+every agent's (observation, teacher action) at every decision. Each later round rolls
+out the current learner under the CBF shield (so its early mistakes do not end the
+episodes it learns from), labels every observation it visits with the teacher's
+action, adds them to the data and fits again (DAgger: Ross, Gordon & Bagnell 2011, "A
+reduction of imitation learning ... to no-regret online learning"). ``--scenario`` may
+name several scenarios, comma-separated: the episodes cycle through them.
+
+The teacher (``--teacher``): ``predictive`` (default), the expert acting on each held
+broadcast's constant-velocity prediction and, in ``learned`` communication mode,
+asking for a broadcast when the prediction its neighbours make of it is off by more
+than e^(``--teacher-margin``) of the trigger's bound
+(``ExpertPolicy(extrapolate=True, broadcast_margin=...)``; observation v2's broadcast
+ages make the prediction possible); ``paper``, the paper's IET consensus + CBF-QP with
+its trigger (28).
 
 The learner is the actor of SB3's PPO ``MlpPolicy`` (the network ``train.py`` trains;
 ``--net`` sets its hidden layers), fitted by mean-squared error of its mean action to
-the expert's (in the action space's [-1, 1] units; in ``learned`` communication mode
-the 6th component is +1 where the expert's trigger (28) fires, else -1; with
-``--soft-broadcast-labels``, tanh of how far the trigger is from firing,
-``ExpertPolicy.trigger_margin``, so that a decision on the edge gets a label near 0,
-where PPO's exploration can flip it; measured worse on one seed, so off by default).
+the teacher's, in the frame it acts in (``--frame heading``, the default: each agent's
+heading frame, :class:`auv_marl.observations.HeadingFrame`, so the policy does not
+depend on the path's heading). In ``learned`` communication mode the 6th component's
+label is +1 where the teacher asks for a broadcast, else -1 (with
+``--soft-broadcast-labels``, tanh of its margin, so that a decision on the edge gets a
+label near 0, where PPO's exploration can flip it; measured worse on one seed, so off
+by default). ``--labels nominal`` fits the teacher's consensus before its CBF-QP (safety
+left entirely to the shield; measured worse under the shield on one seed).
 Its log-std
 is set to ``--log-std`` (default -2: exploration near the mean, as RL Zoo's
 continuous-control settings start), so PPO fine-tuning (``train.py --init``) starts
@@ -51,7 +63,7 @@ from stable_baselines3 import PPO
 import auv_marl
 from auv_marl.config import EnvConfig
 from auv_marl.observations import FRAMES, OBSERVATION_VERSION, HeadingFrame
-from auv_marl.policies import ExpertPolicy
+from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
 from training.common import (
     COMM_MODES,
     build_config,
@@ -66,6 +78,9 @@ from training.train import EVAL_SEED, TrainOptions
 
 __all__ = ["TEACHERS", "ImitationOptions", "action_error", "collect", "fit", "imitate"]
 
+LABELS = ("filtered", "nominal")
+"""What the accelerations are fitted to: the teacher's action after its CBF-QP (the
+learner is to be safe itself), or its consensus before it (safety left to the shield)."""
 TEACHERS = ("predictive", "paper")
 """``paper``: the paper's controller; ``predictive``: the same with every held broadcast
 extrapolated and, in learned mode, a trigger on the neighbours' prediction error shifted
@@ -90,7 +105,8 @@ class ImitationOptions:
     soft_broadcast_labels: bool = False
     frame: str = "heading"
     teacher: str = "predictive"
-    teacher_margin: float = -2.0
+    teacher_margin: float = PREDICTIVE_MARGIN
+    labels: str = "filtered"
     seed: int = 0
     eval_episodes: int = 5
     out: str = "runs/imitate"
@@ -123,6 +139,8 @@ class ImitationOptions:
             raise ValueError(f"--net {list(self.net)} is invalid: expected widths >= 1")
         if self.frame not in FRAMES:
             raise ValueError(f"--frame {self.frame!r} is invalid: expected one of {FRAMES}")
+        if self.labels not in LABELS:
+            raise ValueError(f"--labels {self.labels!r} is invalid: expected one of {LABELS}")
         if self.teacher not in TEACHERS:
             raise ValueError(f"--teacher {self.teacher!r} is invalid: expected one of {TEACHERS}")
         if not (isinstance(self.teacher_margin, float) and -20 <= self.teacher_margin <= 20):
@@ -210,6 +228,8 @@ def collect(
             seen = stacked if heading is None else heading.observe(stacked)
             observations.append(seen)
             label = expert_action.copy()
+            if options.labels == "nominal":
+                label[:, :5] = expert.nominal_action
             if label.shape[1] == 6 and options.soft_broadcast_labels:  # (its sign acts)
                 label[:, 5] = np.tanh(expert.trigger_margin - expert.broadcast_margin)
             labels.append(label if heading is None else heading.to_frame(label, stacked))
@@ -398,6 +418,12 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         default=defaults.teacher_margin,
         help="predictive teacher, learned mode: ask for a broadcast where the trigger margin "
         "log ||e||^2 - log(bound) exceeds this (below 0: more often than (28) alone)",
+    )
+    parser.add_argument(
+        "--labels",
+        default=defaults.labels,
+        help=f"one of {LABELS}: fit the teacher's accelerations after its CBF-QP, or its "
+        "consensus before it (then the shield is what keeps the learner safe)",
     )
     parser.add_argument("--seed", type=int, default=defaults.seed, help="seed of data and fit")
     parser.add_argument(

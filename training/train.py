@@ -106,6 +106,7 @@ class TrainOptions:
     n_steps: int | None = None
     batch_size: int | None = None
     frame: str = "heading"
+    critic_warmup: int = 0
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -118,6 +119,16 @@ class TrainOptions:
         check_integers(self, dict.fromkeys((*names, "n_steps", "batch_size"), 1))
         if self.resume is not None and not Path(self.resume).is_file():
             raise ValueError(f"--resume {self.resume!r}: no such checkpoint file")
+        if (
+            isinstance(self.critic_warmup, bool)
+            or not isinstance(self.critic_warmup, int)
+            or (self.critic_warmup < 0)
+        ):
+            raise ValueError(
+                f"--critic-warmup {self.critic_warmup!r} is invalid: expected an integer >= 0"
+            )
+        if self.critic_warmup and self.init is None:
+            raise ValueError("--critic-warmup needs --init (a policy whose critic is untrained)")
         if self.init is not None:
             if self.algo != "ppo":
                 raise ValueError(f"--init needs --algo ppo (got {self.algo!r})")
@@ -199,6 +210,34 @@ def _plot_learning_curve(history: list[dict[str, float]], path: Path) -> None:
     figure.savefig(path, dpi=100)
 
 
+def warm_up_critic(
+    model: BaseAlgorithm,
+    timesteps: int,
+    callbacks: list[BaseCallback] | None = None,
+    progress: bool = False,
+    log_name: str = "ppo",
+) -> None:
+    """Train a PPO model's value function for ``timesteps`` agent-steps with its actor
+    frozen (its own layers, action head and log-std), then unfreeze the actor.
+
+    An imitated actor (``--init``) comes with an untrained critic: fitting the critic to
+    the actor's returns first makes the first policy updates follow real advantages.
+    """
+    policy = model.policy
+    actor = [
+        *policy.mlp_extractor.policy_net.parameters(),
+        *policy.action_net.parameters(),
+        policy.log_std,
+    ]
+    for parameter in actor:
+        parameter.requires_grad_(False)
+    try:
+        model.learn(timesteps, callback=callbacks, progress_bar=progress, tb_log_name=log_name)
+    finally:
+        for parameter in actor:
+            parameter.requires_grad_(True)
+
+
 def train(options: TrainOptions) -> Path:
     """Train and save; returns OUT/model.zip."""
     out = Path(options.out)
@@ -271,11 +310,15 @@ def train(options: TrainOptions) -> Path:
         save_path=str(out / "checkpoints"),
         name_prefix="model",
     )
+    if options.critic_warmup:
+        warm_up_critic(
+            model, options.critic_warmup, [metrics, checkpoints], options.progress, options.algo
+        )
     model.learn(
         options.total_timesteps,
         callback=[metrics, checkpoints],
         progress_bar=options.progress,
-        reset_num_timesteps=options.resume is None,
+        reset_num_timesteps=options.resume is None and not options.critic_warmup,
         tb_log_name=options.algo,
     )
     path = out / "model.zip"
@@ -312,6 +355,13 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         action=argparse.BooleanOptionalAction,
         default=defaults.shield,
         help="filter every action with the CBF shield (--no-shield: off)",
+    )
+    parser.add_argument(
+        "--critic-warmup",
+        type=int,
+        default=defaults.critic_warmup,
+        help="with --init: agent-steps of value-function training with the actor frozen "
+        "before the total timesteps (0: none)",
     )
     parser.add_argument(
         "--frame",

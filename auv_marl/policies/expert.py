@@ -45,7 +45,13 @@ if TYPE_CHECKING:
     from auv_marl.env import MultiAUVEnv
     from auv_marl.observations import ObservationLayout
 
-__all__ = ["ExpertPolicy", "rows_from_observations", "rows_from_values"]
+__all__ = ["PREDICTIVE_MARGIN", "ExpertPolicy", "rows_from_observations", "rows_from_values"]
+
+PREDICTIVE_MARGIN = -2.5
+"""The broadcast margin of the predictive expert that the reference pipeline imitates and
+the benchmark's ``predictive_cbf`` row runs (``ExpertPolicy(extrapolate=True,
+broadcast_margin=PREDICTIVE_MARGIN)``): 39 % fewer optional broadcasts than the paper's
+expert on ``obstacles_rl`` at 1.26x its final error (docs/training.md, "The teacher")."""
 
 
 @njit
@@ -400,6 +406,14 @@ class ExpertPolicy:
         log ||e||^2 - log(beta_1 Theta + threshold) (> 0 where it fires); a copy; NaN
         before the first call."""
         return self._margin.copy()
+
+    @property
+    def nominal_action(self) -> np.ndarray:
+        """(n, 5) of the latest call: the consensus (27) before the CBF-QP, u / u_m clipped
+        to [-1, 1] (what the shield would filter); a copy; NaN before the first call."""
+        if not self._acted:
+            return np.full((len(self.agents), 5), np.nan)
+        return np.clip(self._u / self.u_max, -1.0, 1.0)
 
     @property
     def last_result(self) -> FilterResult | None:

@@ -1,0 +1,149 @@
+"""Export a trained model for shipping: its policy and config.json, without optimiser state.
+
+    python training/export.py runs/reference_s0/finetune/model.zip docs/training/reference
+    python training/export.py runs/s0/imitate/model.zip runs/s0/finetune/model.zip runs/s0/final
+
+Given several models, it exports the one with the lowest mean final team error on
+validation episodes (seeds ``--validation-seed`` (20000) onwards: neither training
+seeds, which stay below 10000, nor the evaluation seeds 10000-10009), each run as it was
+trained (its scenario, communication mode, shield); the figures are written to
+OUT/selection.json and the choice is recorded in OUT/config.json.
+
+A PPO model.zip holds Adam's moments beside the weights (two thirds of the file); a
+policy that is only run, or used as ``train.py --init`` (which loads the weights and
+starts a new optimiser), does not need them. The export is the same policy: its
+actions are checked against the original's on a batch of observations before it is
+written. OUT/config.json is the original's, with ``exported_from`` added.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+
+from baselines.learned import Checkpoint
+from training.common import build_config, evaluate_episodes, framed, summarise_episodes
+from training.train import EVAL_SEED, load_options
+
+__all__ = ["export", "select"]
+
+VALIDATION_SEED = 2 * EVAL_SEED
+"""The first validation seed (20000): above the evaluation seeds 10000, 10001, ..."""
+
+
+def validate(model_path: str | Path, episodes: int, seed: int) -> dict[str, float]:
+    """The model's episode metrics (means) on ``episodes`` seeds from ``seed``, as trained."""
+    options = load_options(model_path)
+    checkpoint = Checkpoint(model_path)
+    config = build_config(
+        options["scenario"], options["comm_mode"], options["decision_interval"], options["reward"]
+    )
+    model = checkpoint.model
+
+    def predict(obs: np.ndarray) -> np.ndarray:
+        return model.predict(obs, deterministic=True)[0]
+
+    act = framed(predict, checkpoint.frame, config)
+    rows = evaluate_episodes(act, config, episodes, seed, shield=options["shield"])
+    return summarise_episodes(rows)
+
+
+def select(
+    model_paths: list[str], episodes: int = 10, seed: int = VALIDATION_SEED
+) -> tuple[str, list[dict[str, float]]]:
+    """The model of lowest mean final team error on the validation seeds (the first of
+    equals) and every model's validation metrics."""
+    figures = [validate(path, episodes, seed) for path in model_paths]
+    best = min(range(len(model_paths)), key=lambda k: figures[k]["final_error"])
+    return model_paths[best], figures
+
+
+def export(
+    model_path: str | Path, out: str | Path, selection: list[dict[str, Any]] | None = None
+) -> Path:
+    """Write OUT/model.zip and OUT/config.json from ``model_path``; returns OUT/model.zip.
+
+    Raises:
+        baselines.learned.CheckpointError: not a usable checkpoint (no config.json, ...).
+        ValueError: the exported policy acts differently (it never should).
+    """
+    checkpoint = Checkpoint(model_path)
+    model = checkpoint.model
+    policy = model.policy
+    probe = np.random.default_rng(0).normal(size=(64, *model.observation_space.shape))
+    before = model.predict(probe.astype(np.float32), deterministic=True)[0]
+    # a fresh optimiser of the same kind: no moments to store
+    policy.optimizer = policy.optimizer_class(policy.parameters(), lr=0.0)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "model.zip"
+    model.save(path)
+    config = json.loads((Path(model_path).parent / "config.json").read_text())
+    config["exported_from"] = str(model_path)
+    if selection is not None:
+        config["selected_by"] = "lowest mean final team error on the validation seeds"
+    (out / "config.json").write_text(json.dumps(config, indent=2))
+    shipped = Checkpoint(path)
+    after = shipped.model.predict(probe.astype(np.float32), deterministic=True)[0]
+    if not np.array_equal(before, after):
+        raise ValueError(f"the export of {model_path} acts differently: not written correctly")
+    if selection is not None:
+        (out / "selection.json").write_text(json.dumps(selection, indent=2))
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="export.py", description="Export a trained model without its optimiser state."
+    )
+    parser.add_argument(
+        "models", nargs="+", help="model.zip files with config.json beside them, then OUT"
+    )
+    parser.add_argument(
+        "--validation-seed", type=int, default=VALIDATION_SEED, help="first validation seed"
+    )
+    parser.add_argument(
+        "--episodes", type=int, default=10, help="validation episodes per model (several models)"
+    )
+    args = parser.parse_args(argv)
+    if len(args.models) < 2:
+        parser.error("expected MODEL [MODEL ...] OUT")
+    *models, out = args.models
+    try:
+        if args.episodes < 1:
+            raise ValueError(f"--episodes {args.episodes} is invalid: expected an integer >= 1")
+        if args.validation_seed < VALIDATION_SEED:
+            raise ValueError(
+                f"--validation-seed {args.validation_seed} is invalid: expected >= "
+                f"{VALIDATION_SEED} (below are the training and evaluation seeds)"
+            )
+        selection = None
+        chosen = models[0]
+        if len(models) > 1:
+            chosen, figures = select(models, args.episodes, args.validation_seed)
+            selection = [
+                {"model": m, "chosen": m == chosen, **f}
+                for m, f in zip(models, figures, strict=True)
+            ]
+            for row in selection:
+                print(
+                    f"{row['model']}: validation final error {row['final_error']:.3f} m, mean "
+                    f"{row['mean_error']:.3f} m{'  <- chosen' if row['chosen'] else ''}"
+                )
+        path = export(chosen, out, selection)
+    except ValueError as err:  # CheckpointError is a ValueError
+        print(f"export.py: error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {path} ({path.stat().st_size} bytes) and {path.parent / 'config.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,56 @@
+"""Mean and spread over seeds of the reference pipeline's evaluations (training/reference.sh).
+
+    python training/summarise_study.py runs/reference_s0 runs/reference_s1 runs/reference_s2
+
+Prints one Markdown table per stage (imitate, finetune, final, final unshielded): per
+metric the mean over the runs, their sample standard deviation and range, and the
+expert's figure on the same seeds (evaluate.py runs it beside each model).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+STAGES = ("imitate", "finetune", "final", "final_eval_unshielded")
+METRICS = (
+    ("final_error", "final team error (m)"),
+    ("mean_error", "mean team error (m)"),
+    ("collided", "collision rate"),
+    ("optional_broadcasts_per_agent_per_s", "optional broadcasts / agent / s"),
+    ("broadcasts_per_agent_per_s", "broadcasts / agent / s"),
+    ("shield_intervention_rate", "shield intervention rate"),
+    ("min_clearance", "min clearance d - D_s (m)"),
+)
+
+
+def main(argv: list[str]) -> int:
+    runs = [Path(arg) for arg in argv]
+    if not runs:
+        print("usage: summarise_study.py RUN_DIR [RUN_DIR ...]", file=sys.stderr)
+        return 2
+    for stage in STAGES:
+        name = stage if stage.endswith("unshielded") else f"{stage}_eval"
+        files = [run / f"{name}.json" for run in runs]
+        missing = [str(f) for f in files if not f.is_file()]
+        if missing:
+            print(f"{stage}: missing {missing}", file=sys.stderr)
+            continue
+        results = [json.loads(f.read_text()) for f in files]
+        print(f"\n{stage} ({len(runs)} runs: {', '.join(r.name for r in runs)})\n")
+        print("| metric | mean | std | per run | expert |")
+        print("| --- | --- | --- | --- | --- |")
+        for key, label in METRICS:
+            values = np.array([r["learned"][key] for r in results])
+            expert = np.mean([r["expert"][key] for r in results])
+            spread = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+            per_run = ", ".join(f"{v:.3g}" for v in values)
+            print(f"| {label} | {values.mean():.3g} | {spread:.2g} | {per_run} | {expert:.3g} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
