@@ -179,7 +179,10 @@ class HeadingFrame:
 
     The action's horizontal pair is rotated back by psi_i and clipped to the world's
     box: a frame action in [-sqrt 2, sqrt 2] (:attr:`action_bound`) reaches every corner
-    of the world's [-1, 1] box.
+    of the world's [-1, 1] box. The invariance is exact while the horizontal action stays
+    within the unit disc (useful actions are 0.04-0.2 of the bound); beyond it the
+    world's per-axis box (and its per-axis speed limit, the shield's input box) clips
+    it by an amount that depends on the heading.
 
     Args:
         layout: the observation layout (world frame) the env builds.

@@ -111,7 +111,8 @@ def _obstacles_rl() -> EnvConfig:
     )
 
 
-# Wider than _RL_START: the paper's initial speeds (up to 5 m/s) and yaw offsets.
+# Wider than _RL_START, towards the spread of Table 2 (speeds up to 5 m/s, any yaw): +/- 10 m,
+# +/- 3 m/s and yaw offsets up to pi / 2 around the leader.
 _GENERALIST_START = InitialStateConfig(
     low=(-10.0, -10.0, -4.0, -0.3, -math.pi / 2, -3.0, -3.0, -0.5, -0.2, -0.2),
     high=(10.0, 10.0, 4.0, 0.3, math.pi / 2, 3.0, 3.0, 0.5, 0.2, 0.2),
@@ -132,6 +133,19 @@ def _generalist_rl() -> EnvConfig:
                 time_range=(5.0, 36.0),
                 safety_distance_range=(6.0, 15.0),
                 max_speed=0.5,
+            ),
+        ),
+    )
+
+
+def _swarm_rl() -> EnvConfig:
+    # generalist_rl's draws for a team of 12 (a deeper graph), ten obstacles.
+    return dataclasses.replace(
+        _generalist_rl(),
+        n_agents=12,
+        obstacles=ObstacleConfig(
+            random_field=RandomObstacleFieldConfig(
+                count=10, time_range=(5.0, 36.0), safety_distance_range=(6.0, 12.0), max_speed=0.5
             ),
         ),
     )
@@ -200,6 +214,11 @@ register(
     "generalist_rl",
     _generalist_rl,
     "RL: 40 s, wider starts, the paper's residual, seven random obstacles of 6-15 m, drifting",
+)
+register(
+    "swarm_rl",
+    _swarm_rl,
+    "RL: generalist_rl with 12 AUVs and ten random obstacles of 6-12 m, drifting",
 )
 register(
     "moving_obstacles",

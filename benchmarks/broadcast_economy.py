@@ -19,7 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from auv_marl.policies import ExpertPolicy
+from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
 from training.common import build_config, evaluate_episodes, summarise_episodes
 
 ROWS = (
@@ -28,7 +28,7 @@ ROWS = (
     ("paper's expert", False, math.log(4.0)),
     ("predictive", True, -math.log(100.0)),
     ("predictive", True, -3.0),
-    ("predictive", True, -2.5),
+    ("predictive", True, PREDICTIVE_MARGIN),
     ("predictive", True, -2.0),
     ("predictive", True, 0.0),
 )
@@ -39,6 +39,8 @@ def main() -> None:
     parser.add_argument("--scenario", default="obstacles_rl", help="a scenario")
     parser.add_argument("--episodes", type=int, default=10, help="seeds 10000 .. 10000 + N-1")
     args = parser.parse_args()
+    if args.episodes < 1:
+        parser.error(f"--episodes {args.episodes} is invalid: expected an integer >= 1")
     config = build_config(args.scenario, "learned", None)
     print(f"{args.scenario}, learned communication, seeds 10000..{10000 + args.episodes - 1}")
     header = ("expert", "margin", "final error (m)", "mean error (m)", "optional / agent / s")

@@ -84,14 +84,18 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
     warmed.policy.load_state_dict(imitated.policy.state_dict())
     warm_up_critic(warmed, 64)
     policy, start = warmed.policy, imitated.policy
-    for a, b in zip(start.action_net.parameters(), policy.action_net.parameters(), strict=True):
-        assert torch.equal(a, b)
+    actor = ("mlp_extractor.policy_net", "action_net")
+    for name, value in start.state_dict().items():
+        if name.startswith(actor):
+            assert torch.equal(value, policy.state_dict()[name]), name
     assert torch.equal(start.log_std, policy.log_std) and policy.log_std.requires_grad
     moved = [
         not torch.equal(a, b)
         for a, b in zip(start.value_net.parameters(), policy.value_net.parameters(), strict=True)
     ]
     assert all(moved)
+    with pytest.raises(ValueError, match="acts in the heading frame; this run trains in the world"):
+        TrainOptions(init=str(path), frame="world")
     with pytest.raises(ValueError, match="--critic-warmup needs --init"):
         TrainOptions(critic_warmup=10)
     with pytest.raises(ValueError, match="--critic-warmup -1"):
@@ -115,6 +119,7 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
         ({"teacher_margin": 50.0}, "--teacher-margin 50.0"),
         ({"labels": "raw"}, "--labels 'raw'"),
         ({"scenario": "obstacles_rl,nowhere"}, "--scenario 'nowhere' is unknown"),
+        ({"scenario": "obstacles_rl,paper"}, "differ in observation size or decision interval"),
     ],
 )
 def test_bad_imitation_options_are_clear_errors(kwargs, needle):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import auv_marl
-from auv_marl.config import CommsConfig, ObstacleConfig, ObstacleSpec
+from auv_marl.config import CommsConfig, ObstacleConfig, ObstacleSpec, TrajectoryConfig
 from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame
 from auv_marl.policies import ExpertPolicy
 from auv_marl.policies.nominal import extrapolate_rows, extrapolation_offsets
@@ -135,6 +135,46 @@ def test_the_heading_frame_is_invariant_to_the_scene_s_heading():
                                atol=1e-7)  # fmt: skip
 
 
+def _transect_env(heading: float):
+    config = auv_marl.scenarios.make(
+        "consensus_rl",
+        comms=CommsConfig(mode="learned"),
+        trajectory=TrajectoryConfig(kind="transect", heading=heading, climb_rate=0.0),
+    )
+    return auv_marl.parallel_env(config=config)
+
+
+def test_a_scene_turned_about_the_vertical_looks_the_same_in_the_heading_frame():
+    """Two transects, heading 0 and 1.1 rad, the second team's start the first's turned
+    about the leader: the same heading-frame observations, before and after a step."""
+    angle = 1.1
+    c, s = math.cos(angle), math.sin(angle)
+    turn = np.array([[c, -s], [s, c]])
+    straight, turned = _transect_env(0.0), _transect_env(angle)
+    straight.reset(seed=0)
+    turned.reset(seed=0)
+    sim, other = straight.simulation, turned.simulation
+    state = np.concatenate([sim.x[0], sim.v[0]], axis=1)  # (n, 10)
+    rotated = state.copy()
+    offset = state[:, :2] - sim.leader_x[0, :2]
+    rotated[:, :2] = other.leader_x[0, :2] + offset @ turn.T
+    rotated[:, 5:7] = state[:, 5:7] @ turn.T
+    rotated[:, 4] += angle  # yaw
+    a, _ = straight.reset(seed=0, options={"initial_state": state})
+    b, _ = turned.reset(seed=0, options={"initial_state": rotated})
+    frame = HeadingFrame(straight.observation_layout)
+    for _ in range(2):
+        seen_a = frame.observe(np.stack(list(a.values())).astype(float))
+        seen_b = frame.observe(np.stack(list(b.values())).astype(float))
+        np.testing.assert_allclose(seen_a, seen_b, atol=2e-5)
+        action = np.full((len(a), 6), 0.1)  # the same frame action ("ahead and left")
+        action[:, 5] = -1.0
+        a = straight.step(dict(zip(a, frame.to_world(action, np.stack(list(a.values()))),
+                                   strict=True)))[0]  # fmt: skip
+        b = turned.step(dict(zip(b, frame.to_world(action, np.stack(list(b.values()))),
+                                 strict=True)))[0]  # fmt: skip
+
+
 def test_frame_actions_round_trip_and_reach_the_box_corners():
     env = auv_marl.parallel_env("obstacles_rl")
     frame = HeadingFrame(env.observation_layout)
@@ -150,7 +190,7 @@ def test_extrapolation_by_hand():
     env = _silent_env()
     layout = env.observation_layout
     row = np.zeros(layout.size)
-    names = ("velocity", "error", "leader", "pinned", "neighbour", "mask", "age", "own_age")
+    names = ("velocity", "error", "leader", "pinned", "neighbour", "mask", "age", "own_age", "d")
     o = dict(zip(names, extrapolation_offsets(layout), strict=True))
     row[o["velocity"]] = 2.0  # v_i,x = 2 m/s
     row[o["error"]] = 0.5  # hat x_i - x_i = 0.5 m, sent 0.2 s ago with hat v = v = 2 m/s
@@ -171,6 +211,16 @@ def test_extrapolation_by_hand():
     # x_i - (hat x_j + hat v_j a_j) = (4 - 0.5) - 1 * 0.5, velocity v_i - hat v_j = 1 - 0
     assert out[o["neighbour"]] == pytest.approx(3.0)
     assert out[o["neighbour"] + 5] == pytest.approx(1.0)
+    # a padding slot (mask 0) and the leader term of an unpinned row are left alone
+    second = o["neighbour"] + 10
+    unpinned = row.copy()
+    unpinned[o["pinned"]] = 0.0
+    unpinned[o["mask"] + 1] = 0.0
+    unpinned[second : second + 10] = 7.0
+    rows = unpinned[None].copy()
+    extrapolate_rows(rows, *extrapolation_offsets(layout))
+    assert rows[0, o["leader"]] == 3.0
+    np.testing.assert_array_equal(rows[0, second : second + 10], 7.0)
 
 
 def test_the_predictive_expert_broadcasts_less_for_a_shifted_margin():

@@ -1,5 +1,6 @@
 """SB3 training: the VecEnv adapter, train.py and evaluate.py as a user calls them."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -48,7 +49,8 @@ def _stacked(observations: dict) -> np.ndarray:
 
 
 def test_the_heading_frame_vec_env_is_the_world_env_seen_turned():
-    config = build_config("obstacles_rl", "learned", None)
+    # 0.5 s episodes: 12 decisions cross two auto-resets (terminal observations in the frame)
+    config = dataclasses.replace(build_config("obstacles_rl", "learned", None), max_time=0.5)
     framed, world = AUVVecEnv(config, copies=2, frame="heading"), AUVVecEnv(config, copies=2)
     assert framed.action_space.high[:2] == pytest.approx([np.sqrt(2.0)] * 2)
     assert framed.action_space.high[2:] == pytest.approx([1.0] * 4)
@@ -57,12 +59,21 @@ def test_the_heading_frame_vec_env_is_the_world_env_seen_turned():
     world.seed(3)
     seen, obs = framed.reset(), world.reset()
     rng = np.random.default_rng(0)
-    for _ in range(5):
+    ends = 0
+    for _ in range(12):
         np.testing.assert_allclose(seen, heading.observe(obs), atol=1e-6)
         action = rng.uniform(-1, 1, size=(framed.num_envs, 6)).astype(np.float32)
-        seen, r1, *_ = framed.step(action)
-        obs, r2, *_ = world.step(heading.to_world(action, obs))
+        seen, r1, done, infos = framed.step(action)
+        obs, r2, _, world_infos = world.step(heading.to_world(action, obs))
         np.testing.assert_allclose(r1, r2, rtol=1e-6)
+        for slot in np.flatnonzero(done):
+            ends += 1
+            np.testing.assert_allclose(
+                infos[slot]["terminal_observation"],
+                heading.observe(world_infos[slot]["terminal_observation"]),
+                atol=1e-6,
+            )
+    assert ends == 2 * framed.num_envs
     with pytest.raises(ValueError, match="frame = 'body'"):
         AUVVecEnv(config, frame="body")
 

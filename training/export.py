@@ -80,7 +80,9 @@ def export(
     probe = np.random.default_rng(0).normal(size=(64, *model.observation_space.shape))
     before = model.predict(probe.astype(np.float32), deterministic=True)[0]
     # a fresh optimiser of the same kind: no moments to store
-    policy.optimizer = policy.optimizer_class(policy.parameters(), lr=0.0)
+    policy.optimizer = policy.optimizer_class(
+        policy.parameters(), lr=model.lr_schedule(1.0), **policy.optimizer_kwargs
+    )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "model.zip"

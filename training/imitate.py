@@ -1,6 +1,6 @@
 """Imitate the expert: behaviour cloning, then DAgger, into the policy network train.py uses.
 
-    python training/imitate.py --scenario obstacles_rl --comm-mode learned --rounds 8 \
+    python training/imitate.py --scenario obstacles_rl --comm-mode learned --rounds 8 \\
         --episodes 12 --epochs 30 --net 128 128 --seed 0 --out runs/imitate
 
 Round 0 rolls out the teacher (acting from each agent's own observation) and records
@@ -9,7 +9,8 @@ out the current learner under the CBF shield (so its early mistakes do not end t
 episodes it learns from), labels every observation it visits with the teacher's
 action, adds them to the data and fits again (DAgger: Ross, Gordon & Bagnell 2011, "A
 reduction of imitation learning ... to no-regret online learning"). ``--scenario`` may
-name several scenarios, comma-separated: the episodes cycle through them.
+name several scenarios, comma-separated, of the same observation size and decision
+interval: the episodes cycle through them (a scenario listed twice counts twice).
 
 The teacher (``--teacher``): ``predictive`` (default), the expert acting on each held
 broadcast's constant-velocity prediction and, in ``learned`` communication mode,
@@ -114,6 +115,17 @@ class ImitationOptions:
     def __post_init__(self) -> None:
         for scenario in self.scenarios:
             check_env_options(scenario, self.comm_mode, self.decision_interval)
+        if len(self.scenarios) > 1:
+            shapes = {}
+            for name, config in zip(self.scenarios, self.configs, strict=True):
+                env = auv_marl.parallel_env(config=config)
+                shapes[name] = (env.observation_space(env.possible_agents[0]).shape,
+                                config.decision_interval)  # fmt: skip
+            if len(set(shapes.values())) > 1:
+                raise ValueError(
+                    f"--scenario {self.scenario!r}: the scenarios differ in observation size "
+                    f"or decision interval ({shapes}); one policy needs the same of both"
+                )
         check_integers(
             self, {"rounds": 0, "episodes": 1, "epochs": 1, "batch_size": 1, "eval_episodes": 0}
         )
@@ -143,7 +155,12 @@ class ImitationOptions:
             raise ValueError(f"--labels {self.labels!r} is invalid: expected one of {LABELS}")
         if self.teacher not in TEACHERS:
             raise ValueError(f"--teacher {self.teacher!r} is invalid: expected one of {TEACHERS}")
-        if not (isinstance(self.teacher_margin, float) and -20 <= self.teacher_margin <= 20):
+        margin = self.teacher_margin
+        if (
+            isinstance(margin, bool)
+            or not isinstance(margin, (int, float))
+            or not -20 <= margin <= 20
+        ):
             raise ValueError(
                 f"--teacher-margin {self.teacher_margin!r} is invalid: expected a value in "
                 "[-20, 20]"
@@ -168,7 +185,7 @@ class ImitationOptions:
     @property
     def env_config(self) -> EnvConfig:
         """The first scenario's config (the evaluations' and the model's spaces')."""
-        return self.configs[0]
+        return build_config(self.scenarios[0], self.comm_mode, self.decision_interval)
 
     @property
     def configs(self) -> list[EnvConfig]:
@@ -205,18 +222,20 @@ def _mean_action(model: PPO, obs: torch.Tensor) -> torch.Tensor:
 
 
 def collect(
-    options: ImitationOptions, model: PPO | None, seeds: list[int]
+    options: ImitationOptions, model: PPO | None, seeds: list[int], first_only: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Observations of every agent at every decision of one episode per seed, and the
     expert's actions for them: (samples, size) float32, (samples, action_dim) float32.
 
     ``model`` None: the expert acts (behaviour cloning data). Otherwise the learner acts
     (deterministically), under the CBF shield, and the expert labels what it visits.
+    The episode of seed s runs scenario s mod (the number of scenarios), so consecutive
+    seeds cycle through them (``first_only``: every episode the first scenario).
     """
     configs = options.configs
     observations, labels = [], []
     for seed in seeds:
-        config = configs[seed % len(configs)]
+        config = configs[0 if first_only else seed % len(configs)]
         env = auv_marl.parallel_env(config=config, shield=model is not None)
         expert = options.make_teacher(env)
         heading = HeadingFrame(env.observation_layout) if options.frame == "heading" else None
@@ -285,7 +304,8 @@ def imitate(options: ImitationOptions) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(options.seed)
     model = new_model(options)
-    held_out = collect(options, None, [EVAL_SEED + 500])  # an expert episode never trained on
+    # an expert episode never trained on, of the first scenario
+    held_out = collect(options, None, [EVAL_SEED + 500], first_only=True)
     history: list[dict[str, Any]] = []
     observations, labels = np.empty((0, held_out[0].shape[1]), np.float32), None
     for round_ in range(options.rounds + 1):
@@ -417,7 +437,8 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         type=float,
         default=defaults.teacher_margin,
         help="predictive teacher, learned mode: ask for a broadcast where the trigger margin "
-        "log ||e||^2 - log(bound) exceeds this (below 0: more often than (28) alone)",
+        "log ||e||^2 - log(bound) exceeds this, in [-20, 20] (below 0: more often than (28) "
+        "alone)",
     )
     parser.add_argument(
         "--labels",

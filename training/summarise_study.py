@@ -32,12 +32,14 @@ def main(argv: list[str]) -> int:
     if not runs:
         print("usage: summarise_study.py RUN_DIR [RUN_DIR ...]", file=sys.stderr)
         return 2
+    missing_any = False
     for stage in STAGES:
         name = stage if stage.endswith("unshielded") else f"{stage}_eval"
         files = [run / f"{name}.json" for run in runs]
         missing = [str(f) for f in files if not f.is_file()]
         if missing:
             print(f"{stage}: missing {missing}", file=sys.stderr)
+            missing_any = True
             continue
         results = [json.loads(f.read_text()) for f in files]
         print(f"\n{stage} ({len(runs)} runs: {', '.join(r.name for r in runs)})\n")
@@ -49,7 +51,7 @@ def main(argv: list[str]) -> int:
             spread = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
             per_run = ", ".join(f"{v:.3g}" for v in values)
             print(f"| {label} | {values.mean():.3g} | {spread:.2g} | {per_run} | {expert:.3g} |")
-    return 0
+    return 1 if missing_any else 0
 
 
 if __name__ == "__main__":

@@ -60,6 +60,21 @@ BUILT_IN = {"ppo": {"n_steps": 512, "batch_size": 256}, "sac": {"batch_size": 25
 """The algorithms' settings without a config file or flags (SB3's defaults otherwise)."""
 
 
+def _written_frame(model: str | None) -> str | None:
+    """The frame recorded beside ``model`` (its config.json, or its run's for a file in
+    OUT/checkpoints/), "world" for a file of before frames, None if there is none."""
+    if model is None or not Path(model).is_file():
+        return None
+    folder = Path(model).parent
+    for config in (folder / "config.json", folder.parent / "config.json"):
+        if config.is_file():
+            try:
+                return str(json.loads(config.read_text())["options"].get("frame", "world"))
+            except (json.JSONDecodeError, KeyError, TypeError, AttributeError):
+                return None
+    return None
+
+
 def load_settings(path: str | None) -> dict[str, dict[str, Any]]:
     """The ``[algo]``, ``[policy]`` and ``[reward]`` tables of a TOML file (empty without one).
 
@@ -119,14 +134,16 @@ class TrainOptions:
         check_integers(self, dict.fromkeys((*names, "n_steps", "batch_size"), 1))
         if self.resume is not None and not Path(self.resume).is_file():
             raise ValueError(f"--resume {self.resume!r}: no such checkpoint file")
-        if (
-            isinstance(self.critic_warmup, bool)
-            or not isinstance(self.critic_warmup, int)
-            or (self.critic_warmup < 0)
-        ):
-            raise ValueError(
-                f"--critic-warmup {self.critic_warmup!r} is invalid: expected an integer >= 0"
-            )
+        for flag, model in (("--resume", self.resume), ("--init", self.init)):
+            # a model's own config.json says its frame (a checkpoint in OUT/checkpoints/:
+            # its run's); without one the frame cannot be checked
+            written = _written_frame(model)
+            if written is not None and written != self.frame:
+                raise ValueError(
+                    f"{flag} {model!r} acts in the {written} frame; this run trains in the "
+                    f"{self.frame} frame (--frame {written})"
+                )
+        check_integers(self, {"critic_warmup": 0})
         if self.critic_warmup and self.init is None:
             raise ValueError("--critic-warmup needs --init (a policy whose critic is untrained)")
         if self.init is not None:
@@ -268,12 +285,7 @@ def train(options: TrainOptions) -> Path:
             if (Path(options.init).parent / "config.json").is_file():
                 from baselines.learned import Checkpoint
 
-                initial = Checkpoint(options.init)  # refuses another observation layout
-                if initial.frame != options.frame:
-                    raise ValueError(
-                        f"--init {options.init!r} acts in the {initial.frame} frame; this run "
-                        f"trains in the {options.frame} frame (--frame {initial.frame})"
-                    )
+                Checkpoint(options.init)  # refuses another observation layout
             start = PPO.load(options.init, device="cpu")
             if start.observation_space.shape != env.observation_space.shape or (
                 start.action_space.shape != env.action_space.shape

@@ -225,7 +225,7 @@ def _act(
             values[i, k] = obs[i, k] * scale[k]
     if extrapolate:
         e = extrapolation
-        extrapolate_rows(values, e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7])
+        extrapolate_rows(values, e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8])
     nominal_rows(
         values, gain, neighbour, degree, leader, error, decay_index, beta1, threshold,
         u, fire, margin,

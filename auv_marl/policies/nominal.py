@@ -132,22 +132,27 @@ def extrapolate_rows(
     mask_start: int,
     age_start: int,
     own_age_index: int,
+    degree: int,
 ) -> None:
-    """Replace each held broadcast by its first-order prediction, in place (SI rows (R, size)).
+    """Act on predictions instead of held broadcasts, in place (SI rows (R, size)).
 
-    A follower's broadcast hat x_j is known with the time a_j since it was sent
-    (observation v2's ages), so hat x_j + hat v_j a_j predicts x_j(t) at constant
-    velocity. Here every held position (the own broadcast in the measurement error and
-    the leader relative, each in-neighbour's in the neighbour relative) becomes its
-    prediction: the consensus (27) then acts on where the neighbours are expected to
-    be, and the trigger (28) measures the error of the prediction the neighbours make
-    (a model-based trigger: it fires when the extrapolation is off, not merely because
-    time passed). The velocity parts are left as held.
+    A follower knows its own state exactly, and each in-neighbour's broadcast hat z_j
+    with the time a_j since it was sent (observation v2's ages), so hat x_j + hat v_j a_j
+    predicts x_j(t) at constant velocity. Here:
 
-    Offsets as in the layout: own velocity, measurement error, leader relative, pinned,
-    neighbour relative, neighbour mask, neighbour age, the window's own age (all in SI).
+    - the leader relative (pinned rows only) and every real neighbour slot use the own
+      true state z_i instead of the own broadcast (position and velocity parts);
+    - each neighbour slot's position part uses the neighbour's prediction
+      hat x_j + hat v_j a_j (its velocity part stays hat v_j, as held);
+    - the measurement error becomes hat x_i + hat v_i a_i - x_i (position part): the
+      error of the prediction the neighbours make of this follower, which the trigger
+      (28) then measures (a model-based trigger: it fires when the extrapolation is
+      off, not merely because time passed); its velocity part stays hat v_i - v_i.
+
+    Padding slots (mask 0) are left alone. Offsets as in the layout (SI): own velocity,
+    measurement error, leader relative, pinned, neighbour relative, neighbour mask,
+    neighbour age, the window's own age, and the slot count (the graph's in-degree d).
     """
-    degree = age_start - mask_start
     for r in range(values.shape[0]):
         row = values[r]
         own_age = row[own_age_index]
@@ -182,6 +187,7 @@ def extrapolation_offsets(layout: ObservationLayout) -> tuple[int, ...]:
         layout["neighbour_mask"].start,
         layout["neighbour_age"].start,
         layout["window"].start + 2,
+        layout["neighbour_mask"].size,
     )
 
 
