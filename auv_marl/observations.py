@@ -361,6 +361,7 @@ def _observe(
     keys = np.empty(m)
     for b in range(B):
         t = step_index[b] * dt
+        decay = math.exp(-sigma * t)  # the same for every follower of the env
         for i in range(n):
             row = out[b, i]
             row[:] = template[i]
@@ -408,7 +409,7 @@ def _observe(
             row[window_start] = 1.0 if window_active[b, i] else 0.0
             row[window_start + 1] = (t % period) / period
             row[window_start + 2] = (step_index[b] - last_broadcast_step[b, i]) * (dt / period)
-            row[window_start + 3] = math.exp(-sigma * t)  # trigger_decay follows window
+            row[window_start + 3] = decay  # trigger_decay follows the window
             for k in range(3):  # shield_correction follows trigger_decay
                 row[window_start + 4 + k] = correction[b, i, k] * correction_inverse
 

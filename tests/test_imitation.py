@@ -18,6 +18,15 @@ from training.train import TrainOptions, train, warm_up_critic
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _tiny_ppo(**options) -> TrainOptions:
+    """64 agent-steps of PPO on consensus_rl, one copy, no progress bar."""
+    tiny = dict(
+        scenario="consensus_rl", total_timesteps=64, n_steps=8, batch_size=8, copies=1,
+        eval_freq=10_000, eval_episodes=1, progress=False,
+    )  # fmt: skip
+    return TrainOptions(**{**tiny, **options})
+
+
 def test_a_tiny_fit_reduces_the_action_error():
     options = ImitationOptions(scenario="consensus_rl", epochs=20, seed=0)
     observations, labels = collect(options, None, [0])
@@ -55,21 +64,7 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
     config = json.loads((out / "config.json").read_text())
     assert config["options"]["comm_mode"] == "learned" and config["options"]["shield"]
     assert config["observation_version"] == OBSERVATION_VERSION
-    started = train(
-        TrainOptions(
-            scenario="consensus_rl",
-            comm_mode="learned",
-            total_timesteps=64,
-            n_steps=8,
-            batch_size=8,
-            copies=1,
-            eval_freq=10_000,
-            eval_episodes=1,
-            init=str(path),
-            out=str(tmp_path / "ppo"),
-            progress=False,
-        )
-    )
+    started = train(_tiny_ppo(init=str(path), out=str(tmp_path / "ppo"), comm_mode="learned"))
     from stable_baselines3 import PPO
 
     imitated, tuned = PPO.load(path, device="cpu"), PPO.load(started, device="cpu")
@@ -172,13 +167,7 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
             out=str(tmp_path / "a"),
         )
     )  # fmt: skip
-    tuned = train(
-        TrainOptions(
-            scenario="consensus_rl", total_timesteps=64, n_steps=8, batch_size=8, copies=1,
-            eval_freq=10_000, eval_episodes=1, init=str(first), out=str(tmp_path / "ppo"),
-            progress=False,
-        )
-    )  # fmt: skip
+    tuned = train(_tiny_ppo(init=str(first), out=str(tmp_path / "ppo")))
     out = export(tuned, tmp_path / "shipped")  # (export checks the actions are the same)
     assert out.stat().st_size < 0.7 * tuned.stat().st_size  # without Adam's moments
     config = json.loads((out.parent / "config.json").read_text())

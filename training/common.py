@@ -3,6 +3,7 @@ per-episode metrics of any policy (a learned model or the expert) on given seeds
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from collections.abc import Callable
 from typing import Any
@@ -16,6 +17,7 @@ from auv_marl.wrappers import CBFShield
 
 __all__ = [
     "COMM_MODES",
+    "add_env_arguments",
     "build_config",
     "check_env_options",
     "check_integers",
@@ -30,12 +32,40 @@ Act = Callable[[np.ndarray], np.ndarray]
 """Stacked observations of all agents (n, size) -> their actions (n, action_dim)."""
 
 
-def check_env_options(scenario: str, comm_mode: str, decision_interval: int | None) -> None:
+def add_env_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
+    """The options train.py and imitate.py share: ``--comm-mode``, ``--decision-interval``
+    and ``--frame`` (defaults from ``defaults``' fields of those names)."""
+    parser.add_argument(
+        "--comm-mode",
+        default=defaults.comm_mode,
+        help="event: the paper's trigger decides broadcasts; learned: the policy's 6th "
+        "action component (> 0 = broadcast now) does",
+    )
+    parser.add_argument(
+        "--decision-interval",
+        type=int,
+        default=defaults.decision_interval,
+        help="physics steps per decision (default: the scenario's)",
+    )
+    parser.add_argument(
+        "--frame",
+        default=defaults.frame,
+        help=f"one of {FRAMES}: the policy sees and acts in the world frame or in each "
+        "agent's own heading frame (auv_marl.observations.HeadingFrame: invariant to the "
+        "path's heading)",
+    )
+
+
+def check_env_options(
+    scenario: str, comm_mode: str, decision_interval: int | None, frame: str = "world"
+) -> None:
     """The environment's options of a script (train.py, imitate.py), checked by flag name.
 
     Raises:
-        ValueError: an unknown scenario, a bad mode or interval.
+        ValueError: an unknown scenario, a bad mode, interval or frame.
     """
+    if frame not in FRAMES:
+        raise ValueError(f"--frame {frame!r} is invalid: expected one of {FRAMES}")
     if scenario not in auv_marl.scenarios.names():
         raise ValueError(
             f"--scenario {scenario!r} is unknown: expected one of {auv_marl.scenarios.names()}"

@@ -63,10 +63,10 @@ from stable_baselines3 import PPO
 
 import auv_marl
 from auv_marl.config import EnvConfig
-from auv_marl.observations import FRAMES, OBSERVATION_VERSION, HeadingFrame
+from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
 from training.common import (
-    COMM_MODES,
+    add_env_arguments,
     build_config,
     check_env_options,
     check_integers,
@@ -114,7 +114,7 @@ class ImitationOptions:
 
     def __post_init__(self) -> None:
         for scenario in self.scenarios:
-            check_env_options(scenario, self.comm_mode, self.decision_interval)
+            check_env_options(scenario, self.comm_mode, self.decision_interval, self.frame)
         if len(self.scenarios) > 1:
             shapes = {}
             for name, config in zip(self.scenarios, self.configs, strict=True):
@@ -149,8 +149,6 @@ class ImitationOptions:
             )
         if not self.net or any(isinstance(w, bool) or int(w) != w or w < 1 for w in self.net):
             raise ValueError(f"--net {list(self.net)} is invalid: expected widths >= 1")
-        if self.frame not in FRAMES:
-            raise ValueError(f"--frame {self.frame!r} is invalid: expected one of {FRAMES}")
         if self.labels not in LABELS:
             raise ValueError(f"--labels {self.labels!r} is invalid: expected one of {LABELS}")
         if self.teacher not in TEACHERS:
@@ -385,13 +383,7 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         help="an auv-marl scenario, or several, comma-separated (the episodes cycle through "
         "them; the first is evaluated on)",
     )
-    parser.add_argument("--comm-mode", default=defaults.comm_mode, help=f"one of {COMM_MODES}")
-    parser.add_argument(
-        "--decision-interval",
-        type=int,
-        default=defaults.decision_interval,
-        help="physics steps per decision (default: the scenario's)",
-    )
+    add_env_arguments(parser, defaults)
     parser.add_argument(
         "--rounds", type=int, default=defaults.rounds, help="DAgger rounds after cloning"
     )
@@ -422,12 +414,6 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         default=defaults.soft_broadcast_labels,
         help="learned mode: label the broadcast decision with tanh(ExpertPolicy.trigger_margin) "
         "instead of +-1",
-    )
-    parser.add_argument(
-        "--frame",
-        default=defaults.frame,
-        help=f"one of {FRAMES}: the learner sees and acts in the world frame or in each "
-        "agent's own heading frame",
     )
     parser.add_argument(
         "--teacher", default=defaults.teacher, help=f"the expert that labels: one of {TEACHERS}"

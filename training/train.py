@@ -40,8 +40,9 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from auv_marl.config import EnvConfig
-from auv_marl.observations import FRAMES, OBSERVATION_VERSION
+from auv_marl.observations import OBSERVATION_VERSION
 from training.common import (
+    add_env_arguments,
     build_config,
     check_env_options,
     check_integers,
@@ -126,9 +127,7 @@ class TrainOptions:
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ValueError(f"--algo {self.algo!r} is invalid: expected one of {list(ALGORITHMS)}")
-        if self.frame not in FRAMES:
-            raise ValueError(f"--frame {self.frame!r} is invalid: expected one of {FRAMES}")
-        check_env_options(self.scenario, self.comm_mode, self.decision_interval)
+        check_env_options(self.scenario, self.comm_mode, self.decision_interval, self.frame)
         names = ("total_timesteps", "copies", "eval_freq", "eval_episodes", "checkpoint_freq")
         # n_steps and batch_size may be None: from the config file, else BUILT_IN
         check_integers(self, dict.fromkeys((*names, "n_steps", "batch_size"), 1))
@@ -181,6 +180,11 @@ class EnvMetricsCallback(BaseCallback):
         self.config = config
         self.history: list[dict[str, float]] = []
         self._next = freq
+        # the policy in the env's frame, built once (self.model is read at each call)
+        self._act = framed(self._predict, options.frame, config)
+
+    def _predict(self, obs: np.ndarray) -> np.ndarray:
+        return self.model.predict(obs, deterministic=True)[0]
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:
@@ -189,12 +193,12 @@ class EnvMetricsCallback(BaseCallback):
         return True
 
     def evaluate(self) -> dict[str, float]:
-        def predict(obs: np.ndarray) -> np.ndarray:
-            return self.model.predict(obs, deterministic=True)[0]
-
-        act = framed(predict, self.options.frame, self.config)
         rows = evaluate_episodes(
-            act, self.config, self.options.eval_episodes, EVAL_SEED, shield=self.options.shield
+            self._act,
+            self.config,
+            self.options.eval_episodes,
+            EVAL_SEED,
+            shield=self.options.shield,
         )
         summary = {"timesteps": float(self.num_timesteps), **summarise_episodes(rows)}
         for key, value in summary.items():
@@ -375,25 +379,7 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         help="with --init: agent-steps of value-function training with the actor frozen "
         "before the total timesteps (0: none)",
     )
-    parser.add_argument(
-        "--frame",
-        default=defaults.frame,
-        help=f"one of {FRAMES}: the policy sees and acts in the world frame or in each "
-        "agent's own heading frame (auv_marl.observations.HeadingFrame: invariant to the "
-        "path's heading)",
-    )
-    parser.add_argument(
-        "--comm-mode",
-        default=defaults.comm_mode,
-        help="event: the paper's trigger decides broadcasts; learned: the policy's 6th "
-        "action component (> 0 = broadcast now) does",
-    )
-    parser.add_argument(
-        "--decision-interval",
-        type=int,
-        default=defaults.decision_interval,
-        help="physics steps per decision (default: the scenario's)",
-    )
+    add_env_arguments(parser, defaults)
     parser.add_argument(
         "--copies",
         type=int,
