@@ -11,7 +11,16 @@ import pytest
 import torch
 
 from auv_marl.observations import OBSERVATION_VERSION
-from training.imitate import ImitationOptions, action_error, collect, fit, imitate, new_model
+from training.imitate import (
+    ImitationOptions,
+    _mean_action,
+    action_error,
+    collect,
+    fit,
+    imitate,
+    loss_weights,
+    new_model,
+)
 from training.sb3_env import AUVVecEnv
 from training.train import TrainOptions, train, warm_up_critic
 
@@ -27,20 +36,33 @@ def _tiny_ppo(**options) -> TrainOptions:
     return TrainOptions(**{**tiny, **options})
 
 
-def test_a_tiny_fit_reduces_the_action_error():
-    options = ImitationOptions(scenario="consensus_rl", epochs=20, seed=0)
-    observations, labels = collect(options, None, [0])
-    assert observations.shape[0] == labels.shape[0] > 500
+def _weighted_error(model, observations, labels, options) -> float:
+    """The fit's own objective on held-out data: the loss-weighted mean squared error."""
+    with torch.no_grad():
+        mean = _mean_action(model, torch.as_tensor(observations))
+    y = torch.as_tensor(labels)
+    weights = loss_weights(y, options.loss, options.relative_floor, options.absolute_share)
+    return float(torch.mean(weights * (mean - y) ** 2))
+
+
+@pytest.mark.parametrize("loss", ["mse", "relative"])
+def test_a_tiny_fit_reduces_the_action_error(loss):
+    options = ImitationOptions(scenario="consensus_rl", epochs=20, seed=0, loss=loss)
+    observations, labels = collect(options, None, [0, 2])  # (one overfits the relative)
+    assert observations.shape[0] == labels.shape[0] > 1000
     # labels in the heading frame: the horizontal pair within sqrt 2, the rest within 1
     assert np.abs(labels[:, :2]).max() <= np.sqrt(2.0) + 1e-6
     assert np.abs(labels[:, 2:]).max() <= 1.0
     model = new_model(options)
     held_out = collect(options, None, [1])
-    before = action_error(model, *held_out)
-    loss = fit(model, observations, labels, options)
-    after = action_error(model, *held_out)
-    assert after < 0.8 * before, (before, after)
-    assert np.isfinite(loss) and loss < before**2
+    before = _weighted_error(model, *held_out, options)
+    rms_before = action_error(model, *held_out)
+    loss_value = fit(model, observations, labels, options)
+    after = _weighted_error(model, *held_out, options)
+    # the objective it fits drops on an episode it never saw; the plain RMS error too
+    assert after < 0.6 * before, (before, after)
+    assert action_error(model, *held_out) < rms_before
+    assert np.isfinite(loss_value) and loss_value < before
     # the log-std is the option's (exploration near the mean when PPO starts from it)
     np.testing.assert_allclose(model.policy.log_std.detach().numpy(), -2.0)  # event mode: 5
 
@@ -113,6 +135,10 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
         ({"teacher": "oracle"}, "--teacher 'oracle'"),
         ({"teacher_margin": 50.0}, "--teacher-margin 50.0"),
         ({"labels": "raw"}, "--labels 'raw'"),
+        ({"loss": "l1"}, "--loss 'l1'"),
+        ({"relative_floor": 0.0}, "--relative-floor 0.0"),
+        ({"relative_floor": True}, "--relative-floor True"),
+        ({"absolute_share": 1.5}, "--absolute-share 1.5"),
         ({"scenario": "obstacles_rl,nowhere"}, "--scenario 'nowhere' is unknown"),
         ({"scenario": "obstacles_rl,paper"}, "differ in observation size or decision interval"),
     ],
@@ -158,6 +184,48 @@ def test_teachers_and_labels():
     assert not np.allclose(nominal[:, :3], filtered[:, :3])  # the obstacles made it act
 
 
+def test_loss_weights_by_hand():
+    """Two samples, accelerations (units of u_m) then the broadcast label."""
+    labels = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0], [0.3, 0.0, 0.4, 0.0, 0.0, -1.0]])
+    np.testing.assert_array_equal(loss_weights(labels, "mse", 0.1).numpy(), np.ones((2, 6)))
+    # standardised: 1 / the component's variance (unbiased: 2 samples), floored at 1e-6
+    variance = np.array([0.045, 0.0, 0.08, 0.0, 0.0, 2.0])
+    standard = 1.0 / np.maximum(variance, 1e-6)
+    np.testing.assert_allclose(loss_weights(labels, "standardised", 0.1).numpy(),
+                               np.stack([standard, standard]), rtol=1e-5)  # fmt: skip
+    # relative: the accelerations' weights also / (||a||^2 + floor^2), scaled to mean 1
+    factor = 1.0 / np.array([0.0 + 0.01, 0.25 + 0.01])
+    factor /= factor.mean()
+    relative = loss_weights(labels, "relative", 0.1).numpy()
+    np.testing.assert_allclose(relative[:, :5], factor[:, None] * standard[:5], rtol=1e-5)
+    np.testing.assert_allclose(relative[:, 5], standard[5], rtol=1e-5)  # the broadcast's
+    assert relative[0, 0] / relative[1, 0] == pytest.approx(26.0, rel=1e-5)  # (0.26 / 0.01)
+    # a share of the absolute (standardised) weight: all of it, half of it
+    standardised = loss_weights(labels, "standardised", 0.1).numpy()
+    np.testing.assert_allclose(loss_weights(labels, "relative", 0.1, 1.0).numpy(), standardised)
+    half = loss_weights(labels, "relative", 0.1, 0.5).numpy()
+    np.testing.assert_allclose(half, (relative + standardised) / 2, rtol=1e-5)
+
+
+def test_the_relative_fit_is_closer_on_small_actions():
+    """Against plain MSE, the relative loss fits the small accelerations of consensus
+    better (in absolute error), which sets the final team error."""
+    base = ImitationOptions(scenario="consensus_rl", comm_mode="learned", epochs=15, seed=0)
+    observations, labels = collect(base, None, [0])
+    held_obs, held_labels = collect(base, None, [1])
+    small = np.linalg.norm(held_labels[:, :5], axis=1) < 0.1
+    assert small.sum() > 100
+    errors = {}
+    for loss in ("mse", "relative"):
+        options = ImitationOptions(**{**base.__dict__, "loss": loss})
+        model = new_model(options)
+        fit(model, observations, labels, options)
+        with torch.no_grad():
+            mean = _mean_action(model, torch.as_tensor(held_obs[small])).numpy()
+        errors[loss] = float(np.sqrt(np.mean((mean[:, :5] - held_labels[small][:, :5]) ** 2)))
+    assert errors["relative"] < errors["mse"], errors
+
+
 def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
     from training.export import VALIDATION_SEED, export, select
 
@@ -181,3 +249,13 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
         capture_output=True, text=True, check=False, cwd=ROOT,
     )  # fmt: skip
     assert done.returncode == 2 and "--validation-seed 5 is invalid" in done.stderr
+    done = subprocess.run(
+        [sys.executable, "training/export.py", str(first), str(tuned), str(tmp_path / "x"),
+         "--validate-on", "consensus_rl,nowhere"],
+        capture_output=True, text=True, check=False, cwd=ROOT,
+    )  # fmt: skip
+    assert done.returncode == 2 and "unknown scenario 'nowhere'" in done.stderr
+    # several validation scenarios: every episode of each counts
+    one = select([str(out)], episodes=1, seed=VALIDATION_SEED)[1][0]
+    both = select([str(out)], 1, VALIDATION_SEED, ["consensus_rl", "obstacles_rl"])[1][0]
+    assert both["final_error"] != one["final_error"]

@@ -6,8 +6,9 @@
 Given several models, it exports the one with the lowest mean final team error on
 validation episodes (seeds ``--validation-seed`` (20000) onwards: neither training
 seeds, which stay below 10000, nor the evaluation seeds 10000-10009), each run as it was
-trained (its scenario, communication mode, shield); the figures are written to
-OUT/selection.json and the choice is recorded in OUT/config.json.
+trained (its communication mode, shield) on its training scenario, or on each of
+``--validate-on``'s scenarios (then the mean over all their episodes); the figures are
+written to OUT/selection.json and the choice is recorded in OUT/config.json.
 
 A PPO model.zip holds Adam's moments beside the weights (two thirds of the file); a
 policy that is only run, or used as ``train.py --init`` (which loads the weights and
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
+import auv_marl
 from baselines.learned import Checkpoint
 from training.common import build_config, evaluate_episodes, framed, summarise_episodes
 from training.train import EVAL_SEED, load_options
@@ -38,29 +41,37 @@ VALIDATION_SEED = 2 * EVAL_SEED
 """The first validation seed (20000): above the evaluation seeds 10000, 10001, ..."""
 
 
-def validate(model_path: str | Path, episodes: int, seed: int) -> dict[str, float]:
-    """The model's episode metrics (means) on ``episodes`` seeds from ``seed``, as trained."""
+def validate(
+    model_path: str | Path, episodes: int, seed: int, scenarios: Sequence[str] = ()
+) -> dict[str, float]:
+    """The model's episode metrics (means) on ``episodes`` seeds from ``seed`` of each
+    of ``scenarios`` (default: the one it was trained on), as trained otherwise."""
     options = load_options(model_path)
     checkpoint = Checkpoint(model_path)
-    config = build_config(
-        options["scenario"], options["comm_mode"], options["decision_interval"], options["reward"]
-    )
     model = checkpoint.model
 
     def predict(obs: np.ndarray) -> np.ndarray:
         return model.predict(obs, deterministic=True)[0]
 
-    act = framed(predict, checkpoint.frame, config)
-    rows = evaluate_episodes(act, config, episodes, seed, shield=options["shield"])
+    rows = []
+    for scenario in scenarios or [options["scenario"]]:
+        config = build_config(
+            scenario, options["comm_mode"], options["decision_interval"], options["reward"]
+        )
+        act = framed(predict, checkpoint.frame, config)
+        rows += evaluate_episodes(act, config, episodes, seed, shield=options["shield"])
     return summarise_episodes(rows)
 
 
 def select(
-    model_paths: list[str], episodes: int = 10, seed: int = VALIDATION_SEED
+    model_paths: list[str],
+    episodes: int = 10,
+    seed: int = VALIDATION_SEED,
+    scenarios: Sequence[str] = (),
 ) -> tuple[str, list[dict[str, float]]]:
     """The model of lowest mean final team error on the validation seeds (the first of
     equals) and every model's validation metrics."""
-    figures = [validate(path, episodes, seed) for path in model_paths]
+    figures = [validate(path, episodes, seed, scenarios) for path in model_paths]
     best = min(range(len(model_paths)), key=lambda k: figures[k]["final_error"])
     return model_paths[best], figures
 
@@ -112,7 +123,15 @@ def main(argv: list[str] | None = None) -> int:
         "--validation-seed", type=int, default=VALIDATION_SEED, help="first validation seed"
     )
     parser.add_argument(
-        "--episodes", type=int, default=10, help="validation episodes per model (several models)"
+        "--episodes",
+        type=int,
+        default=10,
+        help="validation episodes per model and scenario (several models)",
+    )
+    parser.add_argument(
+        "--validate-on",
+        default="",
+        help="comma-separated scenarios to validate on (default: each model's training one)",
     )
     args = parser.parse_args(argv)
     if len(args.models) < 2:
@@ -126,10 +145,13 @@ def main(argv: list[str] | None = None) -> int:
                 f"--validation-seed {args.validation_seed} is invalid: expected >= "
                 f"{VALIDATION_SEED} (below are the training and evaluation seeds)"
             )
+        scenarios = [name.strip() for name in args.validate_on.split(",") if name.strip()]
+        for scenario in scenarios:
+            auv_marl.scenarios.make(scenario)  # an unknown name fails here, named
         selection = None
         chosen = models[0]
         if len(models) > 1:
-            chosen, figures = select(models, args.episodes, args.validation_seed)
+            chosen, figures = select(models, args.episodes, args.validation_seed, scenarios)
             selection = [
                 {"model": m, "chosen": m == chosen, **f}
                 for m, f in zip(models, figures, strict=True)
@@ -140,8 +162,10 @@ def main(argv: list[str] | None = None) -> int:
                     f"{row['mean_error']:.3f} m{'  <- chosen' if row['chosen'] else ''}"
                 )
         path = export(chosen, out, selection)
-    except ValueError as err:  # CheckpointError is a ValueError
-        print(f"export.py: error: {err}", file=sys.stderr)
+    except (ValueError, auv_marl.scenarios.UnknownScenarioError) as err:
+        # CheckpointError is a ValueError
+        message = err.args[0] if isinstance(err, KeyError) else err
+        print(f"export.py: error: {message}", file=sys.stderr)
         return 2
     print(f"wrote {path} ({path.stat().st_size} bytes) and {path.parent / 'config.json'}")
     return 0

@@ -77,11 +77,27 @@ from training.common import (
 from training.sb3_env import AUVVecEnv
 from training.train import EVAL_SEED, TrainOptions
 
-__all__ = ["TEACHERS", "ImitationOptions", "action_error", "collect", "fit", "imitate"]
+__all__ = [
+    "LOSSES",
+    "TEACHERS",
+    "ImitationOptions",
+    "action_error",
+    "collect",
+    "fit",
+    "imitate",
+    "loss_weights",
+]
 
 LABELS = ("filtered", "nominal")
 """What the accelerations are fitted to: the teacher's action after its CBF-QP (the
 learner is to be safe itself), or its consensus before it (safety left to the shield)."""
+LOSSES = ("relative", "standardised", "mse")
+"""The fit's loss. ``mse``: the plain mean squared error. ``standardised``: each action
+component's squared error divided by the variance of its labels (the small accelerations
+weigh as much as the broadcast decision's +-1). ``relative``: standardised, and each
+sample's acceleration error also divided by ||label||^2 + floor^2 (units of u_m,
+``--relative-floor``): the small corrections near consensus, which set the final error,
+weigh more than under ``standardised``, the saturated ones of a large transient less."""
 TEACHERS = ("predictive", "paper")
 """``paper``: the paper's controller; ``predictive``: the same with every held broadcast
 extrapolated and, in learned mode, a trigger on the neighbours' prediction error shifted
@@ -108,6 +124,9 @@ class ImitationOptions:
     teacher: str = "predictive"
     teacher_margin: float = PREDICTIVE_MARGIN
     labels: str = "filtered"
+    loss: str = "relative"
+    relative_floor: float = 0.1
+    absolute_share: float = 0.0
     seed: int = 0
     eval_episodes: int = 5
     out: str = "runs/imitate"
@@ -151,6 +170,14 @@ class ImitationOptions:
             raise ValueError(f"--net {list(self.net)} is invalid: expected widths >= 1")
         if self.labels not in LABELS:
             raise ValueError(f"--labels {self.labels!r} is invalid: expected one of {LABELS}")
+        if self.loss not in LOSSES:
+            raise ValueError(f"--loss {self.loss!r} is invalid: expected one of {LOSSES}")
+        floor = self.relative_floor
+        if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not 0 < floor <= 10:
+            raise ValueError(f"--relative-floor {floor!r} is invalid: expected a value in (0, 10]")
+        share = self.absolute_share
+        if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 <= share <= 1:
+            raise ValueError(f"--absolute-share {share!r} is invalid: expected a value in [0, 1]")
         if self.teacher not in TEACHERS:
             raise ValueError(f"--teacher {self.teacher!r} is invalid: expected one of {TEACHERS}")
         margin = self.teacher_margin
@@ -269,10 +296,30 @@ def action_error(model: PPO, observations: np.ndarray, labels: np.ndarray) -> fl
     return float(torch.sqrt(torch.mean((mean - torch.as_tensor(labels)) ** 2)))
 
 
+def loss_weights(
+    labels: torch.Tensor, loss: str, floor: float, absolute_share: float = 0.0
+) -> torch.Tensor:
+    """Per sample and component, the weight of its squared error in the fit (see
+    :data:`LOSSES`): (samples, action_dim) from the labels (samples, action_dim), the
+    first five columns accelerations in units of u_m. ``relative``'s sample factors are
+    scaled to mean 1, so its mean weight per component is ``standardised``'s."""
+    weights = torch.ones_like(labels)
+    if loss == "mse":
+        return weights
+    # a constant component (variance floored at 1e-6) is not blown up
+    weights = weights / torch.clamp(labels.var(dim=0, keepdim=True), min=1e-6)
+    if loss == "relative":
+        factor = 1.0 / (torch.sum(labels[:, :5] ** 2, dim=1, keepdim=True) + floor**2)
+        factor = (1.0 - absolute_share) * factor / factor.mean() + absolute_share
+        weights[:, :5] *= factor
+    return weights
+
+
 def fit(
     model: PPO, observations: np.ndarray, labels: np.ndarray, options: ImitationOptions
 ) -> float:
-    """Fit the actor's mean to the labels by minibatch MSE (Adam); the final epoch's loss."""
+    """Fit the actor's mean to the labels by minibatch MSE (Adam), each component's error
+    divided by its labels' variance under ``--loss standardised``; the final epoch's loss."""
     generator = torch.Generator().manual_seed(options.seed)
     actor = [
         *model.policy.pi_features_extractor.parameters(),
@@ -281,13 +328,14 @@ def fit(
     ]
     optimiser = torch.optim.Adam(actor, lr=options.learning_rate)
     x, y = torch.as_tensor(observations), torch.as_tensor(labels)
+    weights = loss_weights(y, options.loss, options.relative_floor, options.absolute_share)
     loss_value = float("nan")
     for _ in range(options.epochs):
         order = torch.randperm(len(x), generator=generator)
         total = 0.0
         for start in range(0, len(x), options.batch_size):
             batch = order[start : start + options.batch_size]
-            loss = torch.mean((_mean_action(model, x[batch]) - y[batch]) ** 2)
+            loss = torch.mean(weights[batch] * (_mean_action(model, x[batch]) - y[batch]) ** 2)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -431,6 +479,27 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         default=defaults.labels,
         help=f"one of {LABELS}: fit the teacher's accelerations after its CBF-QP, or its "
         "consensus before it (then the shield is what keeps the learner safe)",
+    )
+    parser.add_argument(
+        "--loss",
+        default=defaults.loss,
+        help=f"one of {LOSSES}: standardised divides each action component's squared error "
+        "by its labels' variance (the accelerations, 0.04-0.2 of u_m, weigh as much as the "
+        "broadcast's +-1); mse does not",
+    )
+    parser.add_argument(
+        "--relative-floor",
+        type=float,
+        default=defaults.relative_floor,
+        help="--loss relative: a sample's acceleration error is divided by ||label||^2 + "
+        "floor^2 (label in units of u_m), in (0, 10]",
+    )
+    parser.add_argument(
+        "--absolute-share",
+        type=float,
+        default=defaults.absolute_share,
+        help="--loss relative: the share in [0, 1] of each acceleration weight that is "
+        "standardised's (absolute) rather than relative",
     )
     parser.add_argument("--seed", type=int, default=defaults.seed, help="seed of data and fit")
     parser.add_argument(

@@ -1,0 +1,98 @@
+"""Where a learned policy loses the 12-AUV swarm: its accelerations or its broadcasts.
+
+    python benchmarks/swarm_diagnosis.py CHECKPOINT [--scenario dense_swarm] [--seeds 0 1 ...]
+
+On the full suite's episodes of a scenario (under the CBF shield, as ``learned_shield``
+runs), at every decision both the checkpoint's policy and its teacher (the predictive
+expert, ``PREDICTIVE_MARGIN``) act on the same observations, and the episode runs
+
+- ``learned``: the policy's action;
+- ``learned motion, teacher broadcasts``: its accelerations, the teacher's broadcast bit;
+- ``teacher motion, learned broadcasts``: the teacher's accelerations, its bit.
+
+It prints each mix's success rate and, for the ``learned`` runs, the mean norm of the
+difference of the two translational accelerations (units of u_m) beside the teacher's,
+by the AUV's tracking error at that decision (docs/training.md, "The 12-AUV swarm").
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+
+from auv_marl.env import MultiAUVEnv
+from auv_marl.metrics import success
+from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
+from auv_marl.wrappers import CBFShield
+from baselines import policies, suites
+from baselines.learned import Checkpoint
+
+MIXES = ("learned", "learned motion, teacher broadcasts", "teacher motion, learned broadcasts")
+BINS = (0.0, 0.5, 1.0, 2.0, 5.0, 10.0, np.inf)
+"""Tracking-error bins (m) of the action-difference table."""
+
+
+def run(checkpoint: Checkpoint, case: suites.Case, seed: int, mix: str, record: list) -> bool:
+    """One shielded episode of ``mix``; appends (tracking error, |a - a*|, |a*|) rows."""
+    config = policies.get("learned_shield").configure(case.config(), checkpoint)
+    base = MultiAUVEnv(config)
+    env = CBFShield(base)
+    learned = checkpoint.policy(base)
+    teacher = ExpertPolicy(base, extrapolate=True, broadcast_margin=PREDICTIVE_MARGIN)
+    observations, _ = env.reset(seed=seed)
+    sim = base.simulation
+    collided, infos = False, {}
+    while env.agents:
+        mine, theirs = learned(observations), teacher(observations)
+        if mix == MIXES[0]:
+            errors = sim.tracking_error_array()[0, 0]
+            for index, agent in enumerate(mine):
+                gap = np.linalg.norm(mine[agent][:3] - theirs[agent][:3])
+                record.append((errors[index], gap, np.linalg.norm(theirs[agent][:3])))
+            actions = mine
+        else:
+            motion, bit = (mine, theirs) if mix == MIXES[1] else (theirs, mine)
+            actions = {a: np.concatenate([motion[a][:5], bit[a][5:]]) for a in mine}
+        observations, _, _, _, infos = env.step(actions)
+        collided = collided or any(info["collision"] for info in infos.values())
+    final = max(float(info["position_error"]) for info in infos.values())
+    return success(collided, final, case.tolerance)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint", help="a learned-communication model.zip")
+    parser.add_argument("--scenario", default="dense_swarm", help="a scenario of the full suite")
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(20)), help="seeds")
+    args = parser.parse_args()
+    cases = {case.scenario: case for case in suites.get("full").cases}
+    if args.scenario not in cases:
+        parser.error(f"--scenario {args.scenario!r} is invalid: expected one of {list(cases)}")
+    checkpoint = Checkpoint(args.checkpoint)
+    if checkpoint.comm_mode != "learned":
+        parser.error(f"{args.checkpoint}: comm_mode {checkpoint.comm_mode!r}, expected learned")
+    case = cases[args.scenario]
+    print(f"{args.scenario}, the full suite's episodes, seeds {args.seeds}, under the shield")
+    print("| actions | success |\n| --- | --- |")
+    record: list = []
+    for mix in MIXES:
+        wins = [run(checkpoint, case, seed, mix, record) for seed in args.seeds]
+        print(f"| {mix} | {np.mean(wins):.0%} |", flush=True)
+    rows = np.array(record)
+    print("\n| tracking error (m) | decisions | mean \\|a - a*\\| | mean \\|a*\\| |")
+    print("| --- | --- | --- | --- |")
+    for low, high in itertools.pairwise(BINS):
+        inside = (rows[:, 0] >= low) & (rows[:, 0] < high)
+        if inside.any():
+            gap, size = rows[inside, 1].mean(), rows[inside, 2].mean()
+            print(f"| [{low:g}, {high:g}) | {inside.sum()} | {gap:.3f} | {size:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
