@@ -67,17 +67,26 @@ def run(
     return success(collided, final, case.tolerance), collided, rate
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     parser.add_argument("--scenario", default="dense_swarm", help="a scenario of the full suite")
     parser.add_argument("--seeds", type=int, default=20, help="seeds 0 .. N-1")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--max-time", type=float, default=None, help="episode length, s (default: the suite's)"
+    )
+    args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"--seeds {args.seeds} is invalid: expected an integer >= 1")
     cases = {case.scenario: case for case in suites.get("full").cases}
     if args.scenario not in cases:
         parser.error(f"--scenario {args.scenario!r} is invalid: expected one of {list(cases)}")
     case = cases[args.scenario]
+    if args.max_time is not None:
+        if not args.max_time > 0:
+            parser.error(f"--max-time {args.max_time} is invalid: expected a value > 0 s")
+        case = dataclasses.replace(case, max_time=args.max_time)
     print(f"{args.scenario}, the full suite's episodes, seeds 0..{args.seeds - 1}")
     print("| expert | decisions (s) | success | collisions | broadcasts / agent / s |")
     print("| --- | --- | --- | --- | --- |")

@@ -18,6 +18,7 @@ by the AUV's tracking error at that decision (docs/training.md, "The 12-AUV swar
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import sys
 from pathlib import Path
@@ -38,8 +39,16 @@ BINS = (0.0, 0.5, 1.0, 2.0, 5.0, 10.0, np.inf)
 """Tracking-error bins (m) of the action-difference table."""
 
 
-def run(checkpoint: Checkpoint, case: suites.Case, seed: int, mix: str, record: list) -> bool:
-    """One shielded episode of ``mix``; appends (tracking error, |a - a*|, |a*|) rows."""
+def run(
+    checkpoint: Checkpoint,
+    case: suites.Case,
+    seed: int,
+    mix: str,
+    record: list[tuple[float, float, float]],
+) -> bool:
+    """One shielded episode of ``mix``: its success. For ``learned`` it appends a row per
+    agent and decision: (the AUV's tracking error (m), ||a - a*|| and ||a*|| of the
+    translational accelerations (units of u_m))."""
     config = policies.get("learned_shield").configure(case.config(), checkpoint)
     base = MultiAUVEnv(config)
     env = CBFShield(base)
@@ -65,12 +74,17 @@ def run(checkpoint: Checkpoint, case: suites.Case, seed: int, mix: str, record: 
     return success(collided, final, case.tolerance)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     parser.add_argument("checkpoint", help="a learned-communication model.zip")
     parser.add_argument("--scenario", default="dense_swarm", help="a scenario of the full suite")
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(20)), help="seeds")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--max-time", type=float, default=None, help="episode length, s (default: the suite's)"
+    )
+    args = parser.parse_args(argv)
     cases = {case.scenario: case for case in suites.get("full").cases}
     if args.scenario not in cases:
         parser.error(f"--scenario {args.scenario!r} is invalid: expected one of {list(cases)}")
@@ -78,9 +92,13 @@ def main() -> None:
     if checkpoint.comm_mode != "learned":
         parser.error(f"{args.checkpoint}: comm_mode {checkpoint.comm_mode!r}, expected learned")
     case = cases[args.scenario]
+    if args.max_time is not None:
+        if not args.max_time > 0:
+            parser.error(f"--max-time {args.max_time} is invalid: expected a value > 0 s")
+        case = dataclasses.replace(case, max_time=args.max_time)
     print(f"{args.scenario}, the full suite's episodes, seeds {args.seeds}, under the shield")
     print("| actions | success |\n| --- | --- |")
-    record: list = []
+    record: list[tuple[float, float, float]] = []
     for mix in MIXES:
         wins = [run(checkpoint, case, seed, mix, record) for seed in args.seeds]
         print(f"| {mix} | {np.mean(wins):.0%} |", flush=True)

@@ -4,6 +4,7 @@ import csv
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -391,3 +392,24 @@ def test_like_learned_adds_the_analytic_rows_at_the_checkpoints_interval(tiny_ch
     rows = list(csv.DictReader((out / "episodes.csv").open()))
     assert [row["policy"] for row in rows] == ["expert", "expert@10", "learned_shield"]
     assert [float(row["decision_s"]) for row in rows] == pytest.approx([0.01, 0.1, 0.1])
+
+
+def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys):
+    """benchmarks/decision_rates.py and swarm_diagnosis.py on one short episode: a row
+    per setting, and every agent-decision of the learned runs in the error table."""
+    from benchmarks import decision_rates, swarm_diagnosis
+
+    decision_rates.main(["--max-time", "1", "--seeds", "1"])
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    assert len(rows) == 2 + len(decision_rates.ROWS)
+    rates = [float(row.split("|")[-2]) for row in rows[2:]]
+    assert all(rate > 0 for rate in rates)  # the t = 0 sample at least
+    assert rates[3] == max(rates)  # asking at every decision broadcasts the most
+    model = str(Path(__file__).resolve().parents[1] / "docs/training/reference/model.zip")
+    swarm_diagnosis.main([model, "--max-time", "1", "--seeds", "0"])
+    out = capsys.readouterr().out
+    assert all(f"| {mix} |" in out for mix in swarm_diagnosis.MIXES)
+    table = out.split("mean \\|a*\\| |")[1].splitlines()[2:]
+    assert sum(int(line.split("|")[2]) for line in table if line) == 12 * 10  # 1 s, 0.1 s
+    with pytest.raises(SystemExit):
+        decision_rates.main(["--scenario", "nowhere"])

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+import auv_marl
 from auv_marl.observations import OBSERVATION_VERSION
 from training.imitate import (
     ImitationOptions,
@@ -207,6 +208,24 @@ def test_loss_weights_by_hand():
     np.testing.assert_allclose(half, (relative + standardised) / 2, rtol=1e-5)
 
 
+def test_loss_weights_of_event_mode_labels_and_the_command_line():
+    """Five columns (event mode: no broadcast bit) weigh the same way; the flags reach
+    the options, and the relative loss's own flags are refused with another loss."""
+    from training.imitate import parse
+
+    labels = torch.tensor([[0.0, 0.0, 0.0, 0.01, 0.0], [0.3, 0.0, 0.4, 0.03, 0.0]])
+    weights = loss_weights(labels, "relative", 0.1).numpy()
+    assert weights.shape == (2, 5) and np.isfinite(weights).all()
+    standard = loss_weights(labels, "standardised", 0.1).numpy()
+    np.testing.assert_allclose(standard[0], 1.0 / np.maximum(labels.var(dim=0).numpy(), 1e-6))
+    factor = 1.0 / np.array([0.0001 + 0.01, 0.2509 + 0.01])
+    np.testing.assert_allclose(weights, standard * (factor / factor.mean())[:, None], rtol=1e-5)
+    options = parse(["--loss", "relative", "--relative-floor", "0.3", "--absolute-share", "0.25"])
+    assert (options.loss, options.relative_floor, options.absolute_share) == ("relative", 0.3, 0.25)
+    with pytest.raises(ValueError, match="shape --loss relative only, not --loss 'mse'"):
+        parse(["--loss", "mse", "--relative-floor", "0.3"])
+
+
 def test_the_relative_fit_is_closer_on_small_actions():
     """Against plain MSE, the relative loss fits the small accelerations of consensus
     better (in absolute error), which sets the final team error."""
@@ -255,7 +274,31 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
         capture_output=True, text=True, check=False, cwd=ROOT,
     )  # fmt: skip
     assert done.returncode == 2 and "unknown scenario 'nowhere'" in done.stderr
-    # several validation scenarios: every episode of each counts
+    # several validation scenarios: the mean over every episode of each
     one = select([str(out)], episodes=1, seed=VALIDATION_SEED)[1][0]
+    other = select([str(out)], 1, VALIDATION_SEED, ["obstacles_rl"])[1][0]
     both = select([str(out)], 1, VALIDATION_SEED, ["consensus_rl", "obstacles_rl"])[1][0]
-    assert both["final_error"] != one["final_error"]
+    assert both["final_error"] == pytest.approx((one["final_error"] + other["final_error"]) / 2)
+    # at the checkpoint's decision interval, not the validation scenario's own
+    from baselines.learned import Checkpoint
+    from training.export import validation_config
+    from training.train import load_options
+
+    config = validation_config(Checkpoint(out), load_options(out), "paper")
+    assert auv_marl.scenarios.make("paper").decision_interval == 1
+    assert config.decision_interval == 10 and config.comms.mode == "event"
+    done = subprocess.run(
+        [sys.executable, "training/export.py", str(first), str(tmp_path / "x"),
+         "--validate-on", "obstacles_rl"],
+        capture_output=True, text=True, check=False, cwd=ROOT,
+    )  # fmt: skip
+    assert done.returncode == 2 and "needs two or more models" in done.stderr
+    done = subprocess.run(
+        [sys.executable, "training/export.py", str(first), str(out), str(tmp_path / "y"),
+         "--validate-on", "obstacles_rl", "--episodes", "1"],
+        capture_output=True, text=True, check=False, cwd=ROOT,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    rows = json.loads((tmp_path / "y" / "selection.json").read_text())
+    assert [row["validation_scenarios"] for row in rows] == [["obstacles_rl"]] * 2
+    assert rows[0]["validation_episodes"] == 1

@@ -31,14 +31,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 
 import auv_marl
+from auv_marl.config import EnvConfig
 from baselines.learned import Checkpoint
 from training.common import build_config, evaluate_episodes, framed, summarise_episodes
 from training.train import EVAL_SEED, load_options
 
-__all__ = ["export", "select"]
+__all__ = ["export", "select", "validate", "validation_config"]
 
 VALIDATION_SEED = 2 * EVAL_SEED
 """The first validation seed (20000): above the evaluation seeds 10000, 10001, ..."""
+
+
+def validation_config(checkpoint: Checkpoint, options: dict[str, Any], scenario: str) -> EnvConfig:
+    """``scenario``'s config with the checkpoint's reward, communication mode and decision
+    interval, whatever the scenario's own (a validation scenario may decide every 0.01 s
+    by default)."""
+    config = build_config(scenario, options["comm_mode"], None, options["reward"])
+    return checkpoint.configure(config)
 
 
 def validate(
@@ -55,9 +64,13 @@ def validate(
 
     rows = []
     for scenario in scenarios or [options["scenario"]]:
-        config = build_config(
-            scenario, options["comm_mode"], options["decision_interval"], options["reward"]
-        )
+        config = validation_config(checkpoint, options, scenario)
+        size = auv_marl.parallel_env(config=config).observation_space("auv_1").shape
+        if size != model.observation_space.shape:
+            raise ValueError(
+                f"--validate-on {scenario!r}: observations of shape {size}, but the model "
+                f"{model_path} takes {model.observation_space.shape}"
+            )
         act = framed(predict, checkpoint.frame, config)
         rows += evaluate_episodes(act, config, episodes, seed, shield=options["shield"])
     return summarise_episodes(rows)
@@ -146,14 +159,24 @@ def main(argv: list[str] | None = None) -> int:
                 f"{VALIDATION_SEED} (below are the training and evaluation seeds)"
             )
         scenarios = [name.strip() for name in args.validate_on.split(",") if name.strip()]
+        if scenarios and len(models) < 2:
+            raise ValueError(
+                f"--validate-on {args.validate_on!r}: needs two or more models to choose "
+                "between (one is exported as it is)"
+            )
         for scenario in scenarios:
             auv_marl.scenarios.make(scenario)  # an unknown name fails here, named
         selection = None
         chosen = models[0]
         if len(models) > 1:
             chosen, figures = select(models, args.episodes, args.validation_seed, scenarios)
+            validation = {  # how it was chosen, so that it can be repeated
+                "validation_scenarios": scenarios or "the model's training scenario",
+                "validation_episodes": args.episodes,
+                "validation_first_seed": args.validation_seed,
+            }
             selection = [
-                {"model": m, "chosen": m == chosen, **f}
+                {"model": m, "chosen": m == chosen, **validation, **f}
                 for m, f in zip(models, figures, strict=True)
             ]
             for row in selection:
@@ -164,8 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         path = export(chosen, out, selection)
     except (ValueError, auv_marl.scenarios.UnknownScenarioError) as err:
         # CheckpointError is a ValueError
-        message = err.args[0] if isinstance(err, KeyError) else err
-        print(f"export.py: error: {message}", file=sys.stderr)
+        print(f"export.py: error: {err}", file=sys.stderr)
         return 2
     print(f"wrote {path} ({path.stat().st_size} bytes) and {path.parent / 'config.json'}")
     return 0

@@ -21,8 +21,9 @@ ages make the prediction possible); ``paper``, the paper's IET consensus + CBF-Q
 its trigger (28).
 
 The learner is the actor of SB3's PPO ``MlpPolicy`` (the network ``train.py`` trains;
-``--net`` sets its hidden layers), fitted by mean-squared error of its mean action to
-the teacher's, in the frame it acts in (``--frame heading``, the default: each agent's
+``--net`` sets its hidden layers), fitted by a weighted squared error of its mean action
+to the teacher's (``--loss``, :data:`LOSSES`; ``relative`` by default), in the frame it
+acts in (``--frame heading``, the default: each agent's
 heading frame, :class:`auv_marl.observations.HeadingFrame`, so the policy does not
 depend on the path's heading). In ``learned`` communication mode the 6th component's
 label is +1 where the teacher asks for a broadcast, else -1 (with
@@ -40,8 +41,9 @@ the other choice of a binary decision often enough to learn the broadcast econom
 Writes OUT/model.zip (a PPO model: ``train.py --init``, ``training/evaluate.py`` and
 ``auv-marl benchmark --checkpoint`` take it), OUT/config.json (the env options, as
 train.py writes them, and the imitation settings) and OUT/imitation.json (per round:
-samples, training loss, held-out action error, the learner's episode metrics under the
-shield on the evaluation seeds).
+samples, training loss (the weighted one, its weights from that round's data: not
+comparable across rounds or losses), held-out action error (plain RMS), the learner's
+episode metrics under the shield on the evaluation seeds).
 """
 
 from __future__ import annotations
@@ -98,6 +100,9 @@ weigh as much as the broadcast decision's +-1). ``relative``: standardised, and 
 sample's acceleration error also divided by ||label||^2 + floor^2 (units of u_m,
 ``--relative-floor``): the small corrections near consensus, which set the final error,
 weigh more than under ``standardised``, the saturated ones of a large transient less."""
+VARIANCE_FLOOR = 1e-6
+"""The variance (units of u_m^2) below which a label component is weighted as if it
+varied by 0.1 % of u_m (``standardised`` and ``relative``)."""
 TEACHERS = ("predictive", "paper")
 """``paper``: the paper's controller; ``predictive``: the same with every held broadcast
 extrapolated and, in learned mode, a trigger on the neighbours' prediction error shifted
@@ -175,6 +180,15 @@ class ImitationOptions:
         floor = self.relative_floor
         if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not 0 < floor <= 10:
             raise ValueError(f"--relative-floor {floor!r} is invalid: expected a value in (0, 10]")
+        if self.loss != "relative" and (
+            self.relative_floor != ImitationOptions.relative_floor
+            or self.absolute_share != ImitationOptions.absolute_share
+        ):
+            raise ValueError(
+                f"--relative-floor {self.relative_floor!r} / --absolute-share "
+                f"{self.absolute_share!r}: these shape --loss relative only, not "
+                f"--loss {self.loss!r}"
+            )
         share = self.absolute_share
         if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 <= share <= 1:
             raise ValueError(f"--absolute-share {share!r} is invalid: expected a value in [0, 1]")
@@ -306,8 +320,10 @@ def loss_weights(
     weights = torch.ones_like(labels)
     if loss == "mse":
         return weights
-    # a constant component (variance floored at 1e-6) is not blown up
-    weights = weights / torch.clamp(labels.var(dim=0, keepdim=True), min=1e-6)
+    # Each component's own spread: the attitude accelerations (variance about 1e-4 on
+    # consensus_rl) get weights near 1e4, their errors being as small. The floor keeps a
+    # constant component's weight finite (a spread of 0.1 % of u_m).
+    weights = weights / torch.clamp(labels.var(dim=0, keepdim=True), min=VARIANCE_FLOOR)
     if loss == "relative":
         factor = 1.0 / (torch.sum(labels[:, :5] ** 2, dim=1, keepdim=True) + floor**2)
         factor = (1.0 - absolute_share) * factor / factor.mean() + absolute_share
@@ -318,8 +334,8 @@ def loss_weights(
 def fit(
     model: PPO, observations: np.ndarray, labels: np.ndarray, options: ImitationOptions
 ) -> float:
-    """Fit the actor's mean to the labels by minibatch MSE (Adam), each component's error
-    divided by its labels' variance under ``--loss standardised``; the final epoch's loss."""
+    """Fit the actor's mean to the labels by minibatch weighted squared error (Adam), the
+    weights of :func:`loss_weights` for ``--loss``; the final epoch's (weighted) loss."""
     generator = torch.Generator().manual_seed(options.seed)
     actor = [
         *model.policy.pi_features_extractor.parameters(),
@@ -485,7 +501,9 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         default=defaults.loss,
         help=f"one of {LOSSES}: standardised divides each action component's squared error "
         "by its labels' variance (the accelerations, 0.04-0.2 of u_m, weigh as much as the "
-        "broadcast's +-1); mse does not",
+        "broadcast's +-1); relative also divides each sample's acceleration error by "
+        "||a*||^2 + floor^2 (the small corrections near consensus weigh more); mse does "
+        "neither",
     )
     parser.add_argument(
         "--relative-floor",
