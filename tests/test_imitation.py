@@ -113,11 +113,20 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
     ]
     assert all(moved)
     with pytest.raises(ValueError, match="acts in the heading frame; this run trains in the world"):
-        TrainOptions(init=str(path), frame="world")
+        TrainOptions(init=str(path), frame="world", comm_mode="learned")
+    # the communication mode and the decision interval it was trained with
+    with pytest.raises(ValueError, match="trained with --comm-mode learned; this run has"):
+        TrainOptions(init=str(path), scenario="consensus_rl", comm_mode="event")
+    with pytest.warns(UserWarning, match="decides every 10 physics steps; this run every 5"):
+        TrainOptions(init=str(path), scenario="consensus_rl", comm_mode="learned",
+                     decision_interval=5)  # fmt: skip
+    with pytest.raises(ValueError, match="decides every 10 physics steps; this run every 5"):
+        TrainOptions(resume=str(started), scenario="consensus_rl", comm_mode="learned",
+                     decision_interval=5)  # fmt: skip
     with pytest.raises(ValueError, match="--critic-warmup needs --init"):
         TrainOptions(critic_warmup=10)
     with pytest.raises(ValueError, match="--critic-warmup -1"):
-        TrainOptions(critic_warmup=-1, init=str(path))
+        TrainOptions(critic_warmup=-1, init=str(path), comm_mode="learned")
 
 
 @pytest.mark.parametrize(

@@ -21,6 +21,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+import auv_marl
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
 from training.common import (
@@ -61,19 +63,30 @@ BUILT_IN = {"ppo": {"n_steps": 512, "batch_size": 256}, "sac": {"batch_size": 25
 """The algorithms' settings without a config file or flags (SB3's defaults otherwise)."""
 
 
-def _written_frame(model: str | None) -> str | None:
-    """The frame recorded beside ``model`` (its config.json, or its run's for a file in
-    OUT/checkpoints/), "world" for a file of before frames, None if there is none."""
+def _written_options(model: str | None) -> dict[str, Any] | None:
+    """The options recorded beside ``model`` (its config.json, or its run's for a file in
+    OUT/checkpoints/), None if there are none (or they cannot be read)."""
     if model is None or not Path(model).is_file():
         return None
     folder = Path(model).parent
     for config in (folder / "config.json", folder.parent / "config.json"):
         if config.is_file():
             try:
-                return str(json.loads(config.read_text())["options"].get("frame", "world"))
-            except (json.JSONDecodeError, KeyError, TypeError, AttributeError):
+                options = json.loads(config.read_text())["options"]
+            except (json.JSONDecodeError, KeyError, TypeError):
                 return None
+            return options if isinstance(options, dict) else None
     return None
+
+
+def _interval(scenario: Any, interval: Any) -> int | None:
+    """A run's decision interval: its own, else its scenario's (None if unknown)."""
+    if interval is not None:
+        return int(interval)
+    try:
+        return int(auv_marl.scenarios.make(str(scenario)).decision_interval)
+    except KeyError:  # an unknown scenario: it cannot be resolved
+        return None
 
 
 def load_settings(path: str | None) -> dict[str, dict[str, Any]]:
@@ -134,14 +147,34 @@ class TrainOptions:
         if self.resume is not None and not Path(self.resume).is_file():
             raise ValueError(f"--resume {self.resume!r}: no such checkpoint file")
         for flag, model in (("--resume", self.resume), ("--init", self.init)):
-            # a model's own config.json says its frame (a checkpoint in OUT/checkpoints/:
-            # its run's); without one the frame cannot be checked
-            written = _written_frame(model)
-            if written is not None and written != self.frame:
+            # a model's own config.json says its frame, communication mode and decision
+            # interval (a checkpoint in OUT/checkpoints/: its run's); without one they
+            # cannot be checked
+            written = _written_options(model)
+            if written is None:
+                continue
+            frame = str(written.get("frame", "world"))  # (a file of before frames)
+            if frame != self.frame:
                 raise ValueError(
-                    f"{flag} {model!r} acts in the {written} frame; this run trains in the "
-                    f"{self.frame} frame (--frame {written})"
+                    f"{flag} {model!r} acts in the {frame} frame; this run trains in the "
+                    f"{self.frame} frame (--frame {frame})"
                 )
+            mode = written.get("comm_mode")
+            if mode is not None and mode != self.comm_mode:
+                raise ValueError(
+                    f"{flag} {model!r} was trained with --comm-mode {mode}; this run has "
+                    f"--comm-mode {self.comm_mode}"
+                )
+            theirs = _interval(written.get("scenario"), written.get("decision_interval"))
+            ours = _interval(self.scenario, self.decision_interval)
+            if theirs is not None and theirs != ours:
+                message = (
+                    f"{flag} {model!r} decides every {theirs} physics steps; this run every "
+                    f"{ours} (--decision-interval {theirs} to match)"
+                )
+                if flag == "--resume":
+                    raise ValueError(message)
+                warnings.warn(message + ": fine-tuning at another rate", stacklevel=2)
         check_integers(self, {"critic_warmup": 0})
         if self.critic_warmup and self.init is None:
             raise ValueError("--critic-warmup needs --init (a policy whose critic is untrained)")
