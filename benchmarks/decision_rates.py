@@ -1,17 +1,23 @@
 """What a 12-AUV team loses when broadcasts are decided at the policy's rate.
 
-    python benchmarks/decision_rates.py [--scenario dense_swarm] [--seeds 20]
+    python benchmarks/decision_rates.py [--scenario dense_swarm] [--seeds 20] [--first-seed 0]
 
-The analytic experts on the full suite's episodes of a scenario (its length and
-tolerance, seeds 0 .. N-1): success rate (no collision, final team error within the
-tolerance), collisions and broadcasts per agent per second, for
+The analytic experts on the episodes of a scenario (a full-suite scenario with the
+suite's length and tolerance, any other as registered), seeds from ``--first-seed``:
+success rate (no collision, final team error within the tolerance), collisions, mean
+final team error and broadcasts per agent per second (the forced window-start samples
+included), for
 
 - the predictive expert (``extrapolate=True``, margin ``PREDICTIVE_MARGIN``) in learned
   communication, deciding every 1, 5 and 10 physics steps: its broadcasts can only
   leave at its decisions; and at margin -20, asking to broadcast at every decision;
 - the same consensus with the paper's trigger (28) evaluated by the environment at
   every physics step (event communication), deciding every 10 steps;
-- the paper's expert (no extrapolation) in learned communication, every 10 steps.
+- the paper's expert (no extrapolation) in learned communication, every 10 steps;
+- the paper's expert on symmetric predictions, every 10 steps: every held broadcast,
+  its own as well as its neighbours', replaced by its constant-velocity prediction
+  (:func:`symmetric_prediction`; the predictive expert uses its own true state instead),
+  at the paper's trigger (28) on the prediction error (margin 0) and at margin -2.5.
 
 It separates the two effects of a 0.1 s decision interval: the held acceleration and
 the held broadcast decision (docs/training.md, "The 12-AUV swarm").
@@ -28,8 +34,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
+import auv_marl
 from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import success
+from auv_marl.observations import ObservationLayout
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
 from baselines import suites
 
@@ -41,13 +49,44 @@ ROWS = (
     ("predictive, broadcasting at every decision", True, -20.0, "learned", 10),
     ("predictive, trigger (28) every physics step", True, 0.0, "event", 10),
     ("paper's expert, learned comm", False, 0.0, "learned", 10),
+    ("symmetric predictions, learned comm", "symmetric", 0.0, "learned", 10),
+    ("symmetric predictions, learned comm", "symmetric", PREDICTIVE_MARGIN, "learned", 10),
 )
 
 
+def symmetric_prediction(obs: np.ndarray, layout: ObservationLayout, period: float) -> np.ndarray:
+    """Observations (n, size) with every held broadcast replaced by its constant-velocity
+    prediction hat x + hat v a (a: its age, s): the own one in the leader-relative and
+    neighbour slots and in the measurement error (which the trigger then measures), each
+    neighbour's in its slot. Velocities stay as held."""
+    out = obs.copy()
+    p, s = layout.position_scale, layout.velocity_scale
+    own_v = out[:, layout["own_velocity"].slice] * s
+    error = out[:, layout["measurement_error"].slice].reshape(len(out), 10)
+    hat_v = own_v + error[:, 5:] * s
+    own_shift = hat_v * (out[:, layout["window"].start + 2] * period)[:, None]  # m
+    error[:, :5] += own_shift / p
+    out[:, layout["measurement_error"].slice] = error.reshape(len(out), -1)
+    leader = out[:, layout["leader_relative"].slice].reshape(len(out), 10)
+    pinned = out[:, layout["pinned"].start] > 0
+    leader[pinned, :5] += (own_shift / p)[pinned]
+    out[:, layout["leader_relative"].slice] = leader.reshape(len(out), -1)
+    slots = out[:, layout["neighbour_relative"].slice].reshape(len(out), -1, 10)
+    real = out[:, layout["neighbour_mask"].slice] > 0
+    ages = out[:, layout["neighbour_age"].slice] * period
+    for slot in range(slots.shape[1]):
+        neighbour_v = hat_v - slots[:, slot, 5:] * s
+        shift = (own_shift - neighbour_v * ages[:, slot, None]) / p
+        slots[real[:, slot], slot, :5] += shift[real[:, slot]]
+    out[:, layout["neighbour_relative"].slice] = slots.reshape(len(out), -1)
+    return out
+
+
 def run(
-    case: suites.Case, seed: int, extrapolate: bool, margin: float, mode: str, interval: int
-) -> tuple[bool, bool, float]:
-    """(success, collided, broadcasts per agent per second) of one episode."""
+    case: suites.Case, seed: int, extrapolate: bool | str, margin: float, mode: str, interval: int
+) -> tuple[bool, bool, float, float]:
+    """(success, collided, broadcasts per agent per second, final team error m) of one
+    episode."""
     config = case.config()
     config = dataclasses.replace(
         config,
@@ -55,16 +94,23 @@ def run(
         comms=dataclasses.replace(config.comms, mode=mode),
     )
     env = MultiAUVEnv(config)
-    policy = ExpertPolicy(env, extrapolate=extrapolate, broadcast_margin=margin)
+    symmetric = extrapolate == "symmetric"
+    policy = ExpertPolicy(env, extrapolate=bool(extrapolate) and not symmetric,
+                          broadcast_margin=margin)  # fmt: skip
+    agents = env.possible_agents
     observations, _ = env.reset(seed=seed)
     collided, infos = False, {}
     while env.agents:
-        observations, _, _, _, infos = env.step(policy(observations))
+        stacked = np.stack([observations[a] for a in agents])
+        if symmetric:
+            stacked = symmetric_prediction(stacked, env.observation_layout, config.comms.period)
+        actions = dict(zip(agents, policy.act(stacked), strict=True))
+        observations, _, _, _, infos = env.step(actions)
         collided = collided or any(info["collision"] for info in infos.values())
     final = max(float(info["position_error"]) for info in infos.values())
     duration = float(env.simulation.time[0])
     rate = float(np.mean([info["trigger_count"] for info in infos.values()])) / duration
-    return success(collided, final, case.tolerance), collided, rate
+    return success(collided, final, case.tolerance), collided, rate, final
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -72,7 +118,8 @@ def main(argv: list[str] | None = None) -> None:
         description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
     parser.add_argument("--scenario", default="dense_swarm", help="a scenario of the full suite")
-    parser.add_argument("--seeds", type=int, default=20, help="seeds 0 .. N-1")
+    parser.add_argument("--seeds", type=int, default=20, help="N seeds from --first-seed")
+    parser.add_argument("--first-seed", type=int, default=0, help="the first seed")
     parser.add_argument(
         "--max-time", type=float, default=None, help="episode length, s (default: the suite's)"
     )
@@ -80,23 +127,28 @@ def main(argv: list[str] | None = None) -> None:
     if args.seeds < 1:
         parser.error(f"--seeds {args.seeds} is invalid: expected an integer >= 1")
     cases = {case.scenario: case for case in suites.get("full").cases}
-    if args.scenario not in cases:
-        parser.error(f"--scenario {args.scenario!r} is invalid: expected one of {list(cases)}")
-    case = cases[args.scenario]
+    if args.scenario not in cases and args.scenario not in auv_marl.scenarios.names():
+        parser.error(
+            f"--scenario {args.scenario!r} is invalid: expected one of {auv_marl.scenarios.names()}"
+        )
+    # the full suite's case (its length and tolerance), else the scenario as registered
+    case = cases.get(args.scenario, suites.Case(args.scenario))
     if args.max_time is not None:
         if not args.max_time > 0:
             parser.error(f"--max-time {args.max_time} is invalid: expected a value > 0 s")
         case = dataclasses.replace(case, max_time=args.max_time)
-    print(f"{args.scenario}, the full suite's episodes, seeds 0..{args.seeds - 1}")
-    print("| expert | decisions (s) | success | collisions | broadcasts / agent / s |")
-    print("| --- | --- | --- | --- | --- |")
+    last = args.first_seed + args.seeds - 1
+    print(f"{args.scenario}, {case.config().max_time:g} s, seeds {args.first_seed}..{last}")
+    print("| expert | margin | decisions (s) | success | collisions | final error (m) | "
+          "broadcasts / agent / s |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for name, extrapolate, margin, mode, interval in ROWS:
         runs = [run(case, seed, extrapolate, margin, mode, interval) for seed in range(args.seeds)]
-        wins, collisions, rates = zip(*runs, strict=True)
+        wins, collisions, rates, finals = zip(*runs, strict=True)
         decision = interval * case.config().dynamics.dt
         print(
-            f"| {name} | {decision:.2g} | {np.mean(wins):.0%} | {sum(collisions)} | "
-            f"{np.mean(rates):.3g} |",
+            f"| {name} | {margin:.3g} | {decision:.2g} | {np.mean(wins):.0%} | "
+            f"{sum(collisions)} | {np.mean(finals):.3g} | {np.mean(rates):.3g} |",
             flush=True,
         )
 
