@@ -14,10 +14,12 @@ included), for
 - the same consensus with the paper's trigger (28) evaluated by the environment at
   every physics step (event communication), deciding every 10 steps;
 - the paper's expert (no extrapolation) in learned communication, every 10 steps;
-- the paper's expert on symmetric predictions, every 10 steps: every held broadcast,
-  its own as well as its neighbours', replaced by its constant-velocity prediction
-  (:func:`symmetric_prediction`; the predictive expert uses its own true state instead),
-  at the paper's trigger (28) on the prediction error (margin 0) and at margin -2.5.
+- the paper's expert on predicted observations (:func:`predicted_observations`), every
+  10 steps: each neighbour's held broadcast replaced by its constant-velocity
+  prediction, as the predictive expert does, but the own state in the consensus moved
+  half or all the way from the true state (the predictive expert's) to the own
+  prediction, the one the neighbours make of it (all the way: symmetric), at the
+  trigger (28) on the prediction error (margin 0) and at margin -2.5.
 
 It separates the two effects of a 0.1 s decision interval: the held acceleration and
 the held broadcast decision (docs/training.md, "The 12-AUV swarm").
@@ -42,48 +44,62 @@ from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
 from baselines import suites
 
 ROWS = (
-    # name, extrapolate, broadcast margin, communication mode, decision interval
+    # name, extrapolate (True: the predictive expert; a number: the paper's expert on
+    # predicted_observations with that own share), broadcast margin, mode, interval
     ("predictive, learned comm", True, PREDICTIVE_MARGIN, "learned", 1),
     ("predictive, learned comm", True, PREDICTIVE_MARGIN, "learned", 5),
     ("predictive, learned comm", True, PREDICTIVE_MARGIN, "learned", 10),
     ("predictive, broadcasting at every decision", True, -20.0, "learned", 10),
     ("predictive, trigger (28) every physics step", True, 0.0, "event", 10),
     ("paper's expert, learned comm", False, 0.0, "learned", 10),
-    ("symmetric predictions, learned comm", "symmetric", 0.0, "learned", 10),
-    ("symmetric predictions, learned comm", "symmetric", PREDICTIVE_MARGIN, "learned", 10),
+    ("own state halfway to its prediction, learned comm", 0.5, 0.0, "learned", 10),
+    ("own state halfway to its prediction, learned comm", 0.5, PREDICTIVE_MARGIN, "learned", 10),
+    ("symmetric predictions, learned comm", 1.0, 0.0, "learned", 10),
+    ("symmetric predictions, learned comm", 1.0, PREDICTIVE_MARGIN, "learned", 10),
 )
 
 
-def symmetric_prediction(obs: np.ndarray, layout: ObservationLayout, period: float) -> np.ndarray:
-    """Observations (n, size) with every held broadcast replaced by its constant-velocity
-    prediction hat x + hat v a (a: its age, s): the own one in the leader-relative and
-    neighbour slots and in the measurement error (which the trigger then measures), each
-    neighbour's in its slot. Velocities stay as held."""
+def predicted_observations(
+    obs: np.ndarray, layout: ObservationLayout, period: float, own_share: float
+) -> np.ndarray:
+    """Observations (n, size) in which each neighbour's held broadcast is replaced by its
+    constant-velocity prediction hat x_j + hat v_j a_j (a_j: its age, s), the
+    measurement error by the own prediction's error hat x_i + hat v_i a_i - x_i (what
+    the trigger then measures), and the own state in the leader-relative and neighbour
+    slots by the true state moved ``own_share`` of the way to the own prediction
+    hat x_i + hat v_i a_i: 0 is the predictive expert's (``extrapolate=True``: its own
+    true state), 1 the symmetric one (the neighbours' prediction of it). Velocities of
+    the held broadcasts stay as held; for the paper's expert (``extrapolate=False``)."""
     out = obs.copy()
+    n = len(out)
     p, s = layout.position_scale, layout.velocity_scale
-    own_v = out[:, layout["own_velocity"].slice] * s
-    error = out[:, layout["measurement_error"].slice].reshape(len(out), 10)
-    hat_v = own_v + error[:, 5:] * s
-    own_shift = hat_v * (out[:, layout["window"].start + 2] * period)[:, None]  # m
-    error[:, :5] += own_shift / p
-    out[:, layout["measurement_error"].slice] = error.reshape(len(out), -1)
-    leader = out[:, layout["leader_relative"].slice].reshape(len(out), 10)
+    error = obs[:, layout["measurement_error"].slice].reshape(n, 10)  # hat z_i - z_i
+    hat_v = out[:, layout["own_velocity"].slice] * s + error[:, 5:] * s
+    own_shift = hat_v * (out[:, layout["window"].start + 2] * period)[:, None] / p
+    # the own held state -> the true one, then own_share of the way to the prediction
+    own = -(1.0 - own_share) * error  # (1 - share) (z_i - hat z_i) ...
+    own[:, :5] += own_share * own_shift  # ... + share (hat v_i a_i), positions only
+    measured = error.copy()
+    measured[:, :5] += own_shift
+    out[:, layout["measurement_error"].slice] = measured.reshape(n, -1)
+    leader = out[:, layout["leader_relative"].slice].reshape(n, 10)
     pinned = out[:, layout["pinned"].start] > 0
-    leader[pinned, :5] += (own_shift / p)[pinned]
-    out[:, layout["leader_relative"].slice] = leader.reshape(len(out), -1)
-    slots = out[:, layout["neighbour_relative"].slice].reshape(len(out), -1, 10)
+    leader[pinned] += own[pinned]
+    out[:, layout["leader_relative"].slice] = leader.reshape(n, -1)
+    slots = out[:, layout["neighbour_relative"].slice].reshape(n, -1, 10)
     real = out[:, layout["neighbour_mask"].slice] > 0
     ages = out[:, layout["neighbour_age"].slice] * period
     for slot in range(slots.shape[1]):
-        neighbour_v = hat_v - slots[:, slot, 5:] * s
-        shift = (own_shift - neighbour_v * ages[:, slot, None]) / p
-        slots[real[:, slot], slot, :5] += shift[real[:, slot]]
-    out[:, layout["neighbour_relative"].slice] = slots.reshape(len(out), -1)
+        neighbour_v = hat_v - slots[:, slot, 5:] * s  # hat v_j
+        shifted = slots[:, slot] + own
+        shifted[:, :5] -= neighbour_v * ages[:, slot, None] / p
+        slots[real[:, slot], slot] = shifted[real[:, slot]]
+    out[:, layout["neighbour_relative"].slice] = slots.reshape(n, -1)
     return out
 
 
 def run(
-    case: suites.Case, seed: int, extrapolate: bool | str, margin: float, mode: str, interval: int
+    case: suites.Case, seed: int, extrapolate: bool | float, margin: float, mode: str, interval: int
 ) -> tuple[bool, bool, float, float]:
     """(success, collided, broadcasts per agent per second, final team error m) of one
     episode."""
@@ -94,16 +110,16 @@ def run(
         comms=dataclasses.replace(config.comms, mode=mode),
     )
     env = MultiAUVEnv(config)
-    symmetric = extrapolate == "symmetric"
-    policy = ExpertPolicy(env, extrapolate=bool(extrapolate) and not symmetric,
-                          broadcast_margin=margin)  # fmt: skip
+    share = None if isinstance(extrapolate, bool) else float(extrapolate)
+    policy = ExpertPolicy(env, extrapolate=extrapolate is True, broadcast_margin=margin)
     agents = env.possible_agents
     observations, _ = env.reset(seed=seed)
     collided, infos = False, {}
     while env.agents:
         stacked = np.stack([observations[a] for a in agents])
-        if symmetric:
-            stacked = symmetric_prediction(stacked, env.observation_layout, config.comms.period)
+        if share is not None:
+            layout, period = env.observation_layout, config.comms.period
+            stacked = predicted_observations(stacked, layout, period, share)
         actions = dict(zip(agents, policy.act(stacked), strict=True))
         observations, _, _, _, infos = env.step(actions)
         collided = collided or any(info["collision"] for info in infos.values())

@@ -413,3 +413,31 @@ def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys):
     assert sum(int(line.split("|")[2]) for line in table if line) == 12 * 10  # 1 s, 0.1 s
     with pytest.raises(SystemExit):
         decision_rates.main(["--scenario", "nowhere"])
+
+
+def test_predicted_observations_at_share_0_are_the_predictive_expert_s():
+    """benchmarks/decision_rates.py's transform with the own true state (share 0) makes
+    the paper's expert act as ExpertPolicy(extrapolate=True) does, decision by decision."""
+    from auv_marl.env import MultiAUVEnv
+    from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
+    from benchmarks.decision_rates import predicted_observations
+
+    config = auv_marl.scenarios.make("obstacles_rl")
+    config = dataclasses.replace(config, comms=dataclasses.replace(config.comms, mode="learned"))
+    env = MultiAUVEnv(config)
+    predictive = ExpertPolicy(env, extrapolate=True, broadcast_margin=PREDICTIVE_MARGIN)
+    paper = ExpertPolicy(env, broadcast_margin=PREDICTIVE_MARGIN)
+    observations, _ = env.reset(seed=3)
+    agents = env.possible_agents
+    moved = 0.0
+    for _ in range(60):
+        stacked = np.stack([observations[a] for a in agents])
+        expected = predictive.act(stacked)
+        seen = predicted_observations(stacked, env.observation_layout, config.comms.period, 0.0)
+        np.testing.assert_allclose(paper.act(seen), expected, atol=1e-6)
+        symmetric = predicted_observations(
+            stacked, env.observation_layout, config.comms.period, 1.0
+        )
+        moved = max(moved, float(np.abs(symmetric - seen).max()))
+        observations, *_ = env.step(dict(zip(agents, expected, strict=True)))
+    assert moved > 0  # the own prediction differs from the own true state
