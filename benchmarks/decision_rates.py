@@ -153,13 +153,13 @@ def main(argv: list[str] | None = None) -> None:
         if not args.max_time > 0:
             parser.error(f"--max-time {args.max_time} is invalid: expected a value > 0 s")
         case = dataclasses.replace(case, max_time=args.max_time)
-    last = args.first_seed + args.seeds - 1
-    print(f"{args.scenario}, {case.config().max_time:g} s, seeds {args.first_seed}..{last}")
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    print(f"{args.scenario}, {case.config().max_time:g} s, seeds {seeds[0]}..{seeds[-1]}")
     print("| expert | margin | decisions (s) | success | collisions | final error (m) | "
           "broadcasts / agent / s |")  # fmt: skip
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for name, extrapolate, margin, mode, interval in ROWS:
-        runs = [run(case, seed, extrapolate, margin, mode, interval) for seed in range(args.seeds)]
+        runs = [run(case, seed, extrapolate, margin, mode, interval) for seed in seeds]
         wins, collisions, rates, finals = zip(*runs, strict=True)
         decision = interval * case.config().dynamics.dt
         print(

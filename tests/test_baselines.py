@@ -394,6 +394,21 @@ def test_like_learned_adds_the_analytic_rows_at_the_checkpoints_interval(tiny_ch
     assert [float(row["decision_s"]) for row in rows] == pytest.approx([0.01, 0.1, 0.1])
 
 
+def test_decision_rates_runs_the_seeds_it_names(monkeypatch, capsys):
+    from benchmarks import decision_rates
+
+    seen: list[int] = []
+
+    def fake_run(case, seed, *rest):
+        seen.append(seed)
+        return True, False, 1.0, 0.1
+
+    monkeypatch.setattr(decision_rates, "run", fake_run)
+    decision_rates.main(["--scenario", "obstacles_rl", "--first-seed", "7", "--seeds", "2"])
+    assert seen == [7, 8] * len(decision_rates.ROWS)
+    assert "seeds 7..8" in capsys.readouterr().out
+
+
 def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys):
     """benchmarks/decision_rates.py and swarm_diagnosis.py on one short episode: a row
     per setting, and every agent-decision of the learned runs in the error table."""

@@ -254,6 +254,12 @@ def test_the_relative_fit_is_closer_on_small_actions():
     assert errors["relative"] < errors["mse"], errors
 
 
+def _export_cli(*args: str) -> subprocess.CompletedProcess:
+    """training/export.py ARGS, run as a user would."""
+    command = [sys.executable, "training/export.py", *args]
+    return subprocess.run(command, capture_output=True, text=True, check=False, cwd=ROOT)
+
+
 def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
     from training.export import VALIDATION_SEED, export, select
 
@@ -271,17 +277,11 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
     chosen, figures = select([str(out), str(tuned)], episodes=1, seed=VALIDATION_SEED)
     assert chosen == str(out)  # the same policy: the first of equals
     assert figures[0]["final_error"] == figures[1]["final_error"]
-    done = subprocess.run(
-        [sys.executable, "training/export.py", str(first), str(tmp_path / "x"),
-         "--validation-seed", "5"],
-        capture_output=True, text=True, check=False, cwd=ROOT,
-    )  # fmt: skip
+    done = _export_cli(str(first), str(tmp_path / "x"), "--validation-seed", "5")
     assert done.returncode == 2 and "--validation-seed 5 is invalid" in done.stderr
-    done = subprocess.run(
-        [sys.executable, "training/export.py", str(first), str(tuned), str(tmp_path / "x"),
-         "--validate-on", "consensus_rl,nowhere"],
-        capture_output=True, text=True, check=False, cwd=ROOT,
-    )  # fmt: skip
+    done = _export_cli(
+        str(first), str(tuned), str(tmp_path / "x"), "--validate-on", "consensus_rl,nowhere"
+    )
     assert done.returncode == 2 and "unknown scenario 'nowhere'" in done.stderr
     # several validation scenarios: the mean over every episode of each
     one = select([str(out)], episodes=1, seed=VALIDATION_SEED)[1][0]
@@ -296,17 +296,17 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
     config = validation_config(Checkpoint(out), load_options(out), "paper")
     assert auv_marl.scenarios.make("paper").decision_interval == 1
     assert config.decision_interval == 10 and config.comms.mode == "event"
-    done = subprocess.run(
-        [sys.executable, "training/export.py", str(first), str(tmp_path / "x"),
-         "--validate-on", "obstacles_rl"],
-        capture_output=True, text=True, check=False, cwd=ROOT,
-    )  # fmt: skip
+    done = _export_cli(str(first), str(tmp_path / "x"), "--validate-on", "obstacles_rl")
     assert done.returncode == 2 and "needs two or more models" in done.stderr
-    done = subprocess.run(
-        [sys.executable, "training/export.py", str(first), str(out), str(tmp_path / "y"),
-         "--validate-on", "obstacles_rl", "--episodes", "1"],
-        capture_output=True, text=True, check=False, cwd=ROOT,
-    )  # fmt: skip
+    done = _export_cli(
+        str(first),
+        str(out),
+        str(tmp_path / "y"),
+        "--validate-on",
+        "obstacles_rl",
+        "--episodes",
+        "1",
+    )
     assert done.returncode == 0, done.stderr
     rows = json.loads((tmp_path / "y" / "selection.json").read_text())
     assert [row["validation_scenarios"] for row in rows] == [["obstacles_rl"]] * 2
