@@ -14,12 +14,10 @@ included), for
 - the same consensus with the paper's trigger (28) evaluated by the environment at
   every physics step (event communication), deciding every 10 steps;
 - the paper's expert (no extrapolation) in learned communication, every 10 steps;
-- the paper's expert on predicted observations (:func:`predicted_observations`), every
-  10 steps: each neighbour's held broadcast replaced by its constant-velocity
-  prediction, as the predictive expert does, but the own state in the consensus moved
-  half or all the way from the true state (the predictive expert's) to the own
-  prediction, the one the neighbours make of it (all the way: symmetric), at the
-  trigger (28) on the prediction error (margin 0) and at margin -2.5.
+- the predictive expert with the own state in the consensus moved half or all the way
+  from the true state to the own prediction, the one the neighbours make of it
+  (``ExpertPolicy(extrapolate=True, own_share=...)``; all the way: symmetric), every 10
+  steps, at the trigger (28) on the prediction error (margin 0) and at margin -2.5.
 
 It separates the two effects of a 0.1 s decision interval: the held acceleration and
 the held broadcast decision (docs/training.md, "The 12-AUV swarm").
@@ -31,6 +29,7 @@ import argparse
 import dataclasses
 import sys
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -39,13 +38,13 @@ import numpy as np
 import auv_marl
 from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import success
-from auv_marl.observations import ObservationLayout
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
+from auv_marl.wrappers import CBFShield
 from baselines import suites
 
 ROWS = (
-    # name, extrapolate (True: the predictive expert; a number: the paper's expert on
-    # predicted_observations with that own share), broadcast margin, mode, interval
+    # name, extrapolate (True: the predictive expert; a number: the same with that
+    # own_share), broadcast margin, mode, interval
     ("predictive, learned comm", True, PREDICTIVE_MARGIN, "learned", 1),
     ("predictive, learned comm", True, PREDICTIVE_MARGIN, "learned", 5),
     ("predictive, learned comm", True, PREDICTIVE_MARGIN, "learned", 10),
@@ -56,75 +55,44 @@ ROWS = (
     ("own state halfway to its prediction, learned comm", 0.5, PREDICTIVE_MARGIN, "learned", 10),
     ("symmetric predictions, learned comm", 1.0, 0.0, "learned", 10),
     ("symmetric predictions, learned comm", 1.0, PREDICTIVE_MARGIN, "learned", 10),
+    ("own state 3/4 of the way to its prediction, learned comm", 0.75, 0.0, "learned", 10),
+    ("own state 3/4 of the way to its prediction, learned comm", 0.75, 0.5, "learned", 10),
 )
 
 
-def predicted_observations(
-    obs: np.ndarray, layout: ObservationLayout, period: float, own_share: float
-) -> np.ndarray:
-    """Observations (n, size) in which each neighbour's held broadcast is replaced by its
-    constant-velocity prediction hat x_j + hat v_j a_j (a_j: its age, s), the
-    measurement error by the own prediction's error hat x_i + hat v_i a_i - x_i (what
-    the trigger then measures), and the own state in the leader-relative and neighbour
-    slots by the true state moved ``own_share`` of the way to the own prediction
-    hat x_i + hat v_i a_i: 0 is the predictive expert's (``extrapolate=True``: its own
-    true state), 1 the symmetric one (the neighbours' prediction of it). Velocities of
-    the held broadcasts stay as held; for the paper's expert (``extrapolate=False``)."""
-    out = obs.copy()
-    n = len(out)
-    p, s = layout.position_scale, layout.velocity_scale
-    error = obs[:, layout["measurement_error"].slice].reshape(n, 10)  # hat z_i - z_i
-    hat_v = out[:, layout["own_velocity"].slice] * s + error[:, 5:] * s
-    own_shift = hat_v * (out[:, layout["window"].start + 2] * period)[:, None] / p
-    # the own held state -> the true one, then own_share of the way to the prediction
-    own = -(1.0 - own_share) * error  # (1 - share) (z_i - hat z_i) ...
-    own[:, :5] += own_share * own_shift  # ... + share (hat v_i a_i), positions only
-    measured = error.copy()
-    measured[:, :5] += own_shift
-    out[:, layout["measurement_error"].slice] = measured.reshape(n, -1)
-    leader = out[:, layout["leader_relative"].slice].reshape(n, 10)
-    pinned = out[:, layout["pinned"].start] > 0
-    leader[pinned] += own[pinned]
-    out[:, layout["leader_relative"].slice] = leader.reshape(n, -1)
-    slots = out[:, layout["neighbour_relative"].slice].reshape(n, -1, 10)
-    real = out[:, layout["neighbour_mask"].slice] > 0
-    ages = out[:, layout["neighbour_age"].slice] * period
-    for slot in range(slots.shape[1]):
-        neighbour_v = hat_v - slots[:, slot, 5:] * s  # hat v_j
-        shifted = slots[:, slot] + own
-        shifted[:, :5] -= neighbour_v * ages[:, slot, None] / p
-        slots[real[:, slot], slot] = shifted[real[:, slot]]
-    out[:, layout["neighbour_relative"].slice] = slots.reshape(n, -1)
-    return out
-
-
 def run(
-    case: suites.Case, seed: int, extrapolate: bool | float, margin: float, mode: str, interval: int
+    case: suites.Case,
+    seed: int,
+    extrapolate: bool | float,
+    margin: float,
+    mode: str,
+    interval: int,
+    shield: bool = False,
 ) -> tuple[bool, bool, float, float]:
     """(success, collided, broadcasts per agent per second, final team error m) of one
-    episode."""
+    episode (``shield``: under the CBF shield, as a learned policy runs)."""
     config = case.config()
     config = dataclasses.replace(
         config,
         decision_interval=interval,
         comms=dataclasses.replace(config.comms, mode=mode),
     )
-    env = MultiAUVEnv(config)
-    share = None if isinstance(extrapolate, bool) else float(extrapolate)
-    policy = ExpertPolicy(env, extrapolate=extrapolate is True, broadcast_margin=margin)
-    agents = env.possible_agents
+    base = MultiAUVEnv(config)
+    env: Any = CBFShield(base) if shield else base
+    share = 0.0 if isinstance(extrapolate, bool) else float(extrapolate)
+    policy = ExpertPolicy(
+        base, extrapolate=extrapolate is not False, broadcast_margin=margin, own_share=share
+    )
+    agents = base.possible_agents
     observations, _ = env.reset(seed=seed)
     collided, infos = False, {}
     while env.agents:
         stacked = np.stack([observations[a] for a in agents])
-        if share is not None:
-            layout, period = env.observation_layout, config.comms.period
-            stacked = predicted_observations(stacked, layout, period, share)
         actions = dict(zip(agents, policy.act(stacked), strict=True))
         observations, _, _, _, infos = env.step(actions)
         collided = collided or any(info["collision"] for info in infos.values())
     final = max(float(info["position_error"]) for info in infos.values())
-    duration = float(env.simulation.time[0])
+    duration = float(base.simulation.time[0])
     rate = float(np.mean([info["trigger_count"] for info in infos.values()])) / duration
     return success(collided, final, case.tolerance), collided, rate, final
 
@@ -138,6 +106,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--first-seed", type=int, default=0, help="the first seed")
     parser.add_argument(
         "--max-time", type=float, default=None, help="episode length, s (default: the suite's)"
+    )
+    parser.add_argument(
+        "--shield",
+        action="store_true",
+        help="run every expert under the CBF shield (as the learned_shield row runs)",
     )
     args = parser.parse_args(argv)
     if args.seeds < 1:
@@ -154,12 +127,13 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(f"--max-time {args.max_time} is invalid: expected a value > 0 s")
         case = dataclasses.replace(case, max_time=args.max_time)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    print(f"{args.scenario}, {case.config().max_time:g} s, seeds {seeds[0]}..{seeds[-1]}")
+    shielded = ", under the shield" if args.shield else ""
+    print(f"{args.scenario}, {case.config().max_time:g} s, seeds {seeds[0]}..{seeds[-1]}{shielded}")
     print("| expert | margin | decisions (s) | success | collisions | final error (m) | "
           "broadcasts / agent / s |")  # fmt: skip
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for name, extrapolate, margin, mode, interval in ROWS:
-        runs = [run(case, seed, extrapolate, margin, mode, interval) for seed in seeds]
+        runs = [run(case, seed, extrapolate, margin, mode, interval, args.shield) for seed in seeds]
         wins, collisions, rates, finals = zip(*runs, strict=True)
         decision = interval * case.config().dynamics.dt
         print(

@@ -406,7 +406,23 @@ def test_decision_rates_runs_the_seeds_it_names(monkeypatch, capsys):
     monkeypatch.setattr(decision_rates, "run", fake_run)
     decision_rates.main(["--scenario", "obstacles_rl", "--first-seed", "7", "--seeds", "2"])
     assert seen == [7, 8] * len(decision_rates.ROWS)
-    assert "seeds 7..8" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "seeds 7..8" in out and "under the shield" not in out
+
+
+def test_decision_rates_runs_the_experts_under_the_shield_when_asked(monkeypatch, capsys):
+    from benchmarks import decision_rates
+
+    shielded: list[bool] = []
+
+    def fake_run(case, seed, extrapolate, margin, mode, interval, shield=False):
+        shielded.append(shield)
+        return True, False, 1.0, 0.1
+
+    monkeypatch.setattr(decision_rates, "run", fake_run)
+    decision_rates.main(["--scenario", "obstacles_rl", "--seeds", "1", "--shield"])
+    assert shielded == [True] * len(decision_rates.ROWS)
+    assert "under the shield" in capsys.readouterr().out
 
 
 def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys):
@@ -420,6 +436,9 @@ def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys):
     rates = [float(row.split("|")[-2]) for row in rows[2:]]
     assert all(rate > 0 for rate in rates)  # the t = 0 sample at least
     assert rates[3] == max(rates)  # asking at every decision broadcasts the most
+    case = dataclasses.replace(suites.get("full").cases[-1], max_time=1.0)
+    _, collided, rate, final = decision_rates.run(case, 0, 0.75, 0.0, "learned", 10, True)
+    assert not collided and rate > 0 and math.isfinite(final)  # a real shielded episode
     model = str(Path(__file__).resolve().parents[1] / "docs/training/reference/model.zip")
     swarm_diagnosis.main([model, "--max-time", "1", "--seeds", "0"])
     out = capsys.readouterr().out
@@ -430,17 +449,56 @@ def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys):
         decision_rates.main(["--scenario", "nowhere"])
 
 
-def test_predicted_observations_at_share_0_are_the_predictive_expert_s():
-    """benchmarks/decision_rates.py's transform with the own true state (share 0) makes
-    the paper's expert act as ExpertPolicy(extrapolate=True) does, decision by decision."""
+def _predicted_observations(obs: np.ndarray, layout, period: float, own_share: float) -> np.ndarray:
+    """Observations (n, size) in which each neighbour's held broadcast is replaced by its
+    constant-velocity prediction hat x_j + hat v_j a_j (a_j: its age, s), the
+    measurement error by the own prediction's error hat x_i + hat v_i a_i - x_i (what
+    the trigger then measures), and the own state in the leader-relative and neighbour
+    slots by the true state moved ``own_share`` of the way to the own prediction
+    hat x_i + hat v_i a_i: 0 is the predictive expert's (``extrapolate=True``: its own
+    true state), 1 the symmetric one (the neighbours' prediction of it). Velocities of
+    the held broadcasts stay as held; for the paper's expert (``extrapolate=False``)."""
+    out = obs.copy()
+    n = len(out)
+    p, s = layout.position_scale, layout.velocity_scale
+    error = obs[:, layout["measurement_error"].slice].reshape(n, 10)  # hat z_i - z_i
+    hat_v = out[:, layout["own_velocity"].slice] * s + error[:, 5:] * s
+    own_shift = hat_v * (out[:, layout["window"].start + 2] * period)[:, None] / p
+    # the own held state -> the true one, then own_share of the way to the prediction
+    own = -(1.0 - own_share) * error  # (1 - share) (z_i - hat z_i) ...
+    own[:, :5] += own_share * own_shift  # ... + share (hat v_i a_i), positions only
+    measured = error.copy()
+    measured[:, :5] += own_shift
+    out[:, layout["measurement_error"].slice] = measured.reshape(n, -1)
+    leader = out[:, layout["leader_relative"].slice].reshape(n, 10)
+    pinned = out[:, layout["pinned"].start] > 0
+    leader[pinned] += own[pinned]
+    out[:, layout["leader_relative"].slice] = leader.reshape(n, -1)
+    slots = out[:, layout["neighbour_relative"].slice].reshape(n, -1, 10)
+    real = out[:, layout["neighbour_mask"].slice] > 0
+    ages = out[:, layout["neighbour_age"].slice] * period
+    for slot in range(slots.shape[1]):
+        neighbour_v = hat_v - slots[:, slot, 5:] * s  # hat v_j
+        shifted = slots[:, slot] + own
+        shifted[:, :5] -= neighbour_v * ages[:, slot, None] / p
+        slots[real[:, slot], slot] = shifted[real[:, slot]]
+    out[:, layout["neighbour_relative"].slice] = slots.reshape(n, -1)
+    return out
+
+
+@pytest.mark.parametrize("share", [0.0, 0.5, 1.0])
+def test_own_share_acts_as_the_paper_s_expert_on_predicted_observations(share):
+    """ExpertPolicy(extrapolate=True, own_share=s) does, decision by decision, what the
+    paper's expert does on observations transformed in numpy (_predicted_observations)."""
     from auv_marl.env import MultiAUVEnv
     from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
-    from benchmarks.decision_rates import predicted_observations
 
     config = auv_marl.scenarios.make("obstacles_rl")
     config = dataclasses.replace(config, comms=dataclasses.replace(config.comms, mode="learned"))
     env = MultiAUVEnv(config)
-    predictive = ExpertPolicy(env, extrapolate=True, broadcast_margin=PREDICTIVE_MARGIN)
+    predictive = ExpertPolicy(
+        env, extrapolate=True, broadcast_margin=PREDICTIVE_MARGIN, own_share=share
+    )
     paper = ExpertPolicy(env, broadcast_margin=PREDICTIVE_MARGIN)
     observations, _ = env.reset(seed=3)
     agents = env.possible_agents
@@ -448,11 +506,8 @@ def test_predicted_observations_at_share_0_are_the_predictive_expert_s():
     for _ in range(60):
         stacked = np.stack([observations[a] for a in agents])
         expected = predictive.act(stacked)
-        seen = predicted_observations(stacked, env.observation_layout, config.comms.period, 0.0)
+        seen = _predicted_observations(stacked, env.observation_layout, config.comms.period, share)
         np.testing.assert_allclose(paper.act(seen), expected, atol=1e-6)
-        symmetric = predicted_observations(
-            stacked, env.observation_layout, config.comms.period, 1.0
-        )
-        moved = max(moved, float(np.abs(symmetric - seen).max()))
+        moved = max(moved, float(np.abs(seen - stacked).max()))
         observations, *_ = env.step(dict(zip(agents, expected, strict=True)))
-    assert moved > 0  # the own prediction differs from the own true state
+    assert moved > 0  # the predictions differ from the held broadcasts

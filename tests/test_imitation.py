@@ -144,6 +144,9 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
         ({"frame": "body"}, "--frame 'body'"),
         ({"teacher": "oracle"}, "--teacher 'oracle'"),
         ({"teacher_margin": 50.0}, "--teacher-margin 50.0"),
+        ({"teacher_own_share": 1.5}, "--teacher-own-share 1.5"),
+        ({"teacher_own_share": True}, "--teacher-own-share True"),
+        ({"teacher": "paper", "teacher_own_share": 0.5}, "with --teacher paper"),
         ({"labels": "raw"}, "--labels 'raw'"),
         ({"loss": "l1"}, "--loss 'l1'"),
         ({"relative_floor": 0.0}, "--relative-floor 0.0"),
@@ -156,6 +159,16 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
 def test_bad_imitation_options_are_clear_errors(kwargs, needle):
     with pytest.raises(ValueError, match=needle.replace("[", r"\[").replace("]", r"\]")):
         ImitationOptions(**kwargs)
+
+
+def test_the_teacher_s_own_share_reaches_the_expert():
+    from training.imitate import parse
+
+    options = parse(["--comm-mode", "learned", "--teacher-own-share", "0.75"])
+    env = auv_marl.parallel_env(config=options.env_config)
+    teacher = options.make_teacher(env)
+    assert teacher.extrapolate and teacher.own_share == 0.75
+    assert ImitationOptions().make_teacher(env).own_share == 0.0
 
 
 def test_init_must_fit_the_env(tmp_path):

@@ -238,3 +238,47 @@ def test_the_predictive_expert_broadcasts_less_for_a_shifted_margin():
     assert counts[0.0] < counts[-4.0]
     with pytest.raises(ValueError, match="broadcast_margin"):
         ExpertPolicy(_silent_env(), broadcast_margin=math.nan)
+
+
+def test_own_share_moves_the_own_state_to_its_prediction_by_hand():
+    env = _silent_env()
+    layout = env.observation_layout
+    o = dict(
+        zip(
+            ("velocity", "error", "leader", "pinned", "neighbour", "mask", "age", "own_age", "d"),
+            extrapolation_offsets(layout),
+            strict=True,
+        )
+    )
+    row = np.zeros(layout.size)
+    row[o["velocity"]] = 2.0  # v_i,x = 2 m/s
+    row[o["error"]] = 0.5  # hat x_i - x_i = 0.5 m ...
+    row[o["error"] + 5] = 1.0  # ... hat v_i - v_i = 1 m/s: hat v_i = 3 m/s, sent 0.2 s ago
+    row[o["own_age"]] = 0.2
+    row[o["pinned"]] = 1.0
+    row[o["leader"]] = 3.0  # hat x_i - delta_i - x_0 = 3 m
+    row[o["mask"]] = 1.0
+    row[o["neighbour"]] = 4.0  # tx_i - tx_j = 4 m
+    row[o["neighbour"] + 5] = 1.0  # hat v_i - hat v_j = 1 m/s: hat v_j = 2 m/s
+    row[o["age"]] = 0.5
+    for share in (0.0, 0.5, 1.0):
+        rows = row[None].copy()
+        extrapolate_rows(rows, *extrapolation_offsets(layout), share)
+        out = rows[0]
+        # own position: x_i + share (0.5 + 3 * 0.2); own velocity: v_i + share * 1
+        ahead_x, ahead_v = share * 1.1, share * 1.0
+        assert out[o["leader"]] == pytest.approx(2.5 + ahead_x)  # x_i - x_0 = 2.5 m
+        assert out[o["leader"] + 5] == pytest.approx(-1.0 + ahead_v)  # v_i - v_0 = -1 m/s
+        # x_i - (hat x_j + hat v_j a_j) = (4 - 0.5) - 2 * 0.5 = 2.5 m, v_i - hat v_j = 0
+        assert out[o["neighbour"]] == pytest.approx(2.5 + ahead_x)
+        assert out[o["neighbour"] + 5] == pytest.approx(0.0 + ahead_v)
+        assert out[o["error"]] == pytest.approx(0.5 + 3.0 * 0.2)  # the prediction's error
+
+
+def test_own_share_is_checked():
+    env = _silent_env()
+    for bad in (-0.1, 1.5, float("nan"), "half"):
+        with pytest.raises(ValueError, match="own_share"):
+            ExpertPolicy(env, extrapolate=True, own_share=bad)
+    with pytest.raises(ValueError, match="without extrapolate"):
+        ExpertPolicy(env, own_share=0.5)

@@ -17,8 +17,10 @@ broadcast's constant-velocity prediction and, in ``learned`` communication mode,
 asking for a broadcast when the prediction its neighbours make of it is off by more
 than e^(``--teacher-margin``) of the trigger's bound
 (``ExpertPolicy(extrapolate=True, broadcast_margin=...)``; observation v2's broadcast
-ages make the prediction possible); ``paper``, the paper's IET consensus + CBF-QP with
-its trigger (28).
+ages make the prediction possible), its own state in the consensus moved
+``--teacher-own-share`` of the way to the prediction its neighbours make of it (0: the
+true state; ``ExpertPolicy(own_share=...)``); ``paper``, the paper's IET consensus +
+CBF-QP with its trigger (28).
 
 The learner is the actor of SB3's PPO ``MlpPolicy`` (the network ``train.py`` trains;
 ``--net`` sets its hidden layers), fitted by a weighted squared error of its mean action
@@ -106,7 +108,8 @@ varied by 0.1 % of u_m (``standardised`` and ``relative``)."""
 TEACHERS = ("predictive", "paper")
 """``paper``: the paper's controller; ``predictive``: the same with every held broadcast
 extrapolated and, in learned mode, a trigger on the neighbours' prediction error shifted
-by ``--teacher-margin`` (``ExpertPolicy(extrapolate=True, broadcast_margin=...)``)."""
+by ``--teacher-margin`` (``ExpertPolicy(extrapolate=True, broadcast_margin=...,
+own_share=...)``)."""
 
 
 @dataclass(frozen=True)
@@ -128,6 +131,7 @@ class ImitationOptions:
     frame: str = "heading"
     teacher: str = "predictive"
     teacher_margin: float = PREDICTIVE_MARGIN
+    teacher_own_share: float = 0.0
     labels: str = "filtered"
     loss: str = "relative"
     relative_floor: float = 0.1
@@ -204,6 +208,14 @@ class ImitationOptions:
                 f"--teacher-margin {self.teacher_margin!r} is invalid: expected a value in "
                 "[-20, 20]"
             )
+        own = self.teacher_own_share
+        if isinstance(own, bool) or not isinstance(own, (int, float)) or not 0 <= own <= 1:
+            raise ValueError(f"--teacher-own-share {own!r} is invalid: expected a value in [0, 1]")
+        if own and self.teacher != "predictive":
+            raise ValueError(
+                f"--teacher-own-share {own!r} is invalid with --teacher {self.teacher}: "
+                "expected 0 (it moves the predictive teacher's own state)"
+            )
         for name in ("log_std", "broadcast_log_std"):
             value = getattr(self, name)
             if not -10 <= value <= 2:
@@ -237,7 +249,12 @@ class ImitationOptions:
         its broadcast margin (:class:`~auv_marl.policies.ExpertPolicy`)."""
         if self.teacher == "paper":
             return ExpertPolicy(env)
-        return ExpertPolicy(env, broadcast_margin=self.teacher_margin, extrapolate=True)
+        return ExpertPolicy(
+            env,
+            broadcast_margin=self.teacher_margin,
+            extrapolate=True,
+            own_share=self.teacher_own_share,
+        )
 
 
 def new_model(options: ImitationOptions) -> PPO:
@@ -489,6 +506,14 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         help="predictive teacher, learned mode: ask for a broadcast where the trigger margin "
         "log ||e||^2 - log(bound) exceeds this, in [-20, 20] (below 0: more often than (28) "
         "alone)",
+    )
+    parser.add_argument(
+        "--teacher-own-share",
+        type=float,
+        default=defaults.teacher_own_share,
+        help="predictive teacher: the own state its consensus compares with the neighbours' "
+        "predictions, moved this share of the way from the true state to the prediction the "
+        "neighbours make of it (0: the true state; 1: symmetric), in [0, 1]",
     )
     parser.add_argument(
         "--labels",

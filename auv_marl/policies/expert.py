@@ -160,6 +160,7 @@ def _act(
     threshold: float,
     broadcast_margin: float,
     extrapolate: bool,
+    own_share: float,
     extrapolation: np.ndarray,
     velocity: int,
     drift: int,
@@ -208,7 +209,8 @@ def _act(
     and (28) (``u``, ``fire``; :meth:`NominalIETPolicy.kernel_parameters` from ``gain`` to
     ``threshold``; in learned mode the broadcast is asked for where the trigger margin
     exceeds ``broadcast_margin``, or where (28) fires if it is 0; with ``extrapolate``, on
-    the predicted rows, :func:`extrapolate_rows` at the offsets ``extrapolation``), the
+    the predicted rows, :func:`extrapolate_rows` at the offsets ``extrapolation`` with
+    ``own_share``), the
     rows (77) (+ the sampled-data condition of the hold model's fields
     ``hold_*``), the input box, the bounded nominal input and its check, the QP where an
     agent needs it (if ``compiled``, the backend is the compiled active set: the filter's
@@ -225,7 +227,7 @@ def _act(
             values[i, k] = obs[i, k] * scale[k]
     if extrapolate:
         e = extrapolation
-        extrapolate_rows(values, e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8])
+        extrapolate_rows(values, e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], own_share)
     nominal_rows(
         values, gain, neighbour, degree, leader, error, decay_index, beta1, threshold,
         u, fire, margin,
@@ -295,6 +297,11 @@ class ExpertPolicy:
             (28) on the error of the prediction its neighbours make of it, so it
             broadcasts when the extrapolation fails. False (default): the paper's
             controller.
+        own_share: with ``extrapolate``, the own state the consensus compares with the
+            neighbours' predictions: the true state moved this share of the way to the
+            prediction its neighbours make of it (0, default: the true state; 1: that
+            prediction, a symmetric consensus; 0.5: halfway). In [0, 1]; 0 without
+            ``extrapolate``. Measured in docs/training.md ("The teacher").
     """
 
     def __init__(
@@ -304,8 +311,20 @@ class ExpertPolicy:
         cbf: CBFConfig | None = None,
         broadcast_margin: float = 0.0,
         extrapolate: bool = False,
+        own_share: float = 0.0,
     ) -> None:
         self.extrapolate = bool(extrapolate)
+        try:
+            share = float(own_share)
+        except (TypeError, ValueError):
+            share = math.nan
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"own_share = {own_share!r} is invalid: expected a number in [0, 1]")
+        if share and not self.extrapolate:
+            raise ValueError(
+                f"own_share = {own_share!r} is invalid without extrapolate=True: expected 0"
+            )
+        self.own_share = share
         margin = float(broadcast_margin)
         if not math.isfinite(margin):
             raise ValueError(
@@ -355,6 +374,7 @@ class ExpertPolicy:
             *self._nominal_parameters,
             self.broadcast_margin,
             self.extrapolate,
+            self.own_share,
             np.array(extrapolation_offsets(self.layout), dtype=np.int64),
             *self._offsets,
             self.u_max,

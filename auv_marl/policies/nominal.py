@@ -133,6 +133,7 @@ def extrapolate_rows(
     age_start: int,
     own_age_index: int,
     degree: int,
+    own_share: float = 0.0,
 ) -> None:
     """Act on predictions instead of held broadcasts, in place (SI rows (R, size)).
 
@@ -140,8 +141,10 @@ def extrapolate_rows(
     with the time a_j since it was sent (observation v2's ages), so hat x_j + hat v_j a_j
     predicts x_j(t) at constant velocity. Here:
 
-    - the leader relative (pinned rows only) and every real neighbour slot use the own
-      true state z_i instead of the own broadcast (position and velocity parts);
+    - the leader relative (pinned rows only) and every real neighbour slot use, for the
+      own state, the true state z_i moved ``own_share`` of the way to the prediction the
+      neighbours make of it, (hat x_i + hat v_i a_i, hat v_i): 0 (default) the true state,
+      1 the prediction (the neighbours' view of it: a symmetric consensus);
     - each neighbour slot's position part uses the neighbour's prediction
       hat x_j + hat v_j a_j (its velocity part stays hat v_j, as held);
     - the measurement error becomes hat x_i + hat v_i a_i - x_i (position part): the
@@ -158,13 +161,18 @@ def extrapolate_rows(
         own_age = row[own_age_index]
         pinned = row[pinned_index]
         for k in range(10):
-            # the own held state -> the own true state (hat z_i - (hat z_i - z_i))
-            own = row[error_start + k]
+            # the own held state -> the own true state (hat z_i - (hat z_i - z_i)) ...
+            shift = -row[error_start + k]
+            if own_share != 0.0:  # ... then own_share of the way to its prediction
+                ahead = row[error_start + k]  # prediction - true state: hat z_i - z_i ...
+                if k < 5:  # ... + hat v_i a_i for the positions
+                    ahead += (row[velocity_start + k] + row[error_start + 5 + k]) * own_age
+                shift += own_share * ahead
             if pinned > 0.0:
-                row[leader_start + k] -= own
+                row[leader_start + k] += shift
             for slot in range(degree):
                 if row[mask_start + slot] > 0.0:
-                    row[neighbour_start + 10 * slot + k] -= own
+                    row[neighbour_start + 10 * slot + k] += shift
         for k in range(5):
             hat_v = row[velocity_start + k] + row[error_start + 5 + k]  # v_i + (hat v_i - v_i)
             row[error_start + k] += hat_v * own_age  # what the listeners predict, minus x_i
@@ -172,7 +180,10 @@ def extrapolate_rows(
                 if row[mask_start + slot] <= 0.0:
                     continue
                 base = neighbour_start + 10 * slot
-                neighbour_v = row[velocity_start + k] - row[base + 5 + k]  # v_i - (v_i - hat v_j)
+                own_v = row[velocity_start + k]  # the own velocity in the slot, as moved above
+                if own_share != 0.0:
+                    own_v += own_share * row[error_start + 5 + k]
+                neighbour_v = own_v - row[base + 5 + k]  # own_v - (own_v - hat v_j)
                 row[base + k] -= neighbour_v * row[age_start + slot]
 
 
