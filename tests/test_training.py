@@ -289,3 +289,20 @@ def test_bad_config_files_are_clear_errors(tmp_path, text, needle):
     )
     assert done.returncode == 2, done.stderr
     assert needle in done.stderr
+
+
+def test_init_and_resume_refuse_a_model_of_another_observation_layout(tmp_path):
+    from auv_marl.observations import OBSERVATION_VERSION
+    from training.train import TrainOptions
+
+    defaults = TrainOptions()
+    model = tmp_path / "model.zip"
+    model.write_bytes(b"options are checked before the model is read")
+    options = {"algo": "ppo", "comm_mode": defaults.comm_mode, "frame": defaults.frame}
+    config = tmp_path / "config.json"
+    config.write_text(json.dumps({"options": options}))  # no version: the first layout
+    for flag in ("init", "resume"):
+        with pytest.raises(ValueError, match=f"--{flag} .* observation layout v1; this auv"):
+            TrainOptions(**{flag: str(model)})
+    config.write_text(json.dumps({"options": options, "observation_version": OBSERVATION_VERSION}))
+    assert TrainOptions(resume=str(model)).resume == str(model)

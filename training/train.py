@@ -63,19 +63,21 @@ BUILT_IN = {"ppo": {"n_steps": 512, "batch_size": 256}, "sac": {"batch_size": 25
 """The algorithms' settings without a config file or flags (SB3's defaults otherwise)."""
 
 
-def _written_options(model: str | None) -> dict[str, Any] | None:
-    """The options recorded beside ``model`` (its config.json, or its run's for a file in
-    OUT/checkpoints/), None if there are none (or they cannot be read)."""
+def _written_config(model: str | None) -> dict[str, Any] | None:
+    """The config.json recorded beside ``model`` (or its run's, for a file in
+    OUT/checkpoints/) with a dict of ``options``, None if there is none (or it cannot be
+    read)."""
     if model is None or not Path(model).is_file():
         return None
     folder = Path(model).parent
     for config in (folder / "config.json", folder.parent / "config.json"):
         if config.is_file():
             try:
-                options = json.loads(config.read_text())["options"]
+                data = json.loads(config.read_text())
+                options = data["options"]
             except (json.JSONDecodeError, KeyError, TypeError):
                 return None
-            return options if isinstance(options, dict) else None
+            return data if isinstance(options, dict) else None
     return None
 
 
@@ -150,9 +152,17 @@ class TrainOptions:
             # a model's own config.json says its frame, communication mode and decision
             # interval (a checkpoint in OUT/checkpoints/: its run's); without one they
             # cannot be checked
-            written = _written_options(model)
-            if written is None:
+            recorded = _written_config(model)
+            if recorded is None:
                 continue
+            version = recorded.get("observation_version", 1)  # none: the first layout
+            if version != OBSERVATION_VERSION:
+                raise ValueError(
+                    f"{flag} {model!r} was trained on observation layout v{version}; this "
+                    f"auv-marl builds v{OBSERVATION_VERSION} (train it again, or use the "
+                    "release it was trained with)"
+                )
+            written = recorded["options"]
             frame = str(written.get("frame", "world"))  # (a file of before frames)
             if frame != self.frame:
                 raise ValueError(
