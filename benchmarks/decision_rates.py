@@ -1,6 +1,7 @@
 """What a 12-AUV team loses when broadcasts are decided at the policy's rate.
 
     python benchmarks/decision_rates.py [--scenario dense_swarm] [--seeds 20] [--first-seed 0]
+        [--max-time S] [--shield]
 
 The analytic experts on the episodes of a scenario (a full-suite scenario with the
 suite's length and tolerance, any other as registered), seeds from ``--first-seed``:
@@ -17,7 +18,11 @@ included), for
 - the predictive expert with the own state in the consensus moved half or all the way
   from the true state to the own prediction, the one the neighbours make of it
   (``ExpertPolicy(extrapolate=True, own_share=...)``; all the way: symmetric), every 10
-  steps, at the trigger (28) on the prediction error (margin 0) and at margin -2.5.
+  steps, at the trigger (28) on the prediction error (margin 0) and at margin -2.5; and
+  3/4 of the way, at margins 0 and 0.5.
+
+``--shield`` runs every row under the CBF shield, as the benchmark's ``learned_shield``
+row runs a learned policy.
 
 It separates the two effects of a 0.1 s decision interval: the held acceleration and
 the held broadcast decision (docs/training.md, "The 12-AUV swarm").

@@ -436,9 +436,23 @@ def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys):
     rates = [float(row.split("|")[-2]) for row in rows[2:]]
     assert all(rate > 0 for rate in rates)  # the t = 0 sample at least
     assert rates[3] == max(rates)  # asking at every decision broadcasts the most
+    steps = []
+
+    class CountingShield(decision_rates.CBFShield):
+        def step(self, actions):
+            steps.append(len(actions))
+            return super().step(actions)
+
     case = dataclasses.replace(suites.get("full").cases[-1], max_time=1.0)
-    _, collided, rate, final = decision_rates.run(case, 0, 0.75, 0.0, "learned", 10, True)
-    assert not collided and rate > 0 and math.isfinite(final)  # a real shielded episode
+    original = decision_rates.CBFShield
+    decision_rates.CBFShield = CountingShield
+    try:
+        _, collided, rate, final = decision_rates.run(case, 0, 0.75, 0.0, "learned", 10, True)
+        decision_rates.run(case, 0, 0.75, 0.0, "learned", 10, False)
+    finally:
+        decision_rates.CBFShield = original
+    assert steps == [12] * 10  # 1 s of 0.1 s decisions through the shield, and only once
+    assert not collided and rate > 0 and math.isfinite(final)
     model = str(Path(__file__).resolve().parents[1] / "docs/training/reference/model.zip")
     swarm_diagnosis.main([model, "--max-time", "1", "--seeds", "0"])
     out = capsys.readouterr().out
@@ -503,11 +517,13 @@ def test_own_share_acts_as_the_paper_s_expert_on_predicted_observations(share):
     observations, _ = env.reset(seed=3)
     agents = env.possible_agents
     moved = 0.0
+    layout, period = env.observation_layout, config.comms.period
     for _ in range(60):
         stacked = np.stack([observations[a] for a in agents])
         expected = predictive.act(stacked)
-        seen = _predicted_observations(stacked, env.observation_layout, config.comms.period, share)
+        seen = _predicted_observations(stacked, layout, period, share)
         np.testing.assert_allclose(paper.act(seen), expected, atol=1e-6)
-        moved = max(moved, float(np.abs(seen - stacked).max()))
+        true_own = _predicted_observations(stacked, layout, period, 0.0)
+        moved = max(moved, float(np.abs(seen - true_own).max()))
         observations, *_ = env.step(dict(zip(agents, expected, strict=True)))
-    assert moved > 0  # the predictions differ from the held broadcasts
+    assert (moved > 1e-3) == (share > 0)  # the share moved the own state, where it is not 0

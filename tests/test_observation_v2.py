@@ -277,8 +277,47 @@ def test_own_share_moves_the_own_state_to_its_prediction_by_hand():
 
 def test_own_share_is_checked():
     env = _silent_env()
-    for bad in (-0.1, 1.5, float("nan"), "half"):
+    for bad in (-0.1, 1.5, float("nan"), "half", "0.5", True, None):
         with pytest.raises(ValueError, match="own_share"):
             ExpertPolicy(env, extrapolate=True, own_share=bad)
     with pytest.raises(ValueError, match="without extrapolate"):
         ExpertPolicy(env, own_share=0.5)
+
+
+def _extrapolate_rows_before_own_share(rows, v, e, lead, pin, nb, mask, age, own_age, d):
+    """The kernel as it was before ``own_share`` (in Python): share 0 must equal it."""
+    for row in rows:
+        own_age_s, pinned = row[own_age], row[pin]
+        for k in range(10):
+            own = row[e + k]
+            if pinned > 0.0:
+                row[lead + k] -= own
+            for slot in range(d):
+                if row[mask + slot] > 0.0:
+                    row[nb + 10 * slot + k] -= own
+        for k in range(5):
+            hat_v = row[v + k] + row[e + 5 + k]
+            row[e + k] += hat_v * own_age_s
+            for slot in range(d):
+                if row[mask + slot] <= 0.0:
+                    continue
+                base = nb + 10 * slot
+                neighbour_v = row[v + k] - row[base + 5 + k]
+                row[base + k] -= neighbour_v * row[age + slot]
+
+
+def test_own_share_0_is_bit_identical_to_the_kernel_before_it():
+    env = _silent_env()
+    layout = env.observation_layout
+    offsets = extrapolation_offsets(layout)
+    rng = np.random.default_rng(0)
+    rows = rng.normal(size=(64, layout.size))
+    rows[:, offsets[3]] = rng.integers(0, 2, 64)  # pinned or not
+    mask = layout["neighbour_mask"].slice
+    rows[:, mask] = rng.integers(0, 2, (64, mask.stop - mask.start))  # real or padding
+    expected, got = rows.copy(), rows.copy()
+    _extrapolate_rows_before_own_share(expected, *offsets)
+    extrapolate_rows(got, *offsets, 0.0)
+    assert np.array_equal(got, expected)
+    extrapolate_rows(rows, *offsets, 0.5)
+    assert not np.array_equal(rows, expected)

@@ -304,5 +304,13 @@ def test_init_and_resume_refuse_a_model_of_another_observation_layout(tmp_path):
     for flag in ("init", "resume"):
         with pytest.raises(ValueError, match=f"--{flag} .* observation layout v1; this auv"):
             TrainOptions(**{flag: str(model)})
-    config.write_text(json.dumps({"options": options, "observation_version": OBSERVATION_VERSION}))
+    newer = {"options": options, "observation_version": OBSERVATION_VERSION + 1}
+    config.write_text(json.dumps(newer))
+    with pytest.raises(ValueError, match=f"layout v{OBSERVATION_VERSION + 1}; this auv"):
+        TrainOptions(init=str(model))
+    current = {"options": options, "observation_version": OBSERVATION_VERSION}
+    config.write_text(json.dumps({**current, "observation_slot_order": "distance"}))
+    with pytest.raises(ValueError, match="obstacle slots ordered by distance; this run"):
+        TrainOptions(resume=str(model))
+    config.write_text(json.dumps({**current, "observation_slot_order": "barrier"}))
     assert TrainOptions(resume=str(model)).resume == str(model)

@@ -162,6 +162,13 @@ class TrainOptions:
                     f"auv-marl builds v{OBSERVATION_VERSION} (train it again, or use the "
                     "release it was trained with)"
                 )
+            order = str(recorded.get("observation_slot_order", "distance"))  # none: v1's
+            ours_order = build_config(self.scenario, self.comm_mode, None).obstacles.slot_order
+            if order != ours_order:
+                raise ValueError(
+                    f"{flag} {model!r} was trained with the obstacle slots ordered by {order}; "
+                    f"this run orders them by {ours_order} (ObstacleConfig.slot_order)"
+                )
             written = recorded["options"]
             frame = str(written.get("frame", "world"))  # (a file of before frames)
             if frame != self.frame:

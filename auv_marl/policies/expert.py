@@ -301,7 +301,8 @@ class ExpertPolicy:
             neighbours' predictions: the true state moved this share of the way to the
             prediction its neighbours make of it (0, default: the true state; 1: that
             prediction, a symmetric consensus; 0.5: halfway). In [0, 1]; 0 without
-            ``extrapolate``. Measured in docs/training.md ("The teacher").
+            ``extrapolate``. Measured in docs/training.md ("Better teachers, and why
+            they do not make better learners").
     """
 
     def __init__(
@@ -314,10 +315,8 @@ class ExpertPolicy:
         own_share: float = 0.0,
     ) -> None:
         self.extrapolate = bool(extrapolate)
-        try:
-            share = float(own_share)
-        except (TypeError, ValueError):
-            share = math.nan
+        real = isinstance(own_share, (int, float, np.floating, np.integer))
+        share = float(own_share) if real and not isinstance(own_share, bool) else math.nan
         if not 0.0 <= share <= 1.0:
             raise ValueError(f"own_share = {own_share!r} is invalid: expected a number in [0, 1]")
         if share and not self.extrapolate:
