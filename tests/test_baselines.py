@@ -425,7 +425,7 @@ def test_decision_rates_runs_the_experts_under_the_shield_when_asked(monkeypatch
     assert "under the shield" in capsys.readouterr().out
 
 
-def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys):
+def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys, monkeypatch):
     """benchmarks/decision_rates.py and swarm_diagnosis.py on one short episode: a row
     per setting, and every agent-decision of the learned runs in the error table."""
     from benchmarks import decision_rates, swarm_diagnosis
@@ -444,13 +444,9 @@ def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys):
             return super().step(actions)
 
     case = dataclasses.replace(suites.get("full").cases[-1], max_time=1.0)
-    original = decision_rates.CBFShield
-    decision_rates.CBFShield = CountingShield
-    try:
-        _, collided, rate, final = decision_rates.run(case, 0, 0.75, 0.0, "learned", 10, True)
-        decision_rates.run(case, 0, 0.75, 0.0, "learned", 10, False)
-    finally:
-        decision_rates.CBFShield = original
+    monkeypatch.setattr(decision_rates, "CBFShield", CountingShield)
+    _, collided, rate, final = decision_rates.run(case, 0, 0.75, 0.0, "learned", 10, True)
+    decision_rates.run(case, 0, 0.75, 0.0, "learned", 10, False)
     assert steps == [12] * 10  # 1 s of 0.1 s decisions through the shield, and only once
     assert not collided and rate > 0 and math.isfinite(final)
     model = str(Path(__file__).resolve().parents[1] / "docs/training/reference/model.zip")

@@ -113,6 +113,15 @@ def check_integers(options: Any, minimums: dict[str, int]) -> None:
             raise ValueError(f"{flag} {value!r} is invalid: expected an integer >= {minimum}")
 
 
+def check_number(flag: str, value: Any, low: float, high: float, low_open: bool = False) -> None:
+    """``value`` a real number (not a bool) in [low, high] (``low_open``: (low, high]),
+    else a ValueError naming the flag and the range."""
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not number or not (low < value if low_open else low <= value) or not value <= high:
+        interval = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+        raise ValueError(f"{flag} {value!r} is invalid: expected a value in {interval}")
+
+
 def build_config(
     scenario: str,
     comm_mode: str,

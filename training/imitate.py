@@ -74,6 +74,7 @@ from training.common import (
     build_config,
     check_env_options,
     check_integers,
+    check_number,
     evaluate_episodes,
     framed,
     summarise_episodes,
@@ -181,9 +182,7 @@ class ImitationOptions:
             raise ValueError(f"--labels {self.labels!r} is invalid: expected one of {LABELS}")
         if self.loss not in LOSSES:
             raise ValueError(f"--loss {self.loss!r} is invalid: expected one of {LOSSES}")
-        floor = self.relative_floor
-        if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not 0 < floor <= 10:
-            raise ValueError(f"--relative-floor {floor!r} is invalid: expected a value in (0, 10]")
+        check_number("--relative-floor", self.relative_floor, 0, 10, low_open=True)
         if self.loss != "relative" and (
             self.relative_floor != ImitationOptions.relative_floor
             or self.absolute_share != ImitationOptions.absolute_share
@@ -193,24 +192,12 @@ class ImitationOptions:
                 f"{self.absolute_share!r}: these shape --loss relative only, not "
                 f"--loss {self.loss!r}"
             )
-        share = self.absolute_share
-        if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 <= share <= 1:
-            raise ValueError(f"--absolute-share {share!r} is invalid: expected a value in [0, 1]")
+        check_number("--absolute-share", self.absolute_share, 0, 1)
         if self.teacher not in TEACHERS:
             raise ValueError(f"--teacher {self.teacher!r} is invalid: expected one of {TEACHERS}")
-        margin = self.teacher_margin
-        if (
-            isinstance(margin, bool)
-            or not isinstance(margin, (int, float))
-            or not -20 <= margin <= 20
-        ):
-            raise ValueError(
-                f"--teacher-margin {self.teacher_margin!r} is invalid: expected a value in "
-                "[-20, 20]"
-            )
+        check_number("--teacher-margin", self.teacher_margin, -20, 20)
         own = self.teacher_own_share
-        if isinstance(own, bool) or not isinstance(own, (int, float)) or not 0 <= own <= 1:
-            raise ValueError(f"--teacher-own-share {own!r} is invalid: expected a value in [0, 1]")
+        check_number("--teacher-own-share", own, 0, 1)
         if own and self.teacher != "predictive":
             raise ValueError(
                 f"--teacher-own-share {own!r} is invalid with --teacher {self.teacher}: "

@@ -163,7 +163,7 @@ class TrainOptions:
                     "release it was trained with)"
                 )
             order = str(recorded.get("observation_slot_order", "distance"))  # none: v1's
-            ours_order = build_config(self.scenario, self.comm_mode, None).obstacles.slot_order
+            ours_order = auv_marl.scenarios.make(self.scenario).obstacles.slot_order
             if order != ours_order:
                 raise ValueError(
                     f"{flag} {model!r} was trained with the obstacle slots ordered by {order}; "

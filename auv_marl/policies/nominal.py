@@ -176,13 +176,13 @@ def extrapolate_rows(
         for k in range(5):
             hat_v = row[velocity_start + k] + row[error_start + 5 + k]  # v_i + (hat v_i - v_i)
             row[error_start + k] += hat_v * own_age  # what the listeners predict, minus x_i
+            own_v = row[velocity_start + k]  # the own velocity in the slots, as moved above
+            if own_share != 0.0:
+                own_v += own_share * row[error_start + 5 + k]
             for slot in range(degree):
                 if row[mask_start + slot] <= 0.0:
                     continue
                 base = neighbour_start + 10 * slot
-                own_v = row[velocity_start + k]  # the own velocity in the slot, as moved above
-                if own_share != 0.0:
-                    own_v += own_share * row[error_start + 5 + k]
                 neighbour_v = own_v - row[base + 5 + k]  # own_v - (own_v - hat v_j)
                 row[base + k] -= neighbour_v * row[age_start + slot]
 
