@@ -33,9 +33,31 @@ trigger_decay          1          exp(-sigma t), the decay of the trigger's thre
 shield_correction      3          the shield's last correction of the translational input,
                                   (u_shielded - u) / u_m at the latest physics step (0
                                   without a shield)
+own_prediction_error   5          hat x_i + hat v_i a_i - x_i (m, rad): how far the
+                                  constant-velocity prediction the listeners make of
+                                  follower i (a_i: the age of its latest broadcast, s)
+                                  is from its true generalised position
+neighbour_prediction   10 * d     per in-neighbour slot: [(x_i - delta_i) - (hat x_j +
+                                  hat v_j a_j - delta_j), v_i - hat v_j] (m, rad, m/s,
+                                  rad/s): the own true state against the neighbour's
+                                  constant-velocity prediction (0 for padding)
+leader_prediction      10         [x_i - delta_i - x_0(t), v_i - v_0(t)] if pinned, else
+                                  0: the own true state against the leader
+consensus_own_error    10         (number of in-neighbours + c_i) [hat x_i + hat v_i a_i
+                                  - x_i, hat v_i - v_i]: the own prediction error, counted
+                                  once per consensus term it enters
 =====================  =========  ==========================================================
 
-Version 2 (:data:`OBSERVATION_VERSION`) against 1: no episode-fraction clock t / max_time
+Version 3 (:data:`OBSERVATION_VERSION`) against 2: the four prediction slots at the end.
+They are functions of the other slots, but through products (an age times a velocity,
+the pinning flag or the in-degree times the own error), which an MLP fits poorly to the
+precision a 12-deep consensus needs. With them, the consensus (27) of every
+:class:`~auv_marl.policies.ExpertPolicy` (the paper's, the predictive one at any
+``own_share``) is an exact linear function of the observation wherever its
+acceleration is not clipped by the input box (tested in tests/test_observations.py;
+docs/training.md, "Observation v3").
+
+Version 2 against 1: no episode-fraction clock t / max_time
 (it meant other things in 30 s and 120 s episodes; the trigger's own decay
 exp(-sigma t) replaces it), the in-neighbours' broadcast ages, the shield's correction,
 and the obstacle slots ordered by criticality by default.
@@ -72,7 +94,7 @@ __all__ = [
     "state_size",
 ]
 
-OBSERVATION_VERSION = 2
+OBSERVATION_VERSION = 3
 """The version of the layout below. A learned checkpoint records the version it was
 trained on, and one trained on another is refused with a clear error
 (:class:`baselines.learned.Checkpoint`): the same sizes may mean other things."""
@@ -125,6 +147,10 @@ class ObservationLayout:
             ("window", (3,), "1, 1, s", np.array([1.0, 1.0, config.comms.period])),
             ("trigger_decay", (1,), "1", np.ones(1)),
             ("shield_correction", (3,), "m/s^2", np.full(3, u_m)),
+            ("own_prediction_error", (5,), "m, rad", self.position_scale),
+            ("neighbour_prediction", (max_in_degree, 10), "m, rad, m/s, rad/s", state_scale),
+            ("leader_prediction", (10,), "m, rad, m/s, rad/s", state_scale),
+            ("consensus_own_error", (10,), "m, rad, m/s, rad/s", state_scale),
         ]
         self.slots: dict[str, Slot] = {}
         start = 0
@@ -206,6 +232,10 @@ class HeadingFrame:
         add("neighbour_relative", (0, 5), stride=10)
         add("obstacles", (0, 3, 6), stride=OBSTACLE_FEATURES)
         add("shield_correction", (0,))
+        add("own_prediction_error", (0,))
+        add("neighbour_prediction", (0, 5), stride=10)
+        add("leader_prediction", (0, 5))
+        add("consensus_own_error", (0, 5))
         self.layout = layout
         self.first = np.array([p[0] for p in pairs], dtype=np.int64)
         self.second = np.array([p[1] for p in pairs], dtype=np.int64)
@@ -331,6 +361,9 @@ def _observe(
     window_start: int,
     correction: np.ndarray,
     correction_inverse: float,
+    prediction_start: int,
+    prediction_inverse: np.ndarray,
+    consensus_count: np.ndarray,
     out: np.ndarray,
 ) -> None:
     """Write every follower's observation (the module's layout) into out (B, n, size).
@@ -351,6 +384,12 @@ def _observe(
         window_active: (B, n).  step_index: (B,).  last_broadcast_step: (B, n).
         correction: (B, n, 3) the shield's last correction, m/s^2 (zeros without one);
             written times ``correction_inverse`` (1 / u_m) after the window's entries.
+        prediction_start: where ``own_prediction_error`` starts (``neighbour_prediction``,
+            ``leader_prediction`` and ``consensus_own_error`` follow it, in that order).
+            prediction_inverse: (5,) 1 / the position scale (the neighbour slots take
+            ``neighbour_inverse``, the leader and own-error slots the own block's
+            ``leader_relative`` and ``measurement_error`` parts of ``own_inverse``).
+        consensus_count: (n,) sum_j a_ij + c_i, the own state's weight in the sum s_i.
     """
     B, n = z.shape[0], z.shape[1]
     d = neighbours.shape[1]
@@ -412,6 +451,29 @@ def _observe(
             row[window_start + 3] = decay  # trigger_decay follows the window
             for k in range(3):  # shield_correction follows trigger_decay
                 row[window_start + 4 + k] = correction[b, i, k] * correction_inverse
+            # the constant-velocity predictions hat x + hat v a (a: the broadcast's age, s)
+            own_age = (step_index[b] - last_broadcast_step[b, i]) * dt
+            for j in range(5):
+                predicted = hat_z[b, i, j] + hat_z[b, i, 5 + j] * own_age
+                row[prediction_start + j] = (predicted - z[b, i, j]) * prediction_inverse[j]
+            for slot in range(d):
+                nb = neighbours[i, slot]
+                age = (step_index[b] - last_broadcast_step[b, nb]) * dt
+                base = prediction_start + 5 + 10 * slot
+                for j in range(5):
+                    predicted = hat_z[b, nb, j] + hat_z[b, nb, 5 + j] * age - offsets_z[nb, j]
+                    relative = (z[b, i, j] - offsets_z[i, j]) - predicted
+                    row[base + j] = relative * neighbour_inverse[i, slot, j]  # 0 for padding
+                    relative_v = z[b, i, 5 + j] - hat_z[b, nb, 5 + j]
+                    row[base + 5 + j] = relative_v * neighbour_inverse[i, slot, 5 + j]
+            lead = prediction_start + 5 + 10 * d
+            for j in range(10):  # the true own state against the leader (0 unpinned)
+                row[lead + j] = (z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
+            count = consensus_count[i]
+            for j in range(5):  # the own prediction error, once per term of s_i
+                predicted = hat_z[b, i, j] + hat_z[b, i, 5 + j] * own_age
+                row[lead + 10 + j] = count * (predicted - z[b, i, j]) * prediction_inverse[j]
+                row[lead + 15 + j] = count * (hat_z[b, i, 5 + j] - z[b, i, 5 + j]) * inv[12 + j]
 
 
 class ObservationBuilder:
@@ -452,6 +514,15 @@ class ObservationBuilder:
         self.age_start = layout["neighbour_age"].start
         self.neighbour_age = np.ascontiguousarray(valid * (sim.dt / sim.config.comms.period))
         self.correction_inverse = 1.0 / float(sim.config.dynamics.u_max)
+        self.prediction_start = layout["own_prediction_error"].start
+        after = self.prediction_start + 5 + layout["neighbour_prediction"].size
+        assert (
+            layout["neighbour_prediction"].start == self.prediction_start + 5
+            and layout["leader_prediction"].start == after
+            and layout["consensus_own_error"].start == after + 10
+        ), "the prediction slots must follow own_prediction_error, as _observe writes them"
+        self.consensus_count = np.ascontiguousarray(valid.sum(axis=1) + sim.pinning, dtype=float)
+        self.prediction_inverse = 1.0 / layout.position_scale
         self._no_correction = np.zeros((sim.num_envs, n, 3))
         self.template = np.zeros((n, layout.size))
         self.template[:, layout["pinned"].slice] = sim.pinning[:, None]
@@ -525,6 +596,9 @@ class ObservationBuilder:
             self.window_start,
             self._no_correction if correction is None else correction,
             self.correction_inverse,
+            self.prediction_start,
+            self.prediction_inverse,
+            self.consensus_count,
             out,
         )
         return out

@@ -139,10 +139,14 @@ def _generalist_rl() -> EnvConfig:
 
 
 def _swarm_rl() -> EnvConfig:
-    # generalist_rl's draws for a team of 12 (a deeper graph), ten obstacles.
+    # generalist_rl's draws for a team of 12 (a deeper graph), ten obstacles, from the
+    # paper's Table 2 starts (as the helix scenarios of the benchmark draw them): a team
+    # of 12 then starts tens of metres from its slots, a transient the near starts of
+    # generalist_rl never show.
     return dataclasses.replace(
         _generalist_rl(),
         n_agents=12,
+        initial_state=InitialStateConfig(),
         obstacles=ObstacleConfig(
             random_field=RandomObstacleFieldConfig(
                 count=10, time_range=(5.0, 36.0), safety_distance_range=(6.0, 12.0), max_speed=0.5

@@ -13,6 +13,7 @@ import auv_marl
 from auv_marl.cli import main as cli_main
 from auv_marl.config import ObstacleConfig
 from auv_marl.metrics import broadcast_rate, rms, success
+from auv_marl.observations import OBSERVATION_VERSION
 from auv_marl.rollout import rollout
 from baselines import policies, suites
 from baselines.learned import Checkpoint, CheckpointError
@@ -240,22 +241,27 @@ def test_learned_policies_need_a_good_checkpoint(tmp_path):
         Checkpoint(lonely)
     options = {"algo": "ppo", "comm_mode": "event", "decision_interval": 10}
     (lonely.parent / "config.json").write_text(
-        json.dumps({"options": options, "observation_version": 2})
+        json.dumps({"options": options, "observation_version": OBSERVATION_VERSION})
     )
     with pytest.raises(CheckpointError, match="cannot load it as ppo"):
         _ = Checkpoint(lonely).model
     # a checkpoint of another observation layout is refused before anything loads: a file
     # without a version is of the first layout (v1, with the episode clock), and so on
-    for written, version in (({}, 1), ({"observation_version": 99}, 99)):
+    for written, version in (
+        ({}, 1),
+        ({"observation_version": 2}, 2),
+        ({"observation_version": 99}, 99),
+    ):
         (lonely.parent / "config.json").write_text(json.dumps({"options": options, **written}))
         with pytest.raises(
-            CheckpointError, match=rf"layout v{version}, but this auv-marl builds v2"
+            CheckpointError,
+            match=rf"layout v{version}, but this auv-marl builds v{OBSERVATION_VERSION}",
         ):
             Checkpoint(lonely)
     # an unknown frame is named
     bad_frame = {**options, "frame": "body"}
     (lonely.parent / "config.json").write_text(
-        json.dumps({"options": bad_frame, "observation_version": 2})
+        json.dumps({"options": bad_frame, "observation_version": OBSERVATION_VERSION})
     )
     with pytest.raises(CheckpointError, match="frame = 'body'"):
         Checkpoint(lonely)

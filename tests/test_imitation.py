@@ -12,13 +12,18 @@ import torch
 
 import auv_marl
 from auv_marl.observations import OBSERVATION_VERSION
+from baselines.networks import StructuredPolicy, latent_blocks
 from training.imitate import (
     ImitationOptions,
     _mean_action,
+    _to_world,
     action_error,
+    box_error,
     collect,
     fit,
+    fit_linear,
     imitate,
+    linear_regime,
     loss_weights,
     new_model,
 )
@@ -37,33 +42,37 @@ def _tiny_ppo(**options) -> TrainOptions:
     return TrainOptions(**{**tiny, **options})
 
 
-def _weighted_error(model, observations, labels, options) -> float:
-    """The fit's own objective on held-out data: the loss-weighted mean squared error."""
+def _weighted_error(model, samples, options) -> float:
+    """The fit's own objective on held-out data (without the gate's term): the
+    loss-weighted mean squared box error in the world frame."""
     with torch.no_grad():
-        mean = _mean_action(model, torch.as_tensor(observations))
-    y = torch.as_tensor(labels)
+        mean = _mean_action(model, torch.as_tensor(samples.observations))
+        world = _to_world(mean, torch.as_tensor(samples.yaw))
+    y = torch.as_tensor(samples.labels)
     weights = loss_weights(y, options.loss, options.relative_floor, options.absolute_share)
-    return float(torch.mean(weights * (mean - y) ** 2))
+    return float(torch.mean(weights * box_error(world, y) ** 2))
 
 
-@pytest.mark.parametrize("loss", ["mse", "relative"])
-def test_a_tiny_fit_reduces_the_action_error(loss):
-    options = ImitationOptions(scenario="consensus_rl", epochs=20, seed=0, loss=loss)
-    observations, labels = collect(options, None, [0, 2])  # (one overfits the relative)
-    assert observations.shape[0] == labels.shape[0] > 1000
-    # labels in the heading frame: the horizontal pair within sqrt 2, the rest within 1
-    assert np.abs(labels[:, :2]).max() <= np.sqrt(2.0) + 1e-6
-    assert np.abs(labels[:, 2:]).max() <= 1.0
+@pytest.mark.parametrize(("loss", "policy"), [("mse", "mlp"), ("relative", "mlp"),
+                                              ("relative", "structured")])  # fmt: skip
+def test_a_tiny_fit_reduces_the_action_error(loss, policy):
+    options = ImitationOptions(scenario="consensus_rl", epochs=20, seed=0, loss=loss, policy=policy)
+    data = collect(options, None, [0, 2])  # (one overfits the relative)
+    assert len(data.observations) == len(data.labels) == len(data.yaw) > 1000
+    assert np.abs(data.labels).max() <= 1.0  # world actions, within the box
+    assert np.abs(data.yaw).max() > 0.1  # the heading frame turns (the path heads ~1.6 rad)
     model = new_model(options)
+    assert isinstance(model.policy, StructuredPolicy) == (policy == "structured")
     held_out = collect(options, None, [1])
-    before = _weighted_error(model, *held_out, options)
-    rms_before = action_error(model, *held_out)
-    loss_value = fit(model, observations, labels, options)
-    after = _weighted_error(model, *held_out, options)
-    # the objective it fits drops on an episode it never saw; the plain RMS error too
-    assert after < 0.6 * before, (before, after)
-    assert action_error(model, *held_out) < rms_before
-    assert np.isfinite(loss_value) and loss_value < before
+    before = _weighted_error(model, held_out, options)
+    rms_before = action_error(model, held_out)
+    figures = fit(model, data, options)
+    after = _weighted_error(model, held_out, options)
+    # the objective it fits drops on an episode it never saw (by a third, relative MLP, 20
+    # epochs on two episodes), the plain RMS error too
+    assert after < 0.75 * before, (before, after)
+    assert action_error(model, held_out) < rms_before
+    assert np.isfinite(figures["loss"])
     # the log-std is the option's (exploration near the mean when PPO starts from it)
     np.testing.assert_allclose(model.policy.log_std.detach().numpy(), -2.0)  # event mode: 5
 
@@ -185,10 +194,10 @@ def test_learned_mode_explores_the_broadcast_decision_more():
 
 def test_soft_broadcast_labels_keep_the_decision_s_sign():
     options = ImitationOptions(scenario="consensus_rl", comm_mode="learned")
-    hard = collect(options, None, [0])[1][:, 5]
+    hard = collect(options, None, [0]).labels[:, 5]
     soft = collect(
         ImitationOptions(**{**options.__dict__, "soft_broadcast_labels": True}), None, [0]
-    )[1][:, 5]
+    ).labels[:, 5]
     assert set(np.unique(hard)) == {-1.0, 1.0}
     np.testing.assert_array_equal(soft > 0, hard > 0)
     assert np.abs(soft).max() <= 1.0 and (np.abs(soft) < 0.9).any()
@@ -198,13 +207,18 @@ def test_teachers_and_labels():
     """The paper's teacher labels its trigger (28); the predictive one fewer broadcasts at a
     positive margin; nominal labels are the consensus before the CBF-QP."""
     base = {"scenario": "obstacles_rl", "comm_mode": "learned", "frame": "world"}
-    paper = collect(ImitationOptions(**base, teacher="paper"), None, [0])[1]
-    sparse = collect(ImitationOptions(**base, teacher_margin=3.0), None, [0])[1]
+    paper = collect(ImitationOptions(**base, teacher="paper"), None, [0]).labels
+    sparse = collect(ImitationOptions(**base, teacher_margin=3.0), None, [0]).labels
     assert (sparse[:, 5] > 0).sum() < (paper[:, 5] > 0).sum()
-    nominal = collect(ImitationOptions(**base, labels="nominal"), None, [0])[1]
-    filtered = collect(ImitationOptions(**base), None, [0])[1]
+    nominal = collect(ImitationOptions(**base, labels="nominal"), None, [0]).labels
+    filtered_samples = collect(ImitationOptions(**base), None, [0])
+    filtered = filtered_samples.labels
     np.testing.assert_array_equal(nominal[:, 3:], filtered[:, 3:])  # the QP filters x, y, z
     assert not np.allclose(nominal[:, :3], filtered[:, :3])  # the obstacles made it act
+    # qp_active marks exactly the samples whose accelerations the QP (or its box) changed
+    changed = np.linalg.norm(nominal[:, :3] - filtered[:, :3], axis=1) > 1e-4
+    np.testing.assert_array_equal(filtered_samples.qp_active, changed)
+    np.testing.assert_array_equal(filtered_samples.yaw, 0.0)  # --frame world
 
 
 def test_loss_weights_by_hand():
@@ -251,19 +265,22 @@ def test_loss_weights_of_event_mode_labels_and_the_command_line():
 def test_the_relative_fit_is_closer_on_small_actions():
     """Against plain MSE, the relative loss fits the small accelerations of consensus
     better (in absolute error), which sets the final team error."""
-    base = ImitationOptions(scenario="consensus_rl", comm_mode="learned", epochs=15, seed=0)
-    observations, labels = collect(base, None, [0])
-    held_obs, held_labels = collect(base, None, [1])
-    small = np.linalg.norm(held_labels[:, :5], axis=1) < 0.1
+    base = ImitationOptions(
+        scenario="consensus_rl", comm_mode="learned", epochs=15, seed=0, policy="mlp"
+    )
+    data = collect(base, None, [0])
+    held = collect(base, None, [1])
+    small = np.linalg.norm(held.labels[:, :5], axis=1) < 0.1
     assert small.sum() > 100
     errors = {}
     for loss in ("mse", "relative"):
         options = ImitationOptions(**{**base.__dict__, "loss": loss})
         model = new_model(options)
-        fit(model, observations, labels, options)
+        fit(model, data, options)
         with torch.no_grad():
-            mean = _mean_action(model, torch.as_tensor(held_obs[small])).numpy()
-        errors[loss] = float(np.sqrt(np.mean((mean[:, :5] - held_labels[small][:, :5]) ** 2)))
+            mean = _mean_action(model, torch.as_tensor(held.observations[small]))
+            world = _to_world(mean, torch.as_tensor(held.yaw[small])).numpy()
+        errors[loss] = float(np.sqrt(np.mean((world[:, :5] - held.labels[small][:, :5]) ** 2)))
     assert errors["relative"] < errors["mse"], errors
 
 
@@ -286,7 +303,8 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
     out = export(tuned, tmp_path / "shipped")  # (export checks the actions are the same)
     assert out.stat().st_size < 0.7 * tuned.stat().st_size  # without Adam's moments
     config = json.loads((out.parent / "config.json").read_text())
-    assert config["exported_from"] == str(tuned) and config["observation_version"] == 2
+    assert config["exported_from"] == str(tuned)
+    assert config["observation_version"] == OBSERVATION_VERSION
     chosen, figures = select([str(out), str(tuned)], episodes=1, seed=VALIDATION_SEED)
     assert chosen == str(out)  # the same policy: the first of equals
     assert figures[0]["final_error"] == figures[1]["final_error"]
@@ -324,3 +342,73 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
     rows = json.loads((tmp_path / "y" / "selection.json").read_text())
     assert [row["validation_scenarios"] for row in rows] == [["obstacles_rl"]] * 2
     assert rows[0]["validation_episodes"] == 1
+
+
+def test_box_error_by_hand():
+    """No error beyond a label at the box's bound, the plain difference elsewhere."""
+    labels = torch.tensor([[1.0, -1.0, 0.5, 1.0, -1.0]])
+    mean = torch.tensor([[1.7, -1.2, 0.8, 0.6, -0.7]])
+    expected = [[0.0, 0.0, 0.3, -0.4, 0.3]]
+    np.testing.assert_allclose(box_error(mean, labels).numpy(), expected, atol=1e-6)
+
+
+def test_the_structured_linear_rows_solve_the_consensus_exactly():
+    """On v3 observations the predictive teacher's unclipped consensus is linear: the least
+    squares rows reproduce it to float precision on a held-out episode, frame turned, and
+    the blocks the split leaves out are zero; fitting keeps them so."""
+    options = ImitationOptions(
+        scenario="obstacles_rl", comm_mode="learned", epochs=5, seed=0, net=(16, 16),
+        gate_weight=1.0,
+    )  # fmt: skip
+    data = collect(options, None, [0, 1])
+    model = new_model(options)
+    figures = fit_linear(model, data)
+    assert figures["linear_samples"] > 1000 and figures["linear_rms"] < 1e-5
+    held_out = collect(options, None, [2])
+    keep = linear_regime(held_out)
+    assert 0.3 < keep.mean() < 1.0  # obstacles and saturation leave the rest to the MLP
+    net = model.policy.action_net
+    x_block, gated, plain = latent_blocks(model.policy)
+    weight, bias = net.weight.detach().numpy().copy(), net.bias.detach().numpy().copy()
+    frame = held_out.observations[keep] @ weight[:5, x_block].T + bias[:5]
+    world = _to_world(torch.as_tensor(frame), torch.as_tensor(held_out.yaw[keep])).numpy()
+    np.testing.assert_allclose(world, held_out.labels[keep, :5], atol=1e-4)
+    assert (weight[:5, plain] == 0).all() and (weight[5:, gated] == 0).all()
+    fit(model, data, options)  # Adam on everything else
+    after = net.weight.detach().numpy()
+    np.testing.assert_array_equal(after[:5, x_block], weight[:5, x_block])
+    assert (after[:5, plain] == 0).all() and (after[5:, gated] == 0).all()
+    assert not np.array_equal(after[:5, gated], weight[:5, gated])  # the corrections train
+    # the gate opens where the teacher's CBF-QP acted, more than where it did not
+    with torch.no_grad():
+        _mean_action(model, torch.as_tensor(held_out.observations))
+        gate = torch.sigmoid(model.policy.mlp_extractor.last_gate_logit[:, 0]).numpy()
+    assert gate[held_out.qp_active].mean() > gate[~held_out.qp_active].mean()
+
+
+def test_structured_and_qp_weight_options_are_checked():
+    for bad in ({"policy": "cnn"}, {"qp_weight": -0.1}, {"qp_weight": 2.0},
+                {"gate_weight": float("nan")}, {"qp_weight": True}):  # fmt: skip
+        name = next(iter(bad)).replace("_", "-")
+        with pytest.raises(ValueError, match=f"--{name}"):
+            ImitationOptions(scenario="consensus_rl", **bad)
+
+
+def test_qp_weight_scales_the_qp_samples_loss():
+    """--qp-weight 0 ignores the accelerations where the QP acted: moving those labels
+    changes nothing in the fit."""
+    options = ImitationOptions(
+        scenario="obstacles_rl", comm_mode="learned", epochs=1, seed=0, net=(8, 8),
+        qp_weight=0.0, policy="mlp", loss="mse",
+    )  # fmt: skip
+    data = collect(options, None, [0])
+    assert data.qp_active.any()
+    moved = data.labels.copy()
+    moved[data.qp_active, :5] = np.clip(moved[data.qp_active, :5] + 0.3, -1.0, 1.0)
+    results = []
+    for labels in (data.labels, moved):
+        torch.manual_seed(0)
+        model = new_model(options)
+        fit(model, data._replace(labels=labels), options)
+        results.append(model.policy.action_net.weight.detach().numpy()[:5].copy())
+    np.testing.assert_allclose(results[0], results[1], atol=1e-6)

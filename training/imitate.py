@@ -22,12 +22,23 @@ ages make the prediction possible), its own state in the consensus moved
 true state; ``ExpertPolicy(own_share=...)``); ``paper``, the paper's IET consensus +
 CBF-QP with its trigger (28).
 
-The learner is the actor of SB3's PPO ``MlpPolicy`` (the network ``train.py`` trains;
-``--net`` sets its hidden layers), fitted by a weighted squared error of its mean action
-to the teacher's (``--loss``, :data:`LOSSES`; ``relative`` by default), in the frame it
-acts in (``--frame heading``, the default: each agent's
-heading frame, :class:`auv_marl.observations.HeadingFrame`, so the policy does not
-depend on the path's heading). In ``learned`` communication mode the 6th component's
+The learner is the actor of a PPO model (the network ``train.py`` trains; ``--net`` sets
+its hidden layers): by default (``--policy structured``) the structured actor of
+:class:`baselines.networks.StructuredPolicy`, a linear module beside a gated MLP (for the
+CBF-QP's corrections) and an MLP (for the broadcast decision); ``--policy mlp`` is SB3's
+``MlpPolicy``. On observation v3 the teacher's consensus is an exact linear function of
+the observation wherever its CBF-QP is inactive and its acceleration unclipped
+(:func:`linear_regime`); each fit first solves the structured actor's linear rows there
+by least squares (:func:`fit_linear`, to float precision) and holds them. Then Adam fits
+the rest: a weighted squared error of the mean action, turned into the world frame, to
+the teacher's (``--loss``, :data:`LOSSES`; ``relative`` by default), where a label at
+the box's bound +-1 is met by any mean beyond it (:func:`box_error`: the env clips, so
+the clipped consensus is a clipped linear function, not one to bend into the box); the
+accelerations where the teacher's QP acted weigh ``--qp-weight`` times the others, and
+the structured actor's gate is fitted to open there (``--gate-weight``). The policy
+sees and acts in ``--frame`` (``heading``, the default: each agent's heading frame,
+:class:`auv_marl.observations.HeadingFrame`, so it does not depend on the path's
+heading). In ``learned`` communication mode the 6th component's
 label is +1 where the teacher asks for a broadcast, else -1 (with
 ``--soft-broadcast-labels``, tanh of its margin, so that a decision on the edge gets a
 label near 0, where PPO's exploration can flip it; measured worse on one seed, so off
@@ -57,18 +68,20 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO
+from torch.nn import functional
 
 import auv_marl
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
+from baselines.networks import StructuredPolicy, latent_blocks
 from training.common import (
     add_env_arguments,
     build_config,
@@ -84,12 +97,17 @@ from training.train import EVAL_SEED, TrainOptions
 
 __all__ = [
     "LOSSES",
+    "POLICIES",
     "TEACHERS",
     "ImitationOptions",
+    "Samples",
     "action_error",
+    "box_error",
     "collect",
     "fit",
+    "fit_linear",
     "imitate",
+    "linear_regime",
     "loss_weights",
 ]
 
@@ -103,6 +121,12 @@ weigh as much as the broadcast decision's +-1). ``relative``: standardised, and 
 sample's acceleration error also divided by ||label||^2 + floor^2 (units of u_m,
 ``--relative-floor``): the small corrections near consensus, which set the final error,
 weigh more than under ``standardised``, the saturated ones of a large transient less."""
+POLICIES = ("structured", "mlp")
+"""The learner's actor: ``structured`` (:class:`baselines.networks.StructuredPolicy`: a
+linear module, solved by least squares, beside a gated MLP for the CBF-QP's corrections
+and an MLP for the broadcast decision) or ``mlp`` (SB3's ``MlpPolicy``)."""
+BOX_TOLERANCE = 1e-6
+"""A label within this of +-1 is taken as clipped by the box (:func:`box_error`)."""
 VARIANCE_FLOOR = 1e-6
 """The variance (units of u_m^2) below which a label component is weighted as if it
 varied by 0.1 % of u_m (``standardised`` and ``relative``)."""
@@ -126,6 +150,7 @@ class ImitationOptions:
     batch_size: int = 256
     learning_rate: float = 1e-3
     net: tuple[int, ...] = (64, 64)
+    policy: str = "structured"
     log_std: float = -2.0
     broadcast_log_std: float = -0.5
     soft_broadcast_labels: bool = False
@@ -134,6 +159,8 @@ class ImitationOptions:
     teacher_margin: float = PREDICTIVE_MARGIN
     teacher_own_share: float = 0.0
     labels: str = "filtered"
+    qp_weight: float = 1.0
+    gate_weight: float = 0.1
     loss: str = "relative"
     relative_floor: float = 0.1
     absolute_share: float = 0.0
@@ -178,6 +205,10 @@ class ImitationOptions:
             )
         if not self.net or any(isinstance(w, bool) or int(w) != w or w < 1 for w in self.net):
             raise ValueError(f"--net {list(self.net)} is invalid: expected widths >= 1")
+        if self.policy not in POLICIES:
+            raise ValueError(f"--policy {self.policy!r} is invalid: expected one of {POLICIES}")
+        check_number("--qp-weight", self.qp_weight, 0, 1)
+        check_number("--gate-weight", self.gate_weight, 0, 100)
         if self.labels not in LABELS:
             raise ValueError(f"--labels {self.labels!r} is invalid: expected one of {LABELS}")
         if self.loss not in LOSSES:
@@ -248,7 +279,10 @@ def new_model(options: ImitationOptions) -> PPO:
     """The PPO model whose actor is imitated (its critic is left to train.py's PPO)."""
     env = AUVVecEnv(options.env_config, copies=1, frame=options.frame)
     policy_kwargs = {"net_arch": list(options.net), "log_std_init": options.log_std}
-    model = PPO("MlpPolicy", env, seed=options.seed, policy_kwargs=policy_kwargs, device="cpu")
+    policy: type[StructuredPolicy] | str = (
+        StructuredPolicy if options.policy == "structured" else "MlpPolicy"
+    )
+    model = PPO(policy, env, seed=options.seed, policy_kwargs=policy_kwargs, device="cpu")
     if env.action_space.shape[0] == 6:  # learned mode: explore the broadcast decision more
         with torch.no_grad():
             model.policy.log_std[5] = options.broadcast_log_std
@@ -264,11 +298,34 @@ def _mean_action(model: PPO, obs: torch.Tensor) -> torch.Tensor:
     return mean
 
 
+class Samples(NamedTuple):
+    """Imitation data: what the learner saw and what the teacher did.
+
+    Attributes:
+        observations: (samples, size) float32, in the learner's frame (``--frame``).
+        labels: (samples, action_dim) float32, the teacher's actions in the world frame
+            (accelerations in units of u_m, clipped to the box [-1, 1] as the env clips).
+        yaw: (samples,) float32, the heading psi_i (rad) that turns a frame action into
+            the world's (0 in ``--frame world``).
+        qp_active: (samples,) bool, where the teacher's CBF-QP (or its input box)
+            changed its translational acceleration.
+    """
+
+    observations: np.ndarray
+    labels: np.ndarray
+    yaw: np.ndarray
+    qp_active: np.ndarray
+
+    @staticmethod
+    def join(parts: list[Samples]) -> Samples:
+        return Samples(*(np.concatenate(column) for column in zip(*parts, strict=True)))
+
+
 def collect(
     options: ImitationOptions, model: PPO | None, seeds: list[int], first_only: bool = False
-) -> tuple[np.ndarray, np.ndarray]:
-    """Observations of every agent at every decision of one episode per seed, and the
-    expert's actions for them: (samples, size) float32, (samples, action_dim) float32.
+) -> Samples:
+    """Every agent's observation at every decision of one episode per seed, with the
+    teacher's action for it (:class:`Samples`).
 
     ``model`` None: the expert acts (behaviour cloning data). Otherwise the learner acts
     (deterministically), under the CBF shield, and the expert labels what it visits.
@@ -276,7 +333,7 @@ def collect(
     seeds cycle through them (``first_only``: every episode the first scenario).
     """
     configs = options.configs
-    observations, labels = [], []
+    observations, labels, yaws, active = [], [], [], []
     for seed in seeds:
         config = configs[0 if first_only else seed % len(configs)]
         env = auv_marl.parallel_env(config=config, shield=model is not None)
@@ -289,12 +346,15 @@ def collect(
             expert_action = expert.act(stacked)
             seen = stacked if heading is None else heading.observe(stacked)
             observations.append(seen)
+            nominal = expert.nominal_action
+            active.append(np.linalg.norm(expert_action[:, :3] - nominal[:, :3], axis=1) > 1e-4)
             label = expert_action.copy()
             if options.labels == "nominal":
-                label[:, :5] = expert.nominal_action
+                label[:, :5] = nominal
             if label.shape[1] == 6 and options.soft_broadcast_labels:  # (its sign acts)
                 label[:, 5] = np.tanh(expert.trigger_margin - expert.broadcast_margin)
-            labels.append(label if heading is None else heading.to_frame(label, stacked))
+            labels.append(label)
+            yaws.append(np.zeros(len(agents)) if heading is None else heading.yaw(stacked))
             if model is None:
                 action = expert_action
             else:
@@ -302,16 +362,88 @@ def collect(
                 if heading is not None:
                     action = heading.to_world(action, stacked)
             obs, *_ = env.step(dict(zip(agents, action, strict=True)))
-    return np.concatenate(observations), np.concatenate(labels)
+    return Samples(
+        np.concatenate(observations),
+        np.concatenate(labels).astype(np.float32),
+        np.concatenate(yaws).astype(np.float32),
+        np.concatenate(active),
+    )
 
 
-def action_error(model: PPO, observations: np.ndarray, labels: np.ndarray) -> float:
-    """Root-mean-square difference of the learner's clipped mean action and the labels."""
-    bound = torch.as_tensor(model.action_space.high)
+def _to_world(mean: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Frame actions (batch, dim) turned by psi into the world's (the horizontal pair)."""
+    cos, sin = torch.cos(yaw), torch.sin(yaw)
+    x, y = mean[:, 0], mean[:, 1]
+    return torch.cat([(cos * x - sin * y)[:, None], (sin * x + cos * y)[:, None], mean[:, 2:]], 1)
+
+
+def box_error(mean: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """World-frame mean minus label, with no error beyond a label at the box's bound: the
+    env clips an action to [-1, 1], so a label of +1 is met by any mean >= 1. The
+    teacher's clipped consensus is then the clip of a linear function, and the fit can
+    find that function instead of bending it into the box (docs/training.md, "The
+    structured policy")."""
+    error = mean - labels
+    error = torch.where(labels >= 1.0 - BOX_TOLERANCE, torch.clamp(error, max=0.0), error)
+    return torch.where(labels <= -1.0 + BOX_TOLERANCE, torch.clamp(error, min=0.0), error)
+
+
+def action_error(model: PPO, samples: Samples) -> float:
+    """Root-mean-square difference of the learner's world action (its mean, turned into
+    the world frame and clipped to the box) and the labels."""
     with torch.no_grad():
-        mean = _mean_action(model, torch.as_tensor(observations))
-        mean = torch.maximum(torch.minimum(mean, bound), -bound)
-    return float(torch.sqrt(torch.mean((mean - torch.as_tensor(labels)) ** 2)))
+        mean = _mean_action(model, torch.as_tensor(samples.observations))
+        world = torch.clamp(_to_world(mean, torch.as_tensor(samples.yaw)), -1.0, 1.0)
+    return float(torch.sqrt(torch.mean((world - torch.as_tensor(samples.labels)) ** 2)))
+
+
+def linear_regime(samples: Samples) -> np.ndarray:
+    """(samples,) bool: where the teacher's accelerations are its consensus, unclipped
+    (its CBF-QP inactive, every component strictly inside the box): there they are a
+    linear function of the v3 observation (:mod:`auv_marl.observations`)."""
+    inside = (np.abs(samples.labels[:, :5]) < 1.0 - BOX_TOLERANCE).all(axis=1)
+    return inside & ~samples.qp_active
+
+
+def fit_linear(model: PPO, samples: Samples) -> dict[str, float]:
+    """Solve the structured actor's linear acceleration rows by least squares on the
+    :func:`linear_regime` samples (in the learner's frame), zero the blocks that the
+    split leaves out (the accelerations do not read the ungated features, the broadcast
+    does not read the gated ones; :mod:`baselines.networks`), and return the fit's
+    sample count and RMS residual (units of u_m)."""
+    policy = model.policy
+    assert isinstance(policy, StructuredPolicy)
+    x_block, gated, plain = latent_blocks(policy)
+    keep = linear_regime(samples)
+    frame = samples.labels[keep, :5].astype(float)
+    cos, sin = np.cos(samples.yaw[keep]), np.sin(samples.yaw[keep])
+    x, y = frame[:, 0].copy(), frame[:, 1].copy()
+    frame[:, 0], frame[:, 1] = cos * x + sin * y, cos * y - sin * x  # world -> frame
+    design = np.c_[samples.observations[keep].astype(float), np.ones(keep.sum())]
+    if len(design) == 0:
+        return {"linear_samples": 0, "linear_rms": float("nan")}
+    coefficients, *_ = np.linalg.lstsq(design, frame, rcond=None)
+    residual = design @ coefficients - frame
+    net = policy.action_net
+    with torch.no_grad():
+        net.weight[:5, x_block] = torch.as_tensor(coefficients[:-1].T, dtype=net.weight.dtype)
+        net.bias[:5] = torch.as_tensor(coefficients[-1], dtype=net.bias.dtype)
+        net.weight[:5, plain] = 0.0
+        net.weight[5:, gated] = 0.0
+    return {"linear_samples": int(keep.sum()), "linear_rms": float(np.sqrt(np.mean(residual**2)))}
+
+
+def _freeze_split(model: PPO) -> None:
+    """Zero the gradients of what :func:`fit_linear` solved or left out (Adam then leaves
+    those weights where they are)."""
+    net = model.policy.action_net
+    x_block, gated, plain = latent_blocks(model.policy)
+    if net.weight.grad is not None:
+        net.weight.grad[:5, x_block] = 0.0
+        net.weight.grad[:5, plain] = 0.0
+        net.weight.grad[5:, gated] = 0.0
+    if net.bias.grad is not None:
+        net.bias.grad[:5] = 0.0
 
 
 def loss_weights(
@@ -335,33 +467,53 @@ def loss_weights(
     return weights
 
 
-def fit(
-    model: PPO, observations: np.ndarray, labels: np.ndarray, options: ImitationOptions
-) -> float:
-    """Fit the actor's mean to the labels by minibatch weighted squared error (Adam), the
-    weights of :func:`loss_weights` for ``--loss``; the final epoch's (weighted) loss."""
+def fit(model: PPO, samples: Samples, options: ImitationOptions) -> dict[str, float]:
+    """Fit the actor's mean to the labels: minibatch weighted squared :func:`box_error`
+    in the world frame (Adam), the weights of :func:`loss_weights` for ``--loss``, the
+    accelerations where the teacher's CBF-QP acted times ``--qp-weight``. The structured
+    policy's linear rows are solved first (:func:`fit_linear`) and held; its gate is
+    also fitted (logistic loss times ``--gate-weight``) to open where the QP acted.
+    Returns the final epoch's loss (the weighted one) and, structured, the linear fit's
+    figures."""
     generator = torch.Generator().manual_seed(options.seed)
+    policy = model.policy
+    structured = isinstance(policy, StructuredPolicy)
+    figures: dict[str, float] = fit_linear(model, samples) if structured else {}
     actor = [
-        *model.policy.pi_features_extractor.parameters(),
-        *model.policy.mlp_extractor.policy_net.parameters(),
-        *model.policy.action_net.parameters(),
+        *policy.pi_features_extractor.parameters(),
+        *policy.mlp_extractor.policy_net.parameters(),
+        *policy.action_net.parameters(),
     ]
+    if structured:
+        actor += list(policy.mlp_extractor.gate.parameters())
     optimiser = torch.optim.Adam(actor, lr=options.learning_rate)
-    x, y = torch.as_tensor(observations), torch.as_tensor(labels)
+    x, y = torch.as_tensor(samples.observations), torch.as_tensor(samples.labels)
+    yaw = torch.as_tensor(samples.yaw)
+    qp_active = torch.as_tensor(samples.qp_active)
     weights = loss_weights(y, options.loss, options.relative_floor, options.absolute_share)
+    weights[qp_active, :5] *= options.qp_weight
+    gate_target = qp_active.to(torch.float32)
     loss_value = float("nan")
     for _ in range(options.epochs):
         order = torch.randperm(len(x), generator=generator)
         total = 0.0
         for start in range(0, len(x), options.batch_size):
             batch = order[start : start + options.batch_size]
-            loss = torch.mean(weights[batch] * (_mean_action(model, x[batch]) - y[batch]) ** 2)
+            world = _to_world(_mean_action(model, x[batch]), yaw[batch])
+            loss = torch.mean(weights[batch] * box_error(world, y[batch]) ** 2)
+            if structured:
+                logit = policy.mlp_extractor.last_gate_logit[:, 0]
+                loss = loss + options.gate_weight * functional.binary_cross_entropy_with_logits(
+                    logit, gate_target[batch]
+                )
             optimiser.zero_grad()
             loss.backward()
+            if structured:
+                _freeze_split(model)
             optimiser.step()
             total += float(loss.detach()) * len(batch)
         loss_value = total / len(x)
-    return loss_value
+    return {"loss": loss_value, **figures}
 
 
 def imitate(options: ImitationOptions) -> Path:
@@ -373,19 +525,18 @@ def imitate(options: ImitationOptions) -> Path:
     # an expert episode never trained on, of the first scenario
     held_out = collect(options, None, [EVAL_SEED + 500], first_only=True)
     history: list[dict[str, Any]] = []
-    observations, labels = np.empty((0, held_out[0].shape[1]), np.float32), None
+    data: Samples | None = None
     for round_ in range(options.rounds + 1):
         start = time.perf_counter()
         seeds = options.training_seeds(round_)
-        new_obs, new_labels = collect(options, None if round_ == 0 else model, seeds)
-        observations = np.concatenate([observations, new_obs])
-        labels = new_labels if labels is None else np.concatenate([labels, new_labels])
-        loss = fit(model, observations, labels, options)
+        new = collect(options, None if round_ == 0 else model, seeds)
+        data = new if data is None else Samples.join([data, new])
+        figures = fit(model, data, options)
         row: dict[str, Any] = {
             "round": round_,
-            "samples": len(observations),
-            "loss": loss,
-            "held_out_action_error": action_error(model, *held_out),
+            "samples": len(data.observations),
+            **figures,
+            "held_out_action_error": action_error(model, held_out),
             "seconds": 0.0,
         }
         if options.eval_episodes:
@@ -401,7 +552,7 @@ def imitate(options: ImitationOptions) -> Path:
         row["seconds"] = time.perf_counter() - start
         history.append(row)
         print(
-            f"round {round_}: {row['samples']} samples, loss {loss:.4f}, held-out action "
+            f"round {round_}: {row['samples']} samples, loss {row['loss']:.4f}, held-out action "
             f"error {row['held_out_action_error']:.4f}"
             + (
                 f", shielded final error {row['eval_final_error']:.2f} m"
@@ -467,6 +618,12 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         "--net", type=int, nargs="+", default=list(defaults.net), help="hidden layer widths"
     )
     parser.add_argument(
+        "--policy",
+        default=defaults.policy,
+        help=f"the actor, one of {POLICIES}: structured is a linear module (solved by least "
+        "squares) beside gated MLPs (baselines/networks.py), mlp SB3's MlpPolicy",
+    )
+    parser.add_argument(
         "--log-std", type=float, default=defaults.log_std, help="the policy's initial log-std"
     )
     parser.add_argument(
@@ -507,6 +664,20 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         default=defaults.labels,
         help=f"one of {LABELS}: fit the teacher's accelerations after its CBF-QP, or its "
         "consensus before it (then the shield is what keeps the learner safe)",
+    )
+    parser.add_argument(
+        "--qp-weight",
+        type=float,
+        default=defaults.qp_weight,
+        help="the weight, in [0, 1], of the accelerations where the teacher's CBF-QP changed "
+        "its action (relative to the others)",
+    )
+    parser.add_argument(
+        "--gate-weight",
+        type=float,
+        default=defaults.gate_weight,
+        help="--policy structured: the weight, in [0, 100], of the gate's logistic loss (it "
+        "learns to open where the teacher's CBF-QP acts)",
     )
     parser.add_argument(
         "--loss",

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The reference pipeline of docs/training.md:
-#  1. imitation of the predictive expert: DAgger on obstacles_rl, generalist_rl and
-#     swarm_rl (two episodes of the first to one of each other), learned communication,
-#     heading frame, the relative loss;
+#  1. imitation of the predictive expert (own state halfway to its prediction, margin 0)
+#     into the structured actor: DAgger on obstacles_rl, generalist_rl and swarm_rl (two
+#     episodes of the first to one of each other), learned communication, heading frame,
+#     the relative loss;
 #  2. PPO fine-tuning of it under the shield (the critic warmed up first, actor frozen);
 #  3. the final policy: of the two, the one with the lower mean final team error on
 #     validation seeds 20000-20029 of obstacles_rl, exported without optimiser state to
@@ -15,9 +16,9 @@ out=${2:-runs/reference_s$seed}
 python=${PYTHON:-.venv/bin/python}
 start=$(date +%s)
 "$python" training/imitate.py --scenario obstacles_rl,obstacles_rl,generalist_rl,swarm_rl \
-    --comm-mode learned --teacher predictive --teacher-margin -2.5 --loss relative \
-    --relative-floor 0.1 --rounds 8 --episodes 12 --epochs 30 --net 128 128 \
-    --eval-episodes 0 --seed "$seed" --out "$out/imitate"
+    --comm-mode learned --teacher predictive --teacher-margin 0 --teacher-own-share 0.5 \
+    --policy structured --loss relative --relative-floor 0.1 --rounds 8 --episodes 12 \
+    --epochs 30 --net 128 128 --eval-episodes 0 --seed "$seed" --out "$out/imitate"
 "$python" training/train.py --algo ppo --config training/configs/ppo_reference.toml \
     --init "$out/imitate/model.zip" --scenario obstacles_rl --comm-mode learned --shield \
     --critic-warmup 200000 --total-timesteps 500000 --copies 16 --seed "$seed" \

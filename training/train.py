@@ -350,9 +350,12 @@ def train(options: TrainOptions) -> Path:
                     f"{env.observation_space.shape} and {env.action_space.shape}"
                 )
             settings["policy_kwargs"] = start.policy_kwargs
+        # the imitated actor's own class (SB3's MlpPolicy or baselines.networks'
+        # StructuredPolicy), so that its weights fit
+        policy = "MlpPolicy" if start is None else type(start.policy)
         try:
             model = algorithm(
-                "MlpPolicy", env, seed=options.seed, tensorboard_log=str(out / "tb"), **settings
+                policy, env, seed=options.seed, tensorboard_log=str(out / "tb"), **settings
             )
         except TypeError as err:  # an unknown key of the file's [algo] or [policy]
             raise ValueError(f"--config {options.config!r}: {err}") from err

@@ -1,5 +1,6 @@
-"""Observation v2 by hand: broadcast ages, the trigger's decay instead of a clock, the
-shield's correction, the heading frame, and the predictive expert's extrapolation."""
+"""Observations v2 and v3 by hand: broadcast ages, the trigger's decay instead of a clock,
+the shield's correction, the heading frame, the predictive expert's extrapolation, and
+v3's prediction slots (with which every expert's consensus is linear in the observation)."""
 
 from __future__ import annotations
 
@@ -29,14 +30,23 @@ def _silent_step(env, obs):
     return env.step({a: action for a in env.agents})[0]
 
 
-def test_the_layout_is_version_2_without_the_episode_clock():
+def test_the_layout_is_version_3_without_the_episode_clock():
     env = _silent_env()
     layout = env.observation_layout
-    assert OBSERVATION_VERSION == 2
+    assert OBSERVATION_VERSION == 3
     assert layout["window"].shape == (3,)
     names = list(layout.slots)
     for name in ("neighbour_age", "trigger_decay", "shield_correction"):
         assert name in names
+    degree = layout["neighbour_relative"].shape[0]
+    assert names[-4:] == [
+        "own_prediction_error",
+        "neighbour_prediction",
+        "leader_prediction",
+        "consensus_own_error",
+    ]
+    assert layout["neighbour_prediction"].shape == (degree, 10)
+    assert layout["leader_prediction"].shape == layout["consensus_own_error"].shape == (10,)
     assert env.config.obstacles.slot_order == "barrier"  # v2's default order
 
 
@@ -321,3 +331,80 @@ def test_own_share_0_is_bit_identical_to_the_kernel_before_it():
     assert np.array_equal(got, expected)
     extrapolate_rows(rows, *offsets, 0.5)
     assert not np.array_equal(rows, expected)
+
+
+def _moving_scene(seed):
+    """consensus_rl after 0.3 s of silence: every broadcast 0.3 s old, the agents moving."""
+    env = _silent_env()
+    obs, _ = env.reset(seed=seed)
+    for _ in range(3):
+        obs = _silent_step(env, obs)
+    return env, obs
+
+
+def test_the_prediction_slots_by_hand():
+    """v3 from the simulation's states: hat x + hat v a - x of the own broadcast; per real
+    neighbour slot (x_i - delta_i) - (hat x_j + hat v_j a_j - delta_j) and v_i - hat v_j
+    (0 for padding); c_i (z_i - delta_i - z_0); and (sum_j a_ij + c_i) times the own
+    prediction's error [hat x + hat v a - x, hat v - v]."""
+    env, obs = _moving_scene(seed=4)
+    sim, layout = env.simulation, env.observation_layout
+    z, hat_z, offsets, leader = sim.z[0], sim.hat_z[0], sim.offsets_z, sim.leader_z[0]
+    predicted = hat_z[:, :5] + hat_z[:, 5:] * 0.3  # every follower's prediction
+    seen_padding = seen_pinned = seen_unpinned = False
+    for i, agent in enumerate(env.possible_agents):
+        values = layout.decode(obs[agent])
+        own_error = predicted[i] - z[i, :5]
+        np.testing.assert_allclose(values["own_prediction_error"], own_error, atol=1e-4)
+        assert np.abs(own_error).max() > 1e-3  # not trivially 0
+        count = 0
+        for slot, j in enumerate(sim.graph.neighbours[i]):
+            got = values["neighbour_prediction"][slot]
+            if j < 0:
+                np.testing.assert_array_equal(got, 0.0)
+                seen_padding = True
+                continue
+            count += 1
+            position = (z[i, :5] - offsets[i, :5]) - (predicted[j] - offsets[j, :5])
+            velocity = z[i, 5:] - hat_z[j, 5:]
+            np.testing.assert_allclose(got, np.r_[position, velocity], atol=1e-4)
+        c = sim.pinning[i]
+        expected_leader = c * (z[i] - offsets[i] - leader)
+        np.testing.assert_allclose(values["leader_prediction"], expected_leader, atol=1e-4)
+        seen_pinned |= c > 0
+        seen_unpinned |= c == 0
+        expected_own = (count + c) * np.r_[own_error, hat_z[i, 5:] - z[i, 5:]]
+        np.testing.assert_allclose(values["consensus_own_error"], expected_own, atol=1e-4)
+    assert seen_padding and seen_pinned and seen_unpinned
+
+
+@pytest.mark.parametrize("share", [0.0, 0.5, 1.0])
+def test_every_expert_consensus_is_linear_in_the_v3_observation(share):
+    """The consensus (27) of ExpertPolicy(extrapolate=True, own_share=share) is -K (s_x +
+    s_v) with s = sum of the neighbour prediction slots + the leader slot + share times
+    the own-error slot: sums of observed entries, no product left to learn. The paper's
+    expert (held broadcasts) is -K of the v2 relative slots, as before."""
+    env, obs = _moving_scene(seed=6)
+    layout = env.observation_layout
+    gain = np.array([2.0, 2.0, 2.0, 1.0, 1.0])
+    stacked = np.stack([obs[a] for a in env.possible_agents])
+    values = layout.decode(stacked)
+    s = values["neighbour_prediction"].sum(axis=1) + values["leader_prediction"]
+    s += share * values["consensus_own_error"]
+    expected = np.clip(-gain * (s[:, :5] + s[:, 5:]) / env.config.dynamics.u_max, -1.0, 1.0)
+    expert = ExpertPolicy(env, extrapolate=True, own_share=share)
+    expert.act(stacked)
+    np.testing.assert_allclose(expert.nominal_action, expected, atol=2e-4)
+    assert np.abs(expected).max() > 1e-2
+    other = 1.0 - share if share != 0.5 else 0.0  # the slot's share is read, not implied
+    wrong = s + (other - share) * values["consensus_own_error"]
+    wrong_action = np.clip(-gain * (wrong[:, :5] + wrong[:, 5:]) / env.config.dynamics.u_max, -1, 1)
+    assert np.abs(wrong_action - expert.nominal_action).max() > 1e-3
+    held = values["neighbour_relative"].sum(axis=1) + values["leader_relative"]
+    paper = ExpertPolicy(env)
+    paper.act(stacked)
+    np.testing.assert_allclose(
+        paper.nominal_action,
+        np.clip(-gain * (held[:, :5] + held[:, 5:]) / env.config.dynamics.u_max, -1.0, 1.0),
+        atol=2e-4,
+    )
