@@ -459,8 +459,18 @@ def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys, monkeypat
     swarm_diagnosis.main([model, "--max-time", "1", "--seeds", "0"])
     out = capsys.readouterr().out
     assert all(f"| {mix} |" in out for mix in swarm_diagnosis.MIXES)
-    table = out.split("mean \\|a*\\| |")[1].splitlines()[2:]
-    assert sum(int(line.split("|")[2]) for line in table if line) == 12 * 10  # 1 s, 0.1 s
+    table = [
+        line for line in out.split("mean \\|a*\\| |")[1].splitlines() if line.startswith("| [")
+    ]
+    assert sum(int(line.split("|")[2]) for line in table) == 12 * 10  # 1 s, 0.1 s
+    # the teacher is the one the shipped model's config.json names (its imitation's)
+    imitation = json.loads(Path(model).with_name("config.json").read_text())["imitation"]
+    assert swarm_diagnosis.teacher_of(model) == {
+        "extrapolate": True,
+        "broadcast_margin": imitation["teacher_margin"],
+        "own_share": imitation["teacher_own_share"],
+    }
+    assert f"own_share': {imitation['teacher_own_share']}" in out
     with pytest.raises(SystemExit):
         decision_rates.main(["--scenario", "nowhere"])
 

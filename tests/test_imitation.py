@@ -100,6 +100,9 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
     from stable_baselines3 import PPO
 
     imitated, tuned = PPO.load(path, device="cpu"), PPO.load(started, device="cpu")
+    assert type(tuned.policy) is type(imitated.policy)  # the structured actor, kept
+    tuned_config = json.loads((started.parent / "config.json").read_text())
+    assert tuned_config["imitation"] == config["imitation"]  # its teacher, carried over
     assert tuned.policy_kwargs["log_std_init"] == -2.0
     # 64 agent-steps of PPO move the weights only a little from the imitated ones
     for a, b in zip(imitated.policy.parameters(), tuned.policy.parameters(), strict=True):
@@ -111,7 +114,8 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
     warmed.policy.load_state_dict(imitated.policy.state_dict())
     warm_up_critic(warmed, 64)
     policy, start = warmed.policy, imitated.policy
-    actor = ("mlp_extractor.policy_net", "action_net")
+    actor = ("mlp_extractor.policy_net", "mlp_extractor.gate", "action_net")
+    assert any(name.startswith("mlp_extractor.gate") for name in start.state_dict())
     for name, value in start.state_dict().items():
         if name.startswith(actor):
             assert torch.equal(value, policy.state_dict()[name]), name

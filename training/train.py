@@ -289,16 +289,17 @@ def warm_up_critic(
     log_name: str = "ppo",
 ) -> None:
     """Train a PPO model's value function for ``timesteps`` agent-steps with its actor
-    frozen (its own layers, action head and log-std), then unfreeze the actor.
+    frozen (every parameter but the critic's: its layers, action head, log-std and, in
+    the structured actor, its gate), then unfreeze the actor.
 
     An imitated actor (``--init``) comes with an untrained critic: fitting the critic to
     the actor's returns first makes the first policy updates follow real advantages.
     """
-    policy = model.policy
+    critic = ("mlp_extractor.value_net.", "value_net.")
     actor = [
-        *policy.mlp_extractor.policy_net.parameters(),
-        *policy.action_net.parameters(),
-        policy.log_std,
+        parameter
+        for name, parameter in model.policy.named_parameters()
+        if not name.startswith(critic)
     ]
     for parameter in actor:
         parameter.requires_grad_(False)
@@ -361,18 +362,20 @@ def train(options: TrainOptions) -> Path:
             raise ValueError(f"--config {options.config!r}: {err}") from err
         if start is not None:
             model.policy.load_state_dict(start.policy.state_dict())
-    (out / "config.json").write_text(
-        json.dumps(
-            {
-                "options": dataclasses.asdict(options),
-                "settings": resolved,
-                "observation_version": OBSERVATION_VERSION,
-                "observation_slot_order": config.obstacles.slot_order,
-                "env_config": repr(config),
-            },
-            indent=2,
-        )
-    )
+    written: dict[str, Any] = {
+        "options": dataclasses.asdict(options),
+        "settings": resolved,
+        "observation_version": OBSERVATION_VERSION,
+        "observation_slot_order": config.obstacles.slot_order,
+        "env_config": repr(config),
+    }
+    init_config = None if options.init is None else Path(options.init).parent / "config.json"
+    if init_config is not None and init_config.is_file():
+        # an imitated start's teacher and fit settings stay with what is trained from it
+        imitation = json.loads(init_config.read_text()).get("imitation")
+        if imitation is not None:
+            written["imitation"] = imitation
+    (out / "config.json").write_text(json.dumps(written, indent=2))
     metrics = EnvMetricsCallback(options, config, options.eval_freq, out / "evaluations.json")
     checkpoints = CheckpointCallback(
         save_freq=max(options.checkpoint_freq // env.num_envs, 1),
