@@ -23,6 +23,7 @@ from __future__ import annotations
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import MlpExtractor
+from stable_baselines3.common.utils import get_device
 from torch import nn
 
 __all__ = ["StructuredExtractor", "StructuredPolicy", "latent_blocks"]
@@ -35,6 +36,9 @@ class StructuredExtractor(MlpExtractor):
     the gate's own loss in imitation.
     """
 
+    feature_dim: int
+    hidden_dim: int
+
     def __init__(
         self,
         feature_dim: int,
@@ -45,7 +49,7 @@ class StructuredExtractor(MlpExtractor):
         super().__init__(feature_dim, net_arch, activation_fn, device)
         self.feature_dim = feature_dim
         self.hidden_dim = self.latent_dim_pi
-        self.gate = nn.Linear(self.hidden_dim, 1).to(self.policy_net[0].weight.device)
+        self.gate = nn.Linear(self.hidden_dim, 1).to(get_device(device))
         self.latent_dim_pi = feature_dim + 2 * self.hidden_dim
         self.last_gate_logit: torch.Tensor | None = None
 
@@ -74,5 +78,6 @@ class StructuredPolicy(ActorCriticPolicy):
 def latent_blocks(policy: StructuredPolicy) -> tuple[slice, slice, slice]:
     """The columns of ``policy.action_net.weight`` that read x, g h and h."""
     extractor = policy.mlp_extractor
+    assert isinstance(extractor, StructuredExtractor)
     x, hidden = extractor.feature_dim, extractor.hidden_dim
     return slice(0, x), slice(x, x + hidden), slice(x + hidden, x + 2 * hidden)
