@@ -54,7 +54,7 @@ the pinning flag or the in-degree times the own error), which an MLP fits poorly
 precision a 12-deep consensus needs. With them, the consensus (27) of every
 :class:`~auv_marl.policies.ExpertPolicy` (the paper's, the predictive one at any
 ``own_share``) is an exact linear function of the observation wherever its
-acceleration is not clipped by the input box (tested in tests/test_observations.py;
+acceleration is not clipped by the input box (tested in tests/test_observations_v2_v3.py;
 docs/training.md, "Observation v3").
 
 Version 2 against 1: no episode-fraction clock t / max_time
@@ -203,12 +203,17 @@ class HeadingFrame:
     :meth:`observe` and acts through :meth:`to_world` does the same thing on a path
     heading 0 rad as on one heading 1.6 rad.
 
-    The action's horizontal pair is rotated back by psi_i and clipped to the world's
-    box: a frame action in [-sqrt 2, sqrt 2] (:attr:`action_bound`) reaches every corner
-    of the world's [-1, 1] box. The invariance is exact while the horizontal action stays
-    within the unit disc (useful actions are 0.04-0.2 of the bound); beyond it the
-    world's per-axis box (and its per-axis speed limit, the shield's input box) clips
-    it by an amount that depends on the heading.
+    The pairs include the v3 prediction slots (the own prediction error, each neighbour
+    prediction's and the leader prediction's position and velocity parts, the own
+    error's). The action's horizontal pair is rotated back by psi_i and clipped to the
+    world's box: a frame action in [-sqrt 2, sqrt 2] (:attr:`action_bound`) reaches
+    every corner of the world's [-1, 1] box. The invariance is exact while the
+    horizontal action stays within the unit disc (useful actions are 0.04-0.2 of the
+    bound); beyond it the world's per-axis box (and its per-axis speed limit, the
+    shield's input box) clips it by an amount that depends on the heading, and a frame
+    action beyond +-sqrt 2 is clipped in the frame first, which turns its direction
+    (training/imitate.py's loss models the world's clip only; a wide frame bound,
+    measured in docs/training.md, "What is left", did no better).
 
     Args:
         layout: the observation layout (world frame) the env builds.
@@ -266,8 +271,8 @@ class HeadingFrame:
         return np.clip(self._rotate(action, self.yaw(obs)), -1.0, 1.0).astype(np.float32)
 
     def to_frame(self, action: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        """World actions (..., dim) in the heading frame (float32; the horizontal pair within
-        +/- :attr:`action_bound`): the labels an imitating policy is fitted to."""
+        """World actions (..., dim) in the heading frame (float32): what a policy acting in
+        the frame gives for them."""
         return self._rotate(action, -self.yaw(obs)).astype(np.float32)
 
     @staticmethod
@@ -386,7 +391,7 @@ def _observe(
             written times ``correction_inverse`` (1 / u_m) after the window's entries.
         prediction_start: where ``own_prediction_error`` starts (``neighbour_prediction``,
             ``leader_prediction`` and ``consensus_own_error`` follow it, in that order).
-            prediction_inverse: (5,) 1 / the position scale (the neighbour slots take
+        prediction_inverse: (5,) 1 / the position scale (the neighbour slots take
             ``neighbour_inverse``, the leader and own-error slots the own block's
             ``leader_relative`` and ``measurement_error`` parts of ``own_inverse``).
         consensus_count: (n,) sum_j a_ij + c_i, the own state's weight in the sum s_i.

@@ -222,7 +222,7 @@ register(
 register(
     "swarm_rl",
     _swarm_rl,
-    "RL: generalist_rl with 12 AUVs and ten random obstacles of 6-12 m, drifting",
+    "RL: generalist_rl with 12 AUVs, Table 2 starts and ten random obstacles of 6-12 m, drifting",
 )
 register(
     "moving_obstacles",

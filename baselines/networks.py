@@ -12,7 +12,8 @@ ones. ``training/imitate.py`` fits it in that split: the acceleration rows are t
 linear map plus the gated part (the linear part solved by least squares where the
 teacher's action is linear in the observation, observation v3, and the gate trained
 to open only where the teacher's CBF-QP changes its action), the broadcast row reads
-the plain features; PPO fine-tuning then trains every weight. ``StructuredPolicy`` is
+the observation and the plain features (not the gated ones); PPO fine-tuning then
+trains every weight. ``StructuredPolicy`` is
 an SB3 ``ActorCriticPolicy`` (the critic is SB3's MLP), so ``PPO("...",
 policy=StructuredPolicy)``, ``PPO.load`` and ``model.predict`` work unchanged; a saved
 model names this class, so loading one needs this module importable.

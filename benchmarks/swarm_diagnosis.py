@@ -56,6 +56,12 @@ def teacher_of(checkpoint_path: str) -> dict[str, float]:
     predictive expert at ``PREDICTIVE_MARGIN``) where it names none."""
     config = json.loads((Path(checkpoint_path).parent / "config.json").read_text())
     imitation = config.get("imitation") or {}
+    if not imitation:
+        print(
+            f"{checkpoint_path}: its config.json names no imitation teacher; comparing with "
+            f"the predictive expert at margin {PREDICTIVE_MARGIN}",
+            file=sys.stderr,
+        )
     if imitation.get("teacher", "predictive") == "paper":
         return {"extrapolate": False, "broadcast_margin": 0.0, "own_share": 0.0}
     return {

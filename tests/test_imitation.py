@@ -214,7 +214,9 @@ def test_teachers_and_labels():
     paper = collect(ImitationOptions(**base, teacher="paper"), None, [0]).labels
     sparse = collect(ImitationOptions(**base, teacher_margin=3.0), None, [0]).labels
     assert (sparse[:, 5] > 0).sum() < (paper[:, 5] > 0).sum()
-    nominal = collect(ImitationOptions(**base, labels="nominal"), None, [0]).labels
+    nominal_samples = collect(ImitationOptions(**base, labels="nominal"), None, [0])
+    nominal = nominal_samples.labels
+    assert not nominal_samples.qp_active.any()  # nominal labels are the consensus itself
     filtered_samples = collect(ImitationOptions(**base), None, [0])
     filtered = filtered_samples.labels
     np.testing.assert_array_equal(nominal[:, 3:], filtered[:, 3:])  # the QP filters x, y, z
@@ -368,6 +370,7 @@ def test_the_structured_linear_rows_solve_the_consensus_exactly():
     model = new_model(options)
     figures = fit_linear(model, data)
     assert figures["linear_samples"] > 1000 and figures["linear_rms"] < 1e-5
+    assert 0 < figures["linear_rank"] <= figures["linear_columns"] == data.observations.shape[1] + 1
     held_out = collect(options, None, [2])
     keep = linear_regime(held_out)
     assert 0.3 < keep.mean() < 1.0  # obstacles and saturation leave the rest to the MLP
@@ -391,11 +394,13 @@ def test_the_structured_linear_rows_solve_the_consensus_exactly():
 
 
 def test_structured_and_qp_weight_options_are_checked():
-    for bad in ({"policy": "cnn"}, {"qp_weight": -0.1}, {"qp_weight": 2.0},
-                {"gate_weight": float("nan")}, {"qp_weight": True}):  # fmt: skip
+    for bad in ({"policy": "cnn"}, {"qp_weight": -0.1}, {"qp_weight": 200.0},
+                {"gate_weight": float("nan")}, {"qp_weight": True},
+                {"gate_weight": 0.5, "policy": "mlp"}):  # fmt: skip
         name = next(iter(bad)).replace("_", "-")
         with pytest.raises(ValueError, match=f"--{name}"):
             ImitationOptions(scenario="consensus_rl", **bad)
+    assert ImitationOptions(scenario="consensus_rl", qp_weight=5.0).qp_weight == 5.0
 
 
 def test_qp_weight_scales_the_qp_samples_loss():

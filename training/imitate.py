@@ -207,8 +207,13 @@ class ImitationOptions:
             raise ValueError(f"--net {list(self.net)} is invalid: expected widths >= 1")
         if self.policy not in POLICIES:
             raise ValueError(f"--policy {self.policy!r} is invalid: expected one of {POLICIES}")
-        check_number("--qp-weight", self.qp_weight, 0, 1)
+        check_number("--qp-weight", self.qp_weight, 0, 100)
         check_number("--gate-weight", self.gate_weight, 0, 100)
+        if self.policy != "structured" and self.gate_weight != ImitationOptions.gate_weight:
+            raise ValueError(
+                f"--gate-weight {self.gate_weight!r}: it weighs the structured actor's gate, "
+                f"not --policy {self.policy!r}'s"
+            )
         if self.labels not in LABELS:
             raise ValueError(f"--labels {self.labels!r} is invalid: expected one of {LABELS}")
         if self.loss not in LOSSES:
@@ -307,8 +312,9 @@ class Samples(NamedTuple):
             (accelerations in units of u_m, clipped to the box [-1, 1] as the env clips).
         yaw: (samples,) float32, the heading psi_i (rad) that turns a frame action into
             the world's (0 in ``--frame world``).
-        qp_active: (samples,) bool, where the teacher's CBF-QP (or its input box)
-            changed its translational acceleration.
+        qp_active: (samples,) bool, where the label is not the teacher's consensus: its
+            CBF-QP (or its input box) changed the translational acceleration (never with
+            ``--labels nominal``, whose labels are the consensus).
     """
 
     observations: np.ndarray
@@ -347,10 +353,13 @@ def collect(
             seen = stacked if heading is None else heading.observe(stacked)
             observations.append(seen)
             nominal = expert.nominal_action
-            active.append(np.linalg.norm(expert_action[:, :3] - nominal[:, :3], axis=1) > 1e-4)
             label = expert_action.copy()
-            if options.labels == "nominal":
+            if options.labels == "nominal":  # the label is the consensus itself
                 label[:, :5] = nominal
+                active.append(np.zeros(len(agents), dtype=bool))
+            else:
+                changed = np.linalg.norm(expert_action[:, :3] - nominal[:, :3], axis=1) > 1e-4
+                active.append(changed)
             if label.shape[1] == 6 and options.soft_broadcast_labels:  # (its sign acts)
                 label[:, 5] = np.tanh(expert.trigger_margin - expert.broadcast_margin)
             labels.append(label)
@@ -410,7 +419,7 @@ def fit_linear(model: PPO, samples: Samples) -> dict[str, float]:
     :func:`linear_regime` samples (in the learner's frame), zero the blocks that the
     split leaves out (the accelerations do not read the ungated features, the broadcast
     does not read the gated ones; :mod:`baselines.networks`), and return the fit's
-    sample count and RMS residual (units of u_m)."""
+    sample count, RMS residual (units of u_m), rank and column count."""
     policy = model.policy
     assert isinstance(policy, StructuredPolicy)
     x_block, gated, plain = latent_blocks(policy)
@@ -421,8 +430,9 @@ def fit_linear(model: PPO, samples: Samples) -> dict[str, float]:
     frame[:, 0], frame[:, 1] = cos * x + sin * y, cos * y - sin * x  # world -> frame
     design = np.c_[samples.observations[keep].astype(float), np.ones(keep.sum())]
     if len(design) == 0:
-        return {"linear_samples": 0, "linear_rms": float("nan")}
-    coefficients, *_ = np.linalg.lstsq(design, frame, rcond=None)
+        return {"linear_samples": 0, "linear_rms": float("nan"), "linear_rank": 0,
+                "linear_columns": int(design.shape[1])}  # fmt: skip
+    coefficients, _, rank, _ = np.linalg.lstsq(design, frame, rcond=None)
     residual = design @ coefficients - frame
     net = policy.action_net
     with torch.no_grad():
@@ -430,7 +440,15 @@ def fit_linear(model: PPO, samples: Samples) -> dict[str, float]:
         net.bias[:5] = torch.as_tensor(coefficients[-1], dtype=net.bias.dtype)
         net.weight[:5, plain] = 0.0
         net.weight[5:, gated] = 0.0
-    return {"linear_samples": int(keep.sum()), "linear_rms": float(np.sqrt(np.mean(residual**2)))}
+    # rank < columns: some slots are exact combinations of others in these data (the
+    # min-norm solution splits their weight), e.g. a constant slot or a graph whose every
+    # follower enters the consensus as often; the figure is recorded in imitation.json
+    return {
+        "linear_samples": int(keep.sum()),
+        "linear_rms": float(np.sqrt(np.mean(residual**2))),
+        "linear_rank": int(rank),
+        "linear_columns": int(design.shape[1]),
+    }
 
 
 def _freeze_split(model: PPO) -> None:
@@ -669,8 +687,8 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         "--qp-weight",
         type=float,
         default=defaults.qp_weight,
-        help="the weight, in [0, 1], of the accelerations where the teacher's CBF-QP changed "
-        "its action (relative to the others)",
+        help="the weight, in [0, 100], of the accelerations where the teacher's CBF-QP "
+        "changed its action (relative to the others)",
     )
     parser.add_argument(
         "--gate-weight",

@@ -369,7 +369,8 @@ def train(options: TrainOptions) -> Path:
         "observation_slot_order": config.obstacles.slot_order,
         "env_config": repr(config),
     }
-    init_config = None if options.init is None else Path(options.init).parent / "config.json"
+    start_model = options.init if options.init is not None else options.resume
+    init_config = None if start_model is None else Path(start_model).parent / "config.json"
     if init_config is not None and init_config.is_file():
         # an imitated start's teacher and fit settings stay with what is trained from it
         imitation = json.loads(init_config.read_text()).get("imitation")
