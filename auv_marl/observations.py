@@ -268,15 +268,17 @@ class HeadingFrame:
     def to_world(self, action: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Frame actions (..., dim) of the agents whose world-frame observations are ``obs``
         (..., size) as world actions, clipped to [-1, 1] (a new float32 array)."""
-        return np.clip(self._rotate(action, self.yaw(obs)), -1.0, 1.0).astype(np.float32)
+        return np.clip(self.rotate(action, self.yaw(obs)), -1.0, 1.0).astype(np.float32)
 
     def to_frame(self, action: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """World actions (..., dim) in the heading frame (float32): what a policy acting in
         the frame gives for them."""
-        return self._rotate(action, -self.yaw(obs)).astype(np.float32)
+        return self.rotate(action, -self.yaw(obs)).astype(np.float32)
 
     @staticmethod
-    def _rotate(action: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    def rotate(action: np.ndarray, angle: np.ndarray) -> np.ndarray:
+        """Actions (..., dim) with their horizontal pair turned by ``angle`` (...,) rad
+        (a new float64 array): +psi_i takes frame actions to the world, -psi_i back."""
         action = np.array(action, dtype=float)
         c, s = np.cos(angle), np.sin(angle)
         x, y = action[..., 0].copy(), action[..., 1].copy()
@@ -456,11 +458,16 @@ def _observe(
             row[window_start + 3] = decay  # trigger_decay follows the window
             for k in range(3):  # shield_correction follows trigger_decay
                 row[window_start + 4 + k] = correction[b, i, k] * correction_inverse
-            # the constant-velocity predictions hat x + hat v a (a: the broadcast's age, s)
+            # the constant-velocity predictions hat x + hat v a (a: the broadcast's age, s);
+            # the own prediction's error also once per term of s_i (consensus_own_error)
             own_age = (step_index[b] - last_broadcast_step[b, i]) * dt
+            lead = prediction_start + 5 + 10 * d
+            count = consensus_count[i]
             for j in range(5):
                 predicted = hat_z[b, i, j] + hat_z[b, i, 5 + j] * own_age
                 row[prediction_start + j] = (predicted - z[b, i, j]) * prediction_inverse[j]
+                row[lead + 10 + j] = count * (predicted - z[b, i, j]) * prediction_inverse[j]
+                row[lead + 15 + j] = count * (hat_z[b, i, 5 + j] - z[b, i, 5 + j]) * inv[12 + j]
             for slot in range(d):
                 nb = neighbours[i, slot]
                 age = (step_index[b] - last_broadcast_step[b, nb]) * dt
@@ -471,14 +478,8 @@ def _observe(
                     row[base + j] = relative * neighbour_inverse[i, slot, j]  # 0 for padding
                     relative_v = z[b, i, 5 + j] - hat_z[b, nb, 5 + j]
                     row[base + 5 + j] = relative_v * neighbour_inverse[i, slot, 5 + j]
-            lead = prediction_start + 5 + 10 * d
             for j in range(10):  # the true own state against the leader (0 unpinned)
                 row[lead + j] = (z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
-            count = consensus_count[i]
-            for j in range(5):  # the own prediction error, once per term of s_i
-                predicted = hat_z[b, i, j] + hat_z[b, i, 5 + j] * own_age
-                row[lead + 10 + j] = count * (predicted - z[b, i, j]) * prediction_inverse[j]
-                row[lead + 15 + j] = count * (hat_z[b, i, 5 + j] - z[b, i, 5 + j]) * inv[12 + j]
 
 
 class ObservationBuilder:

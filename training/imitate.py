@@ -424,10 +424,7 @@ def fit_linear(model: PPO, samples: Samples) -> dict[str, float]:
     assert isinstance(policy, StructuredPolicy)
     x_block, gated, plain = latent_blocks(policy)
     keep = linear_regime(samples)
-    frame = samples.labels[keep, :5].astype(float)
-    cos, sin = np.cos(samples.yaw[keep]), np.sin(samples.yaw[keep])
-    x, y = frame[:, 0].copy(), frame[:, 1].copy()
-    frame[:, 0], frame[:, 1] = cos * x + sin * y, cos * y - sin * x  # world -> frame
+    frame = HeadingFrame.rotate(samples.labels[keep, :5], -samples.yaw[keep])  # world -> frame
     design = np.c_[samples.observations[keep].astype(float), np.ones(keep.sum())]
     if len(design) == 0:
         return {"linear_samples": 0, "linear_rms": float("nan"), "linear_rank": 0,
