@@ -46,7 +46,16 @@ leader_prediction      10         [x_i - delta_i - x_0(t), v_i - v_0(t)] if pinn
 consensus_own_error    10         (number of in-neighbours + c_i) [hat x_i + hat v_i a_i
                                   - x_i, hat v_i - v_i]: the own prediction error, counted
                                   once per consensus term it enters
+trigger_threshold      1          (beta_2 / divisor) exp(-sigma t), the trigger's (28) own
+                                  threshold (m^2 + (m/s)^2; scaled by p^2)
 =====================  =========  ==========================================================
+
+Version 4 against 3: ``trigger_threshold``. v3's ``trigger_decay`` gives exp(-sigma t)
+but not beta_2 / divisor, which depends on the team's size (divisor n: 80 for 5 AUVs,
+33.3 for 12), so no function of a v3 observation is the trigger (28) of every scenario.
+With it, (28) of every :class:`~auv_marl.policies.ExpertPolicy` is a ratio of two
+quadratic forms of the observation (:class:`baselines.networks.TriggerHead`; the expert
+itself computes the threshold from its config, the same number).
 
 Version 3 (:data:`OBSERVATION_VERSION`) against 2: the four prediction slots at the end.
 They are functions of the other slots, but through products (an age times a velocity,
@@ -54,7 +63,7 @@ the pinning flag or the in-degree times the own error), which an MLP fits poorly
 precision a 12-deep consensus needs. With them, the consensus (27) of every
 :class:`~auv_marl.policies.ExpertPolicy` (the paper's, the predictive one at any
 ``own_share``) is an exact linear function of the observation wherever its
-acceleration is not clipped by the input box (tested in tests/test_observations_v2_v3.py;
+acceleration is not clipped by the input box (tested in tests/test_observations_versions.py;
 docs/training.md, "Observation v3").
 
 Version 2 against 1: no episode-fraction clock t / max_time
@@ -94,7 +103,7 @@ __all__ = [
     "state_size",
 ]
 
-OBSERVATION_VERSION = 3
+OBSERVATION_VERSION = 4
 """The version of the layout below. A learned checkpoint records the version it was
 trained on, and one trained on another is refused with a clear error
 (:class:`baselines.learned.Checkpoint`): the same sizes may mean other things."""
@@ -151,6 +160,7 @@ class ObservationLayout:
             ("neighbour_prediction", (max_in_degree, 10), "m, rad, m/s, rad/s", state_scale),
             ("leader_prediction", (10,), "m, rad, m/s, rad/s", state_scale),
             ("consensus_own_error", (10,), "m, rad, m/s, rad/s", state_scale),
+            ("trigger_threshold", (1,), "m^2 + (m/s)^2", np.full(1, p * p)),
         ]
         self.slots: dict[str, Slot] = {}
         start = 0
@@ -371,6 +381,7 @@ def _observe(
     prediction_start: int,
     prediction_inverse: np.ndarray,
     consensus_count: np.ndarray,
+    threshold: float,
     out: np.ndarray,
 ) -> None:
     """Write every follower's observation (the module's layout) into out (B, n, size).
@@ -397,6 +408,8 @@ def _observe(
             ``neighbour_inverse``, the leader and own-error slots the own block's
             ``leader_relative`` and ``measurement_error`` parts of ``own_inverse``).
         consensus_count: (n,) sum_j a_ij + c_i, the own state's weight in the sum s_i.
+        threshold: (beta_2 / divisor) / its scale: ``trigger_threshold`` (after
+            ``consensus_own_error``) is it times exp(-sigma t).
     """
     B, n = z.shape[0], z.shape[1]
     d = neighbours.shape[1]
@@ -480,6 +493,7 @@ def _observe(
                     row[base + 5 + j] = relative_v * neighbour_inverse[i, slot, 5 + j]
             for j in range(10):  # the true own state against the leader (0 unpinned)
                 row[lead + j] = (z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
+            row[lead + 20] = threshold * decay  # trigger_threshold
 
 
 class ObservationBuilder:
@@ -526,7 +540,10 @@ class ObservationBuilder:
             layout["neighbour_prediction"].start == self.prediction_start + 5
             and layout["leader_prediction"].start == after
             and layout["consensus_own_error"].start == after + 10
+            and layout["trigger_threshold"].start == after + 20
         ), "the prediction slots must follow own_prediction_error, as _observe writes them"
+        threshold_scale = float(layout["trigger_threshold"].scale[0])
+        self.threshold = sim.config.comms.beta2 / sim.threshold_divisor / threshold_scale
         self.consensus_count = np.ascontiguousarray(valid.sum(axis=1) + sim.pinning, dtype=float)
         self.prediction_inverse = 1.0 / layout.position_scale
         self._no_correction = np.zeros((sim.num_envs, n, 3))
@@ -605,6 +622,7 @@ class ObservationBuilder:
             self.prediction_start,
             self.prediction_inverse,
             self.consensus_count,
+            self.threshold,
             out,
         )
         return out

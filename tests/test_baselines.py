@@ -462,7 +462,8 @@ def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys, monkeypat
     table = [
         line for line in out.split("mean \\|a*\\| |")[1].splitlines() if line.startswith("| [")
     ]
-    assert sum(int(line.split("|")[2]) for line in table) == 12 * 10  # 1 s, 0.1 s
+    interval = Checkpoint(model).decision_interval  # the shipped model's: 5 steps, 0.05 s
+    assert sum(int(line.split("|")[2]) for line in table) == 12 * round(1.0 / (0.01 * interval))
     # the teacher is the one the shipped model's config.json names (its imitation's)
     imitation = json.loads(Path(model).with_name("config.json").read_text())["imitation"]
     assert swarm_diagnosis.teacher_of(model) == {

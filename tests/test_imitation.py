@@ -1,6 +1,7 @@
 """Imitation of the expert (training/imitate.py): the fit reduces the action error, the
 saved model starts PPO (train.py --init), bad options are clear errors."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -9,10 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from stable_baselines3 import PPO
 
 import auv_marl
 from auv_marl.observations import OBSERVATION_VERSION
-from baselines.networks import StructuredPolicy, latent_blocks
+from baselines.networks import StructuredPolicy, latent_blocks, trigger_column
 from training.imitate import (
     ImitationOptions,
     _mean_action,
@@ -57,7 +59,7 @@ def _weighted_error(model, samples, options) -> float:
                                               ("relative", "structured")])  # fmt: skip
 def test_a_tiny_fit_reduces_the_action_error(loss, policy):
     options = ImitationOptions(scenario="consensus_rl", epochs=20, seed=0, loss=loss, policy=policy)
-    data = collect(options, None, [0, 2])  # (one overfits the relative)
+    data = collect(options, None, [0, 2, 3])  # (one or two overfit the relative MLP)
     assert len(data.observations) == len(data.labels) == len(data.yaw) > 1000
     assert np.abs(data.labels).max() <= 1.0  # world actions, within the box
     assert np.abs(data.yaw).max() > 0.1  # the heading frame turns (the path heads ~1.6 rad)
@@ -68,8 +70,9 @@ def test_a_tiny_fit_reduces_the_action_error(loss, policy):
     rms_before = action_error(model, held_out)
     figures = fit(model, data, options)
     after = _weighted_error(model, held_out, options)
-    # the objective it fits drops on an episode it never saw (by a third, relative MLP, 20
-    # epochs on two episodes), the plain RMS error too
+    # the objective it fits drops on an episode it never saw (by a quarter at least; 20
+    # epochs on three episodes: the relative MLP's drop is 0.37x to 0.22x over seeds 0-2),
+    # the plain RMS error too
     assert after < 0.75 * before, (before, after)
     assert action_error(model, held_out) < rms_before
     assert np.isfinite(figures["loss"])
@@ -396,11 +399,48 @@ def test_the_structured_linear_rows_solve_the_consensus_exactly():
 def test_structured_and_qp_weight_options_are_checked():
     for bad in ({"policy": "cnn"}, {"qp_weight": -0.1}, {"qp_weight": 200.0},
                 {"gate_weight": float("nan")}, {"qp_weight": True},
-                {"gate_weight": 0.5, "policy": "mlp"}):  # fmt: skip
+                {"gate_weight": 0.5, "policy": "mlp"}, {"broadcast_head": "lstm"},
+                {"broadcast_head": "mlp", "policy": "mlp"}):  # fmt: skip
         name = next(iter(bad)).replace("_", "-")
         with pytest.raises(ValueError, match=f"--{name}"):
             ImitationOptions(scenario="consensus_rl", **bad)
     assert ImitationOptions(scenario="consensus_rl", qp_weight=5.0).qp_weight == 5.0
+
+
+def test_the_trigger_head_asks_where_the_teacher_does(tmp_path):
+    """The structured actor's trigger head, solved by least squares on 5- and 12-AUV
+    episodes, asks for a broadcast where the predictive teacher (margin -0.5) does on
+    held-out episodes of both; the fit holds it and the broadcast row reads it alone; a
+    saved model keeps it. Without the head (--broadcast-head mlp) the row is a fit."""
+    options = ImitationOptions(
+        scenario="obstacles_rl,swarm_rl", comm_mode="learned", epochs=1, seed=0, net=(8, 8),
+        teacher_margin=-0.5, teacher_own_share=0.5,
+    )  # fmt: skip
+    data = collect(options, None, [0, 1])
+    model = new_model(options)
+    figures = fit(model, data, options)
+    assert figures["trigger_agreement"] > 0.999
+    assert figures["trigger_error_rms"] < 1e-5 and figures["trigger_consensus_rms"] < 1e-5
+    held_out = collect(options, None, [2, 3])
+    asks = held_out.labels[:, 5] > 0
+    assert 0.01 < asks.mean() < 0.99
+    obs = torch.as_tensor(held_out.observations)
+    with torch.no_grad():
+        mean = _mean_action(model, obs)[:, 5].numpy()
+    assert ((mean > 0) == asks).mean() > 0.999
+    net, column = model.policy.action_net, trigger_column(model.policy)
+    row = net.weight.detach().numpy()[5]
+    assert row[column] == 1.0 and np.count_nonzero(row) == 1
+    assert (net.weight.detach().numpy()[:5, column] == 0).all()  # accelerations ignore q
+    assert float(net.bias[5]) == pytest.approx(0.5)
+    model.save(tmp_path / "model.zip")
+    loaded = PPO.load(tmp_path / "model.zip", device="cpu")
+    with torch.no_grad():
+        np.testing.assert_allclose(_mean_action(loaded, obs)[:, 5].numpy(), mean, atol=1e-5)
+    plain_options = dataclasses.replace(options, broadcast_head="mlp")
+    plain = new_model(plain_options)
+    assert trigger_column(plain.policy) is None
+    assert "trigger_agreement" not in fit(plain, data, plain_options)
 
 
 def test_qp_weight_scales_the_qp_samples_loss():

@@ -40,7 +40,8 @@ def test_the_shipped_model_runs_an_episode_under_the_shield():
         assert all(np.isfinite(a).all() and a.shape == (6,) for a in actions.values())
         obs, _, _, _, infos = env.step(actions)
         steps += 1
-    assert steps == 300  # 30 s of 0.1 s decisions: no collision ended it
+    decisions = round(config.max_time / (config.dynamics.dt * config.decision_interval))
+    assert steps == decisions  # 30 s of the checkpoint's decisions: no collision ended it
     assert not any(info["collision"] for info in infos.values())
     # it tracks: every AUV within 2 m of its slot at the end, past four obstacles
     assert max(info["position_error"] for info in infos.values()) < 2.0

@@ -64,6 +64,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -81,7 +82,12 @@ import auv_marl
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
-from baselines.networks import StructuredPolicy, latent_blocks
+from baselines.networks import (
+    StructuredExtractor,
+    StructuredPolicy,
+    latent_blocks,
+    trigger_column,
+)
 from training.common import (
     add_env_arguments,
     build_config,
@@ -121,6 +127,11 @@ weigh as much as the broadcast decision's +-1). ``relative``: standardised, and 
 sample's acceleration error also divided by ||label||^2 + floor^2 (units of u_m,
 ``--relative-floor``): the small corrections near consensus, which set the final error,
 weigh more than under ``standardised``, the saturated ones of a large transient less."""
+BROADCAST_HEADS = ("trigger", "mlp")
+"""The structured actor's broadcast decision (learned mode): ``trigger``, a
+:class:`baselines.networks.TriggerHead` whose two quadratic forms are solved by least
+squares on the teacher's trigger terms (exact for the event trigger (28) on observation
+v4), or ``mlp``, its plain features and the observation, fitted to the +-1 labels."""
 POLICIES = ("structured", "mlp")
 """The learner's actor: ``structured`` (:class:`baselines.networks.StructuredPolicy`: a
 linear module, solved by least squares, beside a gated MLP for the CBF-QP's corrections
@@ -151,6 +162,7 @@ class ImitationOptions:
     learning_rate: float = 1e-3
     net: tuple[int, ...] = (64, 64)
     policy: str = "structured"
+    broadcast_head: str = "trigger"
     log_std: float = -2.0
     broadcast_log_std: float = -0.5
     soft_broadcast_labels: bool = False
@@ -212,6 +224,16 @@ class ImitationOptions:
         if self.policy != "structured" and self.gate_weight != ImitationOptions.gate_weight:
             raise ValueError(
                 f"--gate-weight {self.gate_weight!r}: it weighs the structured actor's gate, "
+                f"not --policy {self.policy!r}'s"
+            )
+        if self.broadcast_head not in BROADCAST_HEADS:
+            raise ValueError(
+                f"--broadcast-head {self.broadcast_head!r} is invalid: expected one of "
+                f"{BROADCAST_HEADS}"
+            )
+        if self.policy != "structured" and self.broadcast_head != ImitationOptions.broadcast_head:
+            raise ValueError(
+                f"--broadcast-head {self.broadcast_head!r}: it is the structured actor's, "
                 f"not --policy {self.policy!r}'s"
             )
         if self.labels not in LABELS:
@@ -283,15 +305,25 @@ class ImitationOptions:
 def new_model(options: ImitationOptions) -> PPO:
     """The PPO model whose actor is imitated (its critic is left to train.py's PPO)."""
     env = AUVVecEnv(options.env_config, copies=1, frame=options.frame)
-    policy_kwargs = {"net_arch": list(options.net), "log_std_init": options.log_std}
+    policy_kwargs: dict[str, Any] = {"net_arch": list(options.net), "log_std_init": options.log_std}
     policy: type[StructuredPolicy] | str = (
         StructuredPolicy if options.policy == "structured" else "MlpPolicy"
     )
+    if uses_trigger_head(options, env.action_space.shape[0]):
+        layout = auv_marl.parallel_env(config=options.env_config).observation_layout
+        policy_kwargs["trigger_index"] = layout["trigger_threshold"].start
     model = PPO(policy, env, seed=options.seed, policy_kwargs=policy_kwargs, device="cpu")
     if env.action_space.shape[0] == 6:  # learned mode: explore the broadcast decision more
         with torch.no_grad():
             model.policy.log_std[5] = options.broadcast_log_std
     return model
+
+
+def uses_trigger_head(options: ImitationOptions, action_dim: int) -> bool:
+    """Whether the learner's broadcast row is a trigger head (structured, learned mode)."""
+    return (
+        options.policy == "structured" and options.broadcast_head == "trigger" and (action_dim == 6)
+    )
 
 
 def _mean_action(model: PPO, obs: torch.Tensor) -> torch.Tensor:
@@ -315,12 +347,18 @@ class Samples(NamedTuple):
         qp_active: (samples,) bool, where the label is not the teacher's consensus: its
             CBF-QP (or its input box) changed the translational acceleration (never with
             ``--labels nominal``, whose labels are the consensus).
+        trigger_error, trigger_consensus: (samples, 10) float64, the teacher's trigger
+            terms e_i and sqrt(beta_1) s_i in the world frame, SI
+            (:attr:`~auv_marl.policies.ExpertPolicy.trigger_terms`): (28) fires where
+            ||e_i||^2 > beta_1 ||s_i||^2 + the observation's ``trigger_threshold``.
     """
 
     observations: np.ndarray
     labels: np.ndarray
     yaw: np.ndarray
     qp_active: np.ndarray
+    trigger_error: np.ndarray
+    trigger_consensus: np.ndarray
 
     @staticmethod
     def join(parts: list[Samples]) -> Samples:
@@ -340,10 +378,12 @@ def collect(
     """
     configs = options.configs
     observations, labels, yaws, active = [], [], [], []
+    errors, consensus = [], []
     for seed in seeds:
         config = configs[0 if first_only else seed % len(configs)]
         env = auv_marl.parallel_env(config=config, shield=model is not None)
         expert = options.make_teacher(env)
+        root_beta1 = math.sqrt(config.comms.beta1)
         heading = HeadingFrame(env.observation_layout) if options.frame == "heading" else None
         agents = env.possible_agents
         obs, _ = env.reset(seed=seed)
@@ -363,6 +403,9 @@ def collect(
             if label.shape[1] == 6 and options.soft_broadcast_labels:  # (its sign acts)
                 label[:, 5] = np.tanh(expert.trigger_margin - expert.broadcast_margin)
             labels.append(label)
+            error, total, _ = expert.trigger_terms
+            errors.append(error)
+            consensus.append(root_beta1 * total)
             yaws.append(np.zeros(len(agents)) if heading is None else heading.yaw(stacked))
             if model is None:
                 action = expert_action
@@ -376,6 +419,8 @@ def collect(
         np.concatenate(labels).astype(np.float32),
         np.concatenate(yaws).astype(np.float32),
         np.concatenate(active),
+        np.concatenate(errors),
+        np.concatenate(consensus),
     )
 
 
@@ -448,6 +493,48 @@ def fit_linear(model: PPO, samples: Samples) -> dict[str, float]:
     }
 
 
+def fit_trigger(model: PPO, samples: Samples, options: ImitationOptions) -> dict[str, float]:
+    """Solve the trigger head (:class:`baselines.networks.TriggerHead`) by least squares:
+    P x + p to the teacher's error e_i and N x + n to sqrt(beta_1) s_i (both turned into
+    the learner's frame; a norm does not see the turn), the threshold weight to the
+    ``trigger_threshold`` entry's scale; the broadcast row reads q alone, with the bias
+    minus the teacher's margin, so that it asks where the teacher does (and the
+    acceleration rows do not read q). Returns the
+    fits' RMS residuals (SI) and the fraction of the samples whose decision the head
+    reproduces."""
+    policy = model.policy
+    extractor = policy.mlp_extractor
+    assert isinstance(extractor, StructuredExtractor) and extractor.trigger is not None
+    head = extractor.trigger
+    design = np.c_[samples.observations.astype(float), np.ones(len(samples.observations))]
+    figures: dict[str, float] = {}
+    for name, target, linear in (
+        ("trigger_error", samples.trigger_error, head.error),
+        ("trigger_consensus", samples.trigger_consensus, head.consensus),
+    ):
+        frame = np.concatenate(
+            [HeadingFrame.rotate(part, -samples.yaw) for part in (target[:, :5], target[:, 5:])],
+            axis=1,
+        )
+        coefficients, *_ = np.linalg.lstsq(design, frame, rcond=None)
+        figures[f"{name}_rms"] = float(np.sqrt(np.mean((design @ coefficients - frame) ** 2)))
+        with torch.no_grad():
+            linear.weight[:] = torch.as_tensor(coefficients[:-1].T, dtype=linear.weight.dtype)
+            linear.bias[:] = torch.as_tensor(coefficients[-1], dtype=linear.bias.dtype)
+    layout = auv_marl.parallel_env(config=options.env_config).observation_layout
+    scale = float(layout["trigger_threshold"].scale[0])
+    net, column = policy.action_net, trigger_column(policy)
+    with torch.no_grad():
+        head.log_threshold_weight.fill_(math.log(scale))
+        net.weight[5:] = 0.0
+        net.weight[:5, column] = 0.0  # the accelerations do not read q
+        net.weight[5, column] = 1.0
+        net.bias[5] = 0.0 if options.teacher == "paper" else -options.teacher_margin
+        mean = _mean_action(model, torch.as_tensor(samples.observations))[:, 5].numpy()
+    figures["trigger_agreement"] = float(np.mean((mean > 0) == (samples.labels[:, 5] > 0)))
+    return figures
+
+
 def _freeze_split(model: PPO) -> None:
     """Zero the gradients of what :func:`fit_linear` solved or left out (Adam then leaves
     those weights where they are)."""
@@ -459,6 +546,13 @@ def _freeze_split(model: PPO) -> None:
         net.weight.grad[5:, gated] = 0.0
     if net.bias.grad is not None:
         net.bias.grad[:5] = 0.0
+    column = trigger_column(model.policy)
+    if column is not None:  # the broadcast row reads q alone, the accelerations never: held
+        if net.weight.grad is not None:
+            net.weight.grad[5:] = 0.0
+            net.weight.grad[:5, column] = 0.0
+        if net.bias.grad is not None:
+            net.bias.grad[5:] = 0.0
 
 
 def loss_weights(
@@ -494,6 +588,8 @@ def fit(model: PPO, samples: Samples, options: ImitationOptions) -> dict[str, fl
     policy = model.policy
     structured = isinstance(policy, StructuredPolicy)
     figures: dict[str, float] = fit_linear(model, samples) if structured else {}
+    if structured and trigger_column(policy) is not None:
+        figures.update(fit_trigger(model, samples, options))
     actor = [
         *policy.pi_features_extractor.parameters(),
         *policy.mlp_extractor.policy_net.parameters(),
@@ -637,6 +733,13 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         default=defaults.policy,
         help=f"the actor, one of {POLICIES}: structured is a linear module (solved by least "
         "squares) beside gated MLPs (baselines/networks.py), mlp SB3's MlpPolicy",
+    )
+    parser.add_argument(
+        "--broadcast-head",
+        default=defaults.broadcast_head,
+        help=f"structured actor, learned mode: its broadcast decision, one of "
+        f"{BROADCAST_HEADS}: trigger is the event trigger's ratio of quadratic forms, "
+        "solved by least squares; mlp reads the plain features",
     )
     parser.add_argument(
         "--log-std", type=float, default=defaults.log_std, help="the policy's initial log-std"

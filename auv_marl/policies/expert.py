@@ -427,6 +427,24 @@ class ExpertPolicy:
         return self._margin.copy()
 
     @property
+    def trigger_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Of the latest call, what the trigger (28) compared, SI (copies; NaN before the
+        first call): the error e_i (n, 10) (with ``extrapolate``, the error of the
+        prediction the neighbours make of follower i), the consensus sum s_i (n, 10) whose
+        squared norm is Theta_i, and the threshold (beta_2 / divisor) exp(-sigma t) (n,).
+        (28) fires where ||e_i||^2 > beta_1 ||s_i||^2 + threshold (``beta_1`` is
+        ``nominal.kernel_parameters()[6]``)."""
+        if not self._acted:
+            n = len(self.agents)
+            return np.full((n, 10), np.nan), np.full((n, 10), np.nan), np.full(n, np.nan)
+        values, layout = self._values, self.layout
+        error = values[:, layout["measurement_error"].slice].copy()
+        neighbours = values[:, layout["neighbour_relative"].slice].reshape(len(values), -1, 10)
+        consensus = neighbours.sum(axis=1) + values[:, layout["leader_relative"].slice]
+        decay = values[:, layout["trigger_decay"].start]
+        return error, consensus, self._nominal_parameters[7] * decay
+
+    @property
     def nominal_action(self) -> np.ndarray:
         """(n, 5) of the latest call: the consensus (27) before the CBF-QP, u / u_m clipped
         to [-1, 1] (what the shield would filter); a copy; NaN before the first call."""

@@ -1,6 +1,8 @@
-"""Observations v2 and v3 by hand: broadcast ages, the trigger's decay instead of a clock,
-the shield's correction, the heading frame, the predictive expert's extrapolation, and
-v3's prediction slots (with which every expert's consensus is linear in the observation)."""
+"""Observations v2 to v4 by hand: broadcast ages, the trigger's decay instead of a clock,
+the shield's correction, the heading frame, the predictive expert's extrapolation, v3's
+prediction slots (with which every expert's consensus is linear in the observation) and
+v4's trigger threshold (with which every expert's trigger (28) is a ratio of quadratic
+forms of it)."""
 
 from __future__ import annotations
 
@@ -30,21 +32,23 @@ def _silent_step(env, obs):
     return env.step({a: action for a in env.agents})[0]
 
 
-def test_the_layout_is_version_3_without_the_episode_clock():
+def test_the_layout_is_version_4_without_the_episode_clock():
     env = _silent_env()
     layout = env.observation_layout
-    assert OBSERVATION_VERSION == 3
+    assert OBSERVATION_VERSION == 4
     assert layout["window"].shape == (3,)
     names = list(layout.slots)
     for name in ("neighbour_age", "trigger_decay", "shield_correction"):
         assert name in names
     degree = layout["neighbour_relative"].shape[0]
-    assert names[-4:] == [
+    assert names[-5:] == [
         "own_prediction_error",
         "neighbour_prediction",
         "leader_prediction",
         "consensus_own_error",
+        "trigger_threshold",
     ]
+    assert layout["trigger_threshold"].shape == (1,)
     assert layout["neighbour_prediction"].shape == (degree, 10)
     assert layout["leader_prediction"].shape == layout["consensus_own_error"].shape == (10,)
     assert env.config.obstacles.slot_order == "barrier"  # v2's default order
@@ -408,3 +412,73 @@ def test_every_expert_consensus_is_linear_in_the_v3_observation(share):
         np.clip(-gain * (held[:, :5] + held[:, 5:]) / env.config.dynamics.u_max, -1.0, 1.0),
         atol=2e-4,
     )
+
+
+@pytest.mark.parametrize(("scenario", "divisor"), [("consensus_rl", None), ("swarm_rl", None),
+                                                   ("consensus_rl", 25.0)])  # fmt: skip
+def test_the_trigger_threshold_by_hand(scenario, divisor):
+    """v4's slot is (beta_2 / divisor) exp(-sigma t), divisor n unless the config sets one:
+    80 m^2 at t = 0 for 5 AUVs, 33.3 for 12, then decaying."""
+    base = auv_marl.scenarios.make(scenario)
+    comms = CommsConfig(mode="learned", threshold_divisor=divisor)
+    env = auv_marl.parallel_env(config=auv_marl.scenarios.make(scenario, comms=comms))
+    obs, _ = env.reset(seed=0)
+    layout, config = env.observation_layout, env.config
+    expected = config.comms.beta2 / (divisor or base.n_agents)
+    for _ in range(2):
+        t = float(env.simulation.time[0])
+        for o in obs.values():
+            got = layout.decode(o)["trigger_threshold"]
+            np.testing.assert_allclose(
+                got, [expected * math.exp(-config.comms.sigma * t)], rtol=1e-6
+            )
+        for _ in range(5):
+            obs = _silent_step(env, obs)
+    assert t > 0
+
+
+@pytest.mark.parametrize("share", [0.0, 0.5])
+def test_every_expert_trigger_is_a_ratio_of_quadratic_forms(share):
+    """The trigger (28) of ExpertPolicy(extrapolate=True, own_share=share), in learned
+    mode, compares ||e||^2 with beta_1 ||s||^2 + threshold where e = [own_prediction_error,
+    the measurement error's velocity part], s = its consensus sum (the v3 slots) and the
+    threshold v4's slot: ExpertPolicy.trigger_terms gives those, and its broadcast bits
+    and margins follow from them. The paper's expert: e is the measurement error, s the
+    held relative slots."""
+    env, obs = _moving_scene(seed=6)
+    layout, beta1 = env.observation_layout, env.config.comms.beta1
+    stacked = np.stack([obs[a] for a in env.possible_agents])
+    values = layout.decode(stacked)
+    threshold = values["trigger_threshold"][:, 0]
+    for make, error, consensus in (
+        (
+            lambda margin: ExpertPolicy(
+                env, extrapolate=True, own_share=share, broadcast_margin=margin
+            ),
+            np.c_[values["own_prediction_error"], values["measurement_error"][:, 5:]],
+            values["neighbour_prediction"].sum(axis=1)
+            + values["leader_prediction"]
+            + share * values["consensus_own_error"],
+        ),
+        (
+            lambda margin: ExpertPolicy(env, broadcast_margin=margin),
+            values["measurement_error"],
+            values["neighbour_relative"].sum(axis=1) + values["leader_relative"],
+        ),
+    ):
+        margin = np.log(np.sum(error**2, 1)) - np.log(beta1 * np.sum(consensus**2, 1) + threshold)
+        ordered = np.sort(margin)  # split at the widest gap: asks for some agents only
+        split = int(np.argmax(np.diff(ordered)))
+        middle = float(ordered[split] + ordered[split + 1]) / 2
+        assert ordered[split + 1] - ordered[split] > 1e-2
+        expert = make(middle)
+        action = expert.act(stacked)
+        got_error, got_consensus, got_threshold = expert.trigger_terms
+        np.testing.assert_allclose(got_error, error, atol=1e-5)
+        np.testing.assert_allclose(got_consensus, consensus, atol=1e-4)
+        np.testing.assert_allclose(got_threshold, threshold, rtol=1e-5)
+        np.testing.assert_allclose(expert.trigger_margin, margin, atol=1e-3)
+        asks = action[:, 5] > 0
+        np.testing.assert_array_equal(asks, margin > middle)
+        assert asks.any() and not asks.all()
+    assert np.abs(error).max() > 1e-3 and np.abs(consensus).max() > 1e-2
