@@ -8,9 +8,10 @@ g = sigmoid(w . h + c) a learned gate in (0, 1), the actor's mean action is
     mean = A [x, g h, h] + b        (SB3's ``action_net`` on the latent [x, g h, h])
 
 so each row of A can read the observation linearly, the gated features and the plain
-ones. With a :class:`TriggerHead` (``trigger_index``: the observation's
-``trigger_threshold`` entry), the latent ends in the head's log ratio q(x) as well: the
-event trigger (28) is q > 0.
+ones (``clamp_linear``: the acceleration rows' linear part clamped to the action box
+first, :meth:`StructuredPolicy.mean`). With a :class:`TriggerHead` (``trigger_index``:
+the observation's ``trigger_threshold`` entry), the latent ends in the head's log ratio
+q(x) as well: the event trigger (28) is q > 0.
 
 ``training/imitate.py`` fits it in that split: the acceleration rows are the linear map
 plus the gated part (the linear part solved by least squares where the teacher's action
@@ -29,6 +30,8 @@ from __future__ import annotations
 from typing import Any
 
 import torch
+from gymnasium import spaces
+from stable_baselines3.common.distributions import DiagGaussianDistribution, Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import MlpExtractor
 from stable_baselines3.common.utils import get_device
@@ -133,14 +136,56 @@ class StructuredExtractor(MlpExtractor):
 class StructuredPolicy(ActorCriticPolicy):
     """SB3's actor-critic policy with :class:`StructuredExtractor` as its extractor.
 
-    ``trigger_index`` (a keyword of ``policy_kwargs``, saved with the model): the
-    observation's ``trigger_threshold`` index, for a :class:`TriggerHead`; None (default):
-    none.
+    Keywords of ``policy_kwargs`` (saved with the model):
+
+    - ``trigger_index``: the observation's ``trigger_threshold`` index, for a
+      :class:`TriggerHead`; None (default): none.
+    - ``clamp_linear``: the acceleration rows' linear part A_x x + b is clamped to the
+      action space's bounds before the gated and plain parts are added (:meth:`mean`):
+      where the teacher's action is a box-limited or QP-filtered one and its consensus
+      far outside the box, the gated MLP then corrects a bounded action (at most the
+      box's width) instead of cancelling a linear part of many u_m. Inside the box the
+      clamp changes nothing. False (default): A [x, g h, h] + b as is.
     """
 
-    def __init__(self, *args: Any, trigger_index: int | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        trigger_index: int | None = None,
+        clamp_linear: bool = False,
+        **kwargs: Any,
+    ) -> None:
         self.trigger_index = trigger_index  # read by _build_mlp_extractor, in super's init
+        self.clamp_linear = bool(clamp_linear)
         super().__init__(*args, **kwargs)
+        space = self.action_space
+        assert isinstance(space, spaces.Box)
+        self._low: torch.Tensor  # the accelerations' bounds (not saved: the space has them)
+        self._high: torch.Tensor
+        self.register_buffer("_low", torch.as_tensor(space.low[:5]), persistent=False)
+        self.register_buffer("_high", torch.as_tensor(space.high[:5]), persistent=False)
+
+    def mean(self, latent_pi: torch.Tensor) -> torch.Tensor:
+        """The mean action (batch, action_dim) from the actor latent (see the class)."""
+        mean: torch.Tensor = self.action_net(latent_pi)
+        if not self.clamp_linear:
+            return mean
+        extractor = self.mlp_extractor
+        assert isinstance(extractor, StructuredExtractor)
+        net = self.action_net
+        assert isinstance(net, nn.Linear)
+        linear = nn.functional.linear(
+            latent_pi[:, : extractor.feature_dim],
+            net.weight[:5, : extractor.feature_dim],
+            net.bias[:5],
+        )
+        clamped = torch.maximum(torch.minimum(linear, self._high), self._low)
+        return torch.cat([mean[:, :5] - linear + clamped, mean[:, 5:]], dim=-1)
+
+    def _get_action_dist_from_latent(self, latent_pi: torch.Tensor) -> Distribution:
+        if not isinstance(self.action_dist, DiagGaussianDistribution):
+            raise ValueError("StructuredPolicy acts in a Box action space (a diagonal Gaussian)")
+        return self.action_dist.proba_distribution(self.mean(latent_pi), self.log_std)
 
     def _build_mlp_extractor(self) -> None:
         self.mlp_extractor = StructuredExtractor(
@@ -152,7 +197,11 @@ class StructuredPolicy(ActorCriticPolicy):
         )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "trigger_index": self.trigger_index}
+        return {
+            **super()._get_constructor_parameters(),
+            "trigger_index": self.trigger_index,
+            "clamp_linear": self.clamp_linear,
+        }
 
 
 def latent_blocks(policy: StructuredPolicy) -> tuple[slice, slice, slice]:

@@ -400,7 +400,8 @@ def test_structured_and_qp_weight_options_are_checked():
     for bad in ({"policy": "cnn"}, {"qp_weight": -0.1}, {"qp_weight": 200.0},
                 {"gate_weight": float("nan")}, {"qp_weight": True},
                 {"gate_weight": 0.5, "policy": "mlp"}, {"broadcast_head": "lstm"},
-                {"broadcast_head": "mlp", "policy": "mlp"}):  # fmt: skip
+                {"broadcast_head": "mlp", "policy": "mlp"},
+                {"clamp_linear": True, "policy": "mlp"}):  # fmt: skip
         name = next(iter(bad)).replace("_", "-")
         with pytest.raises(ValueError, match=f"--{name}"):
             ImitationOptions(scenario="consensus_rl", **bad)
@@ -441,6 +442,41 @@ def test_the_trigger_head_asks_where_the_teacher_does(tmp_path):
     plain = new_model(plain_options)
     assert trigger_column(plain.policy) is None
     assert "trigger_agreement" not in fit(plain, data, plain_options)
+
+
+def test_the_clamped_linear_part_is_bounded_and_exact_inside_the_box():
+    """clamp_linear: the acceleration rows' linear part is clamped to the action box
+    before the gated and plain parts are added; inside the box the mean is the unclamped
+    one; the broadcast row is left alone; the keyword is saved with the model."""
+    assert not new_model(ImitationOptions(scenario="consensus_rl", net=(8, 8))).policy.clamp_linear
+    options = ImitationOptions(
+        scenario="obstacles_rl", comm_mode="learned", net=(8, 8), clamp_linear=True
+    )
+    model = new_model(options)
+    policy = model.policy
+    assert policy.clamp_linear
+    x_block, *_ = latent_blocks(policy)
+    net = policy.action_net
+    generator = torch.Generator().manual_seed(0)
+    obs = torch.randn(64, net.weight.shape[1] - 2 * 8 - 1, generator=generator)
+    with torch.no_grad():
+        net.weight[:5, x_block] = 0.1 * torch.randn(5, obs.shape[1], generator=generator)
+        latent = policy.mlp_extractor.forward_actor(obs)
+        linear = latent[:, x_block] @ net.weight[:5, x_block].T + net.bias[:5]
+        rest = net(latent) - torch.cat([linear, torch.zeros(64, 1)], dim=1)
+        mean = policy.mean(latent)
+    low, high = torch.as_tensor(model.action_space.low), torch.as_tensor(model.action_space.high)
+    assert (linear.abs() > high[:5]).any()  # some rows far outside the box
+    expected = torch.clamp(linear, low[:5], high[:5]) + rest[:, :5]
+    torch.testing.assert_close(mean[:, :5], expected)
+    torch.testing.assert_close(mean[:, 5], net(latent)[:, 5])
+    policy.clamp_linear = False
+    with torch.no_grad():
+        unclamped = policy.mean(latent)
+    inside = ((linear >= low[:5]) & (linear <= high[:5])).all(dim=1)
+    assert inside.any()
+    torch.testing.assert_close(unclamped[inside], mean[inside])
+    assert policy._get_constructor_parameters()["clamp_linear"] is False
 
 
 def test_qp_weight_scales_the_qp_samples_loss():

@@ -163,6 +163,7 @@ class ImitationOptions:
     net: tuple[int, ...] = (64, 64)
     policy: str = "structured"
     broadcast_head: str = "trigger"
+    clamp_linear: bool = False
     log_std: float = -2.0
     broadcast_log_std: float = -0.5
     soft_broadcast_labels: bool = False
@@ -235,6 +236,11 @@ class ImitationOptions:
             raise ValueError(
                 f"--broadcast-head {self.broadcast_head!r}: it is the structured actor's, "
                 f"not --policy {self.policy!r}'s"
+            )
+        if self.clamp_linear and self.policy != "structured":
+            raise ValueError(
+                f"--clamp-linear: it clamps the structured actor's linear part, not --policy "
+                f"{self.policy!r}'s"
             )
         if self.labels not in LABELS:
             raise ValueError(f"--labels {self.labels!r} is invalid: expected one of {LABELS}")
@@ -309,6 +315,8 @@ def new_model(options: ImitationOptions) -> PPO:
     policy: type[StructuredPolicy] | str = (
         StructuredPolicy if options.policy == "structured" else "MlpPolicy"
     )
+    if options.clamp_linear:
+        policy_kwargs["clamp_linear"] = True
     if uses_trigger_head(options, env.action_space.shape[0]):
         layout = auv_marl.parallel_env(config=options.env_config).observation_layout
         policy_kwargs["trigger_index"] = layout["trigger_threshold"].start
@@ -331,6 +339,8 @@ def _mean_action(model: PPO, obs: torch.Tensor) -> torch.Tensor:
     policy = model.policy
     features = policy.extract_features(obs, policy.pi_features_extractor)
     latent_pi = policy.mlp_extractor.forward_actor(features)
+    if isinstance(policy, StructuredPolicy):
+        return policy.mean(latent_pi)
     mean: torch.Tensor = policy.action_net(latent_pi)
     return mean
 
@@ -733,6 +743,13 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         default=defaults.policy,
         help=f"the actor, one of {POLICIES}: structured is a linear module (solved by least "
         "squares) beside gated MLPs (baselines/networks.py), mlp SB3's MlpPolicy",
+    )
+    parser.add_argument(
+        "--clamp-linear",
+        action="store_true",
+        help="structured actor: clamp its acceleration rows' linear part to the action box "
+        "before the gated MLP's correction (StructuredPolicy(clamp_linear=True); measured "
+        "worse, docs/training.md)",
     )
     parser.add_argument(
         "--broadcast-head",
