@@ -50,21 +50,22 @@ trigger_threshold      1          (beta_2 / divisor) exp(-sigma t), the trigger'
                                   threshold (m^2 + (m/s)^2; scaled by p^2)
 =====================  =========  ==========================================================
 
-Version 4 against 3: ``trigger_threshold``. v3's ``trigger_decay`` gives exp(-sigma t)
-but not beta_2 / divisor, which depends on the team's size (divisor n: 80 for 5 AUVs,
-33.3 for 12), so no function of a v3 observation is the trigger (28) of every scenario.
-With it, (28) of every :class:`~auv_marl.policies.ExpertPolicy` is a ratio of two
-quadratic forms of the observation (:class:`baselines.networks.TriggerHead`; the expert
-itself computes the threshold from its config, the same number).
+Version 4 (:data:`OBSERVATION_VERSION`) against 3: ``trigger_threshold``. v3's
+``trigger_decay`` gives exp(-sigma t) but not beta_2 / divisor, which depends on the
+team's size (the divisor is n by default: beta_2 / n is 80 m^2 for 5 AUVs, 33.3 for
+12), so no function of a v3 observation is the trigger (28) of every scenario. With it,
+(28) of every :class:`~auv_marl.policies.ExpertPolicy` is a ratio of two quadratic
+forms of the observation (:class:`baselines.networks.TriggerHead`; the expert itself
+computes the threshold from its config, the same number).
 
-Version 3 (:data:`OBSERVATION_VERSION`) against 2: the four prediction slots at the end.
+Version 3 against 2: the four prediction slots at the end.
 They are functions of the other slots, but through products (an age times a velocity,
 the pinning flag or the in-degree times the own error), which an MLP fits poorly to the
 precision a 12-deep consensus needs. With them, the consensus (27) of every
 :class:`~auv_marl.policies.ExpertPolicy` (the paper's, the predictive one at any
 ``own_share``) is an exact linear function of the observation wherever its
 acceleration is not clipped by the input box (tested in tests/test_observations_versions.py;
-docs/training.md, "Observation v3").
+docs/training.md, "What a learned policy sees").
 
 Version 2 against 1: no episode-fraction clock t / max_time
 (it meant other things in 30 s and 120 s episodes; the trigger's own decay
@@ -223,7 +224,7 @@ class HeadingFrame:
     shield's input box) clips it by an amount that depends on the heading, and a frame
     action beyond +-sqrt 2 is clipped in the frame first, which turns its direction
     (training/imitate.py's loss models the world's clip only; a wide frame bound,
-    measured in docs/training.md, "What is left", did no better).
+    measured in docs/training.md, "What was left before v4", did no better).
 
     Args:
         layout: the observation layout (world frame) the env builds.

@@ -46,8 +46,9 @@ __all__ = [
 ]
 
 TRIGGER_FLOOR = 1e-12
-"""Added to both quadratic forms of :class:`TriggerHead` (observation units squared), so
-that an error of exactly zero (just after a broadcast) gives a finite, very negative q."""
+"""Added to both quadratic forms of :class:`TriggerHead` (the units of ||e||^2, SI once
+fitted), so that an error of exactly zero (just after a broadcast) gives a finite, very
+negative q."""
 
 
 class TriggerHead(nn.Module):
@@ -183,8 +184,13 @@ class StructuredPolicy(ActorCriticPolicy):
         return torch.cat([mean[:, :5] - linear + clamped, mean[:, 5:]], dim=-1)
 
     def _get_action_dist_from_latent(self, latent_pi: torch.Tensor) -> Distribution:
+        if not self.clamp_linear:  # SB3's own, every distribution it supports
+            return super()._get_action_dist_from_latent(latent_pi)
         if not isinstance(self.action_dist, DiagGaussianDistribution):
-            raise ValueError("StructuredPolicy acts in a Box action space (a diagonal Gaussian)")
+            raise ValueError(
+                "StructuredPolicy(clamp_linear=True) needs SB3's diagonal Gaussian "
+                f"(use_sde=False), not {type(self.action_dist).__name__}"
+            )
         return self.action_dist.proba_distribution(self.mean(latent_pi), self.log_std)
 
     def _build_mlp_extractor(self) -> None:

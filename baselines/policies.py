@@ -29,8 +29,9 @@ Users add their own with :func:`register`::
 A learned entry runs every scenario with the communication mode and decision
 interval its checkpoint was trained with (its action space depends on the mode,
 and it acts at the rate it learned at); the analytic entries keep the scenario's.
-``NAME@K`` is entry NAME deciding every K physics steps instead (``expert@10``: the
-expert at 0.1 s, a learned row's rate), so a table can compare like with like.
+``NAME@K`` is entry NAME deciding every K physics steps instead (``expert@5``: the
+expert at 0.05 s, the shipped learned policy's rate), so a table can compare like with
+like.
 """
 
 from __future__ import annotations

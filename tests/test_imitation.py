@@ -169,7 +169,7 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
         ({"relative_floor": True}, "--relative-floor True"),
         ({"absolute_share": 1.5}, "--absolute-share 1.5"),
         ({"scenario": "obstacles_rl,nowhere"}, "--scenario 'nowhere' is unknown"),
-        ({"scenario": "obstacles_rl,paper"}, "differ in observation size or decision interval"),
+        ({"scenario": "obstacles_rl,paper"}, "differ in observation size, decision interval"),
     ],
 )
 def test_bad_imitation_options_are_clear_errors(kwargs, needle):
@@ -200,7 +200,7 @@ def test_learned_mode_explores_the_broadcast_decision_more():
 
 
 def test_soft_broadcast_labels_keep_the_decision_s_sign():
-    options = ImitationOptions(scenario="consensus_rl", comm_mode="learned")
+    options = ImitationOptions(scenario="consensus_rl", comm_mode="learned", broadcast_head="mlp")
     hard = collect(options, None, [0]).labels[:, 5]
     soft = collect(
         ImitationOptions(**{**options.__dict__, "soft_broadcast_labels": True}), None, [0]
@@ -401,7 +401,8 @@ def test_structured_and_qp_weight_options_are_checked():
                 {"gate_weight": float("nan")}, {"qp_weight": True},
                 {"gate_weight": 0.5, "policy": "mlp"}, {"broadcast_head": "lstm"},
                 {"broadcast_head": "mlp", "policy": "mlp"},
-                {"clamp_linear": True, "policy": "mlp"}):  # fmt: skip
+                {"clamp_linear": True, "policy": "mlp"},
+                {"soft_broadcast_labels": True, "comm_mode": "learned"}):  # fmt: skip
         name = next(iter(bad)).replace("_", "-")
         with pytest.raises(ValueError, match=f"--{name}"):
             ImitationOptions(scenario="consensus_rl", **bad)
@@ -444,7 +445,7 @@ def test_the_trigger_head_asks_where_the_teacher_does(tmp_path):
     assert "trigger_agreement" not in fit(plain, data, plain_options)
 
 
-def test_the_clamped_linear_part_is_bounded_and_exact_inside_the_box():
+def test_the_clamped_linear_part_is_bounded_and_exact_inside_the_box(tmp_path):
     """clamp_linear: the acceleration rows' linear part is clamped to the action box
     before the gated and plain parts are added; inside the box the mean is the unclamped
     one; the broadcast row is left alone; the keyword is saved with the model."""
@@ -476,7 +477,12 @@ def test_the_clamped_linear_part_is_bounded_and_exact_inside_the_box():
     inside = ((linear >= low[:5]) & (linear <= high[:5])).all(dim=1)
     assert inside.any()
     torch.testing.assert_close(unclamped[inside], mean[inside])
-    assert policy._get_constructor_parameters()["clamp_linear"] is False
+    policy.clamp_linear = True
+    model.save(tmp_path / "model.zip")
+    loaded = PPO.load(tmp_path / "model.zip", device="cpu").policy
+    assert loaded.clamp_linear
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.mean(loaded.mlp_extractor.forward_actor(obs)), mean)
 
 
 def test_qp_weight_scales_the_qp_samples_loss():

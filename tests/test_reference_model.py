@@ -25,6 +25,7 @@ def test_the_shipped_model_is_of_this_layout_and_small():
     assert config["observation_version"] == OBSERVATION_VERSION
     checkpoint = Checkpoint(MODEL)
     assert checkpoint.frame == "heading" and checkpoint.comm_mode == "learned"
+    assert checkpoint.decision_interval == 5  # 0.05 s, as docs/training.md's pipeline
     assert MODEL.stat().st_size < 1_000_000
 
 

@@ -25,11 +25,14 @@ CBF-QP with its trigger (28).
 The learner is the actor of a PPO model (the network ``train.py`` trains; ``--net`` sets
 its hidden layers): by default (``--policy structured``) the structured actor of
 :class:`baselines.networks.StructuredPolicy`, a linear module beside a gated MLP (for the
-CBF-QP's corrections) and an MLP (for the broadcast decision); ``--policy mlp`` is SB3's
-``MlpPolicy``. On observation v3 the teacher's consensus is an exact linear function of
-the observation wherever its CBF-QP is inactive and its acceleration unclipped
-(:func:`linear_regime`); each fit first solves the structured actor's linear rows there
-by least squares (:func:`fit_linear`, to float precision) and holds them. Then Adam fits
+CBF-QP's corrections) and, in learned communication, a trigger head for the broadcast
+decision (``--broadcast-head trigger``; ``mlp``: an MLP row); ``--policy mlp`` is SB3's
+``MlpPolicy``. On observations v3 and v4 the teacher's consensus is an exact linear
+function of the observation wherever its CBF-QP is inactive and its acceleration
+unclipped (:func:`linear_regime`); each fit first solves the structured actor's linear
+rows there by least squares (:func:`fit_linear`, to float precision) and holds them, and
+on v4 its trigger head's two linear maps on every sample (:func:`fit_trigger`: the
+teacher's trigger (28) compares their squared norms). Then Adam fits
 the rest: a weighted squared error of the mean action, turned into the world frame, to
 the teacher's (``--loss``, :data:`LOSSES`; ``relative`` by default), where a label at
 the box's bound +-1 is met by any mean beyond it (:func:`box_error`: the env clips, so
@@ -102,6 +105,7 @@ from training.sb3_env import AUVVecEnv
 from training.train import EVAL_SEED, TrainOptions
 
 __all__ = [
+    "BROADCAST_HEADS",
     "LOSSES",
     "POLICIES",
     "TEACHERS",
@@ -112,6 +116,7 @@ __all__ = [
     "collect",
     "fit",
     "fit_linear",
+    "fit_trigger",
     "imitate",
     "linear_regime",
     "loss_weights",
@@ -135,7 +140,7 @@ v4), or ``mlp``, its plain features and the observation, fitted to the +-1 label
 POLICIES = ("structured", "mlp")
 """The learner's actor: ``structured`` (:class:`baselines.networks.StructuredPolicy`: a
 linear module, solved by least squares, beside a gated MLP for the CBF-QP's corrections
-and an MLP for the broadcast decision) or ``mlp`` (SB3's ``MlpPolicy``)."""
+and a broadcast head, :data:`BROADCAST_HEADS`) or ``mlp`` (SB3's ``MlpPolicy``)."""
 BOX_TOLERANCE = 1e-6
 """A label within this of +-1 is taken as clipped by the box (:func:`box_error`)."""
 VARIANCE_FLOOR = 1e-6
@@ -189,11 +194,13 @@ class ImitationOptions:
             for name, config in zip(self.scenarios, self.configs, strict=True):
                 env = auv_marl.parallel_env(config=config)
                 shapes[name] = (env.observation_space(env.possible_agents[0]).shape,
-                                config.decision_interval)  # fmt: skip
+                                config.decision_interval, config.position_scale,
+                                config.velocity_scale)  # fmt: skip
             if len(set(shapes.values())) > 1:
                 raise ValueError(
-                    f"--scenario {self.scenario!r}: the scenarios differ in observation size "
-                    f"or decision interval ({shapes}); one policy needs the same of both"
+                    f"--scenario {self.scenario!r}: the scenarios differ in observation size, "
+                    f"decision interval or observation scales ({shapes}); one policy needs "
+                    "the same of each"
                 )
         check_integers(
             self, {"rounds": 0, "episodes": 1, "epochs": 1, "batch_size": 1, "eval_episodes": 0}
@@ -241,6 +248,15 @@ class ImitationOptions:
             raise ValueError(
                 f"--clamp-linear: it clamps the structured actor's linear part, not --policy "
                 f"{self.policy!r}'s"
+            )
+        if (
+            self.soft_broadcast_labels
+            and self.policy == "structured"
+            and (self.broadcast_head == "trigger")
+        ):
+            raise ValueError(
+                "--soft-broadcast-labels: the trigger head is solved from the teacher's "
+                "trigger terms, not fitted to labels; add --broadcast-head mlp"
             )
         if self.labels not in LABELS:
             raise ValueError(f"--labels {self.labels!r} is invalid: expected one of {LABELS}")

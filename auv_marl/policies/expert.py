@@ -302,7 +302,7 @@ class ExpertPolicy:
             prediction its neighbours make of it (0, default: the true state; 1: that
             prediction, a symmetric consensus; 0.5: halfway). In [0, 1]; 0 without
             ``extrapolate``. Measured in docs/training.md ("Better teachers, and why
-            they do not make better learners").
+            they did not make better learners (before v4)").
     """
 
     def __init__(
