@@ -481,4 +481,4 @@ def test_every_expert_trigger_is_a_ratio_of_quadratic_forms(share):
         asks = action[:, 5] > 0
         np.testing.assert_array_equal(asks, margin > middle)
         assert asks.any() and not asks.all()
-    assert np.abs(error).max() > 1e-3 and np.abs(consensus).max() > 1e-2
+        assert np.abs(error).max() > 1e-3 and np.abs(consensus).max() > 1e-2  # each expert

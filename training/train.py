@@ -290,7 +290,7 @@ def warm_up_critic(
 ) -> None:
     """Train a PPO model's value function for ``timesteps`` agent-steps with its actor
     frozen (every parameter but the critic's: its layers, action head, log-std and, in
-    the structured actor, its gate), then unfreeze the actor.
+    the structured actor, its gate and trigger head), then unfreeze the actor.
 
     An imitated actor (``--init``) comes with an untrained critic: fitting the critic to
     the actor's returns first makes the first policy updates follow real advantages.
