@@ -7,7 +7,7 @@ benchmarked by writing that file by hand::
 
     {"options": {"algo": "ppo", "comm_mode": "event", "decision_interval": 10,
                  "frame": "heading"},
-     "observation_version": 3, "observation_slot_order": "barrier"}
+     "observation_version": 4, "observation_slot_order": "barrier"}
 
 (``observation_version``: :data:`auv_marl.observations.OBSERVATION_VERSION` of the
 layout it was trained on; 1 if absent. A checkpoint of another version is refused.

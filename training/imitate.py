@@ -66,6 +66,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import sys
@@ -83,7 +84,7 @@ from torch.nn import functional
 
 import auv_marl
 from auv_marl.config import EnvConfig
-from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame
+from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame, ObservationLayout
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
 from baselines.networks import (
     StructuredExtractor,
@@ -305,6 +306,12 @@ class ImitationOptions:
         """The first scenario's config (the evaluations' and the model's spaces')."""
         return build_config(self.scenarios[0], self.comm_mode, self.decision_interval)
 
+    @functools.cached_property
+    def layout(self) -> ObservationLayout:
+        """The first scenario's observation layout (the model's; every scenario shares its
+        size and scales), built once."""
+        return auv_marl.parallel_env(config=self.env_config).observation_layout
+
     @property
     def configs(self) -> list[EnvConfig]:
         return [
@@ -334,8 +341,7 @@ def new_model(options: ImitationOptions) -> PPO:
     if options.clamp_linear:
         policy_kwargs["clamp_linear"] = True
     if uses_trigger_head(options, env.action_space.shape[0]):
-        layout = auv_marl.parallel_env(config=options.env_config).observation_layout
-        policy_kwargs["trigger_index"] = layout["trigger_threshold"].start
+        policy_kwargs["trigger_index"] = options.layout["trigger_threshold"].start
     model = PPO(policy, env, seed=options.seed, policy_kwargs=policy_kwargs, device="cpu")
     if env.action_space.shape[0] == 6:  # learned mode: explore the broadcast decision more
         with torch.no_grad():
@@ -547,8 +553,7 @@ def fit_trigger(model: PPO, samples: Samples, options: ImitationOptions) -> dict
         with torch.no_grad():
             linear.weight[:] = torch.as_tensor(coefficients[:-1].T, dtype=linear.weight.dtype)
             linear.bias[:] = torch.as_tensor(coefficients[-1], dtype=linear.bias.dtype)
-    layout = auv_marl.parallel_env(config=options.env_config).observation_layout
-    scale = float(layout["trigger_threshold"].scale[0])
+    scale = float(options.layout["trigger_threshold"].scale[0])
     net, column = policy.action_net, trigger_column(policy)
     with torch.no_grad():
         head.log_threshold_weight.fill_(math.log(scale))
