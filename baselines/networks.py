@@ -38,9 +38,11 @@ from stable_baselines3.common.utils import get_device
 from torch import nn
 
 __all__ = [
+    "BarrierLayer",
     "StructuredExtractor",
     "StructuredPolicy",
     "TriggerHead",
+    "barrier_settings",
     "latent_blocks",
     "trigger_column",
 ]
@@ -88,6 +90,154 @@ class TriggerHead(nn.Module):
         return torch.log(error_sq + TRIGGER_FLOOR) - torch.log(
             consensus_sq + threshold + TRIGGER_FLOOR
         )
+
+
+BARRIER_KEYS = (
+    "obstacle_start",
+    "slots",
+    "mask_start",
+    "drift_start",
+    "position_scale",
+    "velocity_scale",
+    "u_max",
+    "alpha",
+)
+"""The keys of :class:`BarrierLayer`'s settings (``StructuredPolicy(barrier=...)``)."""
+
+OBSTACLE_WIDTH = 11
+"""Entries of one obstacle slot of the observation (auv_marl.observations)."""
+
+NEVER_BINDS = 1e6
+"""|bound| of :class:`BarrierLayer`'s rows (units of u_m): a row left out has the bound
+-1e6, which no action meets from below."""
+
+BARRIER_PASSES = 3
+"""Cyclic passes of :class:`BarrierLayer`'s projections over the slots."""
+
+
+class BarrierLayer(nn.Module):
+    """The CBF rows (77) of the observed obstacles, read from the observation, and the
+    projection of the translational action onto them: a differentiable safety layer
+    (as BarrierNet's: Xiao, Wang, Hasani, Chahine, Amini, Li and Rus, "BarrierNet:
+    Differentiable Control Barrier Functions for Learning of Safe Robot Control",
+    IEEE T-RO 2023), here the closed-form projection instead of a QP layer.
+
+    For obstacle slot k of the observation (auv_marl.observations: centre minus own
+    position, its velocity minus own, its acceleration u_o / u_m, D_s, u_mo / u_m) and
+    the own drift f / u_m, with dp = p - p_o, dv = nu - nu_o, d = ||dp||, n = dp / d,
+    r = n.dv and a = u_m + u_mo, the row (77) of auv_marl/barrier.py is
+    n.u >= -g_k with
+
+        g_k = [alpha h^3 d + ||dv||^2 - r^2 + a r d / sqrt(2 a (d - D_s))] / d + n.(f - u_o),
+        h = sqrt(2 a (d - D_s)) + r                                              (75)
+
+    (SI; divided by u_m for the action's units). The mean's translational part u (batch,
+    3, units of u_m) is projected onto each row's half-space in turn,
+    u <- u + max(0, -g_k / u_m - n.u) n, for :data:`BARRIER_PASSES` passes over the
+    slots (cyclic projections: the QP's answer where at most one row binds, near it
+    where several do). Padding slots and slots at or inside D_s are left out, as the
+    expert's filter leaves them to its push-out. The rows are functions of the
+    observation alone (no parameter), so the gradient reaches the network through the
+    projection. Rotation equivariant: every vector it reads turns with the heading
+    frame. What it does not hold: the input box, the rows between AUVs and the
+    sampled-data tightening of the expert's filter (docs/safety.md); the network's other
+    parts and the shield keep those.
+
+    Args:
+        settings: :data:`BARRIER_KEYS`: the observation's obstacle, obstacle-mask and
+            own-drift starts, the slot count, the position and velocity scales (m, m/s),
+            u_m (m/s^2) and the ZCBF gain alpha.
+    """
+
+    def __init__(self, settings: dict[str, Any]) -> None:
+        super().__init__()
+        missing = sorted(set(BARRIER_KEYS) - set(settings))
+        unknown = sorted(set(settings) - set(BARRIER_KEYS))
+        if missing or unknown:
+            raise ValueError(
+                f"barrier = {settings!r} is invalid: expected the keys {list(BARRIER_KEYS)}"
+                f" (missing {missing}, unknown {unknown})"
+            )
+        for key in ("position_scale", "velocity_scale", "u_max", "alpha"):
+            value = settings[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise ValueError(f"barrier[{key!r}] = {value!r} is invalid: expected a number > 0")
+        self.settings = {key: settings[key] for key in BARRIER_KEYS}
+        self.obstacle_start = int(settings["obstacle_start"])
+        self.slots = int(settings["slots"])
+        self.mask_start = int(settings["mask_start"])
+        self.drift_start = int(settings["drift_start"])
+        p, s = float(settings["position_scale"]), float(settings["velocity_scale"])
+        self.u_max, self.alpha = float(settings["u_max"]), float(settings["alpha"])
+        scale = torch.tensor([p, p, p, s, s, s, self.u_max, self.u_max, self.u_max, p, self.u_max])
+        self._scale: torch.Tensor
+        self.register_buffer("_scale", scale, persistent=False)
+
+    def rows(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(batch, feature_dim) -> the unit normals n (batch, slots, 3; 0 for a slot left
+        out) and the bounds
+        -g_k / u_m (batch, slots): the rows n.u >= -g_k / u_m (-:data:`NEVER_BINDS`, that
+        never binds, for a slot left out: padding, at or inside D_s, or values no env
+        gives); finite for every finite observation."""
+        batch, k = features.shape[0], self.slots
+        start = self.obstacle_start
+        slots = features[:, start : start + OBSTACLE_WIDTH * k].reshape(batch, k, OBSTACLE_WIDTH)
+        slots = slots.to(self._scale.dtype) * self._scale
+        real = features[:, self.mask_start : self.mask_start + k] > 0.5
+        drift = features[:, self.drift_start : self.drift_start + 3].to(slots.dtype) * self.u_max
+        dp, dv = -slots[..., 0:3], -slots[..., 3:6]
+        obstacle_acceleration, safety = slots[..., 6:9], slots[..., 9]
+        braking = self.u_max + slots[..., 10]
+        d = torch.linalg.vector_norm(dp, dim=-1)
+        gap = d - safety
+        # any finite observation gives a finite row or none (an env's never has a
+        # negative D_s or braking, but a policy is a function of every observation)
+        usable = real & (gap > 1e-9) & (d > 0) & (safety >= 0) & (braking > 0)
+        d = torch.where(usable, d, torch.ones_like(d))
+        gap = torch.where(usable, gap, torch.ones_like(gap))
+        braking = torch.where(usable, braking, torch.ones_like(braking))
+        normal = torch.where(usable[..., None], dp / d[..., None], torch.zeros_like(dp))
+        radial = torch.sum(normal * dv, dim=-1)
+        root = torch.sqrt(2.0 * braking * gap)
+        value = root + radial
+        speed_sq = torch.sum(dv * dv, dim=-1)
+        bound = self.alpha * value**3 + (speed_sq - radial**2) / d + braking * radial / root
+        bound = bound + torch.sum(normal * (drift[:, None, :] - obstacle_acceleration), dim=-1)
+        finite = usable & torch.isfinite(bound)
+        normal = torch.where(finite[..., None], normal, torch.zeros_like(normal))
+        lower = torch.where(finite, -bound / self.u_max, torch.full_like(bound, -NEVER_BINDS))
+        # an approach too fast to brake asks for more than the box; the env clips it
+        return normal, torch.clamp(lower, -NEVER_BINDS, NEVER_BINDS)
+
+    def forward(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """(batch, feature_dim), (batch, 3) translational action (units of u_m) -> its
+        projection (batch, 3)."""
+        with torch.no_grad():
+            normal, lower = self.rows(features)
+            normal, lower = normal.to(action.dtype), lower.to(action.dtype)
+        for _ in range(BARRIER_PASSES):
+            for k in range(self.slots):
+                n = normal[:, k]
+                shortfall = torch.relu(lower[:, k] - torch.sum(n * action, dim=-1))
+                action = action + shortfall[:, None] * n
+        return action
+
+
+def barrier_settings(layout: Any, config: Any) -> dict[str, Any]:
+    """A :class:`BarrierLayer`'s settings for observations of ``layout``
+    (:class:`auv_marl.observations.ObservationLayout`) from an env of ``config``
+    (:class:`auv_marl.config.EnvConfig`): plain numbers, saved with a model."""
+    obstacles = layout["obstacles"]
+    return {
+        "obstacle_start": int(obstacles.start),
+        "slots": int(obstacles.shape[0]),
+        "mask_start": int(layout["obstacle_mask"].start),
+        "drift_start": int(layout["own_drift"].start),
+        "position_scale": float(obstacles.scale[0]),
+        "velocity_scale": float(obstacles.scale[3]),
+        "u_max": float(config.dynamics.u_max),
+        "alpha": float(config.cbf.alpha),
+    }
 
 
 class StructuredExtractor(MlpExtractor):
@@ -147,6 +297,9 @@ class StructuredPolicy(ActorCriticPolicy):
       far outside the box, the gated MLP then corrects a bounded action (at most the
       box's width) instead of cancelling a linear part of many u_m. Inside the box the
       clamp changes nothing. False (default): A [x, g h, h] + b as is.
+    - ``barrier``: the settings of a :class:`BarrierLayer` (:data:`BARRIER_KEYS`): the
+      mean's translational part is projected onto the observed obstacles' CBF rows (77)
+      last. None (default): no layer.
     """
 
     def __init__(
@@ -154,11 +307,13 @@ class StructuredPolicy(ActorCriticPolicy):
         *args: Any,
         trigger_index: int | None = None,
         clamp_linear: bool = False,
+        barrier: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         self.trigger_index = trigger_index  # read by _build_mlp_extractor, in super's init
         self.clamp_linear = bool(clamp_linear)
         super().__init__(*args, **kwargs)
+        self.barrier = None if barrier is None else BarrierLayer(dict(barrier)).to(self.device)
         space = self.action_space
         assert isinstance(space, spaces.Box)
         self._low: torch.Tensor  # the accelerations' bounds (not saved: the space has them)
@@ -169,27 +324,28 @@ class StructuredPolicy(ActorCriticPolicy):
     def mean(self, latent_pi: torch.Tensor) -> torch.Tensor:
         """The mean action (batch, action_dim) from the actor latent (see the class)."""
         mean: torch.Tensor = self.action_net(latent_pi)
-        if not self.clamp_linear:
-            return mean
         extractor = self.mlp_extractor
         assert isinstance(extractor, StructuredExtractor)
-        net = self.action_net
-        assert isinstance(net, nn.Linear)
-        linear = nn.functional.linear(
-            latent_pi[:, : extractor.feature_dim],
-            net.weight[:5, : extractor.feature_dim],
-            net.bias[:5],
-        )
-        clamped = torch.maximum(torch.minimum(linear, self._high), self._low)
-        return torch.cat([mean[:, :5] - linear + clamped, mean[:, 5:]], dim=-1)
+        features = latent_pi[:, : extractor.feature_dim]  # the latent starts with x
+        if self.clamp_linear:
+            net = self.action_net
+            assert isinstance(net, nn.Linear)
+            linear = nn.functional.linear(
+                features, net.weight[:5, : extractor.feature_dim], net.bias[:5]
+            )
+            clamped = torch.maximum(torch.minimum(linear, self._high), self._low)
+            mean = torch.cat([mean[:, :5] - linear + clamped, mean[:, 5:]], dim=-1)
+        if self.barrier is not None:
+            mean = torch.cat([self.barrier(features, mean[:, :3]), mean[:, 3:]], dim=-1)
+        return mean
 
     def _get_action_dist_from_latent(self, latent_pi: torch.Tensor) -> Distribution:
-        if not self.clamp_linear:  # SB3's own, every distribution it supports
+        if not self.clamp_linear and self.barrier is None:  # SB3's own, every distribution
             return super()._get_action_dist_from_latent(latent_pi)
         if not isinstance(self.action_dist, DiagGaussianDistribution):
             raise ValueError(
-                "StructuredPolicy(clamp_linear=True) needs SB3's diagonal Gaussian "
-                f"(use_sde=False), not {type(self.action_dist).__name__}"
+                "StructuredPolicy(clamp_linear=True or barrier=...) needs SB3's diagonal "
+                f"Gaussian (use_sde=False), not {type(self.action_dist).__name__}"
             )
         return self.action_dist.proba_distribution(self.mean(latent_pi), self.log_std)
 
@@ -207,6 +363,7 @@ class StructuredPolicy(ActorCriticPolicy):
             **super()._get_constructor_parameters(),
             "trigger_index": self.trigger_index,
             "clamp_linear": self.clamp_linear,
+            "barrier": None if self.barrier is None else dict(self.barrier.settings),
         }
 
 

@@ -451,7 +451,11 @@ def test_the_clamped_linear_part_is_bounded_and_exact_inside_the_box(tmp_path):
     one; the broadcast row is left alone; the keyword is saved with the model."""
     assert not new_model(ImitationOptions(scenario="consensus_rl", net=(8, 8))).policy.clamp_linear
     options = ImitationOptions(
-        scenario="obstacles_rl", comm_mode="learned", net=(8, 8), clamp_linear=True
+        scenario="obstacles_rl",
+        comm_mode="learned",
+        net=(8, 8),
+        clamp_linear=True,
+        barrier_layer=False,  # (the layer's own test: tests/test_barrier_layer.py)
     )
     model = new_model(options)
     policy = model.policy
@@ -503,3 +507,31 @@ def test_qp_weight_scales_the_qp_samples_loss():
         fit(model, data._replace(labels=labels), options)
         results.append(model.policy.action_net.weight.detach().numpy()[:5].copy())
     np.testing.assert_allclose(results[0], results[1], atol=1e-6)
+
+
+def test_hold_solved_keeps_what_imitation_solved(tmp_path):
+    """train.py --init M --hold-solved: the linear consensus rows, the broadcast row and
+    the trigger head come out of PPO (after a critic warm-up) as they went in; the gated
+    MLP's correction trains. Without --init it is a clear error; on an MLP policy too."""
+    options = ImitationOptions(
+        scenario="obstacles_rl", comm_mode="learned", rounds=0, episodes=1, epochs=1,
+        eval_episodes=0, net=(8, 8), barrier_layer=True, out=str(tmp_path / "imitate"),
+    )  # fmt: skip
+    path = imitate(options)
+    tuned_path = train(
+        _tiny_ppo(init=str(path), out=str(tmp_path / "ppo"), comm_mode="learned",
+                  scenario="obstacles_rl", hold_solved=True, critic_warmup=16)
+    )  # fmt: skip
+    start, tuned = PPO.load(path, device="cpu").policy, PPO.load(tuned_path, device="cpu").policy
+    x_block, gated, plain = latent_blocks(start)
+    w0, w1 = start.action_net.weight.detach(), tuned.action_net.weight.detach()
+    assert torch.equal(w0[:5, x_block], w1[:5, x_block])
+    assert torch.equal(w0[:5, plain], w1[:5, plain]) and torch.equal(w0[5:], w1[5:])
+    assert torch.equal(start.action_net.bias, tuned.action_net.bias)
+    for a, b in zip(start.mlp_extractor.trigger.parameters(),
+                    tuned.mlp_extractor.trigger.parameters(), strict=True):  # fmt: skip
+        assert torch.equal(a, b)
+    assert not torch.equal(w0[:5, gated], w1[:5, gated])  # the correction trains
+    assert tuned.barrier is not None
+    with pytest.raises(ValueError, match="--hold-solved needs --init"):
+        _tiny_ppo(hold_solved=True)

@@ -26,6 +26,10 @@ def test_the_shipped_model_is_of_this_layout_and_small():
     checkpoint = Checkpoint(MODEL)
     assert checkpoint.frame == "heading" and checkpoint.comm_mode == "learned"
     assert checkpoint.decision_interval == 5  # 0.05 s, as docs/training.md's pipeline
+    barrier = checkpoint.model.policy.barrier  # it ends in the CBF layer, of this layout
+    env = auv_marl.parallel_env(config=checkpoint.configure(auv_marl.scenarios.make("paper")))
+    assert barrier is not None
+    assert barrier.obstacle_start == env.observation_layout["obstacles"].start
     assert MODEL.stat().st_size < 1_000_000
 
 

@@ -32,7 +32,13 @@ function of the observation wherever its CBF-QP is inactive and its acceleration
 unclipped (:func:`linear_regime`); each fit first solves the structured actor's linear
 rows there by least squares (:func:`fit_linear`, to float precision) and holds them, and
 on v4 its trigger head's two linear maps on every sample (:func:`fit_trigger`: the
-teacher's trigger (28) compares their squared norms). Then Adam fits
+teacher's trigger (28) compares their squared norms). The
+structured actor ends in a CBF layer (:class:`baselines.networks.BarrierLayer`): its
+translational action is projected onto the observed obstacles' rows (77), read from the
+observation, so the linear part's consensus meets the obstacles as the teacher's QP
+meets them and the gated MLP learns what the layer leaves (the input box, the rows
+between AUVs, the sampled-data tightening); on by default for the structured actor
+(``--no-barrier-layer``: off). Then Adam fits
 the rest: a weighted squared error of the mean action, turned into the world frame, to
 the teacher's (``--loss``, :data:`LOSSES`; ``relative`` by default), where a label at
 the box's bound +-1 is met by any mean beyond it (:func:`box_error`: the env clips, so
@@ -89,6 +95,7 @@ from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
 from baselines.networks import (
     StructuredExtractor,
     StructuredPolicy,
+    barrier_settings,
     latent_blocks,
     trigger_column,
 )
@@ -170,6 +177,7 @@ class ImitationOptions:
     policy: str = "structured"
     broadcast_head: str = "trigger"
     clamp_linear: bool = False
+    barrier_layer: bool | None = None
     log_std: float = -2.0
     broadcast_log_std: float = -0.5
     soft_broadcast_labels: bool = False
@@ -250,6 +258,22 @@ class ImitationOptions:
                 f"--clamp-linear: it clamps the structured actor's linear part, not --policy "
                 f"{self.policy!r}'s"
             )
+        if self.barrier_layer is not None and not isinstance(self.barrier_layer, bool):
+            raise ValueError(
+                f"--barrier-layer {self.barrier_layer!r} is invalid: expected True, False or "
+                "None (the structured actor's default: on)"
+            )
+        if self.barrier_layer and self.policy != "structured":
+            raise ValueError(
+                f"--barrier-layer: it ends the structured actor, not --policy {self.policy!r}'s"
+            )
+        if self.uses_barrier_layer:
+            cbfs = {(c.dynamics.u_max, c.cbf.alpha) for c in self.configs}
+            if len(cbfs) > 1:
+                raise ValueError(
+                    f"--barrier-layer with --scenario {self.scenario!r}: the scenarios differ "
+                    f"in (u_max, alpha) ({sorted(cbfs)}); one layer needs the same of each"
+                )
         if (
             self.soft_broadcast_labels
             and self.policy == "structured"
@@ -289,6 +313,14 @@ class ImitationOptions:
             if not -10 <= value <= 2:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} {value!r} is invalid: expected a value in [-10, 2]")
+
+    @property
+    def uses_barrier_layer(self) -> bool:
+        """Whether the learner ends in the CBF layer: ``--barrier-layer`` as given, else
+        (None) for the structured actor."""
+        if self.barrier_layer is None:
+            return self.policy == "structured"
+        return self.barrier_layer
 
     def training_seeds(self, round_: int) -> list[int]:
         """The episodes' seeds of round ``round_``: seed * 1000 + ..., so that runs of
@@ -340,6 +372,8 @@ def new_model(options: ImitationOptions) -> PPO:
     )
     if options.clamp_linear:
         policy_kwargs["clamp_linear"] = True
+    if options.uses_barrier_layer:
+        policy_kwargs["barrier"] = barrier_settings(options.layout, options.env_config)
     if uses_trigger_head(options, env.action_space.shape[0]):
         policy_kwargs["trigger_index"] = options.layout["trigger_threshold"].start
     model = PPO(policy, env, seed=options.seed, policy_kwargs=policy_kwargs, device="cpu")
@@ -771,6 +805,14 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         help="structured actor: clamp its acceleration rows' linear part to the action box "
         "before the gated MLP's correction (StructuredPolicy(clamp_linear=True); measured "
         "worse, docs/training.md)",
+    )
+    parser.add_argument(
+        "--barrier-layer",
+        action=argparse.BooleanOptionalAction,
+        default=defaults.barrier_layer,
+        help="structured actor: end it in a CBF layer that projects its translational "
+        "action onto the observed obstacles' rows (77) (baselines.networks.BarrierLayer; "
+        "default: on for --policy structured)",
     )
     parser.add_argument(
         "--broadcast-head",

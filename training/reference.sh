@@ -18,11 +18,11 @@ python=${PYTHON:-.venv/bin/python}
 start=$(date +%s)
 "$python" training/imitate.py --scenario obstacles_rl,obstacles_rl,generalist_rl,swarm_rl \
     --comm-mode learned --decision-interval 5 --teacher predictive --teacher-margin 0 \
-    --teacher-own-share 0.5 --policy structured --loss relative --relative-floor 0.1 --rounds 8 --episodes 12 \
+    --teacher-own-share 0.5 --policy structured --barrier-layer --loss relative --relative-floor 0.1 --rounds 8 --episodes 12 \
     --epochs 30 --net 128 128 --eval-episodes 0 --seed "$seed" --out "$out/imitate"
 "$python" training/train.py --algo ppo --config training/configs/ppo_reference.toml \
     --init "$out/imitate/model.zip" --scenario obstacles_rl --comm-mode learned \
-    --decision-interval 5 --shield --critic-warmup 200000 --total-timesteps 500000 \
+    --decision-interval 5 --shield --hold-solved --critic-warmup 200000 --total-timesteps 500000 \
     --copies 16 --seed "$seed" \
     --eval-freq 100000 --eval-episodes 5 --out "$out/finetune" --no-progress
 "$python" training/export.py --episodes 30 "$out/imitate/model.zip" "$out/finetune/model.zip" \

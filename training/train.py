@@ -35,6 +35,7 @@ else:  # Python 3.10: the same parser, from PyPI
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
+import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
@@ -138,6 +139,7 @@ class TrainOptions:
     batch_size: int | None = None
     frame: str = "heading"
     critic_warmup: int = 0
+    hold_solved: bool = False
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -195,6 +197,8 @@ class TrainOptions:
         check_integers(self, {"critic_warmup": 0})
         if self.critic_warmup and self.init is None:
             raise ValueError("--critic-warmup needs --init (a policy whose critic is untrained)")
+        if self.hold_solved and self.init is None:
+            raise ValueError("--hold-solved needs --init (a structured policy imitate.py solved)")
         if self.init is not None:
             if self.algo != "ppo":
                 raise ValueError(f"--init needs --algo ppo (got {self.algo!r})")
@@ -281,6 +285,56 @@ def _plot_learning_curve(history: list[dict[str, float]], path: Path) -> None:
     figure.savefig(path, dpi=100)
 
 
+def hold_solved_parts(policy: Any) -> list[Any]:
+    """Hold what training/imitate.py solved by least squares in a structured actor
+    (:class:`baselines.networks.StructuredPolicy`) while PPO trains the rest: the
+    acceleration rows' linear part (their weights on x and their bias), the broadcast
+    row (it reads the trigger head's q alone, its bias minus the teacher's margin) and
+    the trigger head's maps. PPO then fine-tunes the gated MLP's correction, the gate,
+    the critic and the log-std.
+
+    Why: Adam's steps are about the learning rate whatever a weight's scale, and the
+    trigger head's consensus map N is about 1e-3 per weight (sqrt(beta_1) s, beta_1 =
+    1e-6): 500 k agent-steps at 3e-5 moved it by 170 % of its norm in a measured run
+    (docs/training.md), where the solved maps are exact. The head's parameters stop
+    requiring gradients; the action head's held blocks get their gradients zeroed by
+    hooks (Adam then leaves them where they are). Returns the hooks' handles (they are
+    not saved with a model: a run resumed from a checkpoint does not hold them).
+
+    Raises:
+        ValueError: ``policy`` is not a structured actor.
+    """
+    from baselines.networks import StructuredExtractor, StructuredPolicy, latent_blocks
+
+    if not isinstance(policy, StructuredPolicy):
+        raise ValueError(
+            f"--hold-solved: the --init policy is {type(policy).__name__}, not the "
+            "structured actor imitate.py solves (--policy structured)"
+        )
+    extractor = policy.mlp_extractor
+    assert isinstance(extractor, StructuredExtractor)
+    if extractor.trigger is not None:
+        for parameter in extractor.trigger.parameters():
+            parameter.requires_grad_(False)
+    x_block, _, plain = latent_blocks(policy)
+    weight, bias = policy.action_net.weight, policy.action_net.bias
+    held = torch.zeros_like(weight, dtype=torch.bool)
+    held[:5, x_block] = True
+    held[:5, plain] = True  # zero after the fit: the accelerations read x and g h only
+    if weight.shape[0] > 5 and extractor.trigger is not None:
+        held[5:] = True
+
+    def hold_weight(grad: torch.Tensor) -> torch.Tensor:
+        return grad.masked_fill(held, 0.0)
+
+    def hold_bias(grad: torch.Tensor) -> torch.Tensor:
+        if extractor.trigger is None:
+            return torch.cat([torch.zeros_like(grad[:5]), grad[5:]])
+        return torch.zeros_like(grad)
+
+    return [weight.register_hook(hold_weight), bias.register_hook(hold_bias)]
+
+
 def warm_up_critic(
     model: BaseAlgorithm,
     timesteps: int,
@@ -299,8 +353,8 @@ def warm_up_critic(
     actor = [
         parameter
         for name, parameter in model.policy.named_parameters()
-        if not name.startswith(critic)
-    ]
+        if not name.startswith(critic) and parameter.requires_grad
+    ]  # (what --hold-solved holds stays held after the warm-up)
     for parameter in actor:
         parameter.requires_grad_(False)
     try:
@@ -383,6 +437,8 @@ def train(options: TrainOptions) -> Path:
         save_path=str(out / "checkpoints"),
         name_prefix="model",
     )
+    if options.hold_solved:
+        hold_solved_parts(model.policy)
     if options.critic_warmup:
         warm_up_critic(
             model, options.critic_warmup, [metrics, checkpoints], options.progress, options.algo
@@ -435,6 +491,13 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         default=defaults.critic_warmup,
         help="with --init: agent-steps of value-function training with the actor frozen "
         "before the total timesteps (0: none)",
+    )
+    parser.add_argument(
+        "--hold-solved",
+        action=argparse.BooleanOptionalAction,
+        default=defaults.hold_solved,
+        help="with --init of a structured actor: hold what imitate.py solved (the linear "
+        "consensus rows, the trigger head and the broadcast row); PPO trains the rest",
     )
     add_env_arguments(parser, defaults)
     parser.add_argument(
