@@ -140,8 +140,9 @@ class LearnedPolicy:
     """A checkpoint acting for every agent of ``env`` (deterministic actions).
 
     Raises:
-        CheckpointError: the model's observation or action size is not the env's, or its
-            obstacle slots were ordered otherwise.
+        CheckpointError: the model's observation or action size is not the env's, its
+            obstacle slots were ordered otherwise, or its CBF layer was built for another
+            env's observations or filter (u_m, alpha).
     """
 
     def __init__(self, checkpoint: Checkpoint, env: MultiAUVEnv) -> None:
@@ -163,6 +164,12 @@ class LearnedPolicy:
                 f"actions {have_act}; this environment has {want_obs} and {want_act} "
                 "(the observation size depends on max_observed and the graph's in-degree)"
             )
+        from baselines.networks import check_barrier
+
+        try:
+            check_barrier(self.model.policy, env.observation_layout, env.config)
+        except ValueError as err:
+            raise CheckpointError(f"checkpoint = {str(checkpoint.path)!r}: {err}") from None
         self.frame = HeadingFrame(env.observation_layout) if checkpoint.frame == "heading" else None
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -11,7 +11,9 @@ so each row of A can read the observation linearly, the gated features and the p
 ones (``clamp_linear``: the acceleration rows' linear part clamped to the action box
 first, :meth:`StructuredPolicy.mean`). With a :class:`TriggerHead` (``trigger_index``:
 the observation's ``trigger_threshold`` entry), the latent ends in the head's log ratio
-q(x) as well: the event trigger (28) is q > 0.
+q(x) as well: the event trigger (28) is q > 0. With a :class:`BarrierLayer`
+(``barrier``), the translational part of that mean is last projected onto the observed
+obstacles' CBF rows (77).
 
 ``training/imitate.py`` fits it in that split: the acceleration rows are the linear map
 plus the gated part (the linear part solved by least squares where the teacher's action
@@ -19,7 +21,8 @@ is linear in the observation, and the gate trained to open only where the teache
 CBF-QP changes its action); the broadcast row reads q alone where there is a head (the
 head's maps solved by least squares, so that q is the teacher's trigger margin), else
 the observation and the plain features (not the gated ones). PPO fine-tuning then
-trains every weight. ``StructuredPolicy`` is an SB3 ``ActorCriticPolicy`` (the critic
+trains every weight, or (``train.py --hold-solved``) all but what was solved.
+``StructuredPolicy`` is an SB3 ``ActorCriticPolicy`` (the critic
 is SB3's MLP), so ``PPO("...", policy=StructuredPolicy)``, ``PPO.load`` and
 ``model.predict`` work unchanged; a saved model names this class, so loading one needs
 this module importable.
@@ -27,13 +30,14 @@ this module importable.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.distributions import DiagGaussianDistribution, Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.torch_layers import MlpExtractor
+from stable_baselines3.common.torch_layers import FlattenExtractor, MlpExtractor
 from stable_baselines3.common.utils import get_device
 from torch import nn
 
@@ -43,6 +47,7 @@ __all__ = [
     "StructuredPolicy",
     "TriggerHead",
     "barrier_settings",
+    "check_barrier",
     "latent_blocks",
     "trigger_column",
 ]
@@ -134,14 +139,19 @@ class BarrierLayer(nn.Module):
     (SI; divided by u_m for the action's units). The mean's translational part u (batch,
     3, units of u_m) is projected onto each row's half-space in turn,
     u <- u + max(0, -g_k / u_m - n.u) n, for :data:`BARRIER_PASSES` passes over the
-    slots (cyclic projections: the QP's answer where at most one row binds, near it
-    where several do). Padding slots and slots at or inside D_s are left out, as the
-    expert's filter leaves them to its push-out. The rows are functions of the
-    observation alone (no parameter), so the gradient reaches the network through the
-    projection. Rotation equivariant: every vector it reads turns with the heading
-    frame. What it does not hold: the input box, the rows between AUVs and the
-    sampled-data tightening of the expert's filter (docs/safety.md); the network's other
-    parts and the shield keep those.
+    slots in their order (most critical first). Where at most one row binds this is the
+    QP's answer (the nearest action that meets the row); where several bind, cyclic
+    projections approach a point of the intersection, not the nearest one, and three
+    passes may stop short of it: between two rows that form a narrow wedge (an AUV
+    between two obstacles) the first row can be left violated by tenths of u_m. The
+    projection comes before the clip to the action box, which can undo part of it.
+    The shield downstream holds what the layer misses. Padding slots and slots at or
+    inside D_s are left out, as the expert's filter leaves them to its push-out. The
+    rows are functions of the observation alone (no parameter), so the gradient
+    reaches the network through the projection. Rotation equivariant: every vector it
+    reads turns with the heading frame. What it does not hold: the input box, the rows
+    between AUVs and the sampled-data tightening of the expert's filter
+    (docs/safety.md); the network's other parts and the shield keep those.
 
     Args:
         settings: :data:`BARRIER_KEYS`: the observation's obstacle, obstacle-mask and
@@ -160,8 +170,17 @@ class BarrierLayer(nn.Module):
             )
         for key in ("position_scale", "velocity_scale", "u_max", "alpha"):
             value = settings[key]
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-                raise ValueError(f"barrier[{key!r}] = {value!r} is invalid: expected a number > 0")
+            real = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not real or not (math.isfinite(value) and value > 0):
+                raise ValueError(
+                    f"barrier[{key!r}] = {value!r} is invalid: expected a finite number > 0"
+                )
+        for key in ("obstacle_start", "slots", "mask_start", "drift_start"):
+            value = settings[key]
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(
+                    f"barrier[{key!r}] = {value!r} is invalid: expected an integer >= 0"
+                )
         self.settings = {key: settings[key] for key in BARRIER_KEYS}
         self.obstacle_start = int(settings["obstacle_start"])
         self.slots = int(settings["slots"])
@@ -172,6 +191,20 @@ class BarrierLayer(nn.Module):
         scale = torch.tensor([p, p, p, s, s, s, self.u_max, self.u_max, self.u_max, p, self.u_max])
         self._scale: torch.Tensor
         self.register_buffer("_scale", scale, persistent=False)
+
+    def check_width(self, feature_dim: int) -> None:
+        """Raise a ValueError unless the slots it reads lie within ``feature_dim`` entries."""
+        ends = {
+            "obstacle_start": self.obstacle_start + OBSTACLE_WIDTH * self.slots,
+            "mask_start": self.mask_start + self.slots,
+            "drift_start": self.drift_start + 3,
+        }
+        for key, end in ends.items():
+            if end > feature_dim:
+                raise ValueError(
+                    f"barrier[{key!r}] = {self.settings[key]!r} is invalid for observations "
+                    f"of {feature_dim} entries: it reads up to entry {end - 1}"
+                )
 
     def rows(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(batch, feature_dim) -> the unit normals n (batch, slots, 3; 0 for a slot left
@@ -238,6 +271,22 @@ def barrier_settings(layout: Any, config: Any) -> dict[str, Any]:
         "u_max": float(config.dynamics.u_max),
         "alpha": float(config.cbf.alpha),
     }
+
+
+def check_barrier(policy: Any, layout: Any, config: Any) -> None:
+    """Raise a ValueError if ``policy`` ends in a :class:`BarrierLayer` whose settings
+    are not :func:`barrier_settings` of the env it is to act in (``layout``, ``config``),
+    naming the setting, the model's value and the env's: a model imitated where u_m or
+    alpha differ would read its rows wrongly there."""
+    barrier = getattr(policy, "barrier", None)
+    if barrier is None:
+        return
+    for key, value in barrier_settings(layout, config).items():
+        if barrier.settings[key] != value:
+            raise ValueError(
+                f"the policy's CBF layer has {key} = {barrier.settings[key]!r}, but this env "
+                f"has {value!r}: it was built for another scenario's observations or filter"
+            )
 
 
 class StructuredExtractor(MlpExtractor):
@@ -314,6 +363,20 @@ class StructuredPolicy(ActorCriticPolicy):
         self.clamp_linear = bool(clamp_linear)
         super().__init__(*args, **kwargs)
         self.barrier = None if barrier is None else BarrierLayer(dict(barrier)).to(self.device)
+        if self.barrier is not None:
+            # the layer reads the raw observation at the start of the actor's latent
+            if not isinstance(self.features_extractor, FlattenExtractor):
+                raise ValueError(
+                    "StructuredPolicy(barrier=...) reads the observation itself: expected "
+                    f"SB3's FlattenExtractor, not {type(self.features_extractor).__name__}"
+                )
+            self.barrier.check_width(self.features_dim)
+        if (self.barrier is not None or self.clamp_linear) and self.use_sde:
+            which = "barrier=..." if self.barrier is not None else "clamp_linear=True"
+            raise ValueError(
+                f"StructuredPolicy({which}) needs SB3's diagonal Gaussian: expected "
+                "use_sde=False, got use_sde=True"
+            )
         space = self.action_space
         assert isinstance(space, spaces.Box)
         self._low: torch.Tensor  # the accelerations' bounds (not saved: the space has them)

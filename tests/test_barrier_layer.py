@@ -14,12 +14,12 @@ import auv_marl
 from auv_marl.barrier import barrier_row
 from auv_marl.observations import HeadingFrame
 from auv_marl.policies import ExpertPolicy
-from baselines.networks import BarrierLayer, StructuredPolicy, barrier_settings
+from baselines.networks import BarrierLayer, StructuredPolicy, barrier_settings, check_barrier
 from training.imitate import ImitationOptions, _mean_action, new_model
 
 
-def _env_and_layer() -> tuple:
-    config = auv_marl.scenarios.make("obstacles_rl")
+def _env_and_layer(scenario: str = "obstacles_rl") -> tuple:
+    config = auv_marl.scenarios.make(scenario)
     env = auv_marl.parallel_env(config=config)
     return env, config, BarrierLayer(barrier_settings(env.observation_layout, config))
 
@@ -36,16 +36,19 @@ def _one_obstacle(layout, centre_minus_own, velocity_minus_own, safety, slot=0, 
     return torch.as_tensor(obs[None])
 
 
-def test_the_layer_s_rows_are_the_filter_s_rows_77():
-    """On an expert episode of obstacles_rl, every usable row the layer reads from an
-    observation is barrier_row's (77) (no sampled-data term) for the decoded values."""
-    env, config, layer = _env_and_layer()
+@pytest.mark.parametrize("scenario", ["obstacles_rl", "moving_obstacles"])
+def test_the_layer_s_rows_are_the_filter_s_rows_77(scenario):
+    """On an expert episode (the first 3000 decisions), every usable row the layer reads
+    from an observation is barrier_row's (77) (no sampled-data term) for the decoded
+    values: static obstacles, and drifting and oscillating ones (their velocity,
+    acceleration and acceleration bound enter the row)."""
+    env, config, layer = _env_and_layer(scenario)
     layout, u_max = env.observation_layout, config.dynamics.u_max
     expert = ExpertPolicy(env)
     agents = env.possible_agents
     obs, _ = env.reset(seed=3)
-    compared, worst = 0, 0.0
-    while env.agents:
+    compared, worst, moving = 0, 0.0, 0
+    for _ in range(3000):
         stacked = np.stack([obs[a] for a in agents])
         normal, lower = layer.rows(torch.as_tensor(stacked))
         decoded = layout.decode(stacked)
@@ -66,9 +69,13 @@ def test_the_layer_s_rows_are_the_filter_s_rows_77():
                 worst = max(worst, abs(-g / u_max - float(lower[i, k])) / scale)
                 np.testing.assert_allclose(normal[i, k].numpy(), n, atol=1e-5)
                 compared += 1
+                moving += bool(np.any(slot[6:9] != 0) and slot[10] > 0)
         obs, *_ = env.step(dict(zip(agents, expert.act(stacked), strict=True)))
+        if not env.agents:
+            break
     assert compared > 1000
     assert worst < 1e-5
+    assert (moving > 50) == (scenario == "moving_obstacles")
 
 
 def test_the_projection_by_hand():
@@ -91,10 +98,11 @@ def test_the_projection_by_hand():
     torch.testing.assert_close(layer(padding, pushing), pushing)
     inside = _one_obstacle(layout, (9.0, 0.0, 0.0), (-2.0, 0.0, 0.0), 10.0)
     torch.testing.assert_close(layer(inside, pushing), pushing)
-    # differentiable: on an active row the gradient is the projector I - n n^T
-    action = pushing.clone().requires_grad_(True)
-    layer(obs, action)[0, 0].backward()
-    torch.testing.assert_close(action.grad, torch.zeros(1, 3))
+    # differentiable: on an active row the Jacobian is the projector I - n n^T
+    jacobian = torch.autograd.functional.jacobian(lambda u: layer(obs, u)[0], pushing)[:, 0]
+    torch.testing.assert_close(jacobian, torch.diag(torch.tensor([0.0, 1.0, 1.0])))
+    jacobian = torch.autograd.functional.jacobian(lambda u: layer(obs, u)[0], braking)[:, 0]
+    torch.testing.assert_close(jacobian, torch.eye(3))
 
 
 def test_the_layer_turns_with_the_heading_frame():
@@ -145,6 +153,11 @@ def test_a_model_with_the_layer_saves_and_reloads(tmp_path):
         raw = policy.action_net(latent)
     torch.testing.assert_close(mean[:, :3], policy.barrier(batch, raw[:, :3]))
     torch.testing.assert_close(mean[:, 3:], raw[:, 3:])
+    h = math.sqrt(10.0) - 2.0
+    bound = (0.1 * h**3 - 10.0 * 2.0 / math.sqrt(10.0)) / 10.0
+    assert float(mean[-1, 0]) <= bound + 1e-5  # the near obstacle's row holds
+    if float(raw[-1, 0]) > bound:  # and the network's own action was moved onto it
+        assert float(mean[-1, 0]) == pytest.approx(bound, abs=1e-5)
     model.save(tmp_path / "model.zip")
     loaded = PPO.load(tmp_path / "model.zip", device="cpu")
     assert loaded.policy.barrier is not None
@@ -161,7 +174,10 @@ def test_a_model_with_the_layer_saves_and_reloads(tmp_path):
 @pytest.mark.parametrize(
     ("change", "needle"),
     [({"u_max": 0.0}, "u_max"), ({"alpha": True}, "alpha"), ({"gain": 1.0}, "unknown"),
-     ({"position_scale": float("nan")}, "position_scale")],
+     ({"position_scale": float("nan")}, "position_scale"),
+     ({"velocity_scale": float("inf")}, "finite number > 0"),
+     ({"slots": 2.7}, "'slots'.*integer >= 0"), ({"mask_start": -1}, "mask_start"),
+     ({"drift_start": True}, "drift_start")],
 )  # fmt: skip
 def test_bad_layer_settings_are_clear_errors(change, needle):
     env, config, _ = _env_and_layer()
@@ -188,3 +204,24 @@ def test_any_finite_observation_gives_a_finite_action():
     obs[:256] *= 1e3
     out = layer(obs, torch.randn(512, 3, generator=generator))
     assert torch.isfinite(out).all()
+
+
+def test_a_policy_with_the_layer_checks_what_it_reads():
+    """The layer's slots must lie within the observation, SB3's gSDE is refused at
+    construction, and a model's layer is checked against the env it acts in
+    (check_barrier: another u_m is an error naming it)."""
+    options = ImitationOptions(scenario="obstacles_rl", net=(8, 8))
+    env, config, _ = _env_and_layer()
+    settings = barrier_settings(env.observation_layout, config)
+    model = new_model(options)
+    kwargs = {"net_arch": [8, 8]}
+    space, actions = model.observation_space, model.action_space
+    with pytest.raises(ValueError, match=r"'obstacle_start'.*reads up to entry"):
+        StructuredPolicy(space, actions, lambda _: 1e-3, **kwargs,
+                         barrier={**settings, "obstacle_start": space.shape[0] - 5})  # fmt: skip
+    with pytest.raises(ValueError, match="use_sde=False, got use_sde=True"):
+        StructuredPolicy(space, actions, lambda _: 1e-3, use_sde=True, barrier=settings, **kwargs)
+    check_barrier(model.policy, env.observation_layout, config)  # its own env: fine
+    faster = dataclasses.replace(config, dynamics=dataclasses.replace(config.dynamics, u_max=20.0))
+    with pytest.raises(ValueError, match=r"u_max = 10\.0, but this env has 20\.0"):
+        check_barrier(model.policy, env.observation_layout, faster)

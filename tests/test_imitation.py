@@ -30,7 +30,7 @@ from training.imitate import (
     new_model,
 )
 from training.sb3_env import AUVVecEnv
-from training.train import TrainOptions, train, warm_up_critic
+from training.train import TrainOptions, hold_solved_parts, train, warm_up_critic
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -523,10 +523,12 @@ def test_hold_solved_keeps_what_imitation_solved(tmp_path):
                   scenario="obstacles_rl", hold_solved=True, critic_warmup=16)
     )  # fmt: skip
     start, tuned = PPO.load(path, device="cpu").policy, PPO.load(tuned_path, device="cpu").policy
-    x_block, gated, plain = latent_blocks(start)
+    _, gated, _ = latent_blocks(start)
     w0, w1 = start.action_net.weight.detach(), tuned.action_net.weight.detach()
-    assert torch.equal(w0[:5, x_block], w1[:5, x_block])
-    assert torch.equal(w0[:5, plain], w1[:5, plain]) and torch.equal(w0[5:], w1[5:])
+    trained = torch.zeros_like(w0, dtype=torch.bool)
+    trained[:5, gated] = True  # all that may move of the action head
+    assert torch.equal(w0[~trained], w1[~trained])  # x, plain, q columns; broadcast row
+    assert (w0[:5, trigger_column(start)] == 0).all()
     assert torch.equal(start.action_net.bias, tuned.action_net.bias)
     for a, b in zip(start.mlp_extractor.trigger.parameters(),
                     tuned.mlp_extractor.trigger.parameters(), strict=True):  # fmt: skip
@@ -535,3 +537,6 @@ def test_hold_solved_keeps_what_imitation_solved(tmp_path):
     assert tuned.barrier is not None
     with pytest.raises(ValueError, match="--hold-solved needs --init"):
         _tiny_ppo(hold_solved=True)
+    plain = new_model(ImitationOptions(scenario="consensus_rl", policy="mlp", net=(8, 8)))
+    with pytest.raises(ValueError, match="--hold-solved: the --init policy is"):
+        hold_solved_parts(plain.policy)

@@ -13,6 +13,7 @@ import auv_marl
 from auv_marl.observations import OBSERVATION_VERSION
 from auv_marl.wrappers import CBFShield
 from baselines.learned import Checkpoint
+from baselines.networks import barrier_settings
 from baselines.runner import run_suite
 from baselines.suites import Case, Suite
 
@@ -29,7 +30,7 @@ def test_the_shipped_model_is_of_this_layout_and_small():
     barrier = checkpoint.model.policy.barrier  # it ends in the CBF layer, of this layout
     env = auv_marl.parallel_env(config=checkpoint.configure(auv_marl.scenarios.make("paper")))
     assert barrier is not None
-    assert barrier.obstacle_start == env.observation_layout["obstacles"].start
+    assert barrier.settings == barrier_settings(env.observation_layout, env.config)
     assert MODEL.stat().st_size < 1_000_000
 
 

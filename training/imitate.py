@@ -265,7 +265,8 @@ class ImitationOptions:
             )
         if self.barrier_layer and self.policy != "structured":
             raise ValueError(
-                f"--barrier-layer: it ends the structured actor, not --policy {self.policy!r}'s"
+                "--barrier-layer: it ends the structured actor: expected --policy structured, "
+                f"got --policy {self.policy!r}"
             )
         if self.uses_barrier_layer:
             cbfs = {(c.dynamics.u_max, c.cbf.alpha) for c in self.configs}

@@ -288,10 +288,11 @@ def _plot_learning_curve(history: list[dict[str, float]], path: Path) -> None:
 def hold_solved_parts(policy: Any) -> list[Any]:
     """Hold what training/imitate.py solved by least squares in a structured actor
     (:class:`baselines.networks.StructuredPolicy`) while PPO trains the rest: the
-    acceleration rows' linear part (their weights on x and their bias), the broadcast
-    row (it reads the trigger head's q alone, its bias minus the teacher's margin) and
-    the trigger head's maps. PPO then fine-tunes the gated MLP's correction, the gate,
-    the critic and the log-std.
+    acceleration rows' linear part (their weights on x and their bias) and their zero
+    weights on the plain features and on the trigger head's q, the broadcast row (it
+    reads q alone, its bias minus the teacher's margin) and the trigger head's maps.
+    PPO then fine-tunes the gated MLP's correction (the MLP, the gate and the
+    acceleration rows' weights on the gated features), the critic and the log-std.
 
     Why: Adam's steps are about the learning rate whatever a weight's scale, and the
     trigger head's consensus map N is about 1e-3 per weight (sqrt(beta_1) s, beta_1 =
@@ -304,7 +305,12 @@ def hold_solved_parts(policy: Any) -> list[Any]:
     Raises:
         ValueError: ``policy`` is not a structured actor.
     """
-    from baselines.networks import StructuredExtractor, StructuredPolicy, latent_blocks
+    from baselines.networks import (
+        StructuredExtractor,
+        StructuredPolicy,
+        latent_blocks,
+        trigger_column,
+    )
 
     if not isinstance(policy, StructuredPolicy):
         raise ValueError(
@@ -321,8 +327,10 @@ def hold_solved_parts(policy: Any) -> list[Any]:
     held = torch.zeros_like(weight, dtype=torch.bool)
     held[:5, x_block] = True
     held[:5, plain] = True  # zero after the fit: the accelerations read x and g h only
-    if weight.shape[0] > 5 and extractor.trigger is not None:
-        held[5:] = True
+    column = trigger_column(policy)
+    if column is not None:
+        held[5:] = True  # the broadcast row reads q alone
+        held[:5, column] = True  # and the accelerations never read it (imitate.py zeroed it)
 
     def hold_weight(grad: torch.Tensor) -> torch.Tensor:
         return grad.masked_fill(held, 0.0)
@@ -404,6 +412,13 @@ def train(options: TrainOptions) -> Path:
                     f"and actions {start.action_space.shape}, but this env has "
                     f"{env.observation_space.shape} and {env.action_space.shape}"
                 )
+            from baselines.networks import check_barrier
+
+            layout = auv_marl.parallel_env(config=config).observation_layout
+            try:
+                check_barrier(start.policy, layout, config)
+            except ValueError as err:
+                raise ValueError(f"--init {options.init!r}: {err}") from None
             settings["policy_kwargs"] = start.policy_kwargs
         # the imitated actor's own class (SB3's MlpPolicy or baselines.networks'
         # StructuredPolicy), so that its weights fit
