@@ -10,11 +10,19 @@ from __future__ import annotations
 
 from pettingzoo import AECEnv
 
-from auv_marl import scenarios
+from auv_marl import infos, scenarios
 from auv_marl.config import CBFConfig, EnvConfig
 from auv_marl.env import ActionError, MultiAUVEnv
 
-__all__ = ["ActionError", "EnvConfig", "MultiAUVEnv", "env", "parallel_env", "scenarios"]
+__all__ = [
+    "ActionError",
+    "EnvConfig",
+    "MultiAUVEnv",
+    "env",
+    "infos",
+    "parallel_env",
+    "scenarios",
+]
 __version__ = "0.1.0"
 
 

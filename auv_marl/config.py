@@ -390,7 +390,7 @@ class ObstacleConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Weights of the per-agent reward terms; each term is reported in infos["reward_terms"].
+    """Weights of the per-agent reward terms; each term is reported in infos["reward_<term>"].
 
     Running terms are integrated over the decision interval (rate x seconds);
     the broadcast cost is per broadcast and the collision penalty per event.

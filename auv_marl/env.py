@@ -108,7 +108,7 @@ class MultiAUVEnv(ParallelEnv):
     ``env.state()`` / ``env.state_space`` give the global state for centralised critics.
 
     ## Rewards
-    Per agent, the sum of the terms in ``infos[agent]["reward_terms"]``, weighted by
+    Per agent, the sum of the terms ``infos[agent]["reward_<term>"]``, weighted by
     :class:`~auv_marl.config.RewardConfig` (see :mod:`auv_marl.rewards`):
 
     ================  ==============================================================
@@ -129,13 +129,15 @@ class MultiAUVEnv(ParallelEnv):
     to an obstacle centre (or than ``agent_collision_distance`` to another AUV),
     when ``terminate_on_collision``. Truncation (all agents) at ``max_time``.
 
-    ## Infos (per agent, every step)
+    ## Infos (per agent, at reset and every step: flat, numeric, the same keys)
     ``triggered`` (broadcast during this step), ``trigger_count`` (this episode),
     ``window_active``, ``position_error`` (m), ``velocity_error`` (m/s),
     ``attitude_error`` (rad) to the formation slot, ``min_obstacle_distance`` (m, to
     centres; inf without obstacles), ``collision``, ``action_clipped``, ``time`` (s),
-    ``reward_terms``; with the shield also ``shield_active``, ``shield_correction``
-    (m/s^2) and ``shield_status`` (see :mod:`auv_marl.shield`).
+    ``reward_<term>`` for each reward term (0.0 at reset); with the shield also
+    ``shield_active``, ``shield_correction`` (m/s^2) and ``shield_status`` (an integer
+    code). The table, and helpers that give back the reward terms as a dict and the
+    status's name: :mod:`auv_marl.infos`.
 
     ## Arguments
     - ``config``: an :class:`~auv_marl.config.EnvConfig` (default: the paper's values).
@@ -424,8 +426,8 @@ class MultiAUVEnv(ParallelEnv):
         fired, counts = triggered.tolist(), sim.trigger_counts[0].tolist()
         active, collision = sim.window_active[0].tolist(), sim.collided[0].tolist()
         clip = clipped.tolist()
-        # a literal dict per agent, the reward terms in TERMS order: the fastest to build
-        # (tests/test_env.py holds its keys to TERMS)
+        # a literal flat dict per agent, the reward terms in TERMS order: the fastest to
+        # build (tests/test_env.py holds its keys to auv_marl.infos.BASE_KEYS)
         rows = terms.T.tolist() if terms is not None else None
         infos = {}
         for i, agent in enumerate(self.possible_agents):
@@ -440,17 +442,13 @@ class MultiAUVEnv(ParallelEnv):
                 "collision": collision[i],
                 "action_clipped": clip[i],
                 "time": time,
-                "reward_terms": {}
-                if rows is None
-                else {
-                    "tracking": rows[i][0],
-                    "control_effort": rows[i][1],
-                    "broadcast": rows[i][2],
-                    "collision": rows[i][3],
-                    "safety_margin": rows[i][4],
-                    "shield_correction": rows[i][5],
-                    "neighbour_tracking": rows[i][6],
-                },
+                "reward_tracking": 0.0 if rows is None else rows[i][0],
+                "reward_control_effort": 0.0 if rows is None else rows[i][1],
+                "reward_broadcast": 0.0 if rows is None else rows[i][2],
+                "reward_collision": 0.0 if rows is None else rows[i][3],
+                "reward_safety_margin": 0.0 if rows is None else rows[i][4],
+                "reward_shield_correction": 0.0 if rows is None else rows[i][5],
+                "reward_neighbour_tracking": 0.0 if rows is None else rows[i][6],
             }
         if self._shield is not None:
             for info, extra in zip(infos.values(), self._shield.info(0), strict=False):

@@ -517,14 +517,15 @@ class Shield:
         """Per agent of env ``env``: ``shield_active`` (a QP or a fallback changed its input
         at some physics step of this env step), ``shield_correction`` (the largest
         ||u_filtered - u|| of this env step, m/s^2: a pass-through input may still have been
-        clipped to the velocity bound's box), ``shield_status`` (the most severe)."""
+        clipped to the velocity bound's box), ``shield_status`` (the most severe, an
+        integer code: :data:`auv_marl.infos.SHIELD_STATUS_CODES`)."""
         status = self.step_status[env].tolist()
         correction = self.step_correction[env].tolist()
         return [
             {
                 "shield_active": code != 0,
                 "shield_correction": value,
-                "shield_status": STATUSES[code],
+                "shield_status": code,  # auv_marl.infos.SHIELD_STATUS_CODES names it
             }
             for code, value in zip(status, correction, strict=False)  # n each
         ]

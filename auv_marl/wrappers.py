@@ -14,8 +14,9 @@ It adds to ``infos[agent]`` every step:
   this step (a pass-through action may still be clipped to the velocity bound's box:
   ``shield_correction`` says by how much);
 - ``shield_correction``: the largest ||u_filtered - u|| of this step, m/s^2;
-- ``shield_status``: the most severe status of this step,
-  ``"passthrough" < "solved" < "relaxed" < "fallback"``;
+- ``shield_status``: the most severe status of this step, an integer code:
+  0 passthrough < 1 solved < 2 relaxed < 3 fallback
+  (:data:`auv_marl.infos.SHIELD_STATUS_CODES`; :func:`auv_marl.infos.shield_status_name`);
 and keeps per-episode statistics (:meth:`CBFShield.episode_statistics`).
 """
 

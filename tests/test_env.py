@@ -10,6 +10,7 @@ from pettingzoo.test import parallel_api_test
 import auv_marl
 from auv_marl import ActionError
 from auv_marl.config import CommsConfig, RewardConfig
+from auv_marl.infos import BASE_KEYS, reward_terms
 from auv_marl.rewards import TERMS
 
 ALL = auv_marl.scenarios.names()
@@ -263,7 +264,7 @@ def test_collision_terminates_and_is_penalised():
     hit = [a for a in infos if infos[a]["collision"]]
     assert hit
     assert infos[hit[0]]["min_obstacle_distance"] < 15.0
-    assert infos[hit[0]]["reward_terms"]["collision"] == -100.0
+    assert infos[hit[0]]["reward_collision"] == -100.0
     assert rewards[hit[0]] < -100.0
 
 
@@ -277,9 +278,11 @@ def test_reward_terms_sum_to_the_reward():
         acts = {a: rng.uniform(-1, 1, 5).astype(np.float32) for a in env.agents}
         _, rewards, _, _, infos = env.step(acts)
         for agent, reward in rewards.items():
-            assert reward == pytest.approx(sum(infos[agent]["reward_terms"].values()))
-            assert tuple(infos[agent]["reward_terms"]) == TERMS  # the infos' literal dict
-            assert infos[agent]["reward_terms"]["tracking"] < 0
+            terms = reward_terms(infos[agent])
+            assert reward == pytest.approx(sum(terms.values()))
+            assert tuple(terms) == TERMS
+            assert tuple(infos[agent]) == BASE_KEYS  # the infos' literal flat dict
+            assert infos[agent]["reward_tracking"] < 0
 
 
 def test_rgb_array_render_is_an_image_and_human_mode_runs():
@@ -325,9 +328,9 @@ def test_reward_terms_match_their_definitions():
         _, _, _, _, infos = env.step(full)
         active_steps = sum(((10 * k + j) % 100) < 80 for j in range(10))
         expected = -w.control_effort * 5.0 * 0.01 * active_steps
-        assert infos["auv_1"]["reward_terms"]["control_effort"] == pytest.approx(expected)
+        assert infos["auv_1"]["reward_control_effort"] == pytest.approx(expected)
         count = infos["auv_1"]["trigger_count"]
-    assert infos["auv_1"]["reward_terms"]["collision"] == 0.0
+    assert infos["auv_1"]["reward_collision"] == 0.0
     assert count > 0
 
 
@@ -345,7 +348,7 @@ def _broadcast_costs(charge_forced: bool, request: float) -> tuple[float, int, n
     total = 0.0
     while env.agents:
         _, _, _, _, infos = env.step({a: action for a in env.agents})
-        total += sum(info["reward_terms"]["broadcast"] for info in infos.values())
+        total += sum(info["reward_broadcast"] for info in infos.values())
     return total, round(-total / reward.broadcast), env.simulation.trigger_counts[0]
 
 
@@ -382,11 +385,11 @@ def test_neighbour_tracking_credits_the_followers_a_broadcast_reaches():
     agents = env.possible_agents
     for _ in range(5):
         rewards, infos = env.step({a: np.full(5, 0.3, np.float32) for a in agents})[1::3]
-        tracking = np.array([infos[a]["reward_terms"]["tracking"] for a in agents])
+        tracking = np.array([infos[a]["reward_tracking"] for a in agents])
         for i, agent in enumerate(agents):
             listeners = np.flatnonzero(adjacency[:, i])
             expected = 0.5 * tracking[listeners].mean() if len(listeners) else 0.0
-            terms = infos[agent]["reward_terms"]
+            terms = reward_terms(infos[agent])
             assert terms["neighbour_tracking"] == pytest.approx(expected, rel=1e-12)
             assert rewards[agent] == pytest.approx(sum(terms.values()), rel=1e-12)
     assert any(adjacency[:, i].any() for i in range(len(agents)))
@@ -412,13 +415,13 @@ def test_the_shield_correction_term_is_what_the_shield_changed():
         for i, agent in enumerate(env.possible_agents):
             change = sum(np.linalg.norm(u[0, i] - commanded[i]) for u in applied)
             expected = -2.0 * change * h / u_max
-            assert infos[agent]["reward_terms"]["shield_correction"] == pytest.approx(expected)
+            assert infos[agent]["reward_shield_correction"] == pytest.approx(expected)
             seen += expected
     assert seen < 0  # the shield did correct some inputs
     unshielded = auv_marl.parallel_env(config=cfg)
     unshielded.reset(seed=3)
     _, _, _, _, infos = unshielded.step(actions)
-    assert all(info["reward_terms"]["shield_correction"] == 0.0 for info in infos.values())
+    assert all(info["reward_shield_correction"] == 0.0 for info in infos.values())
 
 
 def test_collisions_without_termination_keep_the_episode_going():
@@ -435,7 +438,7 @@ def test_collisions_without_termination_keep_the_episode_going():
         for info in infos.values():
             if info["collision"]:
                 hits += 1
-                assert info["reward_terms"]["collision"] == -cfg.reward.collision
+                assert info["reward_collision"] == -cfg.reward.collision
     assert all(truncs.values())
     assert hits > 1
     assert infos["auv_1"]["time"] == pytest.approx(20.0)

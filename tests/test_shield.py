@@ -11,6 +11,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 import auv_marl
 from auv_marl import cbf
 from auv_marl.config import CBFConfig, CommsConfig
+from auv_marl.infos import shield_status_name
 from auv_marl.wrappers import CBFShield
 
 SEEDS = range(20)
@@ -31,7 +32,7 @@ def test_shield_passes_the_parallel_api(name):
 def test_shield_infos_and_statistics():
     env = CBFShield(auv_marl.parallel_env("obstacles_rl"))
     _, infos = env.reset(seed=0)
-    assert infos["auv_1"]["shield_status"] == "passthrough"
+    assert infos["auv_1"]["shield_status"] == 0  # passthrough
     statuses = set()
     steps = 0
     while env.agents:
@@ -44,10 +45,10 @@ def test_shield_infos_and_statistics():
         _obs, _, _, _, infos = env.step(toward)
         steps += 1
         for info in infos.values():
-            assert info["shield_status"] in cbf.STATUSES
-            assert info["shield_active"] == (info["shield_status"] != "passthrough")
+            assert shield_status_name(info["shield_status"]) in cbf.STATUSES
+            assert info["shield_active"] == (info["shield_status"] != 0)
             assert info["shield_correction"] >= 0
-            statuses.add(info["shield_status"])
+            statuses.add(shield_status_name(info["shield_status"]))
     stats = env.episode_statistics()
     assert stats["filtered_steps"] == steps * 10 * 5
     counts = stats["status_counts"]
@@ -166,7 +167,7 @@ def test_fault_injection_in_an_episode(fail_solver):
         if step == 700:
             fail_solver(relaxed=True)
         obs, _, _terms, _truncs, infos = env.step(policy(obs))
-        seen |= {info["shield_status"] for info in infos.values()}
+        seen |= {shield_status_name(info["shield_status"]) for info in infos.values()}
         if not env.agents:
             break
     assert {"relaxed", "fallback"} <= seen
