@@ -13,7 +13,6 @@ argparse (standard library) is enough for a few flat sub-commands.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import auv_marl
+from auv_marl import jsonio
 from auv_marl.metrics import communication_reduction
 from auv_marl.policies import NominalIETPolicy
 from auv_marl.rollout import Policy, Run, rollout
@@ -66,7 +66,7 @@ def _write(run: Run, env: auv_marl.MultiAUVEnv, out: Path) -> list[Path]:
     obstacles = env.snapshot().obstacle_positions
     paths = save_run_figures(run, out, obstacles if len(obstacles) else None)
     metrics = out / "metrics.json"
-    metrics.write_text(json.dumps(run.metrics, indent=2, default=float))
+    metrics.write_text(jsonio.dumps(run.metrics))
     return [*paths, metrics]
 
 
@@ -90,7 +90,7 @@ def _reproduce(out: Path, seed: int, progress: bool, with_sensitivity: bool) -> 
         rows = reproduction.sensitivity(seed=seed, progress=progress)
         table = out / "sensitivity.md"
         table.write_text(reproduction.sensitivity_table(rows))
-        (out / "sensitivity.json").write_text(json.dumps(rows, indent=2, default=float))
+        (out / "sensitivity.json").write_text(jsonio.dumps(rows))
         print(reproduction.sensitivity_table(rows))
         written += [table, out / "sensitivity.json"]
     print(f"wrote {len(written)} files to {out}/")

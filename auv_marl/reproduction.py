@@ -18,7 +18,6 @@ saturation before the filter) for ``docs/reproduction.md``.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -30,6 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 import auv_marl
+from auv_marl import jsonio
 from auv_marl.config import EnvConfig, ObstacleConfig, TopologyConfig
 from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import avoidance_intervals, recovery_time
@@ -286,7 +286,7 @@ def write(reproduction: Reproduction, out: Path) -> list[Path]:
         "# Reproduction: the paper's numbers beside auv-marl's\n\n" + markdown_table(figures)
     )
     data = out / "results.json"
-    data.write_text(json.dumps({"paper": PAPER, "auv_marl": figures}, indent=2, default=float))
+    data.write_text(jsonio.dumps({"paper": PAPER, "auv_marl": figures}))
     return [*paths, table, data]
 
 

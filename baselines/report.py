@@ -16,7 +16,6 @@
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import platform
@@ -27,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from auv_marl import jsonio
 from baselines.statistics import METRICS, Interval, Metric, summarise
 
 __all__ = ["machine", "markdown", "write"]
@@ -133,20 +133,6 @@ def _write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
         writer.writerows(rows)
 
 
-def _json_ready(value: Any) -> Any:
-    """NaN and inf as null / strings, so results.json is strict JSON."""
-    if isinstance(value, float):
-        if math.isnan(value):
-            return None
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-    if isinstance(value, dict):
-        return {key: _json_ready(item) for key, item in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_ready(item) for item in value]
-    return value
-
-
 def _plots(
     out: Path, rows: Sequence[dict[str, Any]], summaries: Sequence[dict[str, Any]]
 ) -> list[Path]:
@@ -247,7 +233,7 @@ def write(out: Path, rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> li
             for s in summaries
         ],
     }
-    (out / "results.json").write_text(json.dumps(_json_ready(document), indent=1))
+    (out / "results.json").write_text(jsonio.dumps(document, indent=1))
     (out / "results.md").write_text(markdown(summaries))
     written = [out / name for name in ("episodes.csv", "summary.csv", "results.json", "results.md")]
     return written + _plots(out, rows, summaries)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import auv_marl
+from auv_marl import jsonio
 from auv_marl.cli import main as cli_main
 from auv_marl.config import ObstacleConfig
 from auv_marl.metrics import broadcast_rate, rms, success
@@ -331,7 +332,7 @@ def test_quick_suite_with_every_policy_writes_the_tables(tiny_checkpoint, tmp_pa
     assert {(r["scenario"], r["policy"]) for r in summary} == {
         (c.scenario, p) for c in quick.cases for p in every
     }
-    document = json.loads((out / "results.json").read_text())  # strict JSON: no NaN
+    document = jsonio.loads((out / "results.json").read_text())  # strict JSON: no NaN
     assert document["meta"]["suite"] == "quick" and document["meta"]["machine"]["cpus"] >= 1
     table = (out / "results.md").read_text()
     for case in quick.cases:
@@ -465,7 +466,7 @@ def test_decision_rates_and_swarm_diagnosis_print_their_tables(capsys, monkeypat
     interval = Checkpoint(model).decision_interval  # the shipped model's: 5 steps, 0.05 s
     assert sum(int(line.split("|")[2]) for line in table) == 12 * round(1.0 / (0.01 * interval))
     # the teacher is the one the shipped model's config.json names (its imitation's)
-    imitation = json.loads(Path(model).with_name("config.json").read_text())["imitation"]
+    imitation = jsonio.loads(Path(model).with_name("config.json").read_text())["imitation"]
     assert swarm_diagnosis.teacher_of(model) == {
         "extrapolate": True,
         "broadcast_margin": imitation["teacher_margin"],

@@ -1,11 +1,12 @@
 """The command line, run as a user would."""
 
-import json
 import subprocess
 import sys
 
 import numpy as np
 from matplotlib.image import imread
+
+from auv_marl import jsonio
 
 
 def _cli(*args, cwd=None):
@@ -27,7 +28,7 @@ def test_demo_prints_the_summary_and_writes_figures(tmp_path):
     for name in ("trajectories_3d.png", "positions.png", "rates.png"):
         image = imread(out / name)
         assert image.shape[0] > 300 and np.std(image) > 0.01  # written and not blank
-    metrics = json.loads((out / "metrics.json").read_text())
+    metrics = jsonio.loads((out / "metrics.json").read_text())
     assert len(metrics["trigger_counts"]) == 5
 
 

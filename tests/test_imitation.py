@@ -2,7 +2,6 @@
 saved model starts PPO (train.py --init), bad options are clear errors."""
 
 import dataclasses
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +12,7 @@ import torch
 from stable_baselines3 import PPO
 
 import auv_marl
+from auv_marl import jsonio
 from auv_marl.observations import OBSERVATION_VERSION
 from baselines.networks import StructuredPolicy, latent_blocks, trigger_column
 from training.imitate import (
@@ -92,11 +92,11 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
         out=str(out),
     )
     path = imitate(options)
-    history = json.loads((out / "imitation.json").read_text())
+    history = jsonio.loads((out / "imitation.json").read_text())
     assert [row["round"] for row in history] == [0, 1]
     assert history[1]["samples"] > history[0]["samples"]  # the learner's visits were added
     assert {"held_out_action_error", "eval_final_error", "eval_collided"} <= set(history[0])
-    config = json.loads((out / "config.json").read_text())
+    config = jsonio.loads((out / "config.json").read_text())
     assert config["options"]["comm_mode"] == "learned" and config["options"]["shield"]
     assert config["observation_version"] == OBSERVATION_VERSION
     started = train(_tiny_ppo(init=str(path), out=str(tmp_path / "ppo"), comm_mode="learned"))
@@ -104,7 +104,7 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
 
     imitated, tuned = PPO.load(path, device="cpu"), PPO.load(started, device="cpu")
     assert type(tuned.policy) is type(imitated.policy)  # the structured actor, kept
-    tuned_config = json.loads((started.parent / "config.json").read_text())
+    tuned_config = jsonio.loads((started.parent / "config.json").read_text())
     assert tuned_config["imitation"] == config["imitation"]  # its teacher, carried over
     assert tuned.policy_kwargs["log_std_init"] == -2.0
     # 64 agent-steps of PPO move the weights only a little from the imitated ones
@@ -311,7 +311,7 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
     tuned = train(_tiny_ppo(init=str(first), out=str(tmp_path / "ppo")))
     out = export(tuned, tmp_path / "shipped")  # (export checks the actions are the same)
     assert out.stat().st_size < 0.7 * tuned.stat().st_size  # without Adam's moments
-    config = json.loads((out.parent / "config.json").read_text())
+    config = jsonio.loads((out.parent / "config.json").read_text())
     assert config["exported_from"] == str(tuned)
     assert config["observation_version"] == OBSERVATION_VERSION
     chosen, figures = select([str(out), str(tuned)], episodes=1, seed=VALIDATION_SEED)
@@ -348,7 +348,7 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
         "1",
     )
     assert done.returncode == 0, done.stderr
-    rows = json.loads((tmp_path / "y" / "selection.json").read_text())
+    rows = jsonio.loads((tmp_path / "y" / "selection.json").read_text())
     assert [row["validation_scenarios"] for row in rows] == [["obstacles_rl"]] * 2
     assert rows[0]["validation_episodes"] == 1
 

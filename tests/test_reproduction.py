@@ -1,6 +1,5 @@
 """The reproduction (`auv-marl reproduce`): both experiments, figures, table, invariants."""
 
-import json
 import math
 import subprocess
 import sys
@@ -9,7 +8,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from auv_marl import reproduction
+from auv_marl import jsonio, reproduction
 from auv_marl.metrics import avoidance_intervals, recovery_time
 
 
@@ -74,7 +73,7 @@ def test_figures_and_tables_are_written_and_not_blank(reproduced):
     table = (out / "results.md").read_text()
     assert "137 133 149 138 135" in table and "96.5 %" in table
     assert " ".join(str(c) for c in figures["nominal_counts_40s"]) in table
-    data = json.loads((out / "results.json").read_text())
+    data = jsonio.loads((out / "results.json").read_text())
     assert data["auv_marl"]["nominal_counts_40s"] == figures["nominal_counts_40s"]
     assert data["paper"]["cbf_counts_40s"] == [165, 161, 159, 164, 165]
 

@@ -11,7 +11,6 @@ expert, and optionally writes a GIF of the learned policy's first episode.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 
 import auv_marl
+from auv_marl import jsonio
 from auv_marl.policies import ExpertPolicy
 from auv_marl.wrappers import CBFShield
 from training.common import build_config, evaluate_episodes, framed, summarise_episodes
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2))
+        Path(args.json).write_text(jsonio.dumps(result))
     return 0
 
 

@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 
 import auv_marl
+from auv_marl import jsonio
 from auv_marl.config import EnvConfig
 from baselines.learned import Checkpoint
 from training.common import build_config, evaluate_episodes, framed, summarise_episodes
@@ -115,13 +116,13 @@ def export(
     config["exported_from"] = str(model_path)
     if selection is not None:
         config["selected_by"] = "lowest mean final team error on the validation seeds"
-    (out / "config.json").write_text(json.dumps(config, indent=2))
+    (out / "config.json").write_text(jsonio.dumps(config))
     shipped = Checkpoint(path)
     after = shipped.model.predict(probe.astype(np.float32), deterministic=True)[0]
     if not np.array_equal(before, after):
         raise ValueError(f"the export of {model_path} acts differently: not written correctly")
     if selection is not None:
-        (out / "selection.json").write_text(json.dumps(selection, indent=2))
+        (out / "selection.json").write_text(jsonio.dumps(selection))
     return path
 
 

@@ -73,7 +73,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
-import json
 import math
 import sys
 import time
@@ -89,6 +88,7 @@ from stable_baselines3 import PPO
 from torch.nn import functional
 
 import auv_marl
+from auv_marl import jsonio
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame, ObservationLayout
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
@@ -738,7 +738,7 @@ def imitate(options: ImitationOptions) -> Path:
             ),
             flush=True,
         )
-        (out / "imitation.json").write_text(json.dumps(history, indent=2))
+        (out / "imitation.json").write_text(jsonio.dumps(history))
     path = out / "model.zip"
     model.save(path)
     env_options = TrainOptions(
@@ -752,15 +752,14 @@ def imitate(options: ImitationOptions) -> Path:
         frame=options.frame,
     )
     (out / "config.json").write_text(
-        json.dumps(
+        jsonio.dumps(
             {
                 "options": dataclasses.asdict(env_options),
                 "imitation": dataclasses.asdict(options),
                 "observation_version": OBSERVATION_VERSION,
                 "observation_slot_order": options.env_config.obstacles.slot_order,
                 "env_config": repr(options.env_config),
-            },
-            indent=2,
+            }
         )
     )
     return path

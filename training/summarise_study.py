@@ -9,11 +9,12 @@ expert's figure on the same seeds (evaluate.py runs it beside each model).
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from auv_marl import jsonio
 
 STAGES = ("imitate", "finetune", "final", "final_eval_unshielded")
 METRICS = (
@@ -41,7 +42,7 @@ def main(argv: list[str]) -> int:
             print(f"{stage}: missing {missing}", file=sys.stderr)
             missing_any = True
             continue
-        results = [json.loads(f.read_text()) for f in files]
+        results = [jsonio.loads(f.read_text(), strict=False) for f in files]
         print(f"\n{stage} ({len(runs)} runs: {', '.join(r.name for r in runs)})\n")
         print("| metric | mean | std | per run | expert |")
         print("| --- | --- | --- | --- | --- |")

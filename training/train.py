@@ -42,6 +42,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import auv_marl
+from auv_marl import jsonio
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
 from training.common import (
@@ -259,7 +260,7 @@ class EnvMetricsCallback(BaseCallback):
             if key != "timesteps":
                 self.logger.record(f"eval/{key}", value)
         self.history.append(summary)
-        self.path.write_text(json.dumps(self.history, indent=2))
+        self.path.write_text(jsonio.dumps(self.history))
         return summary
 
 
@@ -445,7 +446,7 @@ def train(options: TrainOptions) -> Path:
         imitation = json.loads(init_config.read_text()).get("imitation")
         if imitation is not None:
             written["imitation"] = imitation
-    (out / "config.json").write_text(json.dumps(written, indent=2))
+    (out / "config.json").write_text(jsonio.dumps(written))
     metrics = EnvMetricsCallback(options, config, options.eval_freq, out / "evaluations.json")
     checkpoints = CheckpointCallback(
         save_freq=max(options.checkpoint_freq // env.num_envs, 1),
