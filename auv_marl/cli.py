@@ -26,12 +26,26 @@ from auv_marl.policies import NominalIETPolicy
 from auv_marl.rollout import Policy, Run, rollout
 from auv_marl.scenarios import UnknownScenarioError
 
-POLICIES = ("nominal", "zero", "random")
+POLICIES = ("nominal", "expert", "zero", "random")
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's default in ``--help`` (unless its help already says it);
+    descriptions as written. The training scripts use it too."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _policy(name: str, env: auv_marl.MultiAUVEnv, seed: int) -> Policy:
     if name == "nominal":
         return NominalIETPolicy(env)
+    if name == "expert":  # the IET consensus + CBF-QP, from each agent's observation
+        from auv_marl.policies import ExpertPolicy
+
+        return ExpertPolicy(env)
     if name == "zero":
         return lambda obs: {a: np.zeros(env.action_dim, np.float32) for a in obs}
     rng = np.random.default_rng(seed)
@@ -110,15 +124,21 @@ def _check_stability(scenario: str, gain: list[float] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="auv-marl", description="auv-marl command line")
+    parser = argparse.ArgumentParser(
+        prog="auv-marl", description="auv-marl command line", formatter_class=HelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser(
-        "demo", help="nominal IET controller on paper_nominal: summary and figures"
+        "demo",
+        formatter_class=HelpFormatter,
+        help="nominal IET controller on paper_nominal: summary and figures",
     )
     demo.add_argument("--out", type=Path, default=Path("demo_out"), help="folder for the figures")
     demo.add_argument("--seed", type=int, default=0, help="seed of the initial states")
     reproduce = sub.add_parser(
-        "reproduce", help="the paper's two experiments: figures and results beside the paper's"
+        "reproduce",
+        formatter_class=HelpFormatter,
+        help="the paper's two experiments: figures and results beside the paper's",
     )
     reproduce.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder")
     reproduce.add_argument("--seed", type=int, default=0, help="seed of the initial states")
@@ -128,24 +148,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="also rerun both experiments under other interpretation choices (about a minute)",
     )
-    stability = sub.add_parser("check-stability", help="Theorem 1's sufficient conditions")
+    stability = sub.add_parser(
+        "check-stability", formatter_class=HelpFormatter, help="Theorem 1's sufficient conditions"
+    )
     stability.add_argument("--scenario", default="paper", help="a name from `auv-marl scenarios`")
     stability.add_argument(
-        "--gain", type=float, nargs=5, default=None, help="the diagonal of K (default 2 2 2 1 1)"
+        "--gain",
+        type=float,
+        nargs=5,
+        default=None,
+        help="the diagonal of K (None: the paper's 2 2 2 1 1)",
     )
-    sub.add_parser("scenarios", help="list the registered scenarios")
+    sub.add_parser("scenarios", formatter_class=HelpFormatter, help="list the registered scenarios")
     # The benchmark suite lives in baselines/ (above this package in the dependency
     # order); the CLI, the top of the stack, only lends it a sub-command.
     from baselines import cli as benchmark_cli
 
     benchmark = sub.add_parser(
         "benchmark",
+        formatter_class=HelpFormatter,
         help="registered policies over a scenario suite and seeds: tables and plots",
         description=benchmark_cli.__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     benchmark_cli.add_arguments(benchmark)
-    run = sub.add_parser("run", help="one episode of an analytic policy")
+    run = sub.add_parser(
+        "run",
+        formatter_class=HelpFormatter,
+        help="one episode of an analytic policy (expert: the CBF-QP)",
+    )
     run.add_argument("--scenario", default="paper_nominal", help="a name from `auv-marl scenarios`")
     run.add_argument("--policy", default="nominal", choices=POLICIES, help="the policy to run")
     run.add_argument("--seed", type=int, default=0, help="episode seed")

@@ -21,6 +21,7 @@ import numpy as np
 
 import auv_marl
 from auv_marl import jsonio
+from auv_marl.cli import HelpFormatter
 from auv_marl.policies import ExpertPolicy
 from auv_marl.wrappers import CBFShield
 from training.common import build_config, evaluate_episodes, framed, summarise_episodes
@@ -108,7 +109,9 @@ def evaluate(
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="evaluate.py", description="Evaluate a saved policy beside the expert."
+        formatter_class=HelpFormatter,
+        prog="evaluate.py",
+        description="Evaluate a saved policy beside the expert.",
     )
     parser.add_argument("model", help="a model.zip written by train.py")
     parser.add_argument(

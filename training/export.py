@@ -32,6 +32,7 @@ import numpy as np
 
 import auv_marl
 from auv_marl import jsonio
+from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
 from baselines.learned import Checkpoint
 from training.common import build_config, evaluate_episodes, framed, summarise_episodes
@@ -128,7 +129,9 @@ def export(
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="export.py", description="Export a trained model without its optimiser state."
+        formatter_class=HelpFormatter,
+        prog="export.py",
+        description="Export a trained model without its optimiser state.",
     )
     parser.add_argument(
         "models", nargs="+", help="model.zip files with config.json beside them, then OUT"

@@ -89,6 +89,7 @@ from torch.nn import functional
 
 import auv_marl
 from auv_marl import jsonio
+from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame, ObservationLayout
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
@@ -770,7 +771,7 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
     parser = argparse.ArgumentParser(
         prog="imitate.py",
         description="Behaviour cloning and DAgger from the expert into SB3's PPO policy.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     parser.add_argument(
         "--scenario",

@@ -43,6 +43,7 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import auv_marl
 from auv_marl import jsonio
+from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
 from training.common import (
@@ -478,6 +479,7 @@ def train(options: TrainOptions) -> Path:
 def parse(argv: list[str] | None = None) -> TrainOptions:
     defaults = TrainOptions()
     parser = argparse.ArgumentParser(
+        formatter_class=HelpFormatter,
         prog="train.py",
         description="Train one SB3 policy shared by every AUV of an auv-marl scenario.",
     )
