@@ -28,7 +28,8 @@ shield_status              int (shielded): the step's most severe filter status,
                            of :data:`SHIELD_STATUS_CODES`
 =========================  ==============================================================
 
-Until 0.x, ``reward_terms`` was one nested dict and ``shield_status`` a string:
+Before the infos were flat, ``reward_terms`` was one nested dict and ``shield_status``
+a string:
 :func:`reward_terms` and :func:`shield_status_name` give them back from a flat info.
 """
 

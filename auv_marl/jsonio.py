@@ -6,7 +6,8 @@ Python's ``json`` writes ``NaN`` and ``Infinity``, which strict parsers (JavaScr
 ``"-inf"`` (a metric that was never defined, such as an inter-event time without two
 events, or a distance to no obstacle), numpy scalars and arrays as numbers and lists,
 and refuses anything else that is not JSON. :func:`loads` reads such a file back,
-the strings ``"inf"`` and ``"-inf"`` included, as floats.
+the strings ``"inf"`` and ``"-inf"`` as floats (so a text value that is exactly one of
+those strings comes back as a float too: ``restore_infinities=False`` keeps them).
 """
 
 from __future__ import annotations
@@ -36,8 +37,11 @@ def strict(value: Any) -> Any:
         if math.isinf(value):
             return "inf" if value > 0 else "-inf"
         return value
-    if isinstance(value, dict):
-        return {str(key): strict(item) for key, item in value.items()}
+    if isinstance(value, dict):  # keys as json writes them (it refuses other kinds)
+        return {
+            (key.item() if isinstance(key, np.generic) else key): strict(item)
+            for key, item in value.items()
+        }
     if isinstance(value, list | tuple):
         return [strict(item) for item in value]
     return value
@@ -52,17 +56,20 @@ def dumps(value: Any, indent: int | None = 2) -> str:
     return json.dumps(strict(value), indent=indent, allow_nan=False)
 
 
-def loads(text: str, strict: bool = True) -> Any:
+def loads(text: str, allow_constants: bool = False, restore_infinities: bool = True) -> Any:
     """Parse JSON written by :func:`dumps`, "inf" and "-inf" back as floats (a NaN stays
     None: it is not told apart from a missing value).
 
     Args:
-        strict: refuse ``NaN``, ``Infinity`` and ``-Infinity`` (a ValueError); False
-            reads them as floats, as files written before :func:`dumps` hold them.
+        allow_constants: read ``NaN``, ``Infinity`` and ``-Infinity`` as floats, as
+            files written before :func:`dumps` hold them; False (default) refuses
+            them (a ValueError).
+        restore_infinities: the strings "inf" and "-inf" as floats (default); False
+            keeps every string as it is.
     """
 
     def refuse(constant: str) -> Any:
-        if not strict:
+        if allow_constants:
             return float(constant)
         raise ValueError(f"not strict JSON: {constant} (write it with auv_marl.jsonio.dumps)")
 
@@ -75,4 +82,5 @@ def loads(text: str, strict: bool = True) -> Any:
             return [restore(item) for item in value]
         return value
 
-    return restore(json.loads(text, parse_constant=refuse))
+    value = json.loads(text, parse_constant=refuse)
+    return restore(value) if restore_infinities else value

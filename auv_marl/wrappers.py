@@ -9,7 +9,7 @@ the core's shield stage (:class:`~auv_marl.shield.Shield`, the same one
 directly, or through another wrapper, is not shielded. A learned broadcast
 component passes through unchanged; so do the attitude inputs.
 
-It adds to ``infos[agent]`` every step:
+It adds to ``infos[agent]``, at reset and every step:
 - ``shield_active``: a QP or a fallback changed the action at some physics step of
   this step (a pass-through action may still be clipped to the velocity bound's box:
   ``shield_correction`` says by how much);

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from auv_marl import jsonio
 from auv_marl.config import EnvConfig
 from auv_marl.env import MultiAUVEnv
 from auv_marl.observations import FRAMES, OBSERVATION_VERSION, HeadingFrame
@@ -67,7 +68,7 @@ class Checkpoint:
                 '"decision_interval": ...}})'
             )
         try:
-            data = json.loads(config.read_text())
+            data = jsonio.loads(config.read_text(), allow_constants=True)
             options = data["options"]
             # files of the first layout carry no version
             self.observation_version = data.get("observation_version", 1)

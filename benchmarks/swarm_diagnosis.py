@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
-import json
 import sys
 from pathlib import Path
 
@@ -33,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
+from auv_marl import jsonio
 from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import success
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
@@ -54,7 +54,9 @@ def teacher_of(checkpoint_path: str) -> dict[str, float]:
     """``ExpertPolicy`` keywords of the teacher a checkpoint was imitated from (its
     config.json's ``imitation``: share and margin), the pipeline's default teacher (the
     predictive expert at ``PREDICTIVE_MARGIN``) where it names none."""
-    config = json.loads((Path(checkpoint_path).parent / "config.json").read_text())
+    config = jsonio.loads(
+        (Path(checkpoint_path).parent / "config.json").read_text(), allow_constants=True
+    )
     imitation = config.get("imitation") or {}
     if not imitation:
         print(

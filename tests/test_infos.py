@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import auv_marl
+from auv_marl.config import COMM_MODES
 from auv_marl.infos import (
     BASE_KEYS,
     REWARD_KEYS,
@@ -17,6 +18,7 @@ from auv_marl.infos import (
     reward_terms,
     shield_status_name,
 )
+from auv_marl.policies import NominalIETPolicy
 from auv_marl.rewards import TERMS
 from auv_marl.wrappers import CBFShield
 
@@ -30,10 +32,11 @@ def _check(infos, keys):
 
 @pytest.mark.parametrize("scenario", auv_marl.scenarios.names())
 def test_every_scenario_s_infos_are_flat_numbers_with_the_same_keys(scenario):
-    """20 steps of every scenario, in its own mode, in learned mode and shielded (both
-    ways of shielding): the keys never change and every value is a bool, int or float."""
+    """20 steps of every scenario in every communication mode, unshielded and shielded
+    both ways (in the core, and the wrapper): the keys never change and every value is
+    a bool, int or float."""
     config = auv_marl.scenarios.make(scenario)
-    for mode in (config.comms.mode, "learned"):
+    for mode in COMM_MODES:
         for shield in ("none", "core", "wrapper"):
             cfg = dataclasses.replace(config, comms=dataclasses.replace(config.comms, mode=mode))
             env = auv_marl.parallel_env(config=cfg, shield=shield == "core")
@@ -50,6 +53,28 @@ def test_every_scenario_s_infos_are_flat_numbers_with_the_same_keys(scenario):
                 _check(infos, keys)
                 if not env.agents:
                     break
+
+
+def test_the_keys_hold_through_a_collision_a_reset_and_the_aec_face():
+    """The nominal controller (no filter) collides on `paper`: the last step's infos and
+    the next reset's have the same keys; the AEC face's infos too."""
+    env = auv_marl.parallel_env("paper")
+    policy = NominalIETPolicy(env)
+    obs, infos = env.reset(seed=0)
+    collided = False
+    while env.agents:
+        obs, _, terminated, _, infos = env.step(policy(obs))
+        _check(infos, BASE_KEYS)
+        collided = collided or any(info["collision"] for info in infos.values())
+    assert collided and any(terminated.values())
+    _, infos = env.reset(seed=1)
+    _check(infos, BASE_KEYS)
+    aec = auv_marl.env("obstacles_rl", shield=True)
+    aec.reset(seed=0)
+    for agent in aec.agent_iter(max_iter=30):
+        _check({agent: aec.infos[agent]}, BASE_KEYS + SHIELD_KEYS)
+        aec.step(None if aec.terminations[agent] or aec.truncations[agent] else
+                 aec.action_space(agent).sample())  # fmt: skip
 
 
 def test_the_reward_keys_sum_to_the_reward_and_the_helpers_give_the_old_forms():

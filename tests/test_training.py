@@ -12,6 +12,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecCheckNan
 
 import auv_marl
+from auv_marl import jsonio
 from auv_marl.observations import HeadingFrame
 from training.common import build_config
 from training.sb3_env import AUVVecEnv
@@ -159,9 +160,9 @@ def test_train_save_load_evaluate(tmp_path, algo, mode, shield):
     )
     assert train.returncode == 0, train.stderr
     assert (out / "model.zip").is_file()
-    options = json.loads((out / "config.json").read_text())["options"]
+    options = jsonio.loads((out / "config.json").read_text())["options"]
     assert options["algo"] == algo and options["comm_mode"] == mode and options["shield"] is shield
-    history = json.loads((out / "evaluations.json").read_text())
+    history = jsonio.loads((out / "evaluations.json").read_text())
     assert history and {"mean_error", "collided", "broadcasts_per_agent_per_s"} <= set(history[0])
     assert (out / "learning_curve.png").is_file() and any((out / "tb").rglob("events*"))
     evaluate = _run(
@@ -169,7 +170,7 @@ def test_train_save_load_evaluate(tmp_path, algo, mode, shield):
     )
     assert evaluate.returncode == 0, evaluate.stderr
     assert "| collision rate |" in evaluate.stdout and "expert" in evaluate.stdout
-    summary = json.loads((out / "e.json").read_text())
+    summary = jsonio.loads((out / "e.json").read_text())
     assert summary["expert"]["collided"] == 0.0
     if shield:
         assert summary["learned"]["collided"] == 0.0

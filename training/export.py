@@ -20,7 +20,6 @@ written. OUT/config.json is the original's, with ``exported_from`` added.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -113,7 +112,9 @@ def export(
     out.mkdir(parents=True, exist_ok=True)
     path = out / "model.zip"
     model.save(path)
-    config = json.loads((Path(model_path).parent / "config.json").read_text())
+    config = jsonio.loads(
+        (Path(model_path).parent / "config.json").read_text(), allow_constants=True
+    )
     config["exported_from"] = str(model_path)
     if selection is not None:
         config["selected_by"] = "lowest mean final team error on the validation seeds"

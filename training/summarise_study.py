@@ -42,13 +42,14 @@ def main(argv: list[str]) -> int:
             print(f"{stage}: missing {missing}", file=sys.stderr)
             missing_any = True
             continue
-        results = [jsonio.loads(f.read_text(), strict=False) for f in files]
+        results = [jsonio.loads(f.read_text(), allow_constants=True) for f in files]
         print(f"\n{stage} ({len(runs)} runs: {', '.join(r.name for r in runs)})\n")
         print("| metric | mean | std | per run | expert |")
         print("| --- | --- | --- | --- | --- |")
         for key, label in METRICS:
-            values = np.array([r["learned"][key] for r in results])
-            expert = np.mean([r["expert"][key] for r in results])
+            # dtype float: a metric written as null (NaN) is NaN again, not an object
+            values = np.array([r["learned"][key] for r in results], dtype=float)
+            expert = np.mean(np.array([r["expert"][key] for r in results], dtype=float))
             spread = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
             per_run = ", ".join(f"{v:.3g}" for v in values)
             print(f"| {label} | {values.mean():.3g} | {spread:.2g} | {per_run} | {expert:.3g} |")

@@ -76,7 +76,7 @@ def _written_config(model: str | None) -> dict[str, Any] | None:
     for config in (folder / "config.json", folder.parent / "config.json"):
         if config.is_file():
             try:
-                data = json.loads(config.read_text())
+                data = jsonio.loads(config.read_text(), allow_constants=True)
                 options = data["options"]
             except (json.JSONDecodeError, KeyError, TypeError):
                 return None
@@ -444,7 +444,7 @@ def train(options: TrainOptions) -> Path:
     init_config = None if start_model is None else Path(start_model).parent / "config.json"
     if init_config is not None and init_config.is_file():
         # an imitated start's teacher and fit settings stay with what is trained from it
-        imitation = json.loads(init_config.read_text()).get("imitation")
+        imitation = jsonio.loads(init_config.read_text(), allow_constants=True).get("imitation")
         if imitation is not None:
             written["imitation"] = imitation
     (out / "config.json").write_text(jsonio.dumps(written))
@@ -596,7 +596,7 @@ def load_options(model: str | Path) -> dict[str, Any]:
     config = Path(model).parent / "config.json"
     if not config.is_file():
         raise ValueError(f"{config}: missing (it is written beside model.zip by train.py)")
-    data = json.loads(config.read_text())
+    data = jsonio.loads(config.read_text(), allow_constants=True)
     options: dict[str, Any] = dict(data["options"])
     options["reward"] = dict(data.get("settings", {}).get("reward", {}))
     return options
