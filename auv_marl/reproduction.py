@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -94,6 +95,18 @@ def _expert_free(config: EnvConfig) -> EnvConfig:
     return dataclasses.replace(config, obstacles=ObstacleConfig())
 
 
+def _warm_up(config: EnvConfig, make_policy: Callable[[MultiAUVEnv], Policy], shield: bool) -> None:
+    """One step of the nominal and of the CBF-QP experiment's env and policy (what the
+    first call of each compiled kernel compiles), outside the progress bar."""
+    for env in (
+        auv_marl.parallel_env(config=dataclasses.replace(config, obstacles=ObstacleConfig())),
+        auv_marl.parallel_env(config=config, shield=shield),
+    ):
+        for policy in (NominalIETPolicy(env), make_policy(env)):
+            obs, _ = env.reset(seed=0)
+            env.step(policy(obs))
+
+
 def run_experiments(
     seed: int = 0,
     progress: bool = True,
@@ -114,6 +127,14 @@ def run_experiments(
     nominal_config = nominal_config or auv_marl.scenarios.make("paper_nominal")
     cbf_config = cbf_config or auv_marl.scenarios.make("paper")
     total = nominal_config.steps_per_episode + 2 * cbf_config.steps_per_episode
+    if progress:  # the first steps compile the kernels: no bar (its ETA would be hours)
+        print(
+            "compiling the numerical kernels (the first use on a machine takes 10-30 s; "
+            "cached after)...",
+            file=sys.stderr,
+            flush=True,
+        )
+        _warm_up(cbf_config, cbf_policy, shield)
     with _progress(total, progress) as counted:
         env = auv_marl.parallel_env(config=nominal_config)
         nominal = rollout(env, counted(NominalIETPolicy(env)), seed=seed)

@@ -140,3 +140,19 @@ def test_cli_check_stability_reports_each_quantity():
         timeout=120,
     )
     assert gain.returncode == 2 and "--gain" in gain.stderr
+
+
+def test_the_progress_bar_starts_after_the_kernels_compile(capsys):
+    """With progress on, a message says the kernels compile first (outside the bar, whose
+    ETA the first slow steps would make hours long); the bar follows it."""
+    import dataclasses
+
+    import auv_marl
+
+    short = {"max_time": 0.5}
+    nominal = dataclasses.replace(auv_marl.scenarios.make("paper_nominal"), **short)
+    cbf = dataclasses.replace(auv_marl.scenarios.make("paper"), **short)
+    reproduction.run_experiments(nominal_config=nominal, cbf_config=cbf, progress=True)
+    err = capsys.readouterr().err
+    message = err.index("compiling the numerical kernels")
+    assert message < err.index("reproduce:")
