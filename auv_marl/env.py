@@ -20,7 +20,7 @@ from auv_marl.observations import (
     build_state,
     state_size,
 )
-from auv_marl.rewards import BROADCAST, RewardAccumulator
+from auv_marl.rewards import BROADCAST, TERMS, RewardAccumulator
 from auv_marl.shield import Shield
 from auv_marl.simulation import Simulation, Snapshot
 
@@ -428,9 +428,11 @@ class MultiAUVEnv(ParallelEnv):
         clip = clipped.tolist()
         # a literal flat dict per agent, the reward terms in TERMS order: the fastest to
         # build (tests/test_env.py holds its keys to auv_marl.infos.BASE_KEYS)
-        rows = terms.T.tolist() if terms is not None else None
+        n = len(self.possible_agents)
+        rows = terms.T.tolist() if terms is not None else [[0.0] * len(TERMS)] * n
         infos = {}
         for i, agent in enumerate(self.possible_agents):
+            tracking, effort, broadcast, hit, margin, shielded, neighbours = rows[i]
             infos[agent] = {
                 "triggered": fired[i],
                 "trigger_count": counts[i],
@@ -442,13 +444,13 @@ class MultiAUVEnv(ParallelEnv):
                 "collision": collision[i],
                 "action_clipped": clip[i],
                 "time": time,
-                "reward_tracking": 0.0 if rows is None else rows[i][0],
-                "reward_control_effort": 0.0 if rows is None else rows[i][1],
-                "reward_broadcast": 0.0 if rows is None else rows[i][2],
-                "reward_collision": 0.0 if rows is None else rows[i][3],
-                "reward_safety_margin": 0.0 if rows is None else rows[i][4],
-                "reward_shield_correction": 0.0 if rows is None else rows[i][5],
-                "reward_neighbour_tracking": 0.0 if rows is None else rows[i][6],
+                "reward_tracking": tracking,
+                "reward_control_effort": effort,
+                "reward_broadcast": broadcast,
+                "reward_collision": hit,
+                "reward_safety_margin": margin,
+                "reward_shield_correction": shielded,
+                "reward_neighbour_tracking": neighbours,
             }
         if self._shield is not None:
             for info, extra in zip(infos.values(), self._shield.info(0), strict=False):

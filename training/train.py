@@ -384,10 +384,9 @@ def train(options: TrainOptions) -> Path:
     )
     # rewards are integrated tracking errors (tens to thousands per episode): SB3 learns
     # on normalised rewards; observations are already scaled by the env's layout
+    auv_env = AUVVecEnv(config, copies=options.copies, shield=options.shield, frame=options.frame)
     env = VecNormalize(
-        VecMonitor(
-            AUVVecEnv(config, copies=options.copies, shield=options.shield, frame=options.frame)
-        ),
+        VecMonitor(auv_env),
         norm_obs=False,
         norm_reward=True,
     )
@@ -416,9 +415,8 @@ def train(options: TrainOptions) -> Path:
                 )
             from baselines.networks import check_barrier
 
-            layout = auv_marl.parallel_env(config=config).observation_layout
-            try:
-                check_barrier(start.policy, layout, config)
+            try:  # the env built above has the layout: no second env for it
+                check_barrier(start.policy, auv_env.vector.layout, config)
             except ValueError as err:
                 raise ValueError(f"--init {options.init!r}: {err}") from None
             settings["policy_kwargs"] = start.policy_kwargs
