@@ -162,7 +162,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub.add_parser("scenarios", formatter_class=HelpFormatter, help="list the registered scenarios")
     # The benchmark suite lives in baselines/ (above this package in the dependency
     # order); the CLI, the top of the stack, only lends it a sub-command.
-    from baselines import cli as benchmark_cli
+    from auv_marl.baselines import cli as benchmark_cli
 
     benchmark = sub.add_parser(
         "benchmark",

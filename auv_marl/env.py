@@ -254,6 +254,8 @@ class MultiAUVEnv(ParallelEnv):
         if shield is not None:
             shield.reset_envs(sim=self._sim)
         self._trail = [self._sim.x[0, :, :3].copy()]
+        if self._renderer is not None:
+            self._renderer.new_episode()  # the view is fixed per episode
         observations = self._observations()
         infos = self._infos(self._sim.broadcast[0], None, np.zeros(self.config.n_agents, bool))
         return observations, infos

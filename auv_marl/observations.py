@@ -55,7 +55,7 @@ Version 4 (:data:`OBSERVATION_VERSION`) against 3: ``trigger_threshold``. v3's
 team's size (the divisor is n by default: beta_2 / n is 80 m^2 for 5 AUVs, 33.3 for
 12), so no function of a v3 observation is the trigger (28) of every scenario. With it,
 (28) of every :class:`~auv_marl.policies.ExpertPolicy` is a ratio of two quadratic
-forms of the observation (:class:`baselines.networks.TriggerHead`; the expert itself
+forms of the observation (:class:`auv_marl.baselines.networks.TriggerHead`; the expert itself
 computes the threshold from its config, the same number).
 
 Version 3 against 2: the four prediction slots at the end.
@@ -107,7 +107,7 @@ __all__ = [
 OBSERVATION_VERSION = 4
 """The version of the layout below. A learned checkpoint records the version it was
 trained on, and one trained on another is refused with a clear error
-(:class:`baselines.learned.Checkpoint`): the same sizes may mean other things."""
+(:class:`auv_marl.baselines.learned.Checkpoint`): the same sizes may mean other things."""
 OBSTACLE_FEATURES = 11
 """Per obstacle slot: relative position (3), relative velocity (3), acceleration (3), D_s, u_mo."""
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -11,12 +12,14 @@ from matplotlib.figure import Figure
 from auv_marl.rollout import Run
 
 __all__ = [
+    "equal_axes_3d",
     "plot_obstacle_distances",
     "plot_positions",
     "plot_rates",
     "plot_trajectories_3d",
     "plot_trigger",
     "save_run_figures",
+    "trajectories_figure",
 ]
 
 POSITION_LABELS = ("x (m)", "y (m)", "z (m)", "theta (rad)", "psi (rad)")
@@ -29,20 +32,59 @@ def _save(figure: Figure, path: Path) -> Path:
     return path
 
 
+def equal_axes_3d(ax: Any, points: np.ndarray, margin: float = 0.05) -> None:
+    """Give a 3-D axes the same scale on x, y and z (a sphere looks round), around ``points``.
+
+    Args:
+        ax: a matplotlib 3-D axes.
+        points: (k, 3) positions that must be in view, m (nan rows ignored).
+        margin: extra room on each side, as a fraction of the largest span.
+
+    The three limits get the largest span of the points (a cube), and the box aspect is
+    1:1:1, so a metre is as long on every axis. Depth z points down (inverted).
+    """
+    finite = points[np.isfinite(points).all(axis=1)]
+    low, high = (finite.min(axis=0), finite.max(axis=0)) if len(finite) else (-1.0, 1.0)
+    centre = (np.asarray(low) + np.asarray(high)) / 2.0
+    half = max(float(np.max(np.asarray(high) - np.asarray(low))) / 2.0, 1.0) * (1.0 + margin)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] + half, centre[2] - half)  # depth down
+    ax.set_box_aspect((1.0, 1.0, 1.0))
+
+
+def sphere_points(centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(2 k * 3, 3) the extreme points of k spheres on each axis (for the view's bounds)."""
+    if len(centres) == 0:
+        return np.empty((0, 3))
+    offsets = np.vstack([np.eye(3), -np.eye(3)])  # (6, 3)
+    return (centres[:, None, :] + radii[:, None, None] * offsets[None]).reshape(-1, 3)
+
+
 def plot_trajectories_3d(
     run: Run, path: Path, obstacle_positions: np.ndarray | None = None
 ) -> Path:
-    """3-D paths of the followers and the leader (depth down), with obstacle spheres."""
-    figure = Figure(figsize=(7, 6))
+    """Save :func:`trajectories_figure` to ``path``."""
+    return _save(trajectories_figure(run, obstacle_positions), path)
+
+
+def trajectories_figure(run: Run, obstacle_positions: np.ndarray | None = None) -> Figure:
+    """3-D paths of the followers and the leader (depth down, equal scale on every axis),
+    with the obstacles' D_s spheres (``obstacle_positions`` (m, 3), m) and a red cross
+    where a follower collided."""
+    figure = Figure(figsize=(7, 6.5))
     ax = figure.add_subplot(projection="3d")
     lead = run.leader_states
     ax.plot(lead[:, 0], lead[:, 1], lead[:, 2], "k--", lw=1.5, label="leader")
     for i in range(run.states.shape[1]):
         s = run.states[:, i]
         ax.plot(s[:, 0], s[:, 1], s[:, 2], lw=1.0, label=f"AUV {i + 1}")
-    if obstacle_positions is not None:
+    bounds = [lead[:, :3], run.states[:, :, :3].reshape(-1, 3)]
+    if obstacle_positions is not None and len(obstacle_positions):
         u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 20), np.linspace(0, np.pi, 10))
-        for centre, radius in zip(obstacle_positions, run.safety_distances, strict=True):
+        for k, (centre, radius) in enumerate(
+            zip(obstacle_positions, run.safety_distances, strict=True)
+        ):
             ax.plot_wireframe(
                 centre[0] + radius * np.cos(u) * np.sin(v),
                 centre[1] + radius * np.sin(u) * np.sin(v),
@@ -50,14 +92,26 @@ def plot_trajectories_3d(
                 color="tab:red",
                 lw=0.4,
                 alpha=0.5,
+                label="obstacle (D_s)" if k == 0 else None,
             )
-    ax.invert_zaxis()
+        bounds.append(sphere_points(np.asarray(obstacle_positions), run.safety_distances))
+    hit_times, hit_agents = np.nonzero(run.collisions)
+    if len(hit_times):
+        where = run.states[hit_times, hit_agents, :3]
+        ax.scatter(
+            where[:, 0], where[:, 1], where[:, 2], marker="X", s=70, color="red",
+            edgecolors="black", depthshade=False, zorder=5, label="collision",
+        )  # fmt: skip
+    equal_axes_3d(ax, np.vstack(bounds))
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m, down)")
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title("Trajectories")
-    return _save(figure, path)
+    title = "Trajectories"
+    if len(hit_times):
+        title += f" - collision at t = {run.times[hit_times[0]]:.2f} s"
+    ax.set_title(title)
+    return figure
 
 
 def _plot_states(

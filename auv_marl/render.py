@@ -3,6 +3,10 @@
 ``rgb_array`` draws off-screen with matplotlib's Agg canvas (no display needed);
 ``human`` draws into a pyplot window and lets its event loop run briefly.
 Depth z points down (the marine convention), so the z axis is inverted.
+
+The view is fixed for the episode (frames of a video do not rescale): set at the
+first frame to the leader's whole path, the followers and the obstacles' spheres, with
+the same scale on every axis. A legend names the markers and the link styles.
 """
 
 from __future__ import annotations
@@ -10,8 +14,10 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from auv_marl.config import EnvConfig
+from auv_marl.plots import equal_axes_3d, sphere_points
 from auv_marl.simulation import Snapshot
 from auv_marl.topology import Graph
 from auv_marl.trajectories import Trajectory
@@ -50,6 +56,43 @@ class Renderer:
             FigureCanvasAgg(self.figure)
         self.axes = self.figure.add_subplot(projection="3d")
         self._colors = [f"C{i % 10}" for i in range(config.n_agents)]
+        self._view: np.ndarray | None = None  # (k, 3) points the fixed view must hold
+        self._legend = self._legend_handles()
+
+    def _legend_handles(self) -> list[Line2D]:
+        n = self.config.n_agents
+        followers = (
+            [
+                Line2D([], [], color=c, marker="o", ls="-", lw=1.0, label=f"AUV {i + 1}")
+                for i, c in enumerate(self._colors)
+            ]
+            if n <= 6
+            else [Line2D([], [], color="C0", marker="o", ls="-", lw=1.0, label=f"{n} AUVs")]
+        )
+        return [
+            Line2D([], [], color="k", marker="*", ls="", markersize=9, label="leader"),
+            Line2D([], [], color="0.6", ls="--", lw=0.8, label="leader path"),
+            *followers,
+            Line2D([], [], color="C0", lw=1.5, label="link, broadcast this step"),
+            Line2D([], [], color="0.8", lw=0.5, label="link, silent"),
+            Line2D([], [], color="tab:red", lw=0.6, label="obstacle (D_s sphere)"),
+        ]
+
+    def new_episode(self) -> None:
+        """Fix the view anew at the next frame (obstacles and start may have moved)."""
+        self._view = None
+
+    def _fix_view(self, snap: Snapshot) -> None:
+        """The episode's view: the whole leader path, the followers, the obstacles."""
+        self._view = np.vstack(
+            [
+                self.leader_path[:, :3],
+                snap.positions[:, :3],
+                sphere_points(
+                    np.asarray(snap.obstacle_positions), np.asarray(snap.safety_distances)
+                ),
+            ]
+        )
 
     def draw(self, snap: Snapshot, trail: np.ndarray, broadcast: np.ndarray) -> np.ndarray:
         """Draw a frame.
@@ -64,6 +107,8 @@ class Renderer:
         """
         ax = self.axes
         ax.cla()
+        if self._view is None:
+            self._fix_view(snap)
         path = self.leader_path
         ax.plot(
             path[:, 0], path[:, 1], path[:, 2], color="0.6", lw=0.8, ls="--", label="leader path"
@@ -87,11 +132,9 @@ class Renderer:
         for centre, radius in zip(snap.obstacle_positions, snap.safety_distances, strict=True):
             sphere = centre[:, None, None] + radius * _UNIT_SPHERE
             ax.plot_wireframe(*sphere, color="tab:red", lw=0.4, alpha=0.6)
-        span = max(30.0, float(np.ptp(np.vstack([pos, lead[None]]), axis=0).max()) * 0.75)
-        centre = np.vstack([pos, lead[None]]).mean(axis=0)
-        ax.set_xlim(centre[0] - span, centre[0] + span)
-        ax.set_ylim(centre[1] - span, centre[1] + span)
-        ax.set_zlim(centre[2] + span, centre[2] - span)  # depth down
+        assert self._view is not None
+        equal_axes_3d(ax, self._view, margin=0.1)
+        ax.legend(handles=self._legend, loc="upper left", fontsize=7, framealpha=0.7)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m, down)")

@@ -39,6 +39,8 @@ class Run:
         window_active: (T, n).
         position_errors, velocity_errors: (T, n) to the formation slot, m and m/s.
         obstacle_distances: (T, n, m) to obstacle centres, m.
+        collisions: (T, n) the follower collided (closer than D_s to an obstacle, or to
+            another AUV) during the step ending at that instant (at reset: t = 0).
         safety_distances: (m,) D_s.
         trigger_error_sq, trigger_threshold, trigger_theta: (T, n) the parts of g_i (28)
             (event mode; nan otherwise).
@@ -62,6 +64,7 @@ class Run:
     position_errors: np.ndarray
     velocity_errors: np.ndarray
     obstacle_distances: np.ndarray
+    collisions: np.ndarray
     safety_distances: np.ndarray
     trigger_error_sq: np.ndarray
     trigger_threshold: np.ndarray
@@ -110,6 +113,7 @@ def rollout(
             "position_errors",
             "velocity_errors",
             "obstacle_distances",
+            "collisions",
             "trigger_error_sq",
             "trigger_threshold",
             "trigger_theta",
@@ -120,7 +124,7 @@ def rollout(
     agents = list(env.possible_agents)
     nan = np.full(env.config.n_agents, np.nan)
 
-    def record(triggered: np.ndarray) -> None:
+    def record(triggered: np.ndarray, collisions: np.ndarray) -> None:
         pos_err, vel_err, _ = sim.tracking_errors()
         terms = sim.trigger_terms
         records["times"].append(np.array(sim.time[0]))
@@ -135,11 +139,12 @@ def rollout(
         records["position_errors"].append(pos_err[0].copy())
         records["velocity_errors"].append(vel_err[0].copy())
         records["obstacle_distances"].append(sim.obstacle_distances[0].copy())
+        records["collisions"].append(collisions)
         records["trigger_error_sq"].append(nan if terms is None else terms.error_sq[0].copy())
         records["trigger_threshold"].append(nan if terms is None else terms.threshold[0].copy())
         records["trigger_theta"].append(nan if terms is None else terms.theta[0].copy())
 
-    record(sim.broadcast[0].copy())
+    record(sim.broadcast[0].copy(), sim.collided[0].copy())
     collided = False
     steps = 0
     while env.agents and (max_steps is None or steps < max_steps):
@@ -147,8 +152,9 @@ def rollout(
         actions_log.append(np.stack([np.asarray(actions[a], dtype=float) for a in agents]))
         obs, rewards, _, _, infos = env.step(actions)
         rewards_log.append(np.array([rewards[a] for a in agents]))
-        record(np.array([infos[a]["triggered"] for a in agents]))
-        collided = collided or any(infos[a]["collision"] for a in agents)
+        hits = np.array([bool(infos[a]["collision"]) for a in agents])
+        record(np.array([infos[a]["triggered"] for a in agents]), hits)
+        collided = collided or bool(hits.any())
         steps += 1
     stacked: dict[str, Any] = {key: np.stack(values) for key, values in records.items()}
     gaps = sim.min_inter_event_steps[0]

@@ -68,17 +68,82 @@ class StabilityReport:
         """Both sufficient conditions hold: consensus is guaranteed."""
         return self.condition_1 and self.condition_2
 
+    def reasons(self) -> list[str]:
+        """Why a condition fails, in words, with what would change it (empty if both hold)."""
+        q = self.quantities
+        why: list[str] = []
+        if math.isinf(q["theta_1"]):
+            why.append(
+                f"the trigger's beta_1 is too large for this graph: the bound of ||e|| needs "
+                f"1 / beta_1 > nu_1 + mu = {q['nu_1'] + q['mu']:.4g} (mu = lambda_max(Kg^T Kg)"
+                f" = {q['mu']:.4g}), so beta_1 < {1.0 / (q['nu_1'] + q['mu']):.4g}"
+            )
+        if q["lambda_min_P"] <= 0:
+            why.append(
+                f"V = xi^T P xi / 2 is not a Lyapunov function: P = [[S, I], [I, I]] is "
+                f"positive definite only if every eigenvalue of S = Kc + Kc^T exceeds 1, and "
+                f"the smallest is {q['lambda_min_S']:.4g} (lambda_min(P) = "
+                f"{q['lambda_min_P']:.4g})"
+            )
+        if not self.condition_1:
+            text = (
+                f"condition (1) fails: lambda_min(S) = {q['lambda_min_S']:.4g} must exceed "
+                f"2 rho = {2 * q['rho']:.4g}, and rho = 2 (theta_1 + nu_2) ||Kc|| + 1 + nu_3 "
+                "is at least 1, so the coupling (L + C) (x) K is too weak in its weakest "
+                "direction"
+            )
+            # scaling K by c scales S and Kc by c: c lambda_min(S) > 2 (2 (theta_1 + nu_2)
+            # c ||Kc|| + 1 + nu_3) once lambda_min(S) outgrows the ||Kc|| term
+            room = q["lambda_min_S"] - 4.0 * (q["theta_1"] + q["nu_2"]) * q["norm_Kc"]
+            if room > 0 and math.isfinite(room):
+                factor = 2.0 * (1.0 + q["nu_3"]) / room
+                text += f"; a gain K scaled by more than {factor:.3g} would satisfy it"
+            why.append(text)
+            why.append(
+                "a_1, a_2, a_3, r, gamma and Delta are defined only once (1) holds and P > 0: "
+                "they are left out (n/a), and condition (2) cannot hold"
+            )
+        elif not self.condition_2:
+            if math.isnan(q["r"]) or q["r"] <= 0:
+                why.append(
+                    f"condition (2) fails: no decay rate r > 0 satisfies r + a_2 exp(r tau) <= "
+                    f"a_1, since the delayed term a_2 = {q['a_2']:.4g} is not below the "
+                    f"on-window decay a_1 = {q['a_1']:.4g}"
+                )
+            else:
+                decay = q["r"] * (q["omega"] - q["tau"])
+                growth = q["gamma"] * (q["T"] - q["omega"])
+                needed = (q["r"] * q["tau"] + q["gamma"] * q["T"]) / (q["r"] + q["gamma"])
+                change = (
+                    f"with these r and gamma a window omega > {needed:.4g} s of the period "
+                    f"T = {q['T']:.4g} s would satisfy it"
+                    if needed < q["T"] * (1.0 - 1e-6)
+                    else "with these r and gamma no window shorter than the period satisfies "
+                    "it: communication would have to be continuous"
+                )
+                why.append(
+                    f"condition (2) fails: the decay inside a window, r (omega - tau) = "
+                    f"{decay:.4g}, is smaller than the growth outside it, gamma (T - omega) = "
+                    f"{growth:.4g}; {change}"
+                )
+        return why
+
     def describe(self) -> str:
         q = self.quantities
-        lines = [f"{name:<14} {value: .6g}" for name, value in q.items()]
+        lines = [
+            f"{name:<14} {value: .6g}" if math.isfinite(value) else f"{name:<14}  n/a"
+            for name, value in q.items()
+        ]
         lines.append(
             f"condition (1), lambda_min(S) = {q['lambda_min_S']:.4g} > 2 rho = "
             f"{2 * q['rho']:.4g}: {'holds' if self.condition_1 else 'fails'}"
         )
+        delta = f"{q['Delta']:.4g}" if math.isfinite(q["Delta"]) else "n/a"
         lines.append(
-            f"condition (2), Delta = r (omega - tau) - gamma (T - omega) = {q['Delta']:.4g} > 0: "
+            f"condition (2), Delta = r (omega - tau) - gamma (T - omega) = {delta} > 0: "
             f"{'holds' if self.condition_2 else 'fails'}"
         )
+        lines += [f"why: {reason}" for reason in self.reasons()]
         lines.append(
             "verdict: consensus guaranteed by Theorem 1"
             if self.verdict

@@ -16,10 +16,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from baselines import policies, suites
-from baselines.policies import UnknownPolicyError
-from baselines.runner import CellError
-from baselines.suites import UnknownSuiteError
+from auv_marl.baselines import policies, suites
+from auv_marl.baselines.policies import UnknownPolicyError
+from auv_marl.baselines.runner import CellError
+from auv_marl.baselines.suites import UnknownSuiteError
 
 __all__ = ["CellError", "UnknownPolicyError", "UnknownSuiteError", "add_arguments", "run"]
 
@@ -93,7 +93,7 @@ def _like_learned(names: list[str], checkpoint: str | None, suite: suites.Suite)
     """
     if checkpoint is None:
         raise ValueError("--like-learned needs --checkpoint (the interval is the checkpoint's)")
-    from baselines.learned import Checkpoint
+    from auv_marl.baselines.learned import Checkpoint
 
     interval = Checkpoint(checkpoint).decision_interval
     if interval is None:  # the scenario's: the same for every case of the suite?
@@ -120,7 +120,7 @@ def _like_learned(names: list[str], checkpoint: str | None, suite: suites.Suite)
 
 def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     """Run the benchmark the options describe; print the tables; write the files."""
-    from baselines import report, runner
+    from auv_marl.baselines import report, runner
 
     runner.import_modules(args.imports)
     if args.list:

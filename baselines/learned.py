@@ -1,6 +1,8 @@
-"""Learned policies from Stable-Baselines3 checkpoints (SB3 is imported only here, lazily).
+"""Learned policies from Stable-Baselines3 or RLlib checkpoints (SB3 and Ray are imported
+only here, lazily).
 
-A checkpoint is a ``model.zip`` written by ``training/train.py`` with its
+A checkpoint is a ``model.zip`` written by ``training/train.py``, or the ``checkpoint/``
+folder ``training/rllib_train.py`` writes (``options.library = "rllib"``), with its
 ``config.json`` beside it (the options it was trained with: algorithm,
 communication mode, decision interval). A model trained some other way can be
 benchmarked by writing that file by hand::
@@ -32,12 +34,43 @@ from auv_marl.config import EnvConfig
 from auv_marl.env import MultiAUVEnv
 from auv_marl.observations import FRAMES, OBSERVATION_VERSION, HeadingFrame
 
-__all__ = ["Checkpoint", "CheckpointError", "LearnedPolicy"]
+__all__ = ["Checkpoint", "CheckpointError", "LearnedPolicy", "load_sb3"]
 
 ALGORITHMS = ("ppo", "sac", "a2c", "td3", "ddpg")
 """The SB3 algorithms a checkpoint may name (SB3's class of the same name, upper case)."""
+LIBRARIES = ("sb3", "rllib")
+"""What trained a checkpoint (config.json's ``options.library``; ``sb3`` if absent)."""
 COMM_MODES = ("event", "learned")
 """The communication modes train.py trains in."""
+
+
+# Modules renamed since a model was saved: SB3 pickles its policy class by module and name.
+_RENAMED_MODULES = {"baselines.networks": "auv_marl.baselines.networks"}
+
+
+def load_sb3(algorithm: Any, path: str | Path, **kwargs: Any) -> Any:
+    """``algorithm.load(path, **kwargs)``, also for a model saved before a module was renamed.
+
+    Models trained before 0.2.0 pickled their policy class as ``baselines.networks.X``;
+    that module is ``auv_marl.baselines.networks`` now, so the class is passed to SB3 as
+    a custom object instead of being unpickled from the old name.
+    """
+    import importlib
+    import zipfile
+
+    custom = dict(kwargs.pop("custom_objects", None) or {})
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+        saved = data["policy_class"]
+        module = _RENAMED_MODULES.get(saved.get("__module__", ""))
+        # SB3 keeps the class attributes as text: "<function StructuredPolicy.__init__ at ..."
+        name = saved.get("__init__", "").removeprefix("<function ").split(".")[0]
+    except (OSError, KeyError, ValueError, AttributeError, zipfile.BadZipFile):
+        module = None  # not a readable SB3 zip: let SB3 say why
+    if module is not None and name.isidentifier() and "policy_class" not in custom:
+        custom["policy_class"] = getattr(importlib.import_module(module), name)
+    return algorithm.load(path, custom_objects=custom or None, **kwargs)
 
 
 class CheckpointError(ValueError):
@@ -56,9 +89,10 @@ class Checkpoint:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
+        if not self.path.exists():
             raise CheckpointError(
-                f"checkpoint = {str(path)!r}: no such file (training/train.py writes OUT/model.zip)"
+                f"checkpoint = {str(path)!r}: no such file (training/train.py writes "
+                "OUT/model.zip, training/rllib_train.py OUT/checkpoint)"
             )
         config = self.path.parent / "config.json"
         if not config.is_file():
@@ -74,6 +108,7 @@ class Checkpoint:
             self.observation_version = data.get("observation_version", 1)
             # the obstacle slots' order (the same sizes, other meanings); distance if absent
             self.slot_order = str(data.get("observation_slot_order", "distance"))
+            self.library = str(options.get("library", "sb3"))
             self.algo = str(options["algo"])
             self.comm_mode = str(options["comm_mode"])
             self.frame = str(options.get("frame", "world"))
@@ -86,6 +121,21 @@ class Checkpoint:
                 f"this auv-marl builds v{OBSERVATION_VERSION} (the same sizes may mean other "
                 "things): train it again (training/train.py) or use the release it was "
                 "trained with"
+            )
+        if self.library not in LIBRARIES:
+            raise CheckpointError(
+                f"{config}: library = {self.library!r}, expected one of {LIBRARIES}"
+            )
+        if self.library == "rllib" and (self.algo != "ppo" or not self.path.is_dir()):
+            raise CheckpointError(
+                f"checkpoint = {str(path)!r}: an RLlib checkpoint is the folder "
+                "Algorithm.save_to_path writes (rllib_train.py: OUT/checkpoint) of PPO, "
+                f"here algo = {self.algo!r}"
+            )
+        if self.library == "sb3" and not self.path.is_file():
+            raise CheckpointError(
+                f"checkpoint = {str(path)!r}: an SB3 checkpoint is a file (train.py writes "
+                "OUT/model.zip); a folder needs options.library = 'rllib' in config.json"
             )
         if self.algo not in ALGORITHMS:
             raise CheckpointError(f"{config}: algo = {self.algo!r}, expected one of {ALGORITHMS}")
@@ -115,7 +165,21 @@ class Checkpoint:
 
     @property
     def model(self) -> Any:
-        """The SB3 model (loaded once, on CPU)."""
+        """The SB3 model, or an RLlib checkpoint's shared policy as an
+        :class:`auv_marl.integrations.rllib.RLlibModel` (loaded once, on CPU)."""
+        if self._model is None and self.library == "rllib":
+            try:
+                from auv_marl.integrations.rllib import RLlibModel
+            except ImportError as err:  # pragma: no cover - the rllib extra is missing
+                raise CheckpointError(
+                    "an RLlib checkpoint needs ray[rllib]: pip install 'auv-marl[rllib]'"
+                ) from err
+            try:
+                self._model = RLlibModel(self.path)
+            except Exception as err:  # RLlib raises many kinds for a bad folder
+                raise CheckpointError(
+                    f"checkpoint = {str(self.path)!r}: RLlib cannot load it ({err})"
+                ) from err
         if self._model is None:
             try:
                 import stable_baselines3
@@ -125,7 +189,7 @@ class Checkpoint:
                 ) from err
             algorithm = getattr(stable_baselines3, self.algo.upper())
             try:
-                self._model = algorithm.load(self.path, device="cpu")
+                self._model = load_sb3(algorithm, self.path, device="cpu")
             except Exception as err:  # SB3 raises many kinds for a bad zip
                 raise CheckpointError(
                     f"checkpoint = {str(self.path)!r}: SB3 cannot load it as {self.algo} ({err})"
@@ -165,7 +229,7 @@ class LearnedPolicy:
                 f"actions {have_act}; this environment has {want_obs} and {want_act} "
                 "(the observation size depends on max_observed and the graph's in-degree)"
             )
-        from baselines.networks import check_barrier
+        from auv_marl.baselines.networks import check_barrier
 
         try:
             check_barrier(self.model.policy, env.observation_layout, env.config)

@@ -23,7 +23,7 @@ learned_shield    the same checkpoint under the CBF shield                      
 
 Users add their own with :func:`register`::
 
-    from baselines import policies
+    from auv_marl.baselines import policies
     policies.register("slow", lambda env, ctx: MyPolicy(env), "my controller")
 
 A learned entry runs every scenario with the communication mode and decision

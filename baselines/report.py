@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from auv_marl import jsonio
-from baselines.statistics import METRICS, Interval, Metric, summarise
+from auv_marl.baselines.statistics import METRICS, Interval, Metric, summarise
 
 __all__ = ["machine", "markdown", "write"]
 
@@ -160,6 +160,8 @@ def _plots(
             finite = [[v for v in values if np.isfinite(v)] for values in data]
             ax.boxplot(finite, showfliers=False)
             for position, values in enumerate(finite, start=1):
+                if not values:  # e.g. the clearance of a scenario without obstacles
+                    continue
                 jitter = np.linspace(-0.15, 0.15, len(values)) if len(values) > 1 else [0.0]
                 ax.scatter(
                     position + np.asarray(jitter),

@@ -39,14 +39,14 @@ from typing import Any
 
 import numpy as np
 
+from auv_marl.baselines import policies
+from auv_marl.baselines.learned import Checkpoint
+from auv_marl.baselines.suites import Case, Suite
 from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import broadcast_rate, communication_reduction, success
 from auv_marl.rewards import EFFORT
 from auv_marl.simulation import Simulation
 from auv_marl.wrappers import CBFShield
-from baselines import policies
-from baselines.learned import Checkpoint
-from baselines.suites import Case, Suite
 
 __all__ = ["Cell", "CellError", "cells", "import_modules", "run_episode", "run_suite"]
 

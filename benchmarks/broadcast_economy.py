@@ -20,7 +20,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
-from training.common import build_config, evaluate_episodes, summarise_episodes
+from auv_marl.training.common import build_config, evaluate_episodes, summarise_episodes
 
 ROWS = (
     ("paper's expert", False, 0.0),

@@ -41,11 +41,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 
 import auv_marl
+from auv_marl.baselines import suites
 from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import success
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
 from auv_marl.wrappers import CBFShield
-from baselines import suites
 
 ROWS = (
     # name, extrapolate (True: the predictive expert; a number: the same with that

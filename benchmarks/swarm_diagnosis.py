@@ -33,12 +33,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 
 from auv_marl import jsonio
+from auv_marl.baselines import policies, suites
+from auv_marl.baselines.learned import Checkpoint
 from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import success
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
 from auv_marl.wrappers import CBFShield
-from baselines import policies, suites
-from baselines.learned import Checkpoint
 
 MIXES = (
     "learned",

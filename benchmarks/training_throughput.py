@@ -7,7 +7,7 @@ Both sides train SB3 PPO ("MlpPolicy", n_steps 512, batch 256, 10 epochs: SB3's
 defaults but for a shorter rollout) with parameter sharing over ``--copies`` env
 copies of 5 agents (16 by default: 80 slots; ``--copies 4`` gives 20):
 
-- auv-marl: ``training.sb3_env.AUVVecEnv`` on ``consensus_rl`` and on ``obstacles_rl``
+- auv-marl: ``auv_marl.training.sb3_env.AUVVecEnv`` on ``consensus_rl`` and on ``obstacles_rl``
   (one decision = 10 physics steps of 0.01 s), ``PPO(..., seed=0)``; with ``--shield``
   also shielded (the CBF shield filtering every physics step), beside the unshielded rate;
 - the peer: mpe2's ``simple_spread`` (``_v4`` since mpe2 1.2, ``_v3`` before; N = 5,
@@ -42,7 +42,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 import auv_marl
-from training.sb3_env import AUVVecEnv
+from auv_marl.training.sb3_env import AUVVecEnv
 
 SETTINGS = {"n_steps": 512, "batch_size": 256, "n_epochs": 10, "device": "cpu"}
 

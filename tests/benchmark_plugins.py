@@ -9,8 +9,8 @@ import dataclasses
 import numpy as np
 
 import auv_marl
+from auv_marl.baselines import policies
 from auv_marl.config import CBFConfig, EnvConfig, ObstacleConfig, ObstacleSpec, TrajectoryConfig
-from baselines import policies
 
 
 def _straight(**changes) -> EnvConfig:

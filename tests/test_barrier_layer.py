@@ -1,4 +1,4 @@
-"""The structured actor's CBF layer (baselines.networks.BarrierLayer): its rows are the
+"""The structured actor's CBF layer (auv_marl.baselines.networks.BarrierLayer): its rows are the
 filter's (77), read from the observation; its projection by hand; it turns with the
 heading frame; a model saves and reloads it; bad settings are clear errors."""
 
@@ -12,10 +12,15 @@ from stable_baselines3 import PPO
 
 import auv_marl
 from auv_marl.barrier import barrier_row
+from auv_marl.baselines.networks import (
+    BarrierLayer,
+    StructuredPolicy,
+    barrier_settings,
+    check_barrier,
+)
 from auv_marl.observations import HeadingFrame
 from auv_marl.policies import ExpertPolicy
-from baselines.networks import BarrierLayer, StructuredPolicy, barrier_settings, check_barrier
-from training.imitate import ImitationOptions, _mean_action, new_model
+from auv_marl.training.imitate import ImitationOptions, _mean_action, new_model
 
 
 def _env_and_layer(scenario: str = "obstacles_rl") -> tuple:

@@ -11,16 +11,16 @@ import pytest
 
 import auv_marl
 from auv_marl import jsonio
+from auv_marl.baselines import policies, suites
+from auv_marl.baselines.learned import Checkpoint, CheckpointError
+from auv_marl.baselines.runner import Cell, CellError, run_episode, run_suite
+from auv_marl.baselines.statistics import mean_interval, summarise, wilson_interval
+from auv_marl.baselines.suites import Case, Suite
 from auv_marl.cli import main as cli_main
 from auv_marl.config import ObstacleConfig
 from auv_marl.metrics import broadcast_rate, rms, success
 from auv_marl.observations import OBSERVATION_VERSION
 from auv_marl.rollout import rollout
-from baselines import policies, suites
-from baselines.learned import Checkpoint, CheckpointError
-from baselines.runner import Cell, CellError, run_episode, run_suite
-from baselines.statistics import mean_interval, summarise, wilson_interval
-from baselines.suites import Case, Suite
 from tests import benchmark_plugins  # noqa: F401 - registers the hand-made scenarios, policy
 
 ANALYTIC = [
@@ -81,7 +81,7 @@ def test_summarise_groups_by_scenario_and_policy():
 
 
 def _metric_keys():
-    from baselines.statistics import METRICS
+    from auv_marl.baselines.statistics import METRICS
 
     return [metric.key for metric in METRICS]
 
@@ -272,7 +272,7 @@ def test_learned_policies_need_a_good_checkpoint(tmp_path):
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
     """A PPO policy trained for 200 agent-steps (learned communication, shield)."""
-    from training.train import main as train_main
+    from auv_marl.training.train import main as train_main
 
     out = tmp_path_factory.mktemp("tiny")
     args = ["--algo", "ppo", "--scenario", "obstacles_rl", "--comm-mode", "learned", "--shield"]
@@ -380,7 +380,8 @@ def test_the_analytic_benchmark_needs_no_rl_library():
     import sys
 
     code = (
-        "import sys, baselines.cli, baselines.runner, baselines.report, auv_marl.cli; "
+        "import sys, auv_marl.cli, auv_marl.baselines.cli, auv_marl.baselines.runner, "
+        "auv_marl.baselines.report; "
         "loaded = [m for m in ('stable_baselines3', 'torch') if m in sys.modules]; "
         "assert not loaded, loaded"
     )

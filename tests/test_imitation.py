@@ -13,9 +13,9 @@ from stable_baselines3 import PPO
 
 import auv_marl
 from auv_marl import jsonio
+from auv_marl.baselines.networks import StructuredPolicy, latent_blocks, trigger_column
 from auv_marl.observations import OBSERVATION_VERSION
-from baselines.networks import StructuredPolicy, latent_blocks, trigger_column
-from training.imitate import (
+from auv_marl.training.imitate import (
     ImitationOptions,
     _mean_action,
     _to_world,
@@ -29,8 +29,8 @@ from training.imitate import (
     loss_weights,
     new_model,
 )
-from training.sb3_env import AUVVecEnv
-from training.train import TrainOptions, hold_solved_parts, train, warm_up_critic
+from auv_marl.training.sb3_env import AUVVecEnv
+from auv_marl.training.train import TrainOptions, hold_solved_parts, train, warm_up_critic
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -178,7 +178,7 @@ def test_bad_imitation_options_are_clear_errors(kwargs, needle):
 
 
 def test_the_teacher_s_own_share_reaches_the_expert():
-    from training.imitate import parse
+    from auv_marl.training.imitate import parse
 
     options = parse(["--comm-mode", "learned", "--teacher-own-share", "0.75"])
     env = auv_marl.parallel_env(config=options.env_config)
@@ -256,7 +256,7 @@ def test_loss_weights_by_hand():
 def test_loss_weights_of_event_mode_labels_and_the_command_line():
     """Five columns (event mode: no broadcast bit) weigh the same way; the flags reach
     the options, and the relative loss's own flags are refused with another loss."""
-    from training.imitate import parse
+    from auv_marl.training.imitate import parse
 
     labels = torch.tensor([[0.0, 0.0, 0.0, 0.01, 0.0], [0.3, 0.0, 0.4, 0.03, 0.0]])
     weights = loss_weights(labels, "relative", 0.1).numpy()
@@ -300,7 +300,7 @@ def _export_cli(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
-    from training.export import VALIDATION_SEED, export, select
+    from auv_marl.training.export import VALIDATION_SEED, export, select
 
     first = imitate(
         ImitationOptions(
@@ -329,9 +329,9 @@ def test_export_keeps_the_policy_and_selects_on_validation_seeds(tmp_path):
     both = select([str(out)], 1, VALIDATION_SEED, ["consensus_rl", "obstacles_rl"])[1][0]
     assert both["final_error"] == pytest.approx((one["final_error"] + other["final_error"]) / 2)
     # at the checkpoint's decision interval, not the validation scenario's own
-    from baselines.learned import Checkpoint
-    from training.export import validation_config
-    from training.train import load_options
+    from auv_marl.baselines.learned import Checkpoint
+    from auv_marl.training.export import validation_config
+    from auv_marl.training.train import load_options
 
     config = validation_config(Checkpoint(out), load_options(out), "paper")
     assert auv_marl.scenarios.make("paper").decision_interval == 1

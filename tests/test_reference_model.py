@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 
 import auv_marl
+from auv_marl.baselines.learned import Checkpoint
+from auv_marl.baselines.networks import barrier_settings
+from auv_marl.baselines.runner import run_suite
+from auv_marl.baselines.suites import Case, Suite
 from auv_marl.observations import OBSERVATION_VERSION
 from auv_marl.wrappers import CBFShield
-from baselines.learned import Checkpoint
-from baselines.networks import barrier_settings
-from baselines.runner import run_suite
-from baselines.suites import Case, Suite
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "docs" / "training" / "reference" / "model.zip"

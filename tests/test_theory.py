@@ -8,7 +8,7 @@ import pytest
 
 import auv_marl
 from auv_marl.config import CommsConfig, DynamicsConfig, EnvConfig, TopologyConfig
-from auv_marl.theory import check_stability, evaluate
+from auv_marl.theory import PAPER_GAIN, check_stability, evaluate
 
 BETA1 = 1e-6
 
@@ -87,3 +87,26 @@ def test_topologies_change_the_symmetric_part():
     }
     assert values["all_pinned"] == pytest.approx(2.0)  # Kg = I: the gain's smallest 1, times 2
     assert values["chain"] < values["mixed_tree"] < values["all_pinned"]
+
+
+def test_a_failing_condition_is_explained_in_words_with_what_would_change_it():
+    paper = check_stability(auv_marl.scenarios.make("paper"))
+    text = paper.describe()
+    assert "nan" not in text and "inf" not in text  # undefined quantities read "n/a"
+    reasons = paper.reasons()
+    assert any("not a Lyapunov function" in r and "exceeds 1" in r for r in reasons)
+    (scaled,) = [r for r in reasons if r.startswith("condition (1) fails")]
+    factor = float(scaled.rsplit("more than ", 1)[1].split()[0])
+    # the suggested scale does satisfy (1), and a little less does not
+    base = np.asarray(PAPER_GAIN)
+    assert check_stability(
+        auv_marl.scenarios.make("paper"), tuple(base * factor * 1.01)
+    ).condition_1
+    assert not check_stability(
+        auv_marl.scenarios.make("paper"), tuple(base * factor * 0.9)
+    ).condition_1
+    strong = check_stability(auv_marl.scenarios.make("paper"), tuple(base * 40))
+    assert strong.condition_1 and not strong.condition_2
+    (window,) = strong.reasons()
+    assert "decay inside a window" in window and "growth outside it" in window
+    assert check_stability(_single(1.0), gain=(2.0,) * 5).reasons() == []

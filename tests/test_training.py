@@ -14,8 +14,8 @@ from stable_baselines3.common.vec_env import VecCheckNan
 import auv_marl
 from auv_marl import jsonio
 from auv_marl.observations import HeadingFrame
-from training.common import build_config
-from training.sb3_env import AUVVecEnv
+from auv_marl.training.common import build_config
+from auv_marl.training.sb3_env import AUVVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--copies", "1", "--n-steps", "40", "--batch-size", "40", "--eval-episodes", "1"]
@@ -187,6 +187,9 @@ def test_resume_and_video(tmp_path):
         "100",
     ]
     assert _run("train.py", "--total-timesteps", "200", "--out", str(out), *args).returncode == 0
+    # without --eval-freq the learning curve has EVAL_POINTS points, however short the run
+    history = jsonio.loads((out / "evaluations.json").read_text())
+    assert len(history) == 20 and history[-1]["timesteps"] >= 200
     checkpoint = sorted((out / "checkpoints").glob("*.zip"))[-1]
     resumed = _run(
         "train.py",
@@ -210,6 +213,14 @@ def test_resume_and_video(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert video.stat().st_size > 10_000
+    from PIL import Image
+
+    with Image.open(video) as gif:  # every frame the same size (fixed figure, fixed view)
+        sizes = set()
+        for index in range(gif.n_frames):
+            gif.seek(index)
+            sizes.add(gif.size)
+    assert len(sizes) == 1 and gif.n_frames > 2
 
 
 @pytest.mark.parametrize(
@@ -243,7 +254,7 @@ def test_build_config_applies_mode_and_interval():
 
 
 def test_config_files_resolve_with_the_flags_winning(tmp_path):
-    from training.train import TrainOptions
+    from auv_marl.training.train import TrainOptions
 
     path = tmp_path / "run.toml"
     path.write_text(
@@ -294,7 +305,7 @@ def test_bad_config_files_are_clear_errors(tmp_path, text, needle):
 
 def test_init_and_resume_refuse_a_model_of_another_observation_layout(tmp_path):
     from auv_marl.observations import OBSERVATION_VERSION
-    from training.train import TrainOptions
+    from auv_marl.training.train import TrainOptions
 
     defaults = TrainOptions()
     model = tmp_path / "model.zip"

@@ -159,6 +159,7 @@ def evaluate_episodes(
     seed: int,
     shield: bool = False,
     make_act: Callable[[Any], Act] | None = None,
+    progress: str | None = None,
 ) -> list[dict[str, float]]:
     """Run ``episodes`` episodes (seeds seed, seed + 1, ...) and return their metrics.
 
@@ -168,9 +169,12 @@ def evaluate_episodes(
     ``broadcasts_per_agent_per_s`` and ``optional_broadcasts_per_agent_per_s`` (those that
     were not forced window-start samples), ``min_clearance`` (m), ``return`` (mean over agents),
     ``shield_intervention_rate`` and ``shield_fallbacks`` (0 without the shield).
+    ``progress``: a label to show a progress bar (one tick per episode) under; None, none.
     """
+    from tqdm import tqdm
+
     rows = []
-    for episode in range(episodes):
+    for episode in tqdm(range(episodes), desc=progress, disable=progress is None, unit="ep"):
         env: Any = auv_marl.parallel_env(config=config)
         if shield:
             env = CBFShield(env)

@@ -1,6 +1,7 @@
 """Evaluate a saved policy beside the expert (IET + CBF-QP) on the same seeds.
 
     python training/evaluate.py runs/ppo/model.zip --episodes 10 [--shield] [--video ep.gif]
+    python training/evaluate.py runs/rllib/checkpoint --episodes 10    # an RLlib checkpoint
 
 The environment is rebuilt from config.json beside the model (scenario, communication
 mode, decision interval). Prints a table of the environment's metrics (mean over
@@ -23,9 +24,9 @@ import auv_marl
 from auv_marl import jsonio
 from auv_marl.cli import HelpFormatter
 from auv_marl.policies import ExpertPolicy
+from auv_marl.training.common import build_config, evaluate_episodes, framed, summarise_episodes
+from auv_marl.training.train import EVAL_SEED, load_options
 from auv_marl.wrappers import CBFShield
-from training.common import build_config, evaluate_episodes, framed, summarise_episodes
-from training.train import ALGORITHMS, EVAL_SEED, load_options
 
 METRICS = (
     ("final_error", "final team error (m)"),
@@ -67,32 +68,50 @@ def write_video(act: Any, config: Any, seed: int, shield: bool, path: Path, ever
 
 
 def evaluate(
-    model_path: str, episodes: int, shield: bool | None, video: str | None, seed: int
+    model_path: str,
+    episodes: int,
+    shield: bool | None,
+    video: str | None,
+    seed: int,
+    quiet: bool = False,
 ) -> dict[str, dict[str, float]]:
-    if not Path(model_path).is_file():
-        raise ValueError(f"MODEL {model_path!r}: no such file (train.py writes OUT/model.zip)")
+    if not Path(model_path).exists():
+        raise ValueError(
+            f"MODEL {model_path!r}: no such file (train.py writes OUT/model.zip, "
+            "rllib_train.py OUT/checkpoint)"
+        )
     if episodes < 1:
         raise ValueError(f"--episodes {episodes} is invalid: expected an integer >= 1")
     options = load_options(model_path)
-    from baselines.learned import Checkpoint
+    from auv_marl.baselines.learned import Checkpoint
 
     checkpoint = Checkpoint(model_path)  # refuses another observation layout (a ValueError)
     config = build_config(
         options["scenario"], options["comm_mode"], options["decision_interval"], options["reward"]
     )
     shielded = options["shield"] if shield is None else shield
-    model = ALGORITHMS[options["algo"]].load(model_path, device="cpu")
+    model = checkpoint.model  # SB3's or RLlib's (a CheckpointError, a ValueError, if neither)
 
     def predict(obs: np.ndarray) -> np.ndarray:
         return model.predict(obs, deterministic=True)[0]
 
     act = framed(predict, checkpoint.frame, config)
 
-    learned = summarise_episodes(evaluate_episodes(act, config, episodes, seed, shield=shielded))
-    expert = summarise_episodes(
-        evaluate_episodes(act, config, episodes, seed, make_act=lambda env: ExpertPolicy(env).act)
-    )
     title = f"learned{' + shield' if shielded else ''}"
+    bar = None if quiet else title
+    learned = summarise_episodes(
+        evaluate_episodes(act, config, episodes, seed, shield=shielded, progress=bar)
+    )
+    expert = summarise_episodes(
+        evaluate_episodes(
+            act,
+            config,
+            episodes,
+            seed,
+            make_act=lambda env: ExpertPolicy(env).act,
+            progress=None if quiet else "expert",
+        )
+    )
     print(
         f"{options['scenario']}, {options['comm_mode']} communication, {episodes} episodes, "
         f"seeds {seed}..{seed + episodes - 1}"
@@ -113,7 +132,9 @@ def main(argv: list[str] | None = None) -> int:
         prog="evaluate.py",
         description="Evaluate a saved policy beside the expert.",
     )
-    parser.add_argument("model", help="a model.zip written by train.py")
+    parser.add_argument(
+        "model", help="a model.zip written by train.py, or rllib_train.py's OUT/checkpoint"
+    )
     parser.add_argument(
         "--episodes", type=int, default=10, help="episodes (seeds seed, seed+1, ...)"
     )
@@ -126,9 +147,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--video", default=None, help="write a GIF of the first episode here")
     parser.add_argument("--seed", type=int, default=EVAL_SEED, help="first evaluation seed")
     parser.add_argument("--json", default=None, help="also write the two summaries here")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     try:
-        result = evaluate(args.model, args.episodes, args.shield, args.video, args.seed)
+        result = evaluate(
+            args.model, args.episodes, args.shield, args.video, args.seed, args.no_progress
+        )
     except ValueError as err:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2

@@ -31,11 +31,11 @@ import numpy as np
 
 import auv_marl
 from auv_marl import jsonio
+from auv_marl.baselines.learned import Checkpoint
 from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
-from baselines.learned import Checkpoint
-from training.common import build_config, evaluate_episodes, framed, summarise_episodes
-from training.train import EVAL_SEED, load_options
+from auv_marl.training.common import build_config, evaluate_episodes, framed, summarise_episodes
+from auv_marl.training.train import EVAL_SEED, load_options
 
 __all__ = ["export", "select", "validate", "validation_config"]
 

@@ -89,18 +89,18 @@ from torch.nn import functional
 
 import auv_marl
 from auv_marl import jsonio
-from auv_marl.cli import HelpFormatter
-from auv_marl.config import EnvConfig
-from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame, ObservationLayout
-from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
-from baselines.networks import (
+from auv_marl.baselines.networks import (
     StructuredExtractor,
     StructuredPolicy,
     barrier_settings,
     latent_blocks,
     trigger_column,
 )
-from training.common import (
+from auv_marl.cli import HelpFormatter
+from auv_marl.config import EnvConfig
+from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame, ObservationLayout
+from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
+from auv_marl.training.common import (
     add_env_arguments,
     build_config,
     check_env_options,
@@ -110,8 +110,8 @@ from training.common import (
     framed,
     summarise_episodes,
 )
-from training.sb3_env import AUVVecEnv
-from training.train import EVAL_SEED, TrainOptions
+from auv_marl.training.sb3_env import AUVVecEnv
+from auv_marl.training.train import EVAL_SEED, TrainOptions
 
 __all__ = [
     "BROADCAST_HEADS",

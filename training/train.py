@@ -46,7 +46,7 @@ from auv_marl import jsonio
 from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
-from training.common import (
+from auv_marl.training.common import (
     add_env_arguments,
     build_config,
     check_env_options,
@@ -55,7 +55,7 @@ from training.common import (
     framed,
     summarise_episodes,
 )
-from training.sb3_env import AUVVecEnv
+from auv_marl.training.sb3_env import AUVVecEnv
 
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 EVAL_SEED = 10_000
@@ -130,7 +130,7 @@ class TrainOptions:
     comm_mode: str = "event"
     decision_interval: int | None = None
     copies: int = 4
-    eval_freq: int = 20_000
+    eval_freq: int | None = None  # None: EVAL_POINTS evaluations over the run
     eval_episodes: int = 3
     checkpoint_freq: int = 50_000
     resume: str | None = None
@@ -225,6 +225,17 @@ class TrainOptions:
         return {"algo": algo, "policy": settings["policy"], "reward": settings["reward"]}
 
 
+EVAL_POINTS = 20
+"""Evaluations over a run when ``--eval-freq`` is not given (the learning curve's points)."""
+
+
+def eval_every(options: TrainOptions) -> int:
+    """Agent-steps between evaluations: ``--eval-freq``, else the run over EVAL_POINTS."""
+    if options.eval_freq is not None:
+        return options.eval_freq
+    return max(options.total_timesteps // EVAL_POINTS, 1)
+
+
 class EnvMetricsCallback(BaseCallback):
     """Every ``freq`` agent-steps: the env's own metrics on fixed seeds, logged and kept."""
 
@@ -307,7 +318,7 @@ def hold_solved_parts(policy: Any) -> list[Any]:
     Raises:
         ValueError: ``policy`` is not a structured actor.
     """
-    from baselines.networks import (
+    from auv_marl.baselines.networks import (
         StructuredExtractor,
         StructuredPolicy,
         latent_blocks,
@@ -401,7 +412,7 @@ def train(options: TrainOptions) -> Path:
         start = None
         if options.init is not None:  # e.g. training/imitate.py's policy: its network, weights
             if (Path(options.init).parent / "config.json").is_file():
-                from baselines.learned import Checkpoint
+                from auv_marl.baselines.learned import Checkpoint
 
                 Checkpoint(options.init)  # refuses another observation layout
             start = PPO.load(options.init, device="cpu")
@@ -413,7 +424,7 @@ def train(options: TrainOptions) -> Path:
                     f"and actions {start.action_space.shape}, but this env has "
                     f"{env.observation_space.shape} and {env.action_space.shape}"
                 )
-            from baselines.networks import check_barrier
+            from auv_marl.baselines.networks import check_barrier
 
             try:  # the env built above has the layout: no second env for it
                 check_barrier(start.policy, auv_env.vector.layout, config)
@@ -446,7 +457,7 @@ def train(options: TrainOptions) -> Path:
         if imitation is not None:
             written["imitation"] = imitation
     (out / "config.json").write_text(jsonio.dumps(written))
-    metrics = EnvMetricsCallback(options, config, options.eval_freq, out / "evaluations.json")
+    metrics = EnvMetricsCallback(options, config, eval_every(options), out / "evaluations.json")
     checkpoints = CheckpointCallback(
         save_freq=max(options.checkpoint_freq // env.num_envs, 1),
         save_path=str(out / "checkpoints"),
@@ -526,7 +537,9 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         "--eval-freq",
         type=int,
         default=defaults.eval_freq,
-        help="agent-steps between evaluations of the env's metrics",
+        help="agent-steps between evaluations of the env's metrics (the learning curve's "
+        f"points); None: --total-timesteps / {EVAL_POINTS}, so any run's curve has "
+        f"{EVAL_POINTS} points",
     )
     parser.add_argument(
         "--eval-episodes", type=int, default=defaults.eval_episodes, help="episodes per evaluation"

@@ -1,0 +1,171 @@
+"""auv-marl as a BenchMARL task (docs/clients.md).
+
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+    from auv_marl.integrations.benchmarl import AUVTask
+
+    Experiment(
+        task=AUVTask.OBSTACLES_RL.get_task(),  # or .get_task({"shield": True, ...})
+        algorithm_config=MappoConfig.get_from_yaml(),
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=0,
+        config=ExperimentConfig.get_from_yaml(),
+    ).run()
+
+One member of :class:`AUVTask` per built-in scenario; :func:`task` gives the task of
+any registered scenario (your own too: ``auv_marl.scenarios.register``). A task's config (all keys
+optional) is :data:`DEFAULT_CONFIG`'s: ``shield`` (the CBF shield on every action),
+``comm_mode`` (``"event"``/``"learned"``; None keeps the scenario's) and ``overrides``
+(``EnvConfig`` fields to replace, e.g. ``{"max_time": 60.0}``). The env is
+:func:`auv_marl.integrations.torchrl.make_env`: one group ``auv`` of every AUV, the
+global state for centralised critics (MAPPO, MASAC, QMIX-style mixers), continuous
+actions only.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from typing import Any
+
+from benchmarl.environments.common import Task, TaskClass
+from torchrl.data import Composite
+from torchrl.envs import EnvBase
+
+from auv_marl import scenarios
+from auv_marl.integrations.torchrl import make_env
+
+__all__ = ["DEFAULT_CONFIG", "AUVTask", "AUVTaskClass", "task"]
+
+DEFAULT_CONFIG: dict[str, Any] = {"shield": False, "comm_mode": None, "overrides": {}}
+"""A task's settings when none are given (and the keys a config may hold)."""
+
+
+def _only(env: EnvBase, group_key: str) -> Composite:
+    """The observation spec with only ``group_key`` left in each group (and no state)."""
+    spec = env.observation_spec.clone()
+    for group in env.group_map:
+        for key in list(spec[group].keys()):
+            if key != group_key:
+                del spec[group][key]
+    if "state" in spec:
+        del spec["state"]
+    return spec
+
+
+class AUVTaskClass(TaskClass):
+    """The BenchMARL task of one auv-marl scenario.
+
+    Args:
+        name: the task's name (BenchMARL's convention: the scenario's, upper case).
+        config: the settings (:data:`DEFAULT_CONFIG`'s keys).
+        scenario: the registered scenario's exact name; None: ``name.lower()``.
+    """
+
+    def __init__(
+        self, name: str, config: dict[str, Any] | None, scenario: str | None = None
+    ) -> None:
+        settings = copy.deepcopy(DEFAULT_CONFIG)
+        unknown = sorted(set(config or {}) - set(settings))
+        if unknown:
+            raise ValueError(
+                f"task config keys {unknown} are unknown: expected some of {sorted(settings)}"
+            )
+        settings.update(copy.deepcopy(config or {}))
+        super().__init__(name=name, config=settings)
+        self.scenario = name.lower() if scenario is None else scenario
+        self.env_config = scenarios.make(self.scenario)  # refuses an unknown scenario
+
+    def get_env_fun(
+        self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any
+    ) -> Callable[[], EnvBase]:
+        if not continuous_actions:
+            raise ValueError(
+                f"continuous_actions = {continuous_actions!r}: auv-marl's actions are continuous"
+                " (accelerations; use an algorithm config with continuous actions)"
+            )
+        settings = copy.deepcopy(self.config)
+        return lambda: make_env(
+            self.scenario,
+            shield=settings["shield"],
+            comm_mode=settings["comm_mode"],
+            seed=seed,
+            device=str(device),
+            **settings["overrides"],
+        )
+
+    def supports_continuous_actions(self) -> bool:
+        return True
+
+    def supports_discrete_actions(self) -> bool:
+        return False
+
+    def has_render(self, env: EnvBase) -> bool:
+        return False  # render_mode="rgb_array" exists, but BenchMARL's video is not wired
+
+    def max_steps(self, env: EnvBase) -> int:
+        config = self.env_config
+        if "max_time" in self.config["overrides"]:
+            import dataclasses
+
+            config = dataclasses.replace(config, max_time=self.config["overrides"]["max_time"])
+        return math.ceil(config.steps_per_episode / config.decision_interval)
+
+    def group_map(self, env: EnvBase) -> dict[str, list[str]]:
+        return env.group_map
+
+    def state_spec(self, env: EnvBase) -> Composite | None:
+        if "state" in env.observation_spec:
+            return Composite({"state": env.observation_spec["state"].clone()})
+        return None
+
+    def action_mask_spec(self, env: EnvBase) -> Composite | None:
+        return None
+
+    def observation_spec(self, env: EnvBase) -> Composite:
+        return _only(env, "observation")
+
+    def info_spec(self, env: EnvBase) -> Composite | None:
+        return _only(env, "info")
+
+    def action_spec(self, env: EnvBase) -> Composite:
+        return env.full_action_spec
+
+    @staticmethod
+    def env_name() -> str:
+        return "auv_marl"
+
+
+def task(scenario: str, config: dict[str, Any] | None = None) -> AUVTaskClass:
+    """The BenchMARL task of any registered scenario, with ``config`` (:data:`DEFAULT_CONFIG`'s
+    keys; None: the defaults)."""
+    return AUVTaskClass(name=scenario.upper(), config=config, scenario=scenario)
+
+
+class AUVTask(Task):
+    """One BenchMARL task per built-in auv-marl scenario."""
+
+    PAPER = None
+    PAPER_NOMINAL = None
+    CONSENSUS_RL = None
+    OBSTACLES_RL = None
+    GENERALIST_RL = None
+    SWARM_RL = None
+    MOVING_OBSTACLES = None
+    RANDOM_FIELD = None
+    DENSE_SWARM = None
+
+    @staticmethod
+    def associated_class() -> type[AUVTaskClass]:
+        return AUVTaskClass
+
+    def get_from_yaml(self, path: str | None = None) -> TaskClass:
+        """The task with :data:`DEFAULT_CONFIG`, or with the settings of a YAML file."""
+        if path is None:
+            return self.get_task(config=dict(DEFAULT_CONFIG))
+        from benchmarl.utils import _read_yaml_config
+
+        return self.get_task(config=_read_yaml_config(path))

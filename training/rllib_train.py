@@ -1,0 +1,194 @@
+"""Multi-agent PPO on RLlib (Ray): one policy shared by every AUV, on one machine or a cluster.
+
+    python training/rllib_train.py --scenario consensus_rl --iterations 50 \\
+        --num-env-runners 2 [--shield] [--address auto] --out runs/rllib
+
+Each iteration collects ``--train-batch-size`` env steps (decisions of the whole team)
+with ``--num-env-runners`` env-runner actors (one CPU each; 0 samples in this process)
+and runs the PPO update in this process. ``--address`` joins a running Ray cluster
+(``ray start --head`` on one machine, ``ray start --address HEAD:6379`` on the others;
+docs/scale-out.md); without it a local Ray instance starts and stops with the run.
+
+Writes into ``--out``:
+- ``config.json``: the options (the benchmark's learned-policy loader reads them);
+- ``checkpoint/``: ``Algorithm.save_to_path`` every ``--checkpoint-every`` iterations and
+  at the end; ``auv-marl benchmark --checkpoint OUT/checkpoint`` and
+  ``training/evaluate.py OUT/checkpoint`` run its shared policy;
+- ``progress.json``: per iteration, the env steps, its duration and throughput, RLlib's
+  (moving-average) sampling time, the mean episode return and the env's metrics
+  (``auv_marl/*``: final and mean error, collisions, broadcasts, shield interventions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from auv_marl import jsonio
+from auv_marl.cli import HelpFormatter
+from auv_marl.observations import OBSERVATION_VERSION
+
+CHECKPOINT = "checkpoint"
+"""The checkpoint's folder inside ``--out``."""
+
+
+def _get(result: dict[str, Any], *path: str, default: float = math.nan) -> Any:
+    for key in path:
+        if not isinstance(result, dict) or key not in result:
+            return default
+        result = result[key]
+    return result
+
+
+def summarise(
+    result: dict[str, Any], iteration: int, seconds: float, wall: float
+) -> dict[str, Any]:
+    """One row of progress.json from an RLlib training result; ``seconds`` since the
+    start, ``wall`` the iteration's own duration (s)."""
+    runners = result.get("env_runners", {})
+    steps = _get(runners, "num_env_steps_sampled")
+    # RLlib's timers are moving averages over the iterations, not this iteration's
+    sampling = _get(result, "timers", "env_runner_sampling_timer")
+    row = {
+        "iteration": iteration,
+        "env_steps": steps,
+        "env_steps_lifetime": _get(result, "num_env_steps_sampled_lifetime"),
+        "seconds": seconds,
+        "iteration_seconds": wall,
+        "env_steps_per_s": steps / wall if wall > 0 else float("nan"),
+        "sampling_seconds_average": sampling,
+        "sampling_env_steps_per_s": steps / sampling if sampling and sampling > 0 else math.nan,
+        "episodes": _get(runners, "num_episodes"),
+        "episode_return_mean": _get(runners, "episode_return_mean"),
+    }
+    for key, value in sorted(runners.get("auv_marl", {}).items()):
+        row[f"auv_marl/{key}"] = value
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="rllib_train.py", description=__doc__.split("\n")[0], formatter_class=HelpFormatter
+    )
+    parser.add_argument("--scenario", default="consensus_rl", help="auv-marl scenario")
+    parser.add_argument("--shield", action="store_true", help="train under the CBF shield")
+    parser.add_argument(
+        "--comm-mode", default=None, help="event or learned (default: the scenario's)"
+    )
+    parser.add_argument("--iterations", type=int, default=20, help="training iterations")
+    parser.add_argument(
+        "--num-env-runners", type=int, default=1, help="env-runner actors (0: this process)"
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="join this Ray cluster ('auto': the one started on this machine by `ray start`); "
+        "default: start a local one",
+    )
+    parser.add_argument("--train-batch-size", type=int, default=4000, help="env steps per update")
+    parser.add_argument("--minibatch-size", type=int, default=500)
+    parser.add_argument("--epochs", type=int, default=10, help="PPO epochs per update")
+    parser.add_argument("--learning-rate", type=float, default=3e-4)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
+    parser.add_argument("--out", required=True, help="the run's folder")
+    args = parser.parse_args(argv)
+    for name in ("iterations", "train_batch_size", "minibatch_size", "epochs", "checkpoint_every"):
+        value = getattr(args, name)
+        if value < 1:
+            parser.error(f"--{name.replace('_', '-')} {value} is invalid: expected >= 1")
+    if args.num_env_runners < 0:
+        parser.error(f"--num-env-runners {args.num_env_runners} is invalid: expected >= 0")
+    if args.minibatch_size > args.train_batch_size:
+        parser.error(
+            f"--minibatch-size {args.minibatch_size} is invalid: expected <= "
+            f"--train-batch-size {args.train_batch_size}"
+        )
+
+    from auv_marl.integrations import rllib
+
+    settings = rllib.env_config(args.scenario, shield=args.shield, comm_mode=args.comm_mode)
+    try:
+        config = rllib.ppo_config(
+            settings,
+            num_env_runners=args.num_env_runners,
+            seed=args.seed,
+            train_batch_size=args.train_batch_size,
+            minibatch_size=args.minibatch_size,
+            num_epochs=args.epochs,
+            learning_rate=args.learning_rate,
+        )
+    except (ValueError, KeyError) as err:
+        print(f"rllib_train.py: error: {err}", file=sys.stderr)
+        return 2
+    env_config = rllib._build_config(settings)
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    options = {
+        "library": "rllib",
+        "algo": "ppo",
+        "scenario": args.scenario,
+        "comm_mode": env_config.comms.mode,
+        "decision_interval": env_config.decision_interval,
+        "shield": args.shield,
+        "frame": "world",
+        "seed": args.seed,
+        "iterations": args.iterations,
+        "num_env_runners": args.num_env_runners,
+        "train_batch_size": args.train_batch_size,
+        "minibatch_size": args.minibatch_size,
+        "epochs": args.epochs,
+        "learning_rate": args.learning_rate,
+        "reward": {},
+    }
+    (out / "config.json").write_text(
+        jsonio.dumps(
+            {
+                "options": options,
+                "observation_version": OBSERVATION_VERSION,
+                "observation_slot_order": env_config.obstacles.slot_order,
+            }
+        )
+    )
+
+    import ray
+
+    # the numerical kernels compile once per process: the env runners share the cache
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    ray.init(address=args.address, include_dashboard=False, log_to_driver=False)
+    try:
+        algo = config.build_algo()
+        progress: list[dict[str, Any]] = []
+        start = time.perf_counter()
+        for iteration in range(args.iterations):
+            began = time.perf_counter()
+            result = algo.train()
+            now = time.perf_counter()
+            row = summarise(result, iteration, now - start, now - began)
+            progress.append(row)
+            (out / "progress.json").write_text(jsonio.dumps(progress))
+            print(
+                f"iteration {iteration + 1}/{args.iterations}: {row['env_steps']} env steps "
+                f"in {row['iteration_seconds']:.1f} s ({row['env_steps_per_s']:.0f} /s with "
+                f"the update), return {row['episode_return_mean']:.4g}, final error "
+                f"{row.get('auv_marl/final_error', math.nan):.3g} m",
+                flush=True,
+            )
+            if (iteration + 1) % args.checkpoint_every == 0 or iteration + 1 == args.iterations:
+                algo.save_to_path(str(out / CHECKPOINT))
+        algo.stop()
+    finally:
+        ray.shutdown()
+    print(f"wrote {out / CHECKPOINT} (benchmark it: auv-marl benchmark --checkpoint ...)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
