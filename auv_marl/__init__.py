@@ -8,6 +8,8 @@ obs, infos = env.reset(seed=0)
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pettingzoo import AECEnv
 
 from auv_marl import infos, scenarios
@@ -23,7 +25,18 @@ __all__ = [
     "parallel_env",
     "scenarios",
 ]
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+# Installed, auv_marl.baselines and auv_marl.training are folders of this package
+# (pyproject's package-dir). In a checkout they are the top-level baselines/ and
+# training/ beside it: the checkout's root is searched for this package's subpackages
+# too, so scripts and `python -m auv_marl.cli` run from a checkout, installed or not.
+_CHECKOUT = Path(__file__).resolve().parent.parent
+if not (Path(__file__).parent / "baselines").is_dir() and all(
+    (_CHECKOUT / part).is_file()
+    for part in ("pyproject.toml", "baselines/__init__.py", "training/__init__.py")
+):
+    __path__.append(str(_CHECKOUT))
 
 
 def parallel_env(

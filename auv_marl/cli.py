@@ -34,7 +34,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
     descriptions as written. The training scripts use it too."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
-        if "default" in (action.help or ""):
+        if "default" in (action.help or "") or action.required:  # a required one has none
             return action.help
         return super()._get_help_string(action)
 

@@ -13,6 +13,7 @@ decisions where the paper is silent (README, "Decisions where the paper is silen
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,6 +33,7 @@ __all__ = [
     "RewardConfig",
     "TopologyConfig",
     "TrajectoryConfig",
+    "replace_fields",
 ]
 
 _STEP_TOL = 1e-9
@@ -39,6 +41,17 @@ _STEP_TOL = 1e-9
 
 class ConfigError(ValueError):
     """A configuration value is out of its valid range."""
+
+
+def replace_fields(instance: Any, changes: dict[str, Any], what: str) -> Any:
+    """``dataclasses.replace(instance, **changes)``, with names that are not fields of
+    ``instance`` refused first: a ValueError naming them (as ``what``) and the valid ones.
+    The replaced config validates its values as any config does."""
+    fields = {f.name for f in dataclasses.fields(instance)}
+    unknown = sorted(set(changes) - fields)
+    if unknown:
+        raise ValueError(f"{what} {unknown} are unknown: expected some of {sorted(fields)}")
+    return dataclasses.replace(instance, **changes) if changes else instance
 
 
 def _fail(owner: str, name: str, value: Any, valid: str) -> None:

@@ -492,8 +492,14 @@ class MultiAUVEnv(ParallelEnv):
             self._renderer = Renderer(
                 self.config, self._sim.graph, human=self.render_mode == "human"
             )
+        sweep = None
+        field = self._sim.obstacles
+        if self._renderer.needs_view and field.count and field.is_moving:
+            # where the moving obstacles go this episode, for the episode's fixed view
+            times = np.linspace(0.0, self.config.max_time, 61)
+            sweep = np.stack([field.state(np.full(field.num_envs, t)).positions[0] for t in times])
         frame = self._renderer.draw(
-            self._sim.snapshot(0), np.array(self._trail), self._sim.broadcast[0]
+            self._sim.snapshot(0), np.array(self._trail), self._sim.broadcast[0], sweep
         )
         return frame if self.render_mode == "rgb_array" else None
 

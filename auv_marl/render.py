@@ -5,8 +5,9 @@
 Depth z points down (the marine convention), so the z axis is inverted.
 
 The view is fixed for the episode (frames of a video do not rescale): set at the
-first frame to the leader's whole path, the followers and the obstacles' spheres, with
-the same scale on every axis. A legend names the markers and the link styles.
+first frame to the leader's whole path, the followers and the obstacles' spheres
+(moving ones over the whole episode), with the same scale on every axis. A follower
+far off the leader's path can leave it. A legend names the markers and the link styles.
 """
 
 from __future__ import annotations
@@ -82,25 +83,38 @@ class Renderer:
         """Fix the view anew at the next frame (obstacles and start may have moved)."""
         self._view = None
 
-    def _fix_view(self, snap: Snapshot) -> None:
-        """The episode's view: the whole leader path, the followers, the obstacles."""
+    def _fix_view(self, snap: Snapshot, obstacle_sweep: np.ndarray | None) -> None:
+        """The episode's view: the whole leader path, the followers, the obstacles (at
+        every instant of ``obstacle_sweep`` if given)."""
+        radii = np.asarray(snap.safety_distances)
+        centres = np.asarray(snap.obstacle_positions)
+        if obstacle_sweep is not None and len(obstacle_sweep):
+            centres = np.concatenate([centres[None], np.asarray(obstacle_sweep)]).reshape(-1, 3)
+            radii = np.tile(radii, len(obstacle_sweep) + 1)
         self._view = np.vstack(
-            [
-                self.leader_path[:, :3],
-                snap.positions[:, :3],
-                sphere_points(
-                    np.asarray(snap.obstacle_positions), np.asarray(snap.safety_distances)
-                ),
-            ]
+            [self.leader_path[:, :3], snap.positions[:, :3], sphere_points(centres, radii)]
         )
 
-    def draw(self, snap: Snapshot, trail: np.ndarray, broadcast: np.ndarray) -> np.ndarray:
+    @property
+    def needs_view(self) -> bool:
+        """The next frame fixes the episode's view (the first frame of an episode)."""
+        return self._view is None
+
+    def draw(
+        self,
+        snap: Snapshot,
+        trail: np.ndarray,
+        broadcast: np.ndarray,
+        obstacle_sweep: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Draw a frame.
 
         Args:
             snap: the current state.
             trail: (T, n, 3) past positions of the followers, m.
             broadcast: (n,) which followers broadcast during the last step.
+            obstacle_sweep: (k, m, 3) the obstacles' centres at k instants of the episode,
+                m, for moving obstacles: the view fixed at the first frame holds them all.
 
         Returns:
             (H, W, 3) uint8 image.
@@ -108,7 +122,7 @@ class Renderer:
         ax = self.axes
         ax.cla()
         if self._view is None:
-            self._fix_view(snap)
+            self._fix_view(snap, obstacle_sweep)
         path = self.leader_path
         ax.plot(
             path[:, 0], path[:, 1], path[:, 2], color="0.6", lw=0.8, ls="--", label="leader path"

@@ -97,7 +97,14 @@ class StabilityReport:
             room = q["lambda_min_S"] - 4.0 * (q["theta_1"] + q["nu_2"]) * q["norm_Kc"]
             if room > 0 and math.isfinite(room):
                 factor = 2.0 * (1.0 + q["nu_3"]) / room
-                text += f"; a gain K scaled by more than {factor:.3g} would satisfy it"
+                shown = _round_up(factor)  # the printed factor must suffice itself
+                text += f"; a gain K scaled by {shown:.3g} or more would satisfy it"
+            else:
+                text += (
+                    "; no scale of the gain K satisfies it with these constants, since the "
+                    "trigger's error bound grows with the coupling as fast as the coupling "
+                    "itself (a smaller beta_1 shrinks theta_1)"
+                )
             why.append(text)
             why.append(
                 "a_1, a_2, a_3, r, gamma and Delta are defined only once (1) holds and P > 0: "
@@ -117,9 +124,10 @@ class StabilityReport:
                 change = (
                     f"with these r and gamma a window omega > {needed:.4g} s of the period "
                     f"T = {q['T']:.4g} s would satisfy it"
-                    if needed < q["T"] * (1.0 - 1e-6)
-                    else "with these r and gamma no window shorter than the period satisfies "
-                    "it: communication would have to be continuous"
+                    if needed < 0.99 * q["T"]
+                    else f"with these r and gamma only a window of {needed / q['T']:.2%} or "
+                    "more of the period satisfies it: communication would have to be "
+                    "effectively continuous"
                 )
                 why.append(
                     f"condition (2) fails: the decay inside a window, r (omega - tau) = "
@@ -151,6 +159,12 @@ class StabilityReport:
             "sufficient, not necessary: see the simulation)"
         )
         return "\n".join(lines)
+
+
+def _round_up(value: float, digits: int = 3) -> float:
+    """``value`` rounded up at ``digits`` significant digits (a bound that still holds)."""
+    scale = 10.0 ** (digits - 1 - math.floor(math.log10(abs(value))))
+    return math.ceil(value * scale) / scale
 
 
 def _coupling(Kg: np.ndarray, gain: tuple[float, ...] | np.ndarray) -> tuple[float, np.ndarray]:

@@ -42,7 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "interval (NAME@K rows), so the tables compare like with like",
     )
     parser.add_argument(
-        "--checkpoint", default=None, help="model.zip of the learned policies (train.py's OUT/)"
+        "--checkpoint",
+        default=None,
+        help="the learned policies: train.py's OUT/model.zip or rllib_train.py's OUT/checkpoint",
     )
     parser.add_argument(
         "--scenarios",

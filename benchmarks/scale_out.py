@@ -1,17 +1,19 @@
 """Training throughput of RLlib PPO with 0, 1, 2 ... env runners beside SB3 PPO (docs/scale-out.md).
 
     python benchmarks/scale_out.py [--scenario consensus_rl] [--runners 0,1,2] [--iterations 4]
-        [--batch 2000] [--sb3-copies 1,4] [--shield]
+        [--batch 4000] [--sb3-copies 1,4] [--shield]
 
 Both sides train PPO with one policy shared by the five AUVs on the same scenario,
 with the same batch: ``--batch`` team decisions (env steps) per update, minibatches of
-500 env steps' worth, 10 epochs, a 128x128 tanh MLP. Figures are agent-steps per
+500 env steps (2,500 agent-steps: the same number of gradient steps on both sides),
+10 epochs, a 128x128 tanh MLP. Figures are agent-steps per
 second (one action of one AUV), the median over ``--iterations`` timed iterations
 after one warm-up iteration (kernels, torch):
 
-- sampling: RLlib's env-runner sampling timer (the runners sample in parallel; RLlib
-  keeps it as a moving average over the iterations); SB3's time inside
-  ``collect_rollouts`` (on_rollout_start to on_rollout_end), median of the iterations;
+- sampling: RLlib's runners each sampling ``--batch`` / runners env steps with the
+  current policy, side by side, timed from the driver (RLlib's own sampling timer is a
+  moving average over the iterations, so it is not used); SB3's time inside
+  ``collect_rollouts`` (on_rollout_start to on_rollout_end); medians of the iterations;
 - end to end: a whole iteration (sampling, the PPO update, weight sync).
 
 SB3 runs ``AUVVecEnv`` (the batched core: ``--sb3-copies`` copies step in one numpy
@@ -63,7 +65,9 @@ class _RolloutTimer(BaseCallback):
         return True
 
 
-def sb3(scenario: str, copies: int, batch: int, iterations: int, shield: bool) -> dict[str, float]:
+def sb3(
+    scenario: str, copies: int, batch: int, iterations: int, shield: bool
+) -> dict[str, list[float]]:
     config = auv_marl.scenarios.make(scenario)
     env = AUVVecEnv(config, copies=copies, shield=shield)
     n = config.n_agents
@@ -92,14 +96,14 @@ def sb3(scenario: str, copies: int, batch: int, iterations: int, shield: bool) -
         walls.append(time.perf_counter() - start)
     env.close()
     return {
-        "sampling": per_iteration / float(np.median(timer.seconds)),
-        "end_to_end": per_iteration / float(np.median(walls)),
+        "sampling": [per_iteration / t for t in timer.seconds],
+        "end_to_end": [per_iteration / t for t in walls],
     }
 
 
 def rllib(
     scenario: str, runners: int, batch: int, iterations: int, shield: bool
-) -> dict[str, float]:
+) -> dict[str, list[float]]:
     import ray
 
     from auv_marl.integrations import rllib as adapter
@@ -118,20 +122,28 @@ def rllib(
     try:
         algo = config.build_algo()
         algo.train()  # warm-up
+        group = algo.env_runner_group
+        each = -(-batch // max(runners, 1))  # env steps per runner, rounded up
         sampling, walls = [], []
         for _ in range(iterations):
             start = time.perf_counter()
-            result = algo.train()
+            algo.train()
             walls.append(time.perf_counter() - start)
-            steps = result["env_runners"]["num_env_steps_sampled"]
-            sampling.append(steps * n / result["timers"]["env_runner_sampling_timer"])
+            # sampling alone, timed here: RLlib's own timer is a moving average
+            start = time.perf_counter()
+            counts = group.foreach_env_runner(
+                lambda runner: sum(len(e) for e in runner.sample(num_timesteps=each)),
+                local_env_runner=runners == 0,
+            )
+            sampling.append(sum(counts) * n / (time.perf_counter() - start))
         algo.stop()
     finally:
         ray.shutdown()
-    return {
-        "sampling": float(np.median(sampling)),
-        "end_to_end": batch * n / float(np.median(walls)),
-    }
+    return {"sampling": sampling, "end_to_end": [batch * n / t for t in walls]}
+
+
+def _median_range(values: list[float]) -> str:
+    return f"{np.median(values):.0f} [{min(values):.0f}-{max(values):.0f}]"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -140,7 +152,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--runners", default="0,1,2", help="RLlib env-runner counts")
     parser.add_argument("--sb3-copies", default="1,4", help="AUVVecEnv copies for SB3")
     parser.add_argument("--iterations", type=int, default=4, help="timed iterations per side")
-    parser.add_argument("--batch", type=int, default=2000, help="env steps per update")
+    parser.add_argument("--batch", type=int, default=4000, help="env steps per update")
     parser.add_argument("--shield", action="store_true", help="every side shielded")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -170,7 +182,9 @@ def main(argv: list[str] | None = None) -> None:
     print("| path | sampling (agent-steps/s) | end to end (agent-steps/s) |")
     print("| --- | --- | --- |")
     for label, rates in rows:
-        print(f"| {label} | {rates['sampling']:.0f} | {rates['end_to_end']:.0f} |")
+        sampling, end_to_end = _median_range(rates["sampling"]), _median_range(rates["end_to_end"])
+        print(f"| {label} | {sampling} | {end_to_end} |")
+    print("(median over the timed iterations, their range in brackets)")
 
 
 if __name__ == "__main__":

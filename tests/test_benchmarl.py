@@ -4,11 +4,14 @@ iteration of a BenchMARL experiment on a shielded, learned-communication task.""
 import math
 
 import pytest
+
+import auv_marl
+
+pytest.importorskip("benchmarl", reason="the benchmarl extra: pip install '.[benchmarl]'")
 from benchmarl.algorithms import MappoConfig
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.models.mlp import MlpConfig
 
-import auv_marl
 from auv_marl.integrations.benchmarl import DEFAULT_CONFIG, AUVTask, task
 
 
@@ -38,6 +41,12 @@ def test_one_task_per_built_in_scenario_and_a_task_for_any_registered_one():
 def test_a_task_refuses_unknown_keys_and_discrete_actions():
     with pytest.raises(ValueError, match=r"task config keys \['sheild'\] are unknown"):
         AUVTask.CONSENSUS_RL.get_task({"sheild": True})
+    with pytest.raises(ValueError, match=r"EnvConfig fields \['max_tme'\] are unknown"):
+        AUVTask.CONSENSUS_RL.get_task({"overrides": {"max_tme": 5.0}})
+    with pytest.raises(ValueError, match=r"CommsConfig.mode = 'telepathy' is invalid"):
+        AUVTask.CONSENSUS_RL.get_task({"comm_mode": "telepathy"})
+    coarse = AUVTask.CONSENSUS_RL.get_task({"overrides": {"decision_interval": 20}})
+    assert coarse.max_steps(None) == 100  # 20 s of 0.2 s decisions
     task = AUVTask.CONSENSUS_RL.get_task({"shield": True})
     with pytest.raises(ValueError, match="continuous_actions = False"):
         task.get_env_fun(1, False, 0, "cpu")

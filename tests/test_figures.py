@@ -90,7 +90,37 @@ def test_rendered_frames_keep_one_view_one_size_and_a_legend(scenario):
     assert len({frame.shape for frame in frames}) == 1
     assert all(np.allclose(limit, limits[0]) for limit in limits)  # no rescaling
     assert not np.array_equal(frames[0], frames[-1])  # but the AUVs moved
-    # a new episode may have another start: the view is fixed anew, once
-    env.reset(seed=1)
+    env.close()
+
+
+def test_each_episode_gets_its_own_view_holding_its_obstacles():
+    """random_field draws other obstacles each episode: the view is fixed anew at reset."""
+    env = auv_marl.parallel_env("random_field", render_mode="rgb_array")
+    views = []
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        env.render()
+        ax = env._renderer.axes
+        _assert_equal_axes(ax)
+        low = np.array([min(ax.get_xlim()), min(ax.get_ylim()), min(ax.get_zlim())])
+        high = np.array([max(ax.get_xlim()), max(ax.get_ylim()), max(ax.get_zlim())])
+        snap = env.snapshot()
+        for centre, radius in zip(snap.obstacle_positions, snap.safety_distances, strict=True):
+            assert (centre - radius >= low - 1e-9).all() and (centre + radius <= high + 1e-9).all()
+        views.append((low, high))
+    assert not np.allclose(views[0][0], views[1][0])
+    env.close()
+
+
+def test_the_view_holds_a_moving_obstacle_over_the_whole_episode():
+    env = auv_marl.parallel_env("moving_obstacles", render_mode="rgb_array")
+    env.reset(seed=0)
     env.render()
+    ax = env._renderer.axes
+    low = np.array([min(ax.get_xlim()), min(ax.get_ylim()), min(ax.get_zlim())])
+    high = np.array([max(ax.get_xlim()), max(ax.get_ylim()), max(ax.get_zlim())])
+    field = env.simulation.obstacles
+    for t in np.linspace(0.0, env.config.max_time, 7):
+        centres = field.state(np.full(field.num_envs, t)).positions[0]
+        assert (centres >= low).all() and (centres <= high).all(), t
     env.close()

@@ -105,3 +105,22 @@ def test_the_old_import_names_the_new_one(old):
     )
     assert done.returncode != 0
     assert f"imported as `auv_marl.{old}`" in done.stderr
+
+
+def test_a_checkout_runs_without_the_editable_install():
+    """After a plain `pip install .` (no editable finder), scripts put the checkout first
+    on sys.path: its auv_marl must still find baselines/ and training/ beside it."""
+    code = (
+        "import sys; "
+        "sys.meta_path = [f for f in sys.meta_path if 'editable' not in repr(f).lower()]; "
+        "sys.path_hooks = [h for h in sys.path_hooks if 'editable' not in repr(h).lower()]; "
+        f"sys.path.insert(0, {str(ROOT)!r}); "
+        "import auv_marl.baselines.cli, auv_marl.training.common; "
+        "print(auv_marl.baselines.cli.__file__); print(auv_marl.training.common.__file__)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == [
+        str(ROOT / "baselines" / "cli.py"),
+        str(ROOT / "training" / "common.py"),
+    ]

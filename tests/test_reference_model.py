@@ -66,3 +66,21 @@ def test_the_shipped_model_is_loadable_by_evaluate_and_the_benchmark(tmp_path):
     suite = Suite("t", (Case("moving_obstacles", max_time=3.0),), (0,))
     rows = run_suite(suite, ["learned_shield"], checkpoint=str(MODEL), workers=0, progress=False)
     assert len(rows) == 1 and rows[0]["collided"] == 0
+
+
+def test_a_model_saved_before_the_rename_loads_through_load_sb3(tmp_path):
+    """The shipped model pickled its policy class as baselines.networks.StructuredPolicy
+    (before 0.2.0): SB3's own load cannot import that name any more, load_sb3 maps it."""
+    import pytest
+    from stable_baselines3 import PPO
+
+    from auv_marl.baselines.learned import load_sb3
+    from auv_marl.baselines.networks import StructuredPolicy
+
+    with pytest.raises(ImportError, match=r"imported as `auv_marl\.baselines`"):
+        PPO.load(MODEL, device="cpu")  # the old name reaches the refusing folder
+    model = load_sb3(PPO, MODEL, device="cpu")
+    assert type(model.policy) is StructuredPolicy
+    saved = tmp_path / "resaved.zip"  # saved again, it names the new module
+    model.save(saved)
+    assert type(PPO.load(saved, device="cpu").policy) is StructuredPolicy

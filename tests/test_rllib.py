@@ -13,6 +13,8 @@ import pytest
 import auv_marl
 from auv_marl import jsonio
 from auv_marl.cli import main as cli_main
+
+pytest.importorskip("ray.rllib", reason="the rllib extra: pip install '.[rllib]'")
 from auv_marl.integrations import rllib
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,7 +38,7 @@ def trained(tmp_path_factory):
     try:
         argv = ["--scenario", "consensus_rl", "--shield", "--iterations", "1",
                 "--num-env-runners", "2", "--train-batch-size", "400",
-                "--minibatch-size", "200", "--epochs", "1", "--address", cluster.address,
+                "--minibatch-size", "80", "--epochs", "1", "--address", cluster.address,
                 "--out", str(out)]  # fmt: skip
         done = subprocess.run(
             [sys.executable, str(ROOT / "training" / "rllib_train.py"), *argv],
@@ -54,7 +56,7 @@ def trained(tmp_path_factory):
 def test_one_iteration_with_two_env_runners_logs_the_env_metrics(trained):
     (row,) = jsonio.loads((trained / "progress.json").read_text())
     assert row["env_steps"] >= 400 and row["env_steps_per_s"] > 0
-    assert row["sampling_env_steps_per_s"] >= row["env_steps_per_s"]  # the update costs too
+    assert row["iteration_seconds"] > 0 and row["rllib_sampling_timer_s"] > 0
     assert row["episodes"] >= 1  # 200-decision episodes: at least one ended
     for key in ("final_error", "mean_error", "collided", "broadcasts_per_agent_per_s",
                 "shield_intervention_rate", "shield_fallbacks"):  # fmt: skip
@@ -101,6 +103,11 @@ def test_bad_settings_fail_before_ray_starts():
         rllib.ppo_config(rllib.env_config("no_such_scenario"))
     with pytest.raises(ValueError, match="num_env_runners = -1 is invalid"):
         rllib.ppo_config(rllib.env_config("consensus_rl"), num_env_runners=-1)
+    bound = r"minibatch_size = 200 is invalid: expected in \[1, train_batch_size / n_agents = 80\]"
+    with pytest.raises(ValueError, match=bound):
+        rllib.ppo_config(rllib.env_config("consensus_rl"), train_batch_size=400, minibatch_size=200)
+    with pytest.raises(ValueError, match=r"EnvConfig fields \['max_tme'\] are unknown"):
+        rllib.ppo_config(rllib.env_config("consensus_rl", overrides={"max_tme": 1.0}))
 
 
 def test_an_rllib_checkpoint_folder_without_the_shared_module_is_refused(tmp_path):

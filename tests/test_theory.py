@@ -96,17 +96,14 @@ def test_a_failing_condition_is_explained_in_words_with_what_would_change_it():
     reasons = paper.reasons()
     assert any("not a Lyapunov function" in r and "exceeds 1" in r for r in reasons)
     (scaled,) = [r for r in reasons if r.startswith("condition (1) fails")]
-    factor = float(scaled.rsplit("more than ", 1)[1].split()[0])
-    # the suggested scale does satisfy (1), and a little less does not
+    factor = float(scaled.split("scaled by ", 1)[1].split()[0])
+    # the printed scale itself satisfies (1) (it is rounded up), and 0.5 % less does not
     base = np.asarray(PAPER_GAIN)
-    assert check_stability(
-        auv_marl.scenarios.make("paper"), tuple(base * factor * 1.01)
-    ).condition_1
-    assert not check_stability(
-        auv_marl.scenarios.make("paper"), tuple(base * factor * 0.9)
-    ).condition_1
-    strong = check_stability(auv_marl.scenarios.make("paper"), tuple(base * 40))
+    paper_config = auv_marl.scenarios.make("paper")
+    assert check_stability(paper_config, tuple(base * factor)).condition_1
+    assert not check_stability(paper_config, tuple(base * factor * 0.995)).condition_1
+    strong = check_stability(paper_config, tuple(base * 40))
     assert strong.condition_1 and not strong.condition_2
     (window,) = strong.reasons()
-    assert "decay inside a window" in window and "growth outside it" in window
+    assert "decay inside a window" in window and "effectively continuous" in window
     assert check_stability(_single(1.0), gain=(2.0,) * 5).reasons() == []

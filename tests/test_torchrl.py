@@ -53,7 +53,7 @@ def test_make_env_applies_the_comm_mode_and_overrides_and_refuses_unknown_fields
     assert env.group_map == {GROUP: [f"auv_{i}" for i in range(1, 6)]}
     assert env.full_action_spec[GROUP, "action"].shape[-1] == 6  # the broadcast request
     assert "shield_status" in env.observation_spec[GROUP, "info"]
-    with pytest.raises(ValueError, match=r"\['max_tme'\] are not EnvConfig fields"):
+    with pytest.raises(ValueError, match=r"EnvConfig fields \['max_tme'\] are unknown"):
         make_env("consensus_rl", max_tme=2.0)
     with pytest.raises(auv_marl.scenarios.UnknownScenarioError, match="no_such_scenario"):
         make_env("no_such_scenario")

@@ -215,12 +215,8 @@ def test_resume_and_video(tmp_path):
     assert video.stat().st_size > 10_000
     from PIL import Image
 
-    with Image.open(video) as gif:  # every frame the same size (fixed figure, fixed view)
-        sizes = set()
-        for index in range(gif.n_frames):
-            gif.seek(index)
-            sizes.add(gif.size)
-    assert len(sizes) == 1 and gif.n_frames > 2
+    with Image.open(video) as gif:  # (the frames' sizes: test_figures.py's rendered frames)
+        assert gif.n_frames > 2
 
 
 @pytest.mark.parametrize(

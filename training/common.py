@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 import auv_marl
-from auv_marl.config import EnvConfig, RewardConfig
+from auv_marl.config import EnvConfig, replace_fields
 from auv_marl.observations import FRAMES, HeadingFrame
 from auv_marl.wrappers import CBFShield
 
@@ -140,13 +140,7 @@ def build_config(
         raise ValueError(f"comm_mode = {comm_mode!r} is invalid: expected one of {COMM_MODES}")
     changes: dict[str, Any] = {"comms": dataclasses.replace(config.comms, mode=comm_mode)}
     if reward:
-        fields = {f.name for f in dataclasses.fields(RewardConfig)}
-        unknown = sorted(set(reward) - fields)
-        if unknown:
-            raise ValueError(
-                f"reward settings {unknown} are unknown: expected among {sorted(fields)}"
-            )
-        changes["reward"] = dataclasses.replace(config.reward, **reward)
+        changes["reward"] = replace_fields(config.reward, reward, "reward settings")
     if decision_interval is not None:
         changes["decision_interval"] = decision_interval
     return dataclasses.replace(config, **changes)

@@ -63,8 +63,7 @@ def summarise(
         "seconds": seconds,
         "iteration_seconds": wall,
         "env_steps_per_s": steps / wall if wall > 0 else float("nan"),
-        "sampling_seconds_average": sampling,
-        "sampling_env_steps_per_s": steps / sampling if sampling and sampling > 0 else math.nan,
+        "rllib_sampling_timer_s": sampling,
         "episodes": _get(runners, "num_episodes"),
         "episode_return_mean": _get(runners, "episode_return_mean"),
     }
@@ -80,7 +79,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default="consensus_rl", help="auv-marl scenario")
     parser.add_argument("--shield", action="store_true", help="train under the CBF shield")
     parser.add_argument(
-        "--comm-mode", default=None, help="event or learned (default: the scenario's)"
+        "--comm-mode",
+        choices=("event", "learned"),
+        default=None,
+        help="communication mode (default: the scenario's)",
     )
     parser.add_argument("--iterations", type=int, default=20, help="training iterations")
     parser.add_argument(
@@ -92,11 +94,13 @@ def main(argv: list[str] | None = None) -> int:
         help="join this Ray cluster ('auto': the one started on this machine by `ray start`); "
         "default: start a local one",
     )
-    parser.add_argument("--train-batch-size", type=int, default=4000, help="env steps per update")
-    parser.add_argument("--minibatch-size", type=int, default=500)
+    parser.add_argument(
+        "--train-batch-size", type=int, default=4000, help="env steps (team decisions) an update"
+    )
+    parser.add_argument("--minibatch-size", type=int, default=500, help="env steps a minibatch")
     parser.add_argument("--epochs", type=int, default=10, help="PPO epochs per update")
-    parser.add_argument("--learning-rate", type=float, default=3e-4)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--learning-rate", type=float, default=3e-4, help="Adam's step size")
+    parser.add_argument("--seed", type=int, default=0, help="RLlib's seed (env runners, torch)")
     parser.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
     parser.add_argument("--out", required=True, help="the run's folder")
     args = parser.parse_args(argv)
@@ -106,11 +110,6 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--{name.replace('_', '-')} {value} is invalid: expected >= 1")
     if args.num_env_runners < 0:
         parser.error(f"--num-env-runners {args.num_env_runners} is invalid: expected >= 0")
-    if args.minibatch_size > args.train_batch_size:
-        parser.error(
-            f"--minibatch-size {args.minibatch_size} is invalid: expected <= "
-            f"--train-batch-size {args.train_batch_size}"
-        )
 
     from auv_marl.integrations import rllib
 
@@ -128,9 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, KeyError) as err:
         print(f"rllib_train.py: error: {err}", file=sys.stderr)
         return 2
-    env_config = rllib._build_config(settings)
+    env_config = rllib.build_config(settings)
     out = Path(args.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
     options = {
         "library": "rllib",
         "algo": "ppo",
@@ -148,23 +146,27 @@ def main(argv: list[str] | None = None) -> int:
         "learning_rate": args.learning_rate,
         "reward": {},
     }
-    (out / "config.json").write_text(
-        jsonio.dumps(
-            {
-                "options": options,
-                "observation_version": OBSERVATION_VERSION,
-                "observation_slot_order": env_config.obstacles.slot_order,
-            }
-        )
-    )
 
     import ray
 
-    # the numerical kernels compile once per process: the env runners share the cache
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    ray.init(address=args.address, include_dashboard=False, log_to_driver=False)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # one torch thread per runner process
+    try:
+        ray.init(address=args.address, include_dashboard=False, log_to_driver=False)
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        print(f"rllib_train.py: error: --address {args.address}: {err}", file=sys.stderr)
+        return 2
     try:
         algo = config.build_algo()
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(
+            jsonio.dumps(
+                {
+                    "options": options,
+                    "observation_version": OBSERVATION_VERSION,
+                    "observation_slot_order": env_config.obstacles.slot_order,
+                }
+            )
+        )
         progress: list[dict[str, Any]] = []
         start = time.perf_counter()
         for iteration in range(args.iterations):

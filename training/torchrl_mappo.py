@@ -9,7 +9,8 @@ The recipe of TorchRL's multi-agent PPO tutorial, on auv-marl's PettingZoo face
 The per-agent rewards go through GAE per agent and a clipped PPO loss.
 
 Writes ``OUT/metrics.json`` (one row per iteration: mean reward per agent-step, the
-env's final position error, and the PPO losses) and ``OUT/policy.pt`` (the actor's
+mean return of the episodes that ended, the env's position error averaged over the
+batch, and the PPO losses) and ``OUT/policy.pt`` (the actor's
 state dict). This is an example to start from, not a tuned trainer:
 ``training/train.py`` (SB3) is the path the project's figures come from.
 """
@@ -221,16 +222,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default=defaults.scenario, help="auv-marl scenario")
     parser.add_argument("--shield", action="store_true", help="train under the CBF shield")
     parser.add_argument(
-        "--comm-mode", default=None, help="event or learned (default: the scenario's)"
+        "--comm-mode",
+        choices=("event", "learned"),
+        default=None,
+        help="communication mode (default: the scenario's)",
     )
-    parser.add_argument("--iterations", type=int, default=defaults.iterations)
-    parser.add_argument("--frames-per-batch", type=int, default=defaults.frames_per_batch)
-    parser.add_argument("--epochs", type=int, default=defaults.epochs)
-    parser.add_argument("--minibatch-size", type=int, default=defaults.minibatch_size)
-    parser.add_argument("--learning-rate", type=float, default=defaults.learning_rate)
+    parser.add_argument(
+        "--iterations", type=int, default=defaults.iterations, help="collect-and-update rounds"
+    )
+    parser.add_argument(
+        "--frames-per-batch",
+        type=int,
+        default=defaults.frames_per_batch,
+        help="env steps (team decisions) collected per iteration",
+    )
+    parser.add_argument(
+        "--epochs", type=int, default=defaults.epochs, help="PPO epochs per iteration"
+    )
+    parser.add_argument(
+        "--minibatch-size", type=int, default=defaults.minibatch_size, help="env steps"
+    )
+    parser.add_argument(
+        "--learning-rate", type=float, default=defaults.learning_rate, help="Adam's step size"
+    )
     parser.add_argument("--hidden", type=int, default=defaults.hidden, help="units per layer")
     parser.add_argument("--ippo", action="store_true", help="a decentralised critic (IPPO)")
-    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument(
+        "--seed", type=int, default=defaults.seed, help="torch's and the env's first seed"
+    )
     parser.add_argument("--out", default=None, help="write metrics.json and policy.pt here")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)

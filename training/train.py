@@ -43,6 +43,7 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import auv_marl
 from auv_marl import jsonio
+from auv_marl.baselines.learned import load_sb3
 from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
@@ -403,7 +404,7 @@ def train(options: TrainOptions) -> Path:
     )
     algorithm = ALGORITHMS[options.algo]
     if options.resume is not None:
-        model = algorithm.load(options.resume, env=env, tensorboard_log=str(out / "tb"))
+        model = load_sb3(algorithm, options.resume, env=env, tensorboard_log=str(out / "tb"))
         model.set_random_seed(options.seed)
     else:
         settings: dict[str, Any] = dict(resolved["algo"])
@@ -415,7 +416,7 @@ def train(options: TrainOptions) -> Path:
                 from auv_marl.baselines.learned import Checkpoint
 
                 Checkpoint(options.init)  # refuses another observation layout
-            start = PPO.load(options.init, device="cpu")
+            start = load_sb3(PPO, options.init, device="cpu")
             if start.observation_space.shape != env.observation_space.shape or (
                 start.action_space.shape != env.action_space.shape
             ):

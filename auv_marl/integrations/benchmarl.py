@@ -35,7 +35,7 @@ from benchmarl.environments.common import Task, TaskClass
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
-from auv_marl import scenarios
+from auv_marl.integrations import scenario_config
 from auv_marl.integrations.torchrl import make_env
 
 __all__ = ["DEFAULT_CONFIG", "AUVTask", "AUVTaskClass", "task"]
@@ -77,7 +77,11 @@ class AUVTaskClass(TaskClass):
         settings.update(copy.deepcopy(config or {}))
         super().__init__(name=name, config=settings)
         self.scenario = name.lower() if scenario is None else scenario
-        self.env_config = scenarios.make(self.scenario)  # refuses an unknown scenario
+        # every setting checked here (an unknown scenario or field, a bad value), not
+        # when BenchMARL first builds the env
+        self.env_config = scenario_config(
+            self.scenario, settings["comm_mode"], settings["overrides"]
+        )
 
     def get_env_fun(
         self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any
@@ -107,11 +111,7 @@ class AUVTaskClass(TaskClass):
         return False  # render_mode="rgb_array" exists, but BenchMARL's video is not wired
 
     def max_steps(self, env: EnvBase) -> int:
-        config = self.env_config
-        if "max_time" in self.config["overrides"]:
-            import dataclasses
-
-            config = dataclasses.replace(config, max_time=self.config["overrides"]["max_time"])
+        config = self.env_config  # with the overrides (max_time, decision_interval, ...)
         return math.ceil(config.steps_per_episode / config.decision_interval)
 
     def group_map(self, env: EnvBase) -> dict[str, list[str]]:

@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any, cast
 
@@ -23,7 +22,7 @@ from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
 import auv_marl
-from auv_marl import scenarios
+from auv_marl.integrations import scenario_config
 
 __all__ = [
     "ENV_NAME",
@@ -31,6 +30,7 @@ __all__ = [
     "AUVMultiAgentEnv",
     "EnvMetricsCallback",
     "RLlibModel",
+    "build_config",
     "env_config",
     "module_path",
     "ppo_config",
@@ -61,20 +61,18 @@ def env_config(
     }
 
 
-def _build_config(settings: dict[str, Any]) -> Any:
+def build_config(settings: dict[str, Any]) -> Any:
+    """The ``EnvConfig`` of an :func:`env_config` dict (unknown keys and fields refused)."""
     unknown = sorted(set(settings) - set(ENV_CONFIG_KEYS))
     if unknown:
         raise ValueError(
             f"env_config keys {unknown} are unknown: expected some of {list(ENV_CONFIG_KEYS)}"
         )
-    config = scenarios.make(settings.get("scenario", "consensus_rl"))
-    mode = settings.get("comm_mode")
-    if mode is not None:
-        config = dataclasses.replace(config, comms=dataclasses.replace(config.comms, mode=mode))
-    overrides = dict(settings.get("overrides") or {})
-    if overrides:
-        config = dataclasses.replace(config, **overrides)
-    return config
+    return scenario_config(
+        settings.get("scenario", "consensus_rl"),
+        settings.get("comm_mode"),
+        settings.get("overrides"),
+    )
 
 
 class AUVMultiAgentEnv(ParallelPettingZooEnv):
@@ -93,7 +91,7 @@ class AUVMultiAgentEnv(ParallelPettingZooEnv):
     def __init__(self, config: dict[str, Any] | None = None) -> None:
         settings = dict(config or {})
         self.shielded = bool(settings.get("shield", False))
-        self.auv_env = auv_marl.parallel_env(config=_build_config(settings), shield=self.shielded)
+        self.auv_env = auv_marl.parallel_env(config=build_config(settings), shield=self.shielded)
         super().__init__(self.auv_env)
         # RLlib reads the agent lists in the env's order; ParallelPettingZooEnv keeps a set
         self.agents = list(self.auv_env.possible_agents)
@@ -174,15 +172,26 @@ def ppo_config(
 
     ``num_env_runners`` = 0 samples in the driver process; N > 0 starts N env-runner actors
     (one CPU each), on whichever nodes of the Ray cluster have CPUs free.
+    ``train_batch_size`` and ``minibatch_size`` count env steps (decisions of the team).
+    RLlib counts a minibatch in the shared module's samples, n_agents per env step, so it
+    is given ``minibatch_size * n_agents``; and it requires that number to be at most
+    ``train_batch_size`` (its check compares the two counts as they are).
     """
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
     from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-    _build_config(settings)  # a bad scenario or field fails here, not in a remote actor
+    config = build_config(settings)  # a bad scenario or field fails here, not in an actor
     if num_env_runners < 0:
         raise ValueError(f"num_env_runners = {num_env_runners} is invalid: expected >= 0")
+    n = config.n_agents
+    if not 1 <= minibatch_size * n <= train_batch_size:
+        raise ValueError(
+            f"minibatch_size = {minibatch_size} is invalid: expected in [1, "
+            f"train_batch_size / n_agents = {train_batch_size // n}] env steps (RLlib takes "
+            f"the minibatch in agent-steps, {n} per env step, and wants it <= the train batch)"
+        )
     register()
     return (
         PPOConfig()
@@ -211,7 +220,7 @@ def ppo_config(
         )
         .training(
             train_batch_size_per_learner=train_batch_size,
-            minibatch_size=minibatch_size,
+            minibatch_size=minibatch_size * n,  # the shared module's samples
             num_epochs=num_epochs,
             lr=learning_rate,
             gamma=gamma,

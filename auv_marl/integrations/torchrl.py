@@ -10,13 +10,12 @@ so specs are stacked ``(n_agents, ...)`` and one policy can act for the team.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 import auv_marl
-from auv_marl import scenarios
+from auv_marl.integrations import scenario_config
 
 __all__ = ["GROUP", "make_env"]
 
@@ -49,18 +48,6 @@ def make_env(
         auv_marl.scenarios.UnknownScenarioError: an unknown scenario (a KeyError).
         ValueError: an unknown comm mode or config field, a bad value (the config's message).
     """
-    config = scenarios.make(scenario)
-    if comm_mode is not None:
-        config = dataclasses.replace(
-            config, comms=dataclasses.replace(config.comms, mode=comm_mode)
-        )
-    if overrides:
-        fields = {f.name for f in dataclasses.fields(config)}
-        unknown = sorted(set(overrides) - fields)
-        if unknown:
-            raise ValueError(
-                f"overrides {unknown} are not EnvConfig fields: expected {sorted(fields)}"
-            )
-        config = dataclasses.replace(config, **overrides)
+    config = scenario_config(scenario, comm_mode, overrides)
     env = auv_marl.parallel_env(config=config, shield=shield)
     return PettingZooWrapper(env=env, return_state=True, seed=seed, device=device)
