@@ -82,9 +82,7 @@ def trajectories_figure(run: Run, obstacle_positions: np.ndarray | None = None) 
     bounds = [lead[:, :3], run.states[:, :, :3].reshape(-1, 3)]
     if obstacle_positions is not None and len(obstacle_positions):
         u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 20), np.linspace(0, np.pi, 10))
-        for k, (centre, radius) in enumerate(
-            zip(obstacle_positions, run.safety_distances, strict=True)
-        ):
+        for centre, radius in zip(obstacle_positions, run.safety_distances, strict=True):
             ax.plot_wireframe(
                 centre[0] + radius * np.cos(u) * np.sin(v),
                 centre[1] + radius * np.sin(u) * np.sin(v),
@@ -92,8 +90,9 @@ def trajectories_figure(run: Run, obstacle_positions: np.ndarray | None = None) 
                 color="tab:red",
                 lw=0.4,
                 alpha=0.5,
-                label="obstacle (D_s)" if k == 0 else None,
             )
+        # a solid proxy: the wireframe's own thin, faint line is hard to see in the legend
+        ax.plot([], [], color="tab:red", lw=1.5, label="obstacle (D_s)")
         bounds.append(sphere_points(np.asarray(obstacle_positions), run.safety_distances))
     hit_times, hit_agents = np.nonzero(run.collisions)
     if len(hit_times):

@@ -98,7 +98,10 @@ class StabilityReport:
             if room > 0 and math.isfinite(room):
                 factor = 2.0 * (1.0 + q["nu_3"]) / room
                 shown = _round_up(factor)  # the printed factor must suffice itself
-                text += f"; a gain K scaled by {shown:.3g} or more would satisfy it"
+                text += (
+                    f"; a gain K scaled by {shown:.3g} or more would satisfy it (condition "
+                    "(2) is then still to be met)"
+                )
             else:
                 text += (
                     "; no scale of the gain K satisfies it with these constants, since the "

@@ -20,6 +20,6 @@ Installed as ``auv_marl.baselines`` (the folder is ``baselines/`` in the reposit
 if __name__ != "auv_marl.baselines":
     raise ImportError(
         f"auv-marl's benchmark suite is imported as `auv_marl.baselines` since 0.2.0, not as "
-        f"`{__name__}` (a top-level `baselines` is another distribution's name; if you meant "
+        f"`{__name__}` (a top-level `baselines` is a name other distributions use; if you meant "
         f"that one, you imported this folder because the auv-marl checkout is on sys.path)"
     )

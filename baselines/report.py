@@ -86,7 +86,7 @@ def markdown(summaries: Sequence[dict[str, Any]]) -> str:
         rows = [s for s in summaries if s["scenario"] == scenario]
         seeds = sorted({s["seeds"] for s in rows})
         lines += [
-            f"### {scenario} ({', '.join(map(str, seeds))} seeds)",
+            f"### {scenario} ({', '.join(map(str, seeds))} seed{'' if seeds == [1] else 's'})",
             "",
             "| policy | " + " | ".join(metric.label for metric in METRICS) + " |",
             "| --- |" + " --- |" * len(METRICS),

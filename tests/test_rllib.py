@@ -136,3 +136,14 @@ def test_an_rllib_checkpoint_folder_without_the_shared_module_is_refused(tmp_pat
     )
     with pytest.raises(CheckpointError, match="an SB3 checkpoint is a file"):
         Checkpoint(folder)
+
+
+def test_an_address_without_a_ray_head_is_an_error_not_a_wait(tmp_path, capsys):
+    from auv_marl.training import rllib_train
+
+    out = tmp_path / "run"
+    assert rllib_train.main(["--address", "127.0.0.1:1", "--out", str(out)]) == 2
+    assert "--address 127.0.0.1:1: no Ray head answers there" in capsys.readouterr().err
+    assert not out.exists()  # nothing written
+    assert rllib_train.main(["--address", "nohostport", "--out", str(out)]) == 2
+    assert "expected HOST:PORT" in capsys.readouterr().err

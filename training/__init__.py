@@ -10,6 +10,6 @@ Run them as scripts from a checkout (``python training/train.py ...``) or as mod
 if __name__ != "auv_marl.training":
     raise ImportError(
         f"auv-marl's training package is imported as `auv_marl.training` since 0.2.0, not as "
-        f"`{__name__}` (a top-level `training` is another distribution's name; if you meant "
+        f"`{__name__}` (a top-level `training` is a name other distributions use; if you meant "
         f"that one, you imported this folder because the auv-marl checkout is on sys.path)"
     )

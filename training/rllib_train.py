@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import socket
 import sys
 import time
 from pathlib import Path
@@ -45,6 +46,24 @@ def _get(result: dict[str, Any], *path: str, default: float = math.nan) -> Any:
             return default
         result = result[key]
     return result
+
+
+def _unreachable(address: str | None, timeout: float = 5.0) -> str | None:
+    """Why a ``HOST:PORT`` address cannot be reached (None if it can, or if it is not of
+    that form: None, ``auto``, ``local``, ``ray://...``, which Ray resolves itself)."""
+    if address is None or address in ("auto", "local") or "://" in address:
+        return None
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        return "expected HOST:PORT (the head's GCS port, 6379 by default), auto or ray://..."
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            return None
+    except OSError as err:
+        return (
+            f"no Ray head answers there within {timeout:g} s ({err}); start one with "
+            "`ray start --head` or pass the address it printed"
+        )
 
 
 def summarise(
@@ -149,6 +168,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import ray
 
+    unreachable = _unreachable(args.address)
+    if unreachable is not None:  # ray.init would wait for it without end
+        print(f"rllib_train.py: error: --address {args.address}: {unreachable}", file=sys.stderr)
+        return 2
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # one torch thread per runner process
     try:
         ray.init(address=args.address, include_dashboard=False, log_to_driver=False)
@@ -176,11 +199,12 @@ def main(argv: list[str] | None = None) -> int:
             row = summarise(result, iteration, now - start, now - began)
             progress.append(row)
             (out / "progress.json").write_text(jsonio.dumps(progress))
+            agents = env_config.n_agents
             print(
                 f"iteration {iteration + 1}/{args.iterations}: {row['env_steps']} env steps "
-                f"in {row['iteration_seconds']:.1f} s ({row['env_steps_per_s']:.0f} /s with "
-                f"the update), return {row['episode_return_mean']:.4g}, final error "
-                f"{row.get('auv_marl/final_error', math.nan):.3g} m",
+                f"in {row['iteration_seconds']:.1f} s ({row['env_steps_per_s'] * agents:.0f} "
+                f"agent-steps/s with the update), return {row['episode_return_mean']:.4g}, "
+                f"final error {row.get('auv_marl/final_error', math.nan):.3g} m",
                 flush=True,
             )
             if (iteration + 1) % args.checkpoint_every == 0 or iteration + 1 == args.iterations:

@@ -156,6 +156,7 @@ def train(options: MappoOptions, out: Path | None = None, progress: bool = True)
         clip_epsilon=options.clip_epsilon,
         entropy_coeff=options.entropy_coef,
         normalize_advantage=True,  # the rewards are O(10) per step
+        normalize_advantage_exclude_dims=(-2,),  # per agent: not across the agents' axis
     )
     loss.set_keys(
         reward=env.reward_key,

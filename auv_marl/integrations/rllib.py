@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any, cast
 
@@ -259,7 +260,9 @@ class RLlibModel:
                 "OUT/checkpoint with one shared policy)"
             )
         self._torch = torch
-        self.module: Any = cast(Any, RLModule.from_checkpoint(path))  # a TorchRLModule
+        with warnings.catch_warnings():  # RLlib's own deprecation of RLModule(config=...)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self.module: Any = cast(Any, RLModule.from_checkpoint(path))  # a TorchRLModule
         self.module.eval()
         self.observation_space: Any = self.module.observation_space
         self.action_space: Any = self.module.action_space
