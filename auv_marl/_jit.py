@@ -6,31 +6,105 @@ calls a step), not arithmetic. The hot loops (dynamics, trigger, barrier rows,
 observations) are therefore written once, as plain loops compiled by numba, and
 the numpy-facing functions of each module call them.
 
-``cache=True`` keeps the machine code beside the sources, so only the first import
-on a machine compiles; ``error_model="numpy"`` makes a division by zero give inf
+``cache=True`` keeps the machine code beside the sources (or where numba finds a
+writable place; with none, a temporary folder, else memory, with one warning), so only
+the first import on a machine compiles; ``error_model="numpy"`` makes a division by zero give inf
 or nan (checked by the callers) instead of raising inside the kernel.
 """
 
 from __future__ import annotations
 
+import os
+import tempfile
+import warnings
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import numba
+import numba.core.config
 
-__all__ = ["inline_njit", "njit"]
+__all__ = ["cache_mode", "inline_njit", "njit"]
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+_OPTIONS: dict[str, Any] = {"nogil": True, "error_model": "numpy"}
+_CACHE = {"mode": "package"}
+"""Where the compiled kernels are kept: ``package`` (numba's own choice: beside the
+sources, else the user's cache folder, else NUMBA_CACHE_DIR), ``temporary`` (none of
+those was writable: a folder of this user under the system's temporary directory) or
+``memory`` (not even that: they compile on every import)."""
+
+
+def cache_mode() -> str:
+    """``package``, ``temporary`` or ``memory`` (see the module's ``_CACHE``)."""
+    return _CACHE["mode"]
+
+
+def _temporary_cache() -> str | None:
+    """A writable folder of this user for numba's cache, or None."""
+    user = os.getuid() if hasattr(os, "getuid") else "user"
+    folder = Path(tempfile.gettempdir()) / f"auv_marl-numba-cache-{user}"
+    try:
+        folder.mkdir(mode=0o700, exist_ok=True)
+        probe = folder / ".write-probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError:
+        return None
+    return str(folder)
+
+
+def _compile(function: F, options: dict[str, Any]) -> F:
+    """``numba.njit(cache=True, ...)``, or, where numba finds no writable cache location
+    (a read-only install, no writable home: "no locator available"), the same kernels
+    cached in a temporary folder, else compiled in memory; one warning says which."""
+    settings = {**_OPTIONS, **options}
+    if _CACHE["mode"] != "memory":
+        try:
+            return cast(F, numba.njit(cache=True, **settings)(function))
+        except RuntimeError as err:
+            if "no locator available" not in str(err):
+                raise
+        if _CACHE["mode"] == "package":
+            folder = _temporary_cache()
+            if folder is not None:
+                # read by numba's user-provided locator when each kernel is decorated
+                before = numba.core.config.CACHE_DIR  # type: ignore[attr-defined]
+                setattr(numba.core.config, "CACHE_DIR", folder)  # noqa: B010
+                try:
+                    compiled = cast(F, numba.njit(cache=True, **settings)(function))
+                except RuntimeError as err:
+                    if "no locator available" not in str(err):
+                        raise
+                    setattr(numba.core.config, "CACHE_DIR", before)  # noqa: B010
+                else:
+                    _CACHE["mode"] = "temporary"
+                    warnings.warn(
+                        "auv_marl: no writable cache location for the compiled kernels "
+                        "beside the package or in the user's cache folder; caching them in "
+                        f"{folder} (set NUMBA_CACHE_DIR to a writable folder to choose one)",
+                        RuntimeWarning,
+                        stacklevel=3,
+                    )
+                    return compiled
+        _CACHE["mode"] = "memory"
+        warnings.warn(
+            "auv_marl: no writable cache location for the compiled kernels; they compile in "
+            "memory on every import (about 30 s; set NUMBA_CACHE_DIR to a writable folder "
+            "to keep them)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return cast(F, numba.njit(cache=False, **settings)(function))
 
 
 def njit(function: F) -> F:
     """Compile ``function`` in nopython mode with the package's settings."""
-    return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy")(function))
+    return _compile(function, {})
 
 
 def inline_njit(function: F) -> F:
     """:func:`njit`, inlined into its compiled callers: for the small per-pair kernels that
     run in the innermost loops, where a call costs more than their arithmetic."""
-    return cast(
-        F, numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(function)
-    )
+    return _compile(function, {"inline": "always"})

@@ -1,0 +1,54 @@
+"""The compiled kernels import and run where numba finds no writable cache location (a
+read-only install used by a service account, a read-only image): cached in a temporary
+folder of the user, else compiled in memory, with one warning.
+
+numba's locators are limited with NUMBA_CACHE_LOCATOR_CLASSES, since permissions cannot
+make a folder read-only for root (CI may run as root): with ``ZipCacheLocator`` alone no
+locator applies to the package's files, as with a read-only tree and no writable home."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+CODE = """
+import warnings
+warnings.simplefilter("always")
+with warnings.catch_warnings(record=True) as caught:
+    import auv_marl
+    from auv_marl import _jit
+    env = auv_marl.parallel_env("consensus_rl", shield=True)
+    obs, _ = env.reset(seed=0)
+    env.step({a: env.action_space(a).sample() * 0 for a in env.agents})
+ours = [str(w.message) for w in caught if "auv_marl: no writable cache" in str(w.message)]
+print(_jit.cache_mode())
+print(len(ours))
+print(ours[0] if ours else "")
+"""
+
+
+def _run(tmp_path, locators: str) -> list[str]:
+    env = {key: value for key, value in os.environ.items() if not key.startswith("NUMBA_CACHE")}
+    env.update({"NUMBA_CACHE_LOCATOR_CLASSES": locators, "TMPDIR": str(tmp_path)})
+    env["OMP_NUM_THREADS"] = "1"
+    done = subprocess.run(
+        [sys.executable, "-c", CODE], capture_output=True, text=True, env=env, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done.stdout.splitlines()
+
+
+@pytest.mark.skipif(not hasattr(os, "getuid"), reason="the temporary folder is per user id")
+def test_without_a_cache_location_the_kernels_cache_in_a_temporary_folder(tmp_path):
+    mode, warned, message = _run(tmp_path, "UserProvidedCacheLocator,ZipCacheLocator")
+    assert mode == "temporary" and warned == "1"  # one warning, not one per kernel
+    folder = tmp_path / f"auv_marl-numba-cache-{os.getuid()}"
+    assert str(folder) in message
+    assert any(folder.rglob("*.nbi")), "nothing was cached there"
+
+
+def test_with_no_writable_place_at_all_the_kernels_compile_in_memory(tmp_path):
+    mode, warned, message = _run(tmp_path, "ZipCacheLocator")
+    assert mode == "memory" and warned == "1"
+    assert "compile in memory on every import" in message
