@@ -13,6 +13,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from auv_marl._jit import njit
+from auv_marl.actions import REAL_KINDS, ActionError, real_array
 from auv_marl.config import CBFConfig, EnvConfig
 from auv_marl.observations import (
     ObservationBuilder,
@@ -41,10 +42,6 @@ StepResult = tuple[
 
 ActionFilter = Callable[[Simulation, np.ndarray], np.ndarray]
 """Maps the commanded u (1, n, 5), already bounded, to the u applied over the next physics step."""
-
-
-class ActionError(ValueError):
-    """An action dict that cannot be applied (unknown or missing agent, bad shape, NaN)."""
 
 
 @njit
@@ -272,13 +269,18 @@ class MultiAUVEnv(ParallelEnv):
         n, dim = self.config.n_agents, self.action_dim
         stacked = None
         if len(actions) == n:
-            # Fast path (all agents alive): one conversion; anything odd goes to the checks.
+            # Fast path (all agents alive, arrays of real numbers): one conversion; anything
+            # else (lists, other dtypes, missing agents) goes to the checks
             try:
-                stacked = np.array([actions[a] for a in self.possible_agents], dtype=float)
-            except (KeyError, TypeError, ValueError):
-                stacked = None
-            if stacked is not None and stacked.shape != (n, dim):
-                stacked = None
+                values = [actions[a] for a in self.possible_agents]
+            except KeyError:
+                values = []
+            shape = (dim,)
+            if values and all(
+                type(v) is np.ndarray and v.dtype.kind in REAL_KINDS and v.shape == shape
+                for v in values
+            ):
+                stacked = np.array(values, dtype=float)
         clipped = np.empty(n, dtype=np.bool_)
         u, request = np.empty((1, n, 5)), np.empty((1, n), dtype=np.bool_)
         u_max = self._u_max
@@ -298,10 +300,7 @@ class MultiAUVEnv(ParallelEnv):
         dim = self.action_dim
         stacked = np.zeros((self.config.n_agents, dim))
         for agent, action in actions.items():
-            try:
-                value = np.asarray(action, dtype=float)
-            except (TypeError, ValueError) as err:
-                raise ActionError(f"action of {agent} is not numeric: {action!r}") from err
+            value = real_array(action, f"action of {agent}")
             if value.shape != (dim,):
                 raise ActionError(
                     f"action of {agent} has shape {value.shape}: expected ({dim},) in [-1, 1]"

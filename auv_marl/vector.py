@@ -24,6 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from auv_marl.actions import ActionError, real_array
 from auv_marl.config import CBFConfig, EnvConfig
 from auv_marl.observations import ObservationBuilder, ObservationLayout
 from auv_marl.rewards import RewardAccumulator
@@ -96,12 +97,12 @@ class VectorAUVEnv:
         Returns:
             observations (B, n, size) float32, rewards (B, n), terminated (B,), truncated (B,).
         """
-        actions = np.asarray(actions, dtype=float)
+        actions = real_array(actions, "actions")
         expected = (self.num_envs, self.n_agents, self.action_dim)
         if actions.shape != expected:
-            raise ValueError(f"actions have shape {actions.shape}: expected {expected}")
+            raise ActionError(f"actions have shape {actions.shape}: expected {expected}")
         if not np.isfinite(actions).all():
-            raise ValueError("actions contain NaN or infinite values: expected values in [-1, 1]")
+            raise ActionError("actions contain NaN or infinite values: expected values in [-1, 1]")
         actions = np.clip(actions, -1.0, 1.0)
         cfg, sim = self.config, self.sim
         u = actions[..., :5] * cfg.dynamics.u_max

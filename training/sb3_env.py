@@ -43,6 +43,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
+from auv_marl.actions import ActionError, real_array
 from auv_marl.config import EnvConfig
 from auv_marl.observations import FRAMES, HeadingFrame
 from auv_marl.vector import VectorAUVEnv
@@ -117,10 +118,10 @@ class AUVVecEnv(VecEnv):
 
     # --------------------------------------------------------------------- step
     def step_async(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions, dtype=np.float32)
+        actions = real_array(actions, "actions").astype(np.float32)
         expected = (self.num_envs, *self.action_space.shape)
         if actions.shape != expected:
-            raise ValueError(f"actions have shape {actions.shape}: expected {expected}")
+            raise ActionError(f"actions have shape {actions.shape}: expected {expected}")
         self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
