@@ -276,8 +276,18 @@ def barrier_row(
     d = math.sqrt(dp0 * dp0 + dp1 * dp1 + dp2 * dp2)
     gap = d - safety
     entered = valid and gap <= INSIDE_EPS
-    inverse = 1.0 / d if d > 0.0 else 1.0
-    n0, n1, n2 = dp0 * inverse, dp1 * inverse, dp2 * inverse
+    if d > 0.0:
+        inverse = 1.0 / d
+        n0, n1, n2 = dp0 * inverse, dp1 * inverse, dp2 * inverse
+    else:
+        # at the exact centre the outward normal is undefined: out along the relative
+        # velocity (the way the pair is separating), else up, -z (docs/safety.md)
+        inverse = 1.0
+        speed = math.sqrt(dv0 * dv0 + dv1 * dv1 + dv2 * dv2)
+        if speed > 0.0:
+            n0, n1, n2 = dv0 / speed, dv1 / speed, dv2 / speed
+        else:
+            n0, n1, n2 = 0.0, 0.0, -1.0
     if not valid or entered:
         return math.inf, math.inf, math.nan, gap if valid else math.inf, False, entered, n0, n1, n2
     radial = (dp0 * dv0 + dp1 * dv1 + dp2 * dv2) * inverse  # n . dv

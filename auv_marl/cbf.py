@@ -14,6 +14,7 @@ The pieces live in their own modules and are importable from here too:
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,16 +80,45 @@ class SafetyResult:
     barrier: np.ndarray
 
 
-def _array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+LIMITS = {"position": 1e9, "velocity": 1e6, "acceleration": 1e6, "gain": 1e6}
+"""The largest magnitudes :func:`safety_filter` takes: m (positions, distances), m/s
+(velocities, speed bounds), m/s^2 (accelerations, bounds, u_max, drift), and alpha
+(gain). Far beyond any
+vehicle, and small enough that (77)'s cube of h cannot overflow: past them a row would
+be NaN and dropped, and the filter would pass the input through unchecked."""
+
+
+def _array(name: str, value: object, shape: tuple[int, ...], kind: str) -> np.ndarray:
+    """``value`` as a float array of ``shape``, finite, real (not bool), within LIMITS[kind]."""
     try:
-        array = np.asarray(value, dtype=float)
+        raw = np.asarray(value)
+        array = raw.astype(float)
     except (TypeError, ValueError) as err:
         raise ValueError(f"{name} = {value!r} is not numeric: expected shape {shape}") from err
+    if raw.dtype.kind not in "fiu":
+        raise ValueError(f"{name} has dtype {raw.dtype}: expected real numbers (not bool)")
     if array.shape != shape:
         raise ValueError(f"{name} has shape {array.shape}: expected {shape}")
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{name} = {array.tolist()} contains NaN or infinite values")
+    limit = LIMITS[kind]
+    if array.size and np.abs(array).max() > limit:
+        raise ValueError(
+            f"{name} = {array.tolist()} is out of range: expected magnitudes <= {limit:g}"
+        )
     return array
+
+
+def _scalar(name: str, value: object, kind: str) -> float:
+    """A real number (numpy scalars too; not a bool) > 0, finite, within LIMITS[kind]."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        raise ValueError(f"{name} = {value!r} is invalid: expected a real number > 0")
+    number = float(value)
+    if not (math.isfinite(number) and 0.0 < number <= LIMITS[kind]):
+        raise ValueError(
+            f"{name} = {value!r} is invalid: expected a finite value in (0, {LIMITS[kind]:g}]"
+        )
+    return number
 
 
 def _check_hold(
@@ -173,41 +203,44 @@ def safety_filter(
             solver; a ``hold`` that is no HoldModel, is out of range, or leaves no braking
             (an obstacle not slower than its v_max, or u_max too small for its margins).
     """
-    u_nom = _array("u_nom", u_nom, (3,))
-    position = _array("position", position, (3,))
-    velocity = _array("velocity", velocity, (3,))
+    u_nom = _array("u_nom", u_nom, (3,), "acceleration")
+    position = _array("position", position, (3,), "position")
+    velocity = _array("velocity", velocity, (3,), "velocity")
     obstacles = np.asarray(obstacle_positions, dtype=float)
     m = obstacles.shape[0] if obstacles.ndim == 2 else -1
     if m < 0:
         raise ValueError(f"obstacle_positions has shape {obstacles.shape}: expected (m, 3)")
-    obstacles = _array("obstacle_positions", obstacles, (m, 3))
-    obstacle_velocities = _array("obstacle_velocities", obstacle_velocities, (m, 3))
+    obstacles = _array("obstacle_positions", obstacles, (m, 3), "position")
+    obstacle_velocities = _array("obstacle_velocities", obstacle_velocities, (m, 3), "velocity")
     accelerations = (
         np.zeros((m, 3))
         if obstacle_accelerations is None
-        else _array("obstacle_accelerations", obstacle_accelerations, (m, 3))
+        else _array("obstacle_accelerations", obstacle_accelerations, (m, 3), "acceleration")
     )
-    distances = _array("safety_distance", np.broadcast_to(safety_distance, (m,)), (m,))
+    distances = _array("safety_distance", np.broadcast_to(safety_distance, (m,)), (m,), "position")
     if np.any(distances <= 0):
         raise ValueError(f"safety_distance = {safety_distance!r} is invalid: expected values > 0")
     bounds = _array(
-        "obstacle_acceleration_bounds", np.broadcast_to(obstacle_acceleration_bounds, (m,)), (m,)
+        "obstacle_acceleration_bounds",
+        np.broadcast_to(obstacle_acceleration_bounds, (m,)),
+        (m,),
+        "acceleration",
     )
     if np.any(bounds < 0):
         raise ValueError(
             f"obstacle_acceleration_bounds = {obstacle_acceleration_bounds!r} is invalid: "
             "expected values >= 0"
         )
-    speeds = _array("obstacle_speed_bounds", np.broadcast_to(obstacle_speed_bounds, (m,)), (m,))
+    speeds = _array(
+        "obstacle_speed_bounds", np.broadcast_to(obstacle_speed_bounds, (m,)), (m,), "velocity"
+    )
     if np.any(speeds < 0):
         raise ValueError(
             f"obstacle_speed_bounds = {obstacle_speed_bounds!r} is invalid: expected values >= 0"
         )
-    drift = np.zeros(3) if drift is None else _array("drift", drift, (3,))
-    if not (isinstance(u_max, (int, float)) and np.isfinite(u_max) and u_max > 0):
-        raise ValueError(f"u_max = {u_max!r} is invalid: expected a finite value > 0")
-    if not (isinstance(alpha, (int, float)) and np.isfinite(alpha) and alpha > 0):
-        raise ValueError(f"alpha = {alpha!r} is invalid: expected a finite value > 0")
+    drift = np.zeros(3) if drift is None else _array("drift", drift, (3,), "acceleration")
+    u_max = _scalar("u_max", u_max, "acceleration")
+    alpha = _scalar("alpha", alpha, "gain")
     config = CBFConfig(
         alpha=float(alpha), input_bound=input_bound, closed_form=closed_form, solver=solver
     )

@@ -13,6 +13,8 @@ argparse (standard library) is enough for a few flat sub-commands.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,6 +26,7 @@ from auv_marl import jsonio
 from auv_marl.metrics import communication_reduction
 from auv_marl.policies import NominalIETPolicy
 from auv_marl.rollout import Policy, Run, rollout
+from auv_marl.runs import RunFolder, RunFolderError, atomic_write_text
 from auv_marl.scenarios import UnknownScenarioError
 
 POLICIES = ("nominal", "expert", "zero", "random")
@@ -79,34 +82,67 @@ def _write(run: Run, env: auv_marl.MultiAUVEnv, out: Path) -> list[Path]:
 
     obstacles = env.snapshot().obstacle_positions
     paths = save_run_figures(run, out, obstacles if len(obstacles) else None)
-    metrics = out / "metrics.json"
-    metrics.write_text(jsonio.dumps(run.metrics))
+    metrics = atomic_write_text(out / "metrics.json", jsonio.dumps(run.metrics))
     return [*paths, metrics]
 
 
-def _run(scenario: str, policy: str, seed: int, out: Path | None) -> int:
-    env = auv_marl.parallel_env(scenario)
-    run = rollout(env, _policy(policy, env, seed), seed=seed)
-    print(_summary(run, scenario))
-    if out is not None:
-        written = _write(run, env, out)
-        print(f"wrote {len(written)} files to {out}/: " + ", ".join(p.name for p in written))
+OVERWRITE_HELP = "replace the run in a non-empty --out (else it is refused)"
+
+
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM (a supervisor's stop) ends a run as Ctrl-C does: the run folder's manifest
+    says interrupted and the exit status is 130."""
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    with contextlib.suppress(ValueError):  # not the main thread: an embedding app's loop
+        signal.signal(signal.SIGTERM, interrupt)
+
+
+def _command(argv: Sequence[str] | None) -> str:
+    """The command line as typed (for the manifest)."""
+    return "auv-marl " + " ".join(list(argv) if argv is not None else sys.argv[1:])
+
+
+def _run(
+    scenario: str, policy: str, seed: int, out: Path | None, overwrite: bool, command: str
+) -> int:
+    settings = {"scenario": scenario, "policy": policy}
+    folder = (
+        None
+        if out is None
+        else RunFolder(out, command, overwrite=overwrite, seeds=[seed], settings=settings)
+    )
+    with folder if folder is not None else contextlib.nullcontext():
+        env = auv_marl.parallel_env(scenario)
+        run = rollout(env, _policy(policy, env, seed), seed=seed)
+        print(_summary(run, scenario))
+        if folder is not None:
+            written = _write(run, env, folder.path)
+            folder.record(written)
+            print(f"wrote {len(written)} files to {out}/: " + ", ".join(p.name for p in written))
     return 0
 
 
-def _reproduce(out: Path, seed: int, progress: bool, with_sensitivity: bool) -> int:
+def _reproduce(
+    out: Path, seed: int, progress: bool, with_sensitivity: bool, overwrite: bool, command: str
+) -> int:
     from auv_marl import reproduction
 
-    result = reproduction.run_experiments(seed=seed, progress=progress)
-    written = reproduction.write(result, out)
-    print(reproduction.markdown_table(reproduction.results(result)))
-    if with_sensitivity:
-        rows = reproduction.sensitivity(seed=seed, progress=progress)
-        table = out / "sensitivity.md"
-        table.write_text(reproduction.sensitivity_table(rows))
-        (out / "sensitivity.json").write_text(jsonio.dumps(rows))
-        print(reproduction.sensitivity_table(rows))
-        written += [table, out / "sensitivity.json"]
+    settings = {"sensitivity": with_sensitivity}
+    with RunFolder(out, command, overwrite=overwrite, seeds=[seed], settings=settings) as folder:
+        result = reproduction.run_experiments(seed=seed, progress=progress)
+        written = reproduction.write(result, out)
+        folder.record(written)
+        print(reproduction.markdown_table(reproduction.results(result)))
+        if with_sensitivity:
+            rows = reproduction.sensitivity(seed=seed, progress=progress)
+            table = atomic_write_text(out / "sensitivity.md", reproduction.sensitivity_table(rows))
+            data = atomic_write_text(out / "sensitivity.json", jsonio.dumps(rows))
+            print(reproduction.sensitivity_table(rows))
+            written += [table, data]
+            folder.record([table, data])
     print(f"wrote {len(written)} files to {out}/")
     return 0
 
@@ -135,6 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     demo.add_argument("--out", type=Path, default=Path("demo_out"), help="folder for the figures")
     demo.add_argument("--seed", type=int, default=0, help="seed of the initial states")
+    demo.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     reproduce = sub.add_parser(
         "reproduce",
         formatter_class=HelpFormatter,
@@ -143,6 +180,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     reproduce.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder")
     reproduce.add_argument("--seed", type=int, default=0, help="seed of the initial states")
     reproduce.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    reproduce.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     reproduce.add_argument(
         "--sensitivity",
         action="store_true",
@@ -180,26 +218,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     run.add_argument("--policy", default="nominal", choices=POLICIES, help="the policy to run")
     run.add_argument("--seed", type=int, default=0, help="episode seed")
     run.add_argument("--out", type=Path, default=None, help="folder for figures and metrics.json")
+    run.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     args = parser.parse_args(argv)
+    _interrupt_on_sigterm()
     try:
         if args.command == "scenarios":
             for name, text in auv_marl.scenarios.describe().items():
                 print(f"{name:<18} {text}")
             return 0
         if args.command == "demo":
-            return _run("paper_nominal", "nominal", args.seed, args.out)
+            return _run(
+                "paper_nominal", "nominal", args.seed, args.out, args.overwrite, _command(argv)
+            )
         if args.command == "reproduce":
-            return _reproduce(args.out, args.seed, not args.no_progress, args.sensitivity)
+            return _reproduce(
+                args.out,
+                args.seed,
+                not args.no_progress,
+                args.sensitivity,
+                args.overwrite,
+                _command(argv),
+            )
         if args.command == "check-stability":
             return _check_stability(args.scenario, args.gain)
         if args.command == "benchmark":
             return benchmark_cli.run(args, None if argv is None else list(argv)[1:])
-        return _run(args.scenario, args.policy, args.seed, args.out)
+        return _run(args.scenario, args.policy, args.seed, args.out, args.overwrite, _command(argv))
+    except KeyboardInterrupt:
+        out = getattr(args, "out", None)
+        where = f"; {out}/manifest.json says interrupted" if out is not None else ""
+        print(f"auv-marl: interrupted{where}", file=sys.stderr)
+        return 130
     except (
         UnknownScenarioError,
         benchmark_cli.UnknownPolicyError,
         benchmark_cli.UnknownSuiteError,
         benchmark_cli.CellError,
+        RunFolderError,
         ValueError,
     ) as err:
         print(f"auv-marl: error: {err}", file=sys.stderr)

@@ -36,6 +36,7 @@ from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import avoidance_intervals, recovery_time
 from auv_marl.policies import ExpertPolicy, NominalIETPolicy
 from auv_marl.rollout import Policy, Run, rollout
+from auv_marl.runs import atomic_write_text
 
 __all__ = [
     "PAPER",
@@ -303,11 +304,11 @@ def write(reproduction: Reproduction, out: Path) -> list[Path]:
     paths.append(plot_obstacle_distances(reproduction.cbf, out / "cbf" / "obstacle_distances.png"))
     figures = results(reproduction)
     table = out / "results.md"
-    table.write_text(
-        "# Reproduction: the paper's numbers beside auv-marl's\n\n" + markdown_table(figures)
+    atomic_write_text(
+        table, "# Reproduction: the paper's numbers beside auv-marl's\n\n" + markdown_table(figures)
     )
     data = out / "results.json"
-    data.write_text(jsonio.dumps({"paper": PAPER, "auv_marl": figures}))
+    atomic_write_text(data, jsonio.dumps({"paper": PAPER, "auv_marl": figures}))
     return [*paths, table, data]
 
 

@@ -20,6 +20,7 @@ from auv_marl.baselines import policies, suites
 from auv_marl.baselines.policies import UnknownPolicyError
 from auv_marl.baselines.runner import CellError
 from auv_marl.baselines.suites import UnknownSuiteError
+from auv_marl.runs import RunFolder
 
 __all__ = ["CellError", "UnknownPolicyError", "UnknownSuiteError", "add_arguments", "run"]
 
@@ -57,6 +58,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--workers", type=int, default=None, help="processes (default: CPUs; 0 = this process)"
     )
     parser.add_argument("--out", type=Path, default=Path("bench_out"), help="output folder")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run in a non-empty --out (else it is refused)",
+    )
     parser.add_argument(
         "--import",
         dest="imports",
@@ -122,7 +128,7 @@ def _like_learned(names: list[str], checkpoint: str | None, suite: suites.Suite)
 
 def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     """Run the benchmark the options describe; print the tables; write the files."""
-    from auv_marl.baselines import report, runner
+    from auv_marl.baselines import runner
 
     runner.import_modules(args.imports)
     if args.list:
@@ -139,6 +145,20 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     names = _policy_names(_names(args.policies), args.checkpoint)
     if args.like_learned:
         names = _like_learned(names, args.checkpoint, suite)
+    command = "auv-marl benchmark " + " ".join(argv if argv is not None else sys.argv[2:])
+    settings = {"suite": suite.name, "policies": names, "checkpoint": args.checkpoint}
+    folder = RunFolder(
+        args.out, command, overwrite=args.overwrite, seeds=list(suite.seeds), settings=settings
+    ).start()  # before the episodes: a non-empty --out is refused at once
+    with folder:
+        return _run_into(folder, args, suite, names, command)
+
+
+def _run_into(
+    folder: RunFolder, args: argparse.Namespace, suite: Any, names: list[str], command: str
+) -> int:
+    from auv_marl.baselines import report, runner
+
     started = time.perf_counter()
     rows = runner.run_suite(
         suite,
@@ -158,11 +178,12 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         "checkpoint": args.checkpoint,
         "workers": args.workers if args.workers is not None else (os.cpu_count() or 1),
         "wall_time_s": elapsed,
-        "command": "auv-marl benchmark " + " ".join(argv if argv is not None else sys.argv[2:]),
+        "command": command,
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "machine": report.machine(),
     }
     written = report.write(args.out, rows, meta)
+    folder.record(written)
     print((args.out / "results.md").read_text())
     print(
         f"{len(rows)} episodes in {elapsed:.1f} s; wrote {len(written)} files to {args.out}/: "

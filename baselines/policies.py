@@ -239,7 +239,7 @@ register(
     comm_mode="learned",
 )
 register("random", lambda env, context: RandomPolicy(env, context.seed), "uniform random actions")
-register("learned", _learned, "an SB3 checkpoint, unshielded", learned=True)
+register("learned", _learned, "an SB3 or RLlib checkpoint, unshielded", learned=True)
 register(
-    "learned_shield", _learned, "the SB3 checkpoint under the CBF shield", shield=True, learned=True
+    "learned_shield", _learned, "the checkpoint under the CBF shield", shield=True, learned=True
 )

@@ -28,6 +28,7 @@ import numpy as np
 
 from auv_marl import jsonio
 from auv_marl.baselines.statistics import METRICS, Interval, Metric, summarise
+from auv_marl.runs import atomic_path, atomic_write_text
 
 __all__ = ["machine", "markdown", "write"]
 
@@ -127,7 +128,7 @@ def _summary_rows(summaries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    with path.open("w", newline="") as handle:
+    with atomic_path(path) as temporary, temporary.open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
@@ -182,7 +183,8 @@ def _plots(
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
         fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
+        with atomic_path(out / name) as temporary:
+            fig.savefig(temporary, dpi=110)
         plt.close(fig)
         written.append(out / name)
 
@@ -210,7 +212,8 @@ def _plots(
         ax.set_title(scenario)
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "tradeoff.png", dpi=110)
+    with atomic_path(out / "tradeoff.png") as temporary:
+        fig.savefig(temporary, dpi=110)
     plt.close(fig)
     written.append(out / "tradeoff.png")
     return written
@@ -235,7 +238,7 @@ def write(out: Path, rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> li
             for s in summaries
         ],
     }
-    (out / "results.json").write_text(jsonio.dumps(document, indent=1))
-    (out / "results.md").write_text(markdown(summaries))
+    atomic_write_text(out / "results.json", jsonio.dumps(document, indent=1))
+    atomic_write_text(out / "results.md", markdown(summaries))
     written = [out / name for name in ("episodes.csv", "summary.csv", "results.json", "results.md")]
     return written + _plots(out, rows, summaries)

@@ -303,3 +303,52 @@ def test_sampled_data_row_keeps_the_next_instant_brakeable(seed, u_max, clearanc
     assert d_next >= ds - 1e-9
     s_next = -(x_next @ v_next) / d_next
     assert s_next <= np.sqrt(2.0 * b * (d_next - ds)) + 1e-9
+
+
+def test_extreme_magnitudes_are_refused_or_filtered_never_passed_through():
+    """1e155 m/s made (77)'s row overflow to NaN, which was dropped as a row that cannot
+    bind: the input passed unchecked. Past LIMITS the call is refused; up to them the
+    row stays finite and acts."""
+    from auv_marl.cbf import LIMITS
+
+    base = dict(
+        u_nom=np.zeros(3),
+        position=np.array([100.0, 0.0, 0.0]),
+        obstacle_positions=np.zeros((1, 3)),
+        obstacle_velocities=np.zeros((1, 3)),
+    )
+    with pytest.raises(ValueError, match=r"velocity = \[-1e\+155, 0.0, 0.0\] is out of range"):
+        safety_filter(velocity=np.array([-1e155, 0.0, 0.0]), **base)
+    fast = safety_filter(velocity=np.array([-LIMITS["velocity"], 0.0, 0.0]), **base)
+    assert fast.status != "passthrough" and fast.u[0] > 0  # braking, away from it
+    assert np.isfinite(fast.barrier).all()
+    far = dict(base, position=np.array([LIMITS["position"] / 2, 0.0, 0.0]))
+    assert safety_filter(velocity=np.zeros(3), **far).status == "passthrough"
+
+
+def test_at_the_exact_centre_the_push_out_has_a_defined_direction():
+    centre = dict(
+        u_nom=np.zeros(3),
+        position=np.zeros(3),
+        obstacle_positions=np.zeros((1, 3)),
+        obstacle_velocities=np.zeros((1, 3)),
+    )
+    moving = safety_filter(velocity=np.array([0.0, 2.0, 0.0]), **centre)
+    assert moving.status == "fallback"
+    np.testing.assert_allclose(moving.u, [0.0, 10.0, 0.0])  # out the way it is moving
+    still = safety_filter(velocity=np.zeros(3), **centre)
+    np.testing.assert_allclose(still.u, [0.0, 0.0, -10.0])  # up, towards the surface
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("u_max", True), ("alpha", False), ("u_max", np.bool_(True)), ("alpha", "0.1")],
+)
+def test_booleans_and_strings_are_not_numbers_here(name, value):
+    args = (np.zeros(3), np.array([50.0, 0, 0]), np.zeros(3), np.zeros((1, 3)), np.zeros((1, 3)))
+    with pytest.raises(ValueError, match=f"{name} = .* is invalid: expected a real number"):
+        safety_filter(*args, **{name: value})
+    with pytest.raises(ValueError, match="position has dtype bool"):
+        safety_filter(np.zeros(3), np.ones(3, dtype=bool), *args[2:])
+    numpy_scalars = safety_filter(*args, u_max=np.float32(10.0), alpha=np.int64(1))
+    assert numpy_scalars.status == "passthrough"

@@ -1,0 +1,103 @@
+"""Run folders: a non-empty --out is refused unless --overwrite (which removes only what
+the previous run's manifest lists), every file is written atomically, and the manifest
+says what ran, and whether it completed, was interrupted or failed."""
+
+import json
+
+import pytest
+
+from auv_marl import __version__
+from auv_marl.cli import main as cli_main
+from auv_marl.runs import (
+    MANIFEST,
+    RunFolder,
+    RunFolderError,
+    atomic_path,
+    atomic_write_text,
+    read_manifest,
+)
+
+RUN = ["run", "--scenario", "paper_nominal", "--policy", "zero", "--seed", "3"]
+
+
+def test_a_run_folder_records_what_ran_and_what_it_wrote(tmp_path):
+    out = tmp_path / "run"
+    assert cli_main([*RUN, "--out", str(out)]) == 0
+    manifest = json.loads((out / MANIFEST).read_text())  # strict JSON
+    assert manifest["status"] == "complete" and manifest["seeds"] == [3]
+    assert manifest["command"].startswith("auv-marl run --scenario paper_nominal")
+    assert manifest["auv_marl_version"] == __version__
+    assert manifest["started"] <= manifest["ended"]
+    assert set(manifest["files"]) == {
+        "trajectories_3d.png", "positions.png", "rates.png", "metrics.json"
+    }  # fmt: skip
+    assert read_manifest(out)["status"] == "complete"
+
+
+def test_a_non_empty_out_is_refused_and_overwrite_replaces_the_previous_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli_main([*RUN, "--out", str(out)]) == 0
+    (out / "my_notes.txt").write_text("mine")
+    (out / "positions.png").write_bytes(b"stale")  # as if from an older run
+    capsys.readouterr()
+    assert cli_main([*RUN, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {out} is not empty" in err and "--overwrite" in err
+    assert (out / "positions.png").read_bytes() == b"stale"  # nothing touched
+    assert cli_main([*RUN, "--out", str(out), "--overwrite"]) == 0
+    assert (out / "my_notes.txt").read_text() == "mine"  # not the previous run's: kept
+    assert (out / "positions.png").read_bytes()[:4] == b"\x89PNG"
+    assert read_manifest(out)["status"] == "complete"
+
+
+def test_an_interrupted_run_says_so_and_readers_refuse_it(tmp_path, monkeypatch, capsys):
+    import auv_marl.cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(auv_marl.cli, "rollout", interrupted)
+    out = tmp_path / "run"
+    assert cli_main([*RUN, "--out", str(out)]) == 130
+    assert "auv-marl: interrupted" in capsys.readouterr().err
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["status"] == "interrupted" and manifest["ended"] is not None
+    with pytest.raises(RunFolderError, match="its run is interrupted"):
+        read_manifest(out)
+
+
+def test_a_failed_run_records_the_error(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(RuntimeError), RunFolder(out, "test"):
+        raise RuntimeError("the solver ran away")
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["status"] == "failed"
+    assert manifest["error"] == "RuntimeError: the solver ran away"
+
+
+def test_atomic_writes_leave_the_old_file_or_the_new_one(tmp_path):
+    target = tmp_path / "results.json"
+    atomic_write_text(target, "old")
+    with pytest.raises(OSError), atomic_path(target) as temporary:
+        temporary.write_text("half of the new")
+        raise OSError("disk full")
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json"]  # no temporary left
+
+
+def test_the_benchmark_refuses_a_non_empty_out_before_running_anything(tmp_path, capsys):
+    out = tmp_path / "bench"
+    out.mkdir()
+    (out / "results.md").write_text("an earlier benchmark")
+    argv = ["benchmark", "--suite", "quick", "--scenarios", "paper", "--seeds", "1",
+            "--policies", "nominal", "--no-progress", "--out", str(out)]  # fmt: skip
+    assert cli_main(argv) == 2
+    assert "is not empty" in capsys.readouterr().err
+    assert not (out / MANIFEST).exists()
+
+
+def test_a_file_as_out_is_refused(tmp_path):
+    path = tmp_path / "file"
+    path.write_text("x")
+    with pytest.raises(RunFolderError, match="a file, not a folder"):
+        RunFolder(path, "test").start()
