@@ -97,12 +97,14 @@ class RunFolder:
         path: the folder (created if missing).
         command: the command line, as the user would type it again.
         overwrite: replace a previous run in a non-empty folder (else it is refused).
+        resume: continue the run in the folder, which must hold a manifest of a run that
+            did not complete (``previous`` is that manifest; its files are kept).
         seeds: the run's seeds, recorded.
         settings: anything else worth recording (plain data).
 
     Raises:
-        RunFolderError: the folder is not empty and ``overwrite`` is False, or the path
-            is a file.
+        RunFolderError: the folder is not empty and neither ``overwrite`` nor ``resume``
+            is given, the path is a file, or there is nothing to resume.
     """
 
     def __init__(
@@ -111,11 +113,16 @@ class RunFolder:
         command: str,
         *,
         overwrite: bool = False,
+        resume: bool = False,
         seeds: Sequence[int] | None = None,
         settings: dict[str, Any] | None = None,
     ) -> None:
+        if overwrite and resume:
+            raise RunFolderError("--overwrite and --resume exclude each other: pick one")
         self.path = Path(path)
         self.overwrite = overwrite
+        self.resume = resume
+        self.previous: dict[str, Any] | None = None
         self.written: list[str] = []
         self.started = False
         from auv_marl import __version__
@@ -141,6 +148,8 @@ class RunFolder:
             return self
         if self.path.exists() and not self.path.is_dir():
             raise RunFolderError(f"--out {self.path}: a file, not a folder")
+        if self.resume:
+            return self._resume()
         entries = sorted(p.name for p in self.path.iterdir()) if self.path.is_dir() else []
         if entries and not self.overwrite:
             shown = ", ".join(entries[:5]) + (", ..." if len(entries) > 5 else "")
@@ -151,6 +160,27 @@ class RunFolder:
         if entries:
             self._clear_previous()
         self.path.mkdir(parents=True, exist_ok=True)
+        self._write_manifest()
+        self.started = True
+        return self
+
+    def _resume(self) -> RunFolder:
+        manifest = self.path / MANIFEST
+        if not manifest.is_file():
+            raise RunFolderError(f"--resume: {self.path} holds no {MANIFEST}: nothing to resume")
+        try:
+            previous = jsonio.loads(manifest.read_text())
+            status = previous["status"]
+        except (ValueError, KeyError, TypeError) as err:
+            raise RunFolderError(f"--resume: {manifest} is unreadable ({err})") from err
+        if status == "complete":
+            raise RunFolderError(
+                f"--resume: the run in {self.path} is complete: nothing to resume "
+                "(--overwrite runs it again)"
+            )
+        self.previous = dict(previous)
+        self.written = [str(name) for name in previous.get("files", [])]
+        self.manifest["resumed"] = {"started": previous.get("started"), "status": status}
         self._write_manifest()
         self.started = True
         return self

@@ -10,12 +10,14 @@ every analytic policy, plus the two learned rows when ``--checkpoint`` is given.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from auv_marl import jsonio
 from auv_marl.baselines import policies, suites
 from auv_marl.baselines.policies import UnknownPolicyError
 from auv_marl.baselines.runner import CellError
@@ -62,6 +64,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--overwrite",
         action="store_true",
         help="replace the run in a non-empty --out (else it is refused)",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="finish the interrupted run in --out: the cells it completed are not run again "
+        "(the same suite, policies, seeds and checkpoint)",
     )
     parser.add_argument(
         "--import",
@@ -146,18 +154,70 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     if args.like_learned:
         names = _like_learned(names, args.checkpoint, suite)
     command = "auv-marl benchmark " + " ".join(argv if argv is not None else sys.argv[2:])
-    settings = {"suite": suite.name, "policies": names, "checkpoint": args.checkpoint}
+    settings = {
+        "suite": suite.name,
+        "policies": names,
+        "scenarios": [case.scenario for case in suite.cases],
+        "checkpoint": args.checkpoint,
+    }
     folder = RunFolder(
-        args.out, command, overwrite=args.overwrite, seeds=list(suite.seeds), settings=settings
+        args.out,
+        command,
+        overwrite=args.overwrite,
+        resume=args.resume,
+        seeds=list(suite.seeds),
+        settings=settings,
     ).start()  # before the episodes: a non-empty --out is refused at once
+    done: list[dict[str, Any]] = []
+    if folder.previous is not None:
+        done = _resumable(folder, settings, list(suite.seeds))
     with folder:
-        return _run_into(folder, args, suite, names, command)
+        return _run_into(folder, args, suite, names, command, done)
+
+
+CELLS = "cells.jsonl"
+"""The run folder's record of the cells done so far, one JSON row a line (--resume)."""
+
+
+def _resumable(folder: RunFolder, settings: dict[str, Any], seeds: list[int]) -> list[dict]:
+    """The rows an interrupted run completed, if it ran what this one asks."""
+    previous = folder.previous or {}
+    if previous.get("settings") != settings or previous.get("seeds") != seeds:
+        raise ValueError(
+            f"--resume: {folder.path} holds a run of {previous.get('settings')} with seeds "
+            f"{previous.get('seeds')}; this command asks {settings} with seeds {seeds}"
+        )
+    path = folder.path / CELLS
+    rows = []
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                row = jsonio.loads(line)
+            except ValueError:
+                continue  # a line cut by the interruption: that cell runs again
+            # NaN was written as null (strict JSON); the figures are numbers or NaN
+            rows.append({k: math.nan if v is None else v for k, v in row.items()})
+    return rows
 
 
 def _run_into(
-    folder: RunFolder, args: argparse.Namespace, suite: Any, names: list[str], command: str
+    folder: RunFolder,
+    args: argparse.Namespace,
+    suite: Any,
+    names: list[str],
+    command: str,
+    done: list[dict[str, Any]],
 ) -> int:
     from auv_marl.baselines import report, runner
+
+    record = folder.path / CELLS
+    folder.record([record])
+
+    def keep(row: dict[str, Any]) -> None:  # each cell as it completes, for --resume
+        with record.open("a") as handle:
+            handle.write(jsonio.dumps(row, indent=None) + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
 
     started = time.perf_counter()
     rows = runner.run_suite(
@@ -166,7 +226,9 @@ def _run_into(
         checkpoint=args.checkpoint,
         workers=args.workers,
         progress=not args.no_progress,
+        on_result=keep,
         imports=args.imports,
+        done=done,
     )
     elapsed = time.perf_counter() - started
     meta: dict[str, Any] = {

@@ -31,9 +31,9 @@ import functools
 import importlib
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,7 +48,15 @@ from auv_marl.rewards import EFFORT
 from auv_marl.simulation import Simulation
 from auv_marl.wrappers import CBFShield
 
-__all__ = ["Cell", "CellError", "cells", "import_modules", "run_episode", "run_suite"]
+__all__ = [
+    "Cell",
+    "CellError",
+    "cell_key",
+    "cells",
+    "import_modules",
+    "run_episode",
+    "run_suite",
+]
 
 
 class CellError(RuntimeError):
@@ -180,6 +188,10 @@ def _filter_figures(env: Any, policy: Any, shielded: bool) -> tuple[float, float
 
 
 def _init_worker(imports: Sequence[str]) -> None:
+    # Ctrl-C and a supervisor's SIGINT are the main process's to handle: it terminates
+    # the workers (a worker of the terminal's process group would otherwise print a
+    # traceback of its own)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # One thread per worker: the workers already fill the cores, and a fixed thread
     # count keeps torch's inference bit for bit the same in every process.
     os.environ["OMP_NUM_THREADS"] = "1"
@@ -211,8 +223,14 @@ def _run_cell(cell: Cell, checkpoint: str | None) -> dict[str, Any]:
         ) from err
 
 
-def _run_indexed(index: int, cell: Cell, checkpoint: str | None) -> tuple[int, dict[str, Any]]:
+def _run_indexed(task: tuple[int, Cell, str | None]) -> tuple[int, dict[str, Any]]:
+    index, cell, checkpoint = task
     return index, _run_cell(cell, checkpoint)
+
+
+def cell_key(row: dict[str, Any]) -> tuple[str, str, int]:
+    """A cell's identity in a row of figures: (policy, scenario, seed)."""
+    return str(row["policy"]), str(row["scenario"]), int(row["seed"])
 
 
 def run_suite(
@@ -223,6 +241,7 @@ def run_suite(
     progress: bool = True,
     on_result: Callable[[dict[str, Any]], None] | None = None,
     imports: Sequence[str] = (),
+    done: Sequence[dict[str, Any]] = (),
 ) -> list[dict[str, Any]]:
     """Every cell of ``suite`` for ``policy_names``, in table order (see :func:`cells`).
 
@@ -235,6 +254,11 @@ def run_suite(
         imports: modules that register the user's own policies or scenarios; they are
             imported here and in every worker (spawned workers do not inherit what the
             calling script registered at run time).
+        done: rows of cells already run (a resumed run): those cells are not run again.
+
+    Ctrl-C or SIGINT stops it within a second or two: the workers are terminated (the
+    running cells are lost, the finished ones were given to ``on_result``) and the
+    KeyboardInterrupt propagates.
 
     Raises:
         baselines.policies.UnknownPolicyError: an unknown policy name.
@@ -258,23 +282,32 @@ def run_suite(
         raise ValueError(f"workers = {workers!r} is invalid: expected an integer >= 0")
     todo = cells(suite, policy_names)
     results: list[dict[str, Any] | None] = [None] * len(todo)
-    bar = tqdm(total=len(todo), desc=f"benchmark {suite.name}", unit="ep", disable=not progress)
+    finished = {cell_key(row): row for row in done}
+    for index, cell in enumerate(todo):
+        results[index] = finished.get((cell.policy, cell.case.scenario, cell.seed))
+    tasks = [(i, cell, checkpoint) for i, cell in enumerate(todo) if results[i] is None]
+    bar = tqdm(
+        total=len(todo),
+        initial=len(todo) - len(tasks),
+        desc=f"benchmark {suite.name}",
+        unit="ep",
+        disable=not progress,
+    )
     try:
-        if workers == 0:
-            for index, cell in enumerate(todo):
-                results[index] = _run_cell(cell, checkpoint)
-                _done(bar, results[index], on_result)
+        if workers == 0 or not tasks:
+            for task in tasks:
+                index, row = _run_indexed(task)
+                results[index] = row
+                _done(bar, row, on_result)
         else:
             context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(
-                workers, mp_context=context, initializer=_init_worker, initargs=(tuple(imports),)
+            # a multiprocessing Pool, not a ProcessPoolExecutor: leaving its block
+            # terminates the workers at once, so an interrupt does not wait for the cells
+            # already queued (26-41 s in the full suite)
+            with context.Pool(
+                min(workers, len(tasks)), initializer=_init_worker, initargs=(tuple(imports),)
             ) as pool:
-                futures = [
-                    pool.submit(_run_indexed, index, cell, checkpoint)
-                    for index, cell in enumerate(todo)
-                ]
-                for future in as_completed(futures):
-                    index, row = future.result()
+                for index, row in pool.imap_unordered(_run_indexed, tasks):
                     results[index] = row
                     _done(bar, row, on_result)
     finally:

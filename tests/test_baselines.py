@@ -145,16 +145,19 @@ def test_solver_failures_are_counted_and_the_episode_completes(fail_solver):
     assert row["fallbacks"] > 0 and row["env_steps"] > 0
 
 
-def test_a_broken_policy_is_an_error_that_names_its_cell(capsys):
+def test_a_broken_policy_is_an_error_that_names_its_cell(capsys, tmp_path):
     suite = Suite("t", (Case("test_open_water"),), (4,))
     with pytest.raises(CellError, match=r"'test_nan' on 'test_open_water' with seed 4.*NaN"):
         run_suite(suite, ["test_nan"], workers=0, progress=False)
     # the spawned worker knows test_nan only through --import
+    out = tmp_path / "bench"
     code = cli_main(
         ["benchmark", "--policies", "test_nan", "--scenarios", "test_open_water", "--workers",
-         "1", "--no-progress", "--import", "tests.benchmark_plugins"]
+         "1", "--no-progress", "--import", "tests.benchmark_plugins", "--out", str(out)]
     )  # fmt: skip
     assert code == 2 and "'test_nan' on 'test_open_water'" in capsys.readouterr().err
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "failed" and "test_nan" in manifest["error"]
 
 
 def test_random_policy_is_seeded():

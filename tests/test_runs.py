@@ -101,3 +101,68 @@ def test_a_file_as_out_is_refused(tmp_path):
     path.write_text("x")
     with pytest.raises(RunFolderError, match="a file, not a folder"):
         RunFolder(path, "test").start()
+
+
+BENCH = ["benchmark", "--suite", "quick", "--scenarios", "random_field", "--seeds", "2",
+         "--policies", "nominal,apf,expert", "--no-progress"]  # fmt: skip
+
+
+def _episodes(out):
+    rows = json.loads((out / "results.json").read_text())["episodes"]
+    return [{k: v for k, v in row.items() if k != "wall_ms_per_step"} for row in rows]
+
+
+SLOW = [*BENCH[:6], "8", *BENCH[7:]]  # 24 cells: seconds of work after the first one
+
+
+def test_sigint_to_the_benchmark_stops_it_at_once_and_resume_finishes_it(tmp_path):
+    """SIGINT to the main process only (as a supervisor sends it): the workers are
+    terminated within seconds, the completed cells are kept, the manifest says
+    interrupted; --resume runs only the rest, and the rows equal an uninterrupted run's."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    reference = tmp_path / "reference"
+    assert cli_main([*SLOW, "--workers", "0", "--out", str(reference)]) == 0
+    out = tmp_path / "interrupted"
+    command = [sys.executable, "-m", "auv_marl.cli", *SLOW, "--workers", "2", "--out", str(out)]
+    slow = dict(os.environ, OMP_NUM_THREADS="1")
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=slow)
+    cells = out / "cells.jsonl"
+    deadline = time.monotonic() + 120
+    while not (cells.is_file() and cells.read_text().count("\n") >= 1):
+        assert process.poll() is None and time.monotonic() < deadline, process.stderr.read()
+        time.sleep(0.05)
+    os.kill(process.pid, signal.SIGINT)
+    sent = time.monotonic()
+    _, err = process.communicate(timeout=30)
+    assert time.monotonic() - sent < 5.0
+    if process.returncode == 0:  # a machine so fast that the run outpaced the signal
+        pytest.skip("every cell finished before SIGINT arrived")
+    assert process.returncode == 130 and b"auv-marl: interrupted" in err
+    assert json.loads((out / MANIFEST).read_text())["status"] == "interrupted"
+    kept = [line for line in cells.read_text().splitlines() if line.strip()]
+    assert 1 <= len(kept) < 24
+    assert cli_main([*SLOW, "--workers", "1", "--out", str(out), "--resume"]) == 0
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["status"] == "complete" and manifest["resumed"]["status"] == "interrupted"
+    assert _episodes(out) == _episodes(reference)
+
+
+def test_resume_refuses_a_complete_run_and_another_command(tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert cli_main([*BENCH, "--workers", "0", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert cli_main([*BENCH, "--workers", "0", "--out", str(out), "--resume"]) == 2
+    assert "is complete: nothing to resume" in capsys.readouterr().err
+    manifest = json.loads((out / MANIFEST).read_text())
+    manifest["status"] = "interrupted"
+    (out / MANIFEST).write_text(json.dumps(manifest))
+    other = [*BENCH[:-2], "nominal", "--no-progress"]
+    assert cli_main([*other, "--workers", "0", "--out", str(out), "--resume"]) == 2
+    assert "this command asks" in capsys.readouterr().err
+    assert cli_main([*BENCH, "--out", str(out), "--resume", "--overwrite"]) == 2
+    assert "exclude each other" in capsys.readouterr().err
