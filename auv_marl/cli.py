@@ -90,14 +90,16 @@ OVERWRITE_HELP = "replace the run in a non-empty --out (else it is refused)"
 
 
 def _interrupt_on_sigterm() -> None:
-    """SIGTERM (a supervisor's stop) ends a run as Ctrl-C does: the run folder's manifest
-    says interrupted and the exit status is 130."""
+    """SIGTERM and SIGINT (a supervisor's stop) end a run as Ctrl-C does: the run
+    folder's manifest says interrupted and the exit status is 130. SIGINT is taken even
+    when the shell started the run as a background job (which leaves it ignored)."""
 
     def interrupt(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
     with contextlib.suppress(ValueError):  # not the main thread: an embedding app's loop
         signal.signal(signal.SIGTERM, interrupt)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _command(argv: Sequence[str] | None) -> str:

@@ -125,6 +125,7 @@ class RunFolder:
         self.previous: dict[str, Any] | None = None
         self.written: list[str] = []
         self.started = False
+        self._before: set[str] = set()
         from auv_marl import __version__
 
         self.manifest: dict[str, Any] = {
@@ -160,6 +161,7 @@ class RunFolder:
         if entries:
             self._clear_previous()
         self.path.mkdir(parents=True, exist_ok=True)
+        self._before = {p.name for p in self.path.iterdir()}  # the user's, left alone
         self._write_manifest()
         self.started = True
         return self
@@ -180,6 +182,7 @@ class RunFolder:
             )
         self.previous = dict(previous)
         self.written = [str(name) for name in previous.get("files", [])]
+        self._before = set()  # what the interrupted run left is this run's too
         self.manifest["resumed"] = {"started": previous.get("started"), "status": status}
         self._write_manifest()
         self.started = True
@@ -223,6 +226,14 @@ class RunFolder:
             raise ValueError(f"status = {status!r} is invalid: expected one of {STATUSES[1:]}")
         self.manifest["status"] = status
         self.manifest["ended"] = _now()
+        # everything the run put into the folder, whether or not it was recorded: an
+        # interrupted run's files are listed too, so that --overwrite can remove them
+        if self.path.is_dir():
+            self.written += [
+                p.name
+                for p in self.path.iterdir()
+                if p.name not in self._before and p.name != MANIFEST and not p.name.startswith(".")
+            ]
         if error is not None:
             self.manifest["error"] = error
         self._write_manifest()

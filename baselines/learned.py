@@ -33,6 +33,7 @@ from auv_marl import jsonio
 from auv_marl.config import EnvConfig
 from auv_marl.env import MultiAUVEnv
 from auv_marl.observations import FRAMES, OBSERVATION_VERSION, HeadingFrame
+from auv_marl.runs import RunFolderError, read_manifest
 
 __all__ = ["Checkpoint", "CheckpointError", "LearnedPolicy", "load_sb3"]
 
@@ -94,6 +95,10 @@ class Checkpoint:
                 f"checkpoint = {str(path)!r}: no such file (training/train.py writes "
                 "OUT/model.zip, training/rllib_train.py OUT/checkpoint)"
             )
+        try:  # a run folder's manifest (none: a folder from before manifests, or by hand)
+            read_manifest(self.path.parent)
+        except RunFolderError as err:
+            raise CheckpointError(f"checkpoint = {str(path)!r}: {err}") from None
         config = self.path.parent / "config.json"
         if not config.is_file():
             raise CheckpointError(

@@ -322,3 +322,40 @@ def test_init_and_resume_refuse_a_model_of_another_observation_layout(tmp_path):
         TrainOptions(resume=str(model))
     config.write_text(json.dumps({**current, "observation_slot_order": "barrier"}))
     assert TrainOptions(resume=str(model)).resume == str(model)
+
+
+def test_a_training_run_folder_is_refused_when_not_empty_and_an_interrupted_one_is_marked(
+    tmp_path, monkeypatch, capsys
+):
+    """train.py writes model.zip and config.json together, after training; an interrupted
+    run leaves no config that a reader could pair with an older model, its manifest says
+    interrupted, and the benchmark's loader refuses the folder."""
+    from stable_baselines3 import PPO
+
+    from auv_marl.baselines.learned import Checkpoint, CheckpointError
+    from auv_marl.training import train as train_script
+
+    out = tmp_path / "run"
+    argv = ["--scenario", "consensus_rl", "--total-timesteps", "200", *TINY, "--no-progress",
+            "--eval-freq", "200", "--out", str(out)]  # fmt: skip
+    assert train_script.main(argv) == 0
+    manifest = jsonio.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "complete"
+    assert {"model.zip", "config.json", "checkpoints"} <= set(manifest["files"])
+    Checkpoint(out / "model.zip")  # a complete run: taken
+    capsys.readouterr()
+    assert train_script.main(argv) == 2
+    assert "is not empty" in capsys.readouterr().err
+
+    def interrupted(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(PPO, "learn", interrupted)
+    assert train_script.main([*argv, "--overwrite"]) == 130
+    assert "train.py: interrupted" in capsys.readouterr().err
+    assert jsonio.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    assert not (out / "model.zip").exists() and not (out / "config.json").exists()
+    (out / "config.json").write_text((out / "checkpoints" / "config.json").read_text())
+    (out / "model.zip").write_bytes(b"as if left by hand")
+    with pytest.raises(CheckpointError, match="its run is interrupted"):
+        Checkpoint(out / "model.zip")

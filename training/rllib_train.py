@@ -35,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from auv_marl import jsonio
 from auv_marl.cli import HelpFormatter
 from auv_marl.observations import OBSERVATION_VERSION
+from auv_marl.runs import RunFolder, RunFolderError, atomic_write_text
 
 CHECKPOINT = "checkpoint"
 """The checkpoint's folder inside ``--out``."""
@@ -122,6 +123,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="RLlib's seed (env runners, torch)")
     parser.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
     parser.add_argument("--out", required=True, help="the run's folder")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run in a non-empty --out (else it is refused)",
+    )
     args = parser.parse_args(argv)
     for name in ("iterations", "train_batch_size", "minibatch_size", "epochs", "checkpoint_every"):
         value = getattr(args, name)
@@ -172,48 +178,71 @@ def main(argv: list[str] | None = None) -> int:
     if unreachable is not None:  # ray.init would wait for it without end
         print(f"rllib_train.py: error: --address {args.address}: {unreachable}", file=sys.stderr)
         return 2
+    folder = RunFolder(
+        out,
+        "python training/rllib_train.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        overwrite=args.overwrite,
+        seeds=[args.seed],
+        settings={"scenario": args.scenario, "shield": args.shield},
+    )
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # one torch thread per runner process
     try:
+        folder.start()  # a non-empty --out is refused before Ray starts
         ray.init(address=args.address, include_dashboard=False, log_to_driver=False)
+    except RunFolderError as err:
+        print(f"rllib_train.py: error: {err}", file=sys.stderr)
+        return 2
     except (ConnectionError, RuntimeError, ValueError) as err:
+        folder.finish("failed", f"ray.init: {err}")
         print(f"rllib_train.py: error: --address {args.address}: {err}", file=sys.stderr)
         return 2
     try:
-        algo = config.build_algo()
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(
-            jsonio.dumps(
-                {
-                    "options": options,
-                    "observation_version": OBSERVATION_VERSION,
-                    "observation_slot_order": env_config.obstacles.slot_order,
-                }
-            )
-        )
-        progress: list[dict[str, Any]] = []
-        start = time.perf_counter()
-        for iteration in range(args.iterations):
-            began = time.perf_counter()
-            result = algo.train()
-            now = time.perf_counter()
-            row = summarise(result, iteration, now - start, now - began)
-            progress.append(row)
-            (out / "progress.json").write_text(jsonio.dumps(progress))
-            agents = env_config.n_agents
-            print(
-                f"iteration {iteration + 1}/{args.iterations}: {row['env_steps']} env steps "
-                f"in {row['iteration_seconds']:.1f} s ({row['env_steps_per_s'] * agents:.0f} "
-                f"agent-steps/s with the update), return {row['episode_return_mean']:.4g}, "
-                f"final error {row.get('auv_marl/final_error', math.nan):.3g} m",
-                flush=True,
-            )
-            if (iteration + 1) % args.checkpoint_every == 0 or iteration + 1 == args.iterations:
-                algo.save_to_path(str(out / CHECKPOINT))
-        algo.stop()
+        with folder:
+            _train(config, folder, args, options, env_config)
+    except KeyboardInterrupt:
+        print(f"rllib_train.py: interrupted; {out}/manifest.json says so", file=sys.stderr)
+        return 130
     finally:
         ray.shutdown()
     print(f"wrote {out / CHECKPOINT} (benchmark it: auv-marl benchmark --checkpoint ...)")
     return 0
+
+
+def _train(
+    config: Any, folder: RunFolder, args: argparse.Namespace, options: dict, env_config: Any
+) -> None:
+    out = folder.path
+    algo = config.build_algo()
+    atomic_write_text(
+        out / "config.json",
+        jsonio.dumps(
+            {
+                "options": options,
+                "observation_version": OBSERVATION_VERSION,
+                "observation_slot_order": env_config.obstacles.slot_order,
+            }
+        ),
+    )
+    progress: list[dict[str, Any]] = []
+    start = time.perf_counter()
+    for iteration in range(args.iterations):
+        began = time.perf_counter()
+        result = algo.train()
+        now = time.perf_counter()
+        row = summarise(result, iteration, now - start, now - began)
+        progress.append(row)
+        atomic_write_text(out / "progress.json", jsonio.dumps(progress))
+        agents = env_config.n_agents
+        print(
+            f"iteration {iteration + 1}/{args.iterations}: {row['env_steps']} env steps "
+            f"in {row['iteration_seconds']:.1f} s ({row['env_steps_per_s'] * agents:.0f} "
+            f"agent-steps/s with the update), return {row['episode_return_mean']:.4g}, "
+            f"final error {row.get('auv_marl/final_error', math.nan):.3g} m",
+            flush=True,
+        )
+        if (iteration + 1) % args.checkpoint_every == 0 or iteration + 1 == args.iterations:
+            algo.save_to_path(str(out / CHECKPOINT))
+    algo.stop()
 
 
 if __name__ == "__main__":

@@ -47,6 +47,7 @@ from auv_marl.baselines.learned import load_sb3
 from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
+from auv_marl.runs import RunFolder, atomic_path, atomic_write_text
 from auv_marl.training.common import (
     add_env_arguments,
     build_config,
@@ -138,6 +139,7 @@ class TrainOptions:
     init: str | None = None
     config: str | None = None
     progress: bool = True
+    overwrite: bool = False
     n_steps: int | None = None
     batch_size: int | None = None
     frame: str = "heading"
@@ -386,10 +388,26 @@ def warm_up_critic(
             parameter.requires_grad_(True)
 
 
-def train(options: TrainOptions) -> Path:
-    """Train and save; returns OUT/model.zip."""
+def train(options: TrainOptions, command: str | None = None) -> Path:
+    """Train and save into the run folder OUT (refused if not empty, unless
+    ``options.overwrite``; auv_marl.runs); returns OUT/model.zip.
+
+    OUT/model.zip and OUT/config.json are written together, after training; the
+    periodic checkpoints in OUT/checkpoints/ have their own config.json from the start.
+    """
     out = Path(options.out)
-    out.mkdir(parents=True, exist_ok=True)
+    folder = RunFolder(
+        out,
+        command or "python training/train.py " + " ".join(sys.argv[1:]),
+        overwrite=options.overwrite,
+        seeds=[options.seed],
+        settings={"algo": options.algo, "scenario": options.scenario},
+    ).start()
+    with folder:
+        return _train(options, out)
+
+
+def _train(options: TrainOptions, out: Path) -> Path:
     resolved = options.settings()
     config = build_config(
         options.scenario, options.comm_mode, options.decision_interval, resolved["reward"]
@@ -457,7 +475,11 @@ def train(options: TrainOptions) -> Path:
         imitation = jsonio.loads(init_config.read_text(), allow_constants=True).get("imitation")
         if imitation is not None:
             written["imitation"] = imitation
-    (out / "config.json").write_text(jsonio.dumps(written))
+    # the checkpoints' config now (for --resume from one of them); the run's own, beside
+    # model.zip, once the model is saved: an interrupted run leaves no config.json that a
+    # reader could take for a finished model's
+    (out / "checkpoints").mkdir(exist_ok=True)
+    atomic_write_text(out / "checkpoints" / "config.json", jsonio.dumps(written))
     metrics = EnvMetricsCallback(options, config, eval_every(options), out / "evaluations.json")
     checkpoints = CheckpointCallback(
         save_freq=max(options.checkpoint_freq // env.num_envs, 1),
@@ -478,7 +500,9 @@ def train(options: TrainOptions) -> Path:
         tb_log_name=options.algo,
     )
     path = out / "model.zip"
-    model.save(path)
+    with atomic_path(path) as temporary:
+        model.save(temporary)
+    atomic_write_text(out / "config.json", jsonio.dumps(written))
     if not metrics.history or metrics.history[-1]["timesteps"] < model.num_timesteps:
         metrics.evaluate()  # the final policy's metrics
     _plot_learning_curve(metrics.history, out / "learning_curve.png")
@@ -582,6 +606,11 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         default=True,
         help="SB3's progress bar (--no-progress: off)",
     )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run in a non-empty --out (else it is refused)",
+    )
     args = parser.parse_args(argv)
     return TrainOptions(**{k.replace("-", "_"): v for k, v in vars(args).items()})
 
@@ -593,10 +622,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"train.py: error: {err}", file=sys.stderr)
         return 2
     try:
-        path = train(options)
-    except ValueError as err:  # what only building the model shows (--init, SB3 settings)
+        path = train(options, "python training/train.py " + " ".join(argv or sys.argv[1:]))
+    except ValueError as err:  # a non-empty --out; what only building the model shows
         print(f"train.py: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(
+            f"train.py: interrupted; {options.out}/manifest.json says so, and the "
+            "checkpoints so far are in its checkpoints/",
+            file=sys.stderr,
+        )
+        return 130
     print(f"saved {path} and {path.parent / 'config.json'}")
     return 0
 
