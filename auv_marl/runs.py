@@ -217,7 +217,7 @@ class RunFolder:
         """Note files written into the folder (relative or absolute paths)."""
         root = self.path.resolve()
         for path in paths:
-            resolved = (self.path / path).resolve() if not Path(path).is_absolute() else Path(path)
+            resolved = (self.path / path).resolve()  # (an absolute path stays itself)
             self.written.append(str(resolved.relative_to(root)))
 
     def finish(self, status: str, error: str | None = None) -> None:
