@@ -160,6 +160,10 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         "scenarios": [case.scenario for case in suite.cases],
         "checkpoint": args.checkpoint,
     }
+    if args.checkpoint is not None and any(policies.get(n).learned for n in names):
+        from auv_marl.baselines import runner
+
+        _ = runner._checkpoint(args.checkpoint).model  # a bad checkpoint: refused before --out
     folder = RunFolder(
         args.out,
         command,

@@ -74,6 +74,12 @@ def load_sb3(algorithm: Any, path: str | Path, **kwargs: Any) -> Any:
     return algorithm.load(path, custom_objects=custom or None, **kwargs)
 
 
+def _scenario_names() -> list[str]:
+    import auv_marl
+
+    return auv_marl.scenarios.names()
+
+
 class CheckpointError(ValueError):
     """The checkpoint cannot be used: missing, unreadable, or not for this environment."""
 
@@ -108,6 +114,8 @@ class Checkpoint:
             )
         try:
             data = jsonio.loads(config.read_text(), allow_constants=True)
+            if not isinstance(data, dict) or not isinstance(data.get("options"), dict):
+                raise TypeError("expected an object with an object 'options'")
             options = data["options"]
             # files of the first layout carry no version
             self.observation_version = data.get("observation_version", 1)
@@ -120,6 +128,20 @@ class Checkpoint:
             interval = options.get("decision_interval")
         except (json.JSONDecodeError, KeyError, TypeError) as err:
             raise CheckpointError(f"{config}: unreadable training options ({err!r})") from err
+        version = self.observation_version
+        if isinstance(version, bool) or not isinstance(version, int):
+            raise CheckpointError(
+                f"{config}: observation_version = {version!r}, expected an integer"
+            )
+        scenario = options.get("scenario")
+        if scenario is not None and scenario not in _scenario_names():
+            raise CheckpointError(
+                f"{config}: scenario = {scenario!r} is not a registered scenario "
+                f"(expected one of {_scenario_names()})"
+            )
+        shield = options.get("shield", False)
+        if not isinstance(shield, bool):
+            raise CheckpointError(f"{config}: shield = {shield!r}, expected true or false")
         if self.observation_version != OBSERVATION_VERSION:
             raise CheckpointError(
                 f"{config}: trained on observation layout v{self.observation_version}, but "
@@ -150,8 +172,12 @@ class Checkpoint:
             raise CheckpointError(
                 f"{config}: comm_mode = {self.comm_mode!r}, expected one of {COMM_MODES}"
             )
-        if interval is not None and (isinstance(interval, bool) or not isinstance(interval, int)):
-            raise CheckpointError(f"{config}: decision_interval = {interval!r}, expected an int")
+        if interval is not None and (
+            isinstance(interval, bool) or not isinstance(interval, int) or interval < 1
+        ):
+            raise CheckpointError(
+                f"{config}: decision_interval = {interval!r}, expected an integer >= 1"
+            )
         self.decision_interval: int | None = interval
         if interval is None:  # train.py's default: the training scenario's own interval
             scenario = options.get("scenario")
@@ -196,8 +222,10 @@ class Checkpoint:
             try:
                 self._model = load_sb3(algorithm, self.path, device="cpu")
             except Exception as err:  # SB3 raises many kinds for a bad zip
+                first = (str(err).strip().splitlines() or [type(err).__name__])[0]
                 raise CheckpointError(
-                    f"checkpoint = {str(self.path)!r}: SB3 cannot load it as {self.algo} ({err})"
+                    f"checkpoint = {str(self.path)!r}: SB3 cannot load it as {self.algo} "
+                    f"({type(err).__name__}: {first})"
                 ) from err
         return self._model
 

@@ -82,10 +82,17 @@ def evaluate(
         )
     if episodes < 1:
         raise ValueError(f"--episodes {episodes} is invalid: expected an integer >= 1")
-    options = load_options(model_path)
     from auv_marl.baselines.learned import Checkpoint
 
-    checkpoint = Checkpoint(model_path)  # refuses another observation layout (a ValueError)
+    # every check of the checkpoint and its config.json first (CheckpointError, a
+    # ValueError naming the file): layout, version, scenario, modes, types
+    checkpoint = Checkpoint(model_path)
+    options = load_options(model_path)
+    if options.get("scenario") is None:
+        raise ValueError(
+            f"{Path(model_path).parent / 'config.json'}: no options.scenario (evaluate.py "
+            "rebuilds the training env from it)"
+        )
     config = build_config(
         options["scenario"], options["comm_mode"], options["decision_interval"], options["reward"]
     )

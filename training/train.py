@@ -644,9 +644,12 @@ def load_options(model: str | Path) -> dict[str, Any]:
     config = Path(model).parent / "config.json"
     if not config.is_file():
         raise ValueError(f"{config}: missing (it is written beside model.zip by train.py)")
-    data = jsonio.loads(config.read_text(), allow_constants=True)
-    options: dict[str, Any] = dict(data["options"])
-    options["reward"] = dict(data.get("settings", {}).get("reward", {}))
+    try:
+        data = jsonio.loads(config.read_text(), allow_constants=True)
+        options: dict[str, Any] = dict(data["options"])
+        options["reward"] = dict(data.get("settings", {}).get("reward", {}))
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise ValueError(f"{config}: unreadable training options ({err!r})") from err
     return options
 
 
