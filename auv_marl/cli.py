@@ -26,7 +26,7 @@ from auv_marl import jsonio
 from auv_marl.metrics import communication_reduction
 from auv_marl.policies import NominalIETPolicy
 from auv_marl.rollout import Policy, Run, rollout
-from auv_marl.runs import RunFolder, RunFolderError, atomic_write_text
+from auv_marl.runs import OVERWRITE_HELP, RunFolder, RunFolderError, atomic_write_text
 from auv_marl.scenarios import UnknownScenarioError
 
 POLICIES = ("nominal", "expert", "zero", "random")
@@ -84,9 +84,6 @@ def _write(run: Run, env: auv_marl.MultiAUVEnv, out: Path) -> list[Path]:
     paths = save_run_figures(run, out, obstacles if len(obstacles) else None)
     metrics = atomic_write_text(out / "metrics.json", jsonio.dumps(run.metrics))
     return [*paths, metrics]
-
-
-OVERWRITE_HELP = "replace the run in a non-empty --out (else it is refused)"
 
 
 def _interrupt_on_sigterm() -> None:

@@ -32,6 +32,7 @@ from auv_marl import jsonio
 
 __all__ = [
     "MANIFEST",
+    "OVERWRITE_HELP",
     "RunFolder",
     "RunFolderError",
     "atomic_path",
@@ -40,6 +41,8 @@ __all__ = [
 ]
 
 MANIFEST = "manifest.json"
+OVERWRITE_HELP = "replace the run in a non-empty --out (else it is refused)"
+"""The ``--overwrite`` flag's help, the same in every tool that writes a run folder."""
 STATUSES = ("running", "complete", "interrupted", "failed")
 
 

@@ -22,7 +22,7 @@ from auv_marl.baselines import policies, suites
 from auv_marl.baselines.policies import UnknownPolicyError
 from auv_marl.baselines.runner import CellError
 from auv_marl.baselines.suites import UnknownSuiteError
-from auv_marl.runs import RunFolder
+from auv_marl.runs import OVERWRITE_HELP, RunFolder
 
 __all__ = ["CellError", "UnknownPolicyError", "UnknownSuiteError", "add_arguments", "run"]
 
@@ -60,11 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--workers", type=int, default=None, help="processes (default: CPUs; 0 = this process)"
     )
     parser.add_argument("--out", type=Path, default=Path("bench_out"), help="output folder")
-    parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the run in a non-empty --out (else it is refused)",
-    )
+    parser.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     parser.add_argument(
         "--resume",
         action="store_true",

@@ -17,6 +17,7 @@ from auv_marl.wrappers import CBFShield
 
 __all__ = [
     "COMM_MODES",
+    "add_client_arguments",
     "add_env_arguments",
     "build_config",
     "check_env_options",
@@ -53,6 +54,20 @@ def add_env_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:
         help=f"one of {FRAMES}: the policy sees and acts in the world frame or in each "
         "agent's own heading frame (auv_marl.observations.HeadingFrame: invariant to the "
         "path's heading)",
+    )
+
+
+def add_client_arguments(parser: argparse.ArgumentParser, scenario: str) -> None:
+    """The options rllib_train.py and torchrl_mappo.py share: ``--scenario`` (default
+    ``scenario``), ``--shield`` and ``--comm-mode`` (the two modes the benchmark's loader
+    runs; default the scenario's)."""
+    parser.add_argument("--scenario", default=scenario, help="auv-marl scenario")
+    parser.add_argument("--shield", action="store_true", help="train under the CBF shield")
+    parser.add_argument(
+        "--comm-mode",
+        choices=("event", "learned"),
+        default=None,
+        help="communication mode (default: the scenario's)",
     )
 
 

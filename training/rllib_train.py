@@ -35,7 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from auv_marl import jsonio
 from auv_marl.cli import HelpFormatter
 from auv_marl.observations import OBSERVATION_VERSION
-from auv_marl.runs import RunFolder, RunFolderError, atomic_write_text
+from auv_marl.runs import OVERWRITE_HELP, RunFolder, RunFolderError, atomic_write_text
+from auv_marl.training.common import add_client_arguments
 
 CHECKPOINT = "checkpoint"
 """The checkpoint's folder inside ``--out``."""
@@ -96,14 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="rllib_train.py", description=__doc__.split("\n")[0], formatter_class=HelpFormatter
     )
-    parser.add_argument("--scenario", default="consensus_rl", help="auv-marl scenario")
-    parser.add_argument("--shield", action="store_true", help="train under the CBF shield")
-    parser.add_argument(
-        "--comm-mode",
-        choices=("event", "learned"),
-        default=None,
-        help="communication mode (default: the scenario's)",
-    )
+    add_client_arguments(parser, "consensus_rl")
     parser.add_argument("--iterations", type=int, default=20, help="training iterations")
     parser.add_argument(
         "--num-env-runners", type=int, default=1, help="env-runner actors (0: this process)"
@@ -123,11 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="RLlib's seed (env runners, torch)")
     parser.add_argument("--checkpoint-every", type=int, default=10, help="iterations")
     parser.add_argument("--out", required=True, help="the run's folder")
-    parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the run in a non-empty --out (else it is refused)",
-    )
+    parser.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     args = parser.parse_args(argv)
     for name in ("iterations", "train_batch_size", "minibatch_size", "epochs", "checkpoint_every"):
         value = getattr(args, name)

@@ -40,6 +40,8 @@ from tqdm import tqdm
 from auv_marl import jsonio
 from auv_marl.cli import HelpFormatter
 from auv_marl.integrations.torchrl import GROUP, make_env
+from auv_marl.runs import atomic_path, atomic_write_text
+from auv_marl.training.common import add_client_arguments
 
 
 @dataclass(frozen=True)
@@ -207,8 +209,9 @@ def train(options: MappoOptions, out: Path | None = None, progress: bool = True)
         bar.set_postfix(reward=f"{row['reward_per_agent_step']:.3g}")
         if out is not None:  # every iteration, so an interrupted run keeps what it did
             out.mkdir(parents=True, exist_ok=True)
-            (out / "metrics.json").write_text(jsonio.dumps(history))
-            torch.save(actor.state_dict(), out / "policy.pt")
+            atomic_write_text(out / "metrics.json", jsonio.dumps(history))
+            with atomic_path(out / "policy.pt") as temporary:
+                torch.save(actor.state_dict(), temporary)
     bar.close()
     collector.shutdown()
     env.close()
@@ -220,14 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="torchrl_mappo.py", description=__doc__.split("\n")[0], formatter_class=HelpFormatter
     )
-    parser.add_argument("--scenario", default=defaults.scenario, help="auv-marl scenario")
-    parser.add_argument("--shield", action="store_true", help="train under the CBF shield")
-    parser.add_argument(
-        "--comm-mode",
-        choices=("event", "learned"),
-        default=None,
-        help="communication mode (default: the scenario's)",
-    )
+    add_client_arguments(parser, defaults.scenario)
     parser.add_argument(
         "--iterations", type=int, default=defaults.iterations, help="collect-and-update rounds"
     )

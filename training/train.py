@@ -47,7 +47,7 @@ from auv_marl.baselines.learned import load_sb3
 from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
-from auv_marl.runs import RunFolder, atomic_path, atomic_write_text
+from auv_marl.runs import OVERWRITE_HELP, RunFolder, atomic_path, atomic_write_text
 from auv_marl.training.common import (
     add_env_arguments,
     build_config,
@@ -606,11 +606,7 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         default=True,
         help="SB3's progress bar (--no-progress: off)",
     )
-    parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the run in a non-empty --out (else it is refused)",
-    )
+    parser.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     args = parser.parse_args(argv)
     return TrainOptions(**{k.replace("-", "_"): v for k, v in vars(args).items()})
 
