@@ -32,13 +32,7 @@ import numpy as np
 
 from auv_marl._jit import njit
 
-__all__ = ["TriggerTerms", "consensus_disagreement", "trigger_terms", "window_tables"]
-
-
-def window_tables(steps_per_period: int, window_steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """(in_window, window_start) per phase 0 .. steps_per_period - 1 of a period, bool."""
-    phase = np.arange(steps_per_period)
-    return phase < window_steps, phase == 0
+__all__ = ["TriggerTerms", "consensus_disagreement", "trigger_terms"]
 
 
 @njit

@@ -15,12 +15,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
+
+import numpy as np
 
 from auv_marl import solvers
 
 __all__ = [
+    "AGENT_LIMIT",
+    "LENGTH_LIMIT",
+    "OBSTACLE_LIMIT",
+    "SPEED_LIMIT",
+    "STEP_LIMIT",
+    "TIME_LIMIT",
     "CBFConfig",
     "CommsConfig",
     "ConfigError",
@@ -38,6 +48,36 @@ __all__ = [
 
 _STEP_TOL = 1e-9
 
+LENGTH_LIMIT = 1e6
+"""Largest length a config takes (positions, distances, radii, ranges), m: 1000 km,
+beyond any AUV mission, and far enough from float overflow that squared distances and
+barrier values stay finite."""
+SPEED_LIMIT = 1e4
+"""Largest speed a config takes (vehicle bound, leader, obstacles), m/s (or rad/s)."""
+ACCELERATION_LIMIT = 1e6
+"""Largest acceleration bound, m/s^2 (or rad/s^2)."""
+SMALLEST_BOUND = 1e-6
+"""Smallest velocity or input bound, and smallest physics step (s): below it the bounds'
+reciprocals (braking distances, observation scales) overflow."""
+TIME_LIMIT = 1e7
+"""Longest time a config takes (episode, periods, delays), s: about 116 days."""
+STEP_LIMIT = 10**9
+"""Most physics steps in an episode (max_time / dt)."""
+RATE_LIMIT = 1e6
+"""Largest rate or gain (damping, decay sigma, residual gains, CBF alpha), in its unit."""
+WEIGHT_LIMIT = 1e9
+"""Largest reward weight, trigger weight or threshold scale."""
+AGENT_LIMIT = 1024
+"""Most followers n (the consensus and the pairwise barrier rows grow as n^2)."""
+OBSTACLE_LIMIT = 10_000
+"""Most obstacles m (fixed plus random)."""
+SLOT_LIMIT = 1024
+"""Most obstacle slots in an observation (``ObstacleConfig.max_observed``)."""
+COUNT_LIMIT = 10**9
+"""Largest other integer setting (intervals in steps, iteration limits)."""
+SCALE_RANGE = (1e-3, 1e6)
+"""Range of the observation scales (``EnvConfig.position_scale``, ``velocity_scale``)."""
+
 
 class ConfigError(ValueError):
     """A configuration value is out of its valid range."""
@@ -54,40 +94,68 @@ def replace_fields(instance: Any, changes: dict[str, Any], what: str) -> Any:
     return dataclasses.replace(instance, **changes) if changes else instance
 
 
-def _fail(owner: str, name: str, value: Any, valid: str) -> None:
+def _fail(owner: str, name: str, value: Any, valid: str) -> NoReturn:
     raise ConfigError(f"{owner}.{name} = {value!r} is invalid: expected {valid}")
 
 
-def _finite(owner: str, name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        _fail(owner, name, value, "a finite number")
+def _store(config: Any, name: str, value: Any) -> None:
+    """Set a frozen config's field to its checked, normalised value (a Python float, int,
+    bool, str or tuple: numpy scalars and arrays are taken and converted)."""
+    object.__setattr__(config, name, value)
 
 
-def _positive(owner: str, name: str, value: float) -> None:
-    _finite(owner, name, value)
-    if value <= 0:
-        _fail(owner, name, value, "a value > 0")
+def _interval(low: float, high: float, low_open: bool, unit: str) -> str:
+    left = "(" if low_open else "["
+    suffix = f" {unit}" if unit else ""
+    return f"a finite number in {left}{low:g}, {high:g}]{suffix}"
 
 
-def _non_negative(owner: str, name: str, value: float) -> None:
-    _finite(owner, name, value)
-    if value < 0:
-        _fail(owner, name, value, "a value >= 0")
+def _number(
+    owner: str,
+    name: str,
+    value: Any,
+    low: float,
+    high: float,
+    *,
+    low_open: bool = False,
+    unit: str = "",
+) -> float:
+    """``value`` as a float, if it is a real number (numpy scalars included, bools not) in
+    the interval from ``low`` (excluded with ``low_open``) to ``high``."""
+    valid = _interval(low, high, low_open, unit)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        _fail(owner, name, value, valid)
+    try:
+        number = float(value) + 0.0  # (+ 0.0: -0.0 is 0.0, for rng.uniform(0, x) and repr)
+    except (OverflowError, TypeError, ValueError):
+        _fail(owner, name, value, valid)
+    if not math.isfinite(number) or number > high or number < low or (low_open and number == low):
+        _fail(owner, name, value, valid)
+    return number
 
 
-def _integer(owner: str, name: str, value: int, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        _fail(owner, name, value, f"an integer >= {minimum}")
+def _count(owner: str, name: str, value: Any, minimum: int, maximum: int) -> int:
+    """``value`` as an int, if it is an integer (numpy integers included, bools not) in
+    [minimum, maximum]."""
+    if (
+        isinstance(value, (bool, np.bool_))
+        or not isinstance(value, numbers.Integral)
+        or not minimum <= int(value) <= maximum
+    ):
+        _fail(owner, name, value, f"an integer in [{minimum}, {maximum}]")
+    return int(value)
 
 
-def _flag(owner: str, name: str, value: bool) -> None:
-    if not isinstance(value, bool):
+def _flag(owner: str, name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
         _fail(owner, name, value, "True or False")
+    return bool(value)
 
 
-def _choice(owner: str, name: str, value: str, choices: tuple[str, ...]) -> None:
-    if value not in choices:
+def _choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in choices:
         _fail(owner, name, value, f"one of {choices}")
+    return str(value)
 
 
 def _whole_steps(owner: str, name: str, value: float, step: float) -> int:
@@ -99,11 +167,51 @@ def _whole_steps(owner: str, name: str, value: float, step: float) -> int:
     return int(steps)
 
 
-def _vector(owner: str, name: str, value: Any, length: int) -> None:
-    if len(value) != length:
-        _fail(owner, name, value, f"a sequence of {length} numbers")
-    for item in value:
-        _finite(owner, name, item)
+def _sequence(owner: str, name: str, value: Any, valid: str) -> list[Any]:
+    """The items of a sequence (a tuple, list or 1-D+ array), or fail with ``valid``."""
+    if isinstance(value, (str, bytes, dict)) or not isinstance(value, (Sequence, np.ndarray)):
+        _fail(owner, name, value, valid)
+    return list(value)
+
+
+def _vector(
+    owner: str, name: str, value: Any, length: int | None, bound: float, unit: str = ""
+) -> tuple[float, ...]:
+    """``value`` as a tuple of floats, if it is a sequence of ``length`` (any length when
+    None) real numbers in [-bound, bound]."""
+    count = f"{length} " if length is not None else ""
+    valid = f"a sequence of {count}finite numbers in [{-bound:g}, {bound:g}]"
+    if unit:
+        valid += f" {unit}"
+    items = _sequence(owner, name, value, valid)
+    if length is not None and len(items) != length:
+        _fail(owner, name, value, valid)
+    numbers_ = []
+    for item in items:
+        if isinstance(item, (bool, np.bool_)) or not isinstance(item, numbers.Real):
+            _fail(owner, name, value, valid)
+        try:
+            number = float(item)
+        except (OverflowError, TypeError, ValueError):
+            _fail(owner, name, value, valid)
+        if not math.isfinite(number) or abs(number) > bound:
+            _fail(owner, name, value, valid)
+        numbers_.append(number)
+    return tuple(numbers_)
+
+
+def _matrix(
+    owner: str, name: str, value: Any, width: int | None, bound: float
+) -> tuple[tuple[float, ...], ...]:
+    """``value`` as a tuple of rows (:func:`_vector` each, of ``width`` items)."""
+    valid = "a sequence of rows of finite numbers"
+    rows = _sequence(owner, name, value, valid)
+    return tuple(_vector(owner, f"{name}[{k}]", row, width, bound) for k, row in enumerate(rows))
+
+
+def _instance(owner: str, name: str, value: Any, kind: type) -> None:
+    if not isinstance(value, kind):
+        _fail(owner, name, value, f"a {kind.__name__}")
 
 
 RESIDUALS = ("zero", "damping", "nonlinear")
@@ -136,15 +244,23 @@ class DynamicsConfig:
 
     def __post_init__(self) -> None:
         owner = "DynamicsConfig"
-        _positive(owner, "dt", self.dt)
-        _positive(owner, "delay", self.delay)
-        _whole_steps(owner, "delay", self.delay, self.dt)
-        _positive(owner, "v_max", self.v_max)
-        _positive(owner, "u_max", self.u_max)
-        _choice(owner, "residual", self.residual, RESIDUALS)
-        _non_negative(owner, "damping", self.damping)
-        _non_negative(owner, "drag", self.drag)
-        _non_negative(owner, "restoring", self.restoring)
+        _store(self, "dt", _number(owner, "dt", self.dt, SMALLEST_BOUND, 1.0, unit="s"))
+        delay = _number(owner, "delay", self.delay, 0.0, TIME_LIMIT, low_open=True, unit="s")
+        _store(self, "delay", delay)
+        if _whole_steps(owner, "delay", self.delay, self.dt) < 1:
+            _fail(owner, "delay", self.delay, f"at least one physics step ({self.dt} s)")
+        for name, high, unit in (
+            ("v_max", SPEED_LIMIT, "m/s"),
+            ("u_max", ACCELERATION_LIMIT, "m/s^2"),
+        ):
+            _store(
+                self,
+                name,
+                _number(owner, name, getattr(self, name), SMALLEST_BOUND, high, unit=unit),
+            )
+        _store(self, "residual", _choice(owner, "residual", self.residual, RESIDUALS))
+        for name in ("damping", "drag", "restoring"):
+            _store(self, name, _number(owner, name, getattr(self, name), 0.0, RATE_LIMIT))
 
     @property
     def delay_steps(self) -> int:
@@ -199,15 +315,35 @@ class TrajectoryConfig:
 
     def __post_init__(self) -> None:
         owner = "TrajectoryConfig"
-        _choice(owner, "kind", self.kind, TRAJECTORIES)
-        _positive(owner, "radius", self.radius)
-        _positive(owner, "period", self.period)
-        _positive(owner, "speed", self.speed)
-        _finite(owner, "climb_rate", self.climb_rate)
-        _finite(owner, "depth_offset", self.depth_offset)
-        _vector(owner, "origin", self.origin, 3)
-        _finite(owner, "heading", self.heading)
-        _positive(owner, "lane_spacing", self.lane_spacing)
+        _store(self, "kind", _choice(owner, "kind", self.kind, TRAJECTORIES))
+        for name, low, high, unit in (
+            ("radius", 0.0, LENGTH_LIMIT, "m"),
+            ("period", 0.0, TIME_LIMIT, "s"),
+            ("speed", 0.0, SPEED_LIMIT, "m/s"),
+            ("lane_spacing", 0.0, LENGTH_LIMIT, "m"),
+        ):
+            value = _number(owner, name, getattr(self, name), low, high, low_open=True, unit=unit)
+            _store(self, name, value)
+        for name, bound, unit in (
+            ("climb_rate", SPEED_LIMIT, "m/s"),
+            ("depth_offset", LENGTH_LIMIT, "m"),
+            ("heading", RATE_LIMIT, "rad"),
+        ):
+            _store(self, name, _number(owner, name, getattr(self, name), -bound, bound, unit=unit))
+        _store(self, "origin", _vector(owner, "origin", self.origin, 3, LENGTH_LIMIT, "m"))
+        if self.kind in ("helix", "figure_eight"):
+            # The leader's speed in the plane is about 2 pi radius / period (the figure
+            # eight's peak is at most twice that).
+            speed = 4.0 * math.pi * self.radius / self.period
+            if speed > SPEED_LIMIT:
+                _fail(
+                    owner,
+                    "period",
+                    self.period,
+                    f">= 4 pi radius / {SPEED_LIMIT:g} m/s = "
+                    f"{4.0 * math.pi * self.radius / SPEED_LIMIT:g} s for radius "
+                    f"{self.radius:g} m (a leader faster than {SPEED_LIMIT:g} m/s)",
+                )
 
 
 TOPOLOGIES = ("all_pinned", "chain", "mixed_tree", "ring_one_pin", "custom")
@@ -231,13 +367,19 @@ class TopologyConfig:
 
     def __post_init__(self) -> None:
         owner = "TopologyConfig"
-        _choice(owner, "preset", self.preset, TOPOLOGIES)
-        custom_given = self.adjacency is not None or self.pinning is not None
+        _store(self, "preset", _choice(owner, "preset", self.preset, TOPOLOGIES))
         if self.preset == "custom":
             if self.adjacency is None or self.pinning is None:
                 _fail(owner, "preset", self.preset, "adjacency and pinning both given")
-        elif custom_given:
-            _fail(owner, "adjacency", self.adjacency, 'None unless preset == "custom"')
+        else:
+            for name in ("adjacency", "pinning"):
+                if getattr(self, name) is not None:
+                    _fail(owner, name, getattr(self, name), 'None unless preset == "custom"')
+            return
+        # Numbers here; 0 or 1 and a spanning tree are checked by topology.build_graph,
+        # the n x n shape by EnvConfig.
+        _store(self, "adjacency", _matrix(owner, "adjacency", self.adjacency, None, WEIGHT_LIMIT))
+        _store(self, "pinning", _vector(owner, "pinning", self.pinning, None, WEIGHT_LIMIT))
 
 
 COMM_MODES = ("event", "periodic", "continuous", "learned")
@@ -276,20 +418,27 @@ class CommsConfig:
 
     def __post_init__(self) -> None:
         owner = "CommsConfig"
-        _choice(owner, "mode", self.mode, COMM_MODES)
-        _positive(owner, "period", self.period)
-        _positive(owner, "window", self.window)
-        if self.window > self.period:
-            _fail(owner, "window", self.window, f"omega <= T = {self.period} s")
-        _non_negative(owner, "beta1", self.beta1)
-        _non_negative(owner, "beta2", self.beta2)
-        _non_negative(owner, "sigma", self.sigma)
+        _store(self, "mode", _choice(owner, "mode", self.mode, COMM_MODES))
+        period = _number(owner, "period", self.period, 0.0, TIME_LIMIT, low_open=True, unit="s")
+        _store(self, "period", period)
+        window = _number(owner, "window", self.window, 0.0, TIME_LIMIT, low_open=True, unit="s")
+        if window > period:
+            _fail(owner, "window", self.window, f"omega <= T = {period} s")
+        _store(self, "window", window)
+        for name in ("beta1", "beta2"):
+            _store(self, name, _number(owner, name, getattr(self, name), 0.0, WEIGHT_LIMIT))
+        _store(self, "sigma", _number(owner, "sigma", self.sigma, 0.0, RATE_LIMIT, unit="1/s"))
         if self.threshold_divisor is not None:
-            _positive(owner, "threshold_divisor", self.threshold_divisor)
-        _integer(owner, "periodic_interval", self.periodic_interval, minimum=1)
-        _non_negative(owner, "near_obstacle_radius", self.near_obstacle_radius)
-        _flag(owner, "force_window_start", self.force_window_start)
-        _flag(owner, "near_obstacle_braking", self.near_obstacle_braking)
+            divisor = _number(owner, "threshold_divisor", self.threshold_divisor, 1e-9, 1e9)
+            _store(self, "threshold_divisor", divisor)
+        interval = _count(owner, "periodic_interval", self.periodic_interval, 1, COUNT_LIMIT)
+        _store(self, "periodic_interval", interval)
+        radius = _number(
+            owner, "near_obstacle_radius", self.near_obstacle_radius, 0.0, LENGTH_LIMIT, unit="m"
+        )
+        _store(self, "near_obstacle_radius", radius)
+        for name in ("force_window_start", "near_obstacle_braking"):
+            _store(self, name, _flag(owner, name, getattr(self, name)))
 
 
 @dataclass(frozen=True)
@@ -311,12 +460,23 @@ class ObstacleSpec:
 
     def __post_init__(self) -> None:
         owner = "ObstacleSpec"
-        _vector(owner, "centre", self.centre, 3)
-        _positive(owner, "safety_distance", self.safety_distance)
-        _vector(owner, "velocity", self.velocity, 3)
-        _vector(owner, "amplitude", self.amplitude, 3)
-        _positive(owner, "period", self.period)
-        _finite(owner, "phase", self.phase)
+        _store(self, "centre", _vector(owner, "centre", self.centre, 3, LENGTH_LIMIT, "m"))
+        distance = _number(
+            owner,
+            "safety_distance",
+            self.safety_distance,
+            0.0,
+            LENGTH_LIMIT,
+            low_open=True,
+            unit="m",
+        )
+        _store(self, "safety_distance", distance)
+        _store(self, "velocity", _vector(owner, "velocity", self.velocity, 3, SPEED_LIMIT, "m/s"))
+        _store(self, "amplitude", _vector(owner, "amplitude", self.amplitude, 3, LENGTH_LIMIT, "m"))
+        _store(self, "period", _number(owner, "period", self.period, 1e-3, TIME_LIMIT, unit="s"))
+        _store(
+            self, "phase", _number(owner, "phase", self.phase, -RATE_LIMIT, RATE_LIMIT, unit="rad")
+        )
 
     @property
     def speed_bound(self) -> float:
@@ -350,16 +510,28 @@ class RandomObstacleFieldConfig:
 
     def __post_init__(self) -> None:
         owner = "RandomObstacleFieldConfig"
-        _integer(owner, "count", self.count, minimum=1)
-        _vector(owner, "time_range", self.time_range, 2)
-        if not 0 <= self.time_range[0] <= self.time_range[1]:
+        _store(self, "count", _count(owner, "count", self.count, 1, OBSTACLE_LIMIT))
+        times = _vector(owner, "time_range", self.time_range, 2, TIME_LIMIT, "s")
+        if not 0 <= times[0] <= times[1]:
             _fail(owner, "time_range", self.time_range, "0 <= start <= end")
-        _non_negative(owner, "lateral_spread", self.lateral_spread)
-        _vector(owner, "safety_distance_range", self.safety_distance_range, 2)
-        if not 0 < self.safety_distance_range[0] <= self.safety_distance_range[1]:
+        _store(self, "time_range", times)
+        spread = _number(owner, "lateral_spread", self.lateral_spread, 0.0, LENGTH_LIMIT, unit="m")
+        _store(self, "lateral_spread", spread)
+        distances = _vector(
+            owner, "safety_distance_range", self.safety_distance_range, 2, LENGTH_LIMIT, "m"
+        )
+        if not 0 < distances[0] <= distances[1]:
             _fail(owner, "safety_distance_range", self.safety_distance_range, "0 < low <= high")
-        _non_negative(owner, "max_speed", self.max_speed)
-        _non_negative(owner, "start_clearance", self.start_clearance)
+        _store(self, "safety_distance_range", distances)
+        _store(
+            self,
+            "max_speed",
+            _number(owner, "max_speed", self.max_speed, 0.0, SPEED_LIMIT, unit="m/s"),
+        )
+        clearance = _number(
+            owner, "start_clearance", self.start_clearance, 0.0, LENGTH_LIMIT, unit="m"
+        )
+        _store(self, "start_clearance", clearance)
 
 
 SLOT_ORDERS = ("distance", "barrier")
@@ -387,12 +559,22 @@ class ObstacleConfig:
 
     def __post_init__(self) -> None:
         owner = "ObstacleConfig"
-        for spec in self.obstacles:
-            if not isinstance(spec, ObstacleSpec):
-                _fail(owner, "obstacles", spec, "ObstacleSpec items")
-        _positive(owner, "sensing_range", self.sensing_range)
-        _integer(owner, "max_observed", self.max_observed, minimum=0)
-        _choice(owner, "slot_order", self.slot_order, SLOT_ORDERS)
+        specs = _sequence(owner, "obstacles", self.obstacles, "a sequence of ObstacleSpec")
+        for k, spec in enumerate(specs):
+            _instance(owner, f"obstacles[{k}]", spec, ObstacleSpec)
+        _store(self, "obstacles", tuple(specs))
+        if self.random_field is not None:
+            _instance(owner, "random_field", self.random_field, RandomObstacleFieldConfig)
+        if self.count > OBSTACLE_LIMIT:
+            _fail(owner, "obstacles", f"{self.count} obstacles", f"at most {OBSTACLE_LIMIT} in all")
+        sensing = _number(
+            owner, "sensing_range", self.sensing_range, 0.0, LENGTH_LIMIT, low_open=True, unit="m"
+        )
+        _store(self, "sensing_range", sensing)
+        _store(
+            self, "max_observed", _count(owner, "max_observed", self.max_observed, 0, SLOT_LIMIT)
+        )
+        _store(self, "slot_order", _choice(owner, "slot_order", self.slot_order, SLOT_ORDERS))
 
     @property
     def count(self) -> int:
@@ -437,10 +619,14 @@ class RewardConfig:
         owner = "RewardConfig"
         weights = ("tracking", "control_effort", "broadcast", "collision", "safety_margin")
         for name in (*weights, "shield_correction", "neighbour_tracking"):
-            _non_negative(owner, name, getattr(self, name))
-        _positive(owner, "margin", self.margin)
-        if not isinstance(self.charge_forced_broadcasts, bool):
-            _fail(owner, "charge_forced_broadcasts", self.charge_forced_broadcasts, "a bool")
+            _store(self, name, _number(owner, name, getattr(self, name), 0.0, WEIGHT_LIMIT))
+        _store(
+            self,
+            "margin",
+            _number(owner, "margin", self.margin, 0.0, LENGTH_LIMIT, low_open=True, unit="m"),
+        )
+        charge = _flag(owner, "charge_forced_broadcasts", self.charge_forced_broadcasts)
+        _store(self, "charge_forced_broadcasts", charge)
 
 
 @dataclass(frozen=True)
@@ -456,9 +642,11 @@ class InitialStateConfig:
 
     def __post_init__(self) -> None:
         owner = "InitialStateConfig"
-        _flag(owner, "relative_to_leader", self.relative_to_leader)
-        _vector(owner, "low", self.low, 10)
-        _vector(owner, "high", self.high, 10)
+        _store(
+            self, "relative_to_leader", _flag(owner, "relative_to_leader", self.relative_to_leader)
+        )
+        _store(self, "low", _vector(owner, "low", self.low, 10, LENGTH_LIMIT))
+        _store(self, "high", _vector(owner, "high", self.high, 10, LENGTH_LIMIT))
         for k, (lo, hi) in enumerate(zip(self.low, self.high, strict=True)):
             if lo > hi:
                 _fail(owner, f"low[{k}]", lo, f"<= high[{k}] = {hi}")
@@ -499,18 +687,30 @@ class CBFConfig:
 
     def __post_init__(self) -> None:
         owner = "CBFConfig"
-        _positive(owner, "alpha", self.alpha)
-        _choice(owner, "input_bound", self.input_bound, INPUT_BOUNDS)
-        _finite(owner, "agent_share", self.agent_share)
-        if not 0.0 < self.agent_share <= 1.0:
-            _fail(owner, "agent_share", self.agent_share, "a value in (0, 1]")
-        _positive(owner, "tolerance", self.tolerance)
-        _positive(owner, "slack_weight", self.slack_weight)
-        _integer(owner, "max_iter", self.max_iter, minimum=1)
-        _flag(owner, "closed_form", self.closed_form)
-        _flag(owner, "sampled_data", self.sampled_data)
-        if self.solver not in solvers.names():
+        _store(self, "alpha", _number(owner, "alpha", self.alpha, 0.0, RATE_LIMIT, low_open=True))
+        _store(self, "input_bound", _choice(owner, "input_bound", self.input_bound, INPUT_BOUNDS))
+        share = _number(owner, "agent_share", self.agent_share, 0.0, 1.0, low_open=True)
+        _store(self, "agent_share", share)
+        _store(self, "tolerance", _number(owner, "tolerance", self.tolerance, 1e-12, 1.0))
+        _store(self, "slack_weight", _number(owner, "slack_weight", self.slack_weight, 1e-6, 1e12))
+        _store(self, "max_iter", _count(owner, "max_iter", self.max_iter, 1, COUNT_LIMIT))
+        _store(self, "closed_form", _flag(owner, "closed_form", self.closed_form))
+        _store(self, "sampled_data", _flag(owner, "sampled_data", self.sampled_data))
+        if not isinstance(self.solver, str) or self.solver not in solvers.names():
             _fail(owner, "solver", self.solver, f"one of {solvers.names()}")
+        _store(self, "solver", str(self.solver))
+
+
+_SUB_CONFIGS: dict[str, type] = {
+    "dynamics": DynamicsConfig,
+    "trajectory": TrajectoryConfig,
+    "topology": TopologyConfig,
+    "comms": CommsConfig,
+    "obstacles": ObstacleConfig,
+    "reward": RewardConfig,
+    "initial_state": InitialStateConfig,
+    "cbf": CBFConfig,
+}
 
 
 @dataclass(frozen=True)
@@ -544,12 +744,26 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         owner = "EnvConfig"
-        _integer(owner, "n_agents", self.n_agents, minimum=1)
-        _positive(owner, "max_time", self.max_time)
-        _integer(owner, "decision_interval", self.decision_interval, minimum=1)
-        _flag(owner, "terminate_on_collision", self.terminate_on_collision)
+        for name, kind in _SUB_CONFIGS.items():
+            _instance(owner, name, getattr(self, name), kind)
+        _store(self, "n_agents", _count(owner, "n_agents", self.n_agents, 1, AGENT_LIMIT))
+        max_time = _number(
+            owner, "max_time", self.max_time, 0.0, TIME_LIMIT, low_open=True, unit="s"
+        )
+        _store(self, "max_time", max_time)
+        interval = _count(owner, "decision_interval", self.decision_interval, 1, COUNT_LIMIT)
+        _store(self, "decision_interval", interval)
+        terminate = _flag(owner, "terminate_on_collision", self.terminate_on_collision)
+        _store(self, "terminate_on_collision", terminate)
         dt = self.dynamics.dt
-        _whole_steps(owner, "max_time", self.max_time, dt)
+        steps = _whole_steps(owner, "max_time", self.max_time, dt)
+        if not 1 <= steps <= STEP_LIMIT:
+            _fail(
+                owner,
+                "max_time",
+                self.max_time,
+                f"between one physics step ({dt} s) and {STEP_LIMIT} steps ({STEP_LIMIT * dt:g} s)",
+            )
         _whole_steps("CommsConfig", "period", self.comms.period, dt)
         _whole_steps("CommsConfig", "window", self.comms.window, dt)
         if self.dynamics.delay >= self.comms.window:
@@ -560,13 +774,21 @@ class EnvConfig:
                 f"omega > tau = {self.dynamics.delay} s (the paper requires tau < omega)",
             )
         if self.formation_offsets is not None:
-            if len(self.formation_offsets) != self.n_agents:
+            offsets = _matrix(owner, "formation_offsets", self.formation_offsets, 5, LENGTH_LIMIT)
+            if len(offsets) != self.n_agents:
                 _fail(owner, "formation_offsets", self.formation_offsets, f"{self.n_agents} rows")
-            for row in self.formation_offsets:
-                _vector(owner, "formation_offsets", row, 5)
-        _non_negative(owner, "agent_collision_distance", self.agent_collision_distance)
-        _positive(owner, "position_scale", self.position_scale)
-        _positive(owner, "velocity_scale", self.velocity_scale)
+            _store(self, "formation_offsets", offsets)
+        distance = _number(
+            owner,
+            "agent_collision_distance",
+            self.agent_collision_distance,
+            0.0,
+            LENGTH_LIMIT,
+            unit="m",
+        )
+        _store(self, "agent_collision_distance", distance)
+        for name in ("position_scale", "velocity_scale"):
+            _store(self, name, _number(owner, name, getattr(self, name), *SCALE_RANGE))
         if self.topology.preset == "custom":
             # Shape checks here, graph checks (spanning tree) in topology.py.
             adjacency, pinning = self.topology.adjacency, self.topology.pinning

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auv_marl.config import ObstacleConfig, ObstacleSpec, RandomObstacleFieldConfig
+from auv_marl.config import ConfigError, ObstacleConfig, ObstacleSpec, RandomObstacleFieldConfig
 from auv_marl.trajectories import Trajectory
 
-__all__ = ["PAPER_OBSTACLES", "ObstacleField", "ObstacleState"]
+__all__ = ["PAPER_OBSTACLES", "ObstacleField", "ObstacleState", "check_placeable"]
 
 PAPER_OBSTACLES: tuple[ObstacleSpec, ...] = tuple(
     ObstacleSpec(centre=(float(x), float(y), float(z)), safety_distance=15.0)
@@ -111,6 +111,15 @@ class ObstacleField:
         return ObstacleState(positions, velocities, accelerations)
 
 
+PLACEMENT_ATTEMPTS = 100
+"""Draws :func:`random_obstacles` makes for each obstacle before it gives up."""
+
+LEAST_PLACEMENT_RATE = 0.05
+"""The share of admissible draws below which a random field is refused at construction:
+at 5 % the 100 attempts of an obstacle all fail with probability 0.95^100 = 0.6 %, and
+below it resets fail often enough to end a training run."""
+
+
 def random_obstacles(
     field: RandomObstacleFieldConfig, trajectory: Trajectory, rng: np.random.Generator
 ) -> list[ObstacleSpec]:
@@ -131,7 +140,7 @@ def random_obstacles(
     start = trajectory.translational(np.zeros(1))[0][0]
     specs = []
     for _ in range(field.count):
-        for _attempt in range(100):
+        for _attempt in range(PLACEMENT_ATTEMPTS):
             t = rng.uniform(*field.time_range)
             anchor = trajectory.translational(np.array([t]))[0][0]
             centre = anchor + rng.normal(0.0, field.lateral_spread, size=3)
@@ -144,7 +153,8 @@ def random_obstacles(
         else:
             raise ValueError(
                 f"RandomObstacleFieldConfig: no obstacle centre at least D_s + start_clearance = "
-                f"{distance + field.start_clearance:.1f} m from the start in 100 draws; "
+                f"{distance + field.start_clearance:.1f} m from the start in {PLACEMENT_ATTEMPTS} "
+                f"draws; "
                 f"move time_range = {field.time_range} later or reduce start_clearance"
             )
         specs.append(
@@ -155,3 +165,35 @@ def random_obstacles(
             )
         )
     return specs
+
+
+def check_placeable(
+    field: RandomObstacleFieldConfig, trajectory: Trajectory, draws: int = 2000
+) -> None:
+    """Refuse a random field whose obstacles can (almost) never be placed.
+
+    Estimates, from ``draws`` seeded draws of one attempt of :func:`random_obstacles`
+    (anchor, offset and D_s), the share of centres at least D_s + ``start_clearance``
+    from the leader's start, so a field that would refuse every reset is refused when
+    the env is built instead.
+
+    Raises:
+        ConfigError: the share is below :data:`LEAST_PLACEMENT_RATE`, naming
+            ``start_clearance`` and the share.
+    """
+    rng = np.random.default_rng(0)
+    start = trajectory.translational(np.zeros(1))[0][0]
+    anchors = trajectory.translational(rng.uniform(*field.time_range, size=draws))[0]
+    centres = anchors + rng.normal(0.0, field.lateral_spread, size=(draws, 3))
+    distances = rng.uniform(*field.safety_distance_range, size=draws)
+    gaps = np.linalg.norm(centres - start, axis=-1)
+    rate = float(np.mean(gaps >= distances + field.start_clearance))
+    if rate < LEAST_PLACEMENT_RATE:
+        raise ConfigError(
+            f"RandomObstacleFieldConfig.start_clearance = {field.start_clearance!r} is "
+            f"invalid: only {rate:.1%} of the obstacle draws (time_range = "
+            f"{field.time_range} s, lateral_spread = {field.lateral_spread} m) lie at least "
+            f"D_s + start_clearance from the leader's start, and a reset gives up after "
+            f"{PLACEMENT_ATTEMPTS} draws; expected at least {LEAST_PLACEMENT_RATE:.0%}: move "
+            "time_range later, widen lateral_spread or reduce start_clearance"
+        )

@@ -35,10 +35,15 @@ import numpy as np
 
 from auv_marl._jit import njit
 from auv_marl.barrier import braking_table
-from auv_marl.comms import TriggerTerms, trigger_terms, window_tables
-from auv_marl.config import EnvConfig
+from auv_marl.comms import TriggerTerms, trigger_terms
+from auv_marl.config import ConfigError, EnvConfig
 from auv_marl.dynamics import DelayBuffer, advance_controlled, make_residual, residual_rows
-from auv_marl.obstacles import ObstacleField
+from auv_marl.obstacles import (
+    LEAST_PLACEMENT_RATE,
+    PLACEMENT_ATTEMPTS,
+    ObstacleField,
+    check_placeable,
+)
 from auv_marl.topology import build_graph
 from auv_marl.trajectories import Trajectory
 
@@ -109,8 +114,8 @@ MODEL = (
     "pair_braking",
     "pair_push",
     "agent_distance",
-    "in_window",
-    "window_start",
+    "steps_per_period",
+    "window_steps",
     "periodic_interval",
     "force_window_start",
 )
@@ -119,9 +124,14 @@ comms mode, the residual (kind, c, d, k) of :class:`~auv_marl.dynamics.Residual`
 leader table (S, 15) [x_0, v_0, a_0] per physics step and the threshold table (S,),
 offsets_z (n, 10), L (n, n), c (n,), beta_1, D_s (B, m), each obstacle's braking b and
 coasting push (B, m) and the proximity rule's parameters (see :func:`_proximity`), the
-in-window and window-start tables per phase of a period, the periodic interval (steps)
+period and the window in physics steps, the periodic interval (steps)
 and force_window_start. Passed flat: a nested tuple costs the call more than its
 elements (a physics step is a few microseconds)."""
+
+
+TABLE_STEPS = 2**17
+"""Most physics steps of the leader and threshold tables (16 MiB; 1310.72 s at the paper's
+0.01 s step): instants beyond them are computed from the trajectory at each step."""
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -317,8 +327,8 @@ def _instant(
     pair_braking: float,
     pair_push: float,
     agent_distance: float,
-    in_window: np.ndarray,
-    window_start: np.ndarray,
+    steps_per_period: int,
+    window_steps: int,
     periodic_interval: int,
     force_window_start: bool,
 ) -> bool:
@@ -379,10 +389,10 @@ def _instant(
         near,
         collided_now,
     )
-    period = in_window.shape[0]
     for b in range(B):
         for i in range(n):
-            window_active[b, i] = in_window[step_index[b] % period] or near[b, i]
+            in_window = step_index[b] % steps_per_period < window_steps
+            window_active[b, i] = in_window or near[b, i]
             closest = math.inf
             for o in range(distances.shape[2]):
                 d = distances[b, i, o]
@@ -402,8 +412,8 @@ def _instant(
     for b in range(B):
         if not mask[b]:
             continue
-        phase = step_index[b] % period
-        starts = window_start[phase] and force_window_start
+        phase = step_index[b] % steps_per_period
+        starts = phase == 0 and force_window_start
         on_beat = mode == PERIODIC and phase % periodic_interval == 0
         for i in range(n):
             active = window_active[b, i]
@@ -493,8 +503,8 @@ def _physics_step(
     pair_braking: float,
     pair_push: float,
     agent_distance: float,
-    in_window: np.ndarray,
-    window_start: np.ndarray,
+    steps_per_period: int,
+    window_steps: int,
     periodic_interval: int,
     force_window_start: bool,
 ) -> bool:
@@ -516,8 +526,40 @@ def _physics_step(
         has_broadcast, mode, residual_kind, damping, drag, restoring, leader_table,
         threshold_table, offsets_z, laplacian, pinning, beta1, safety_distances, braking,
         push, near_radius, braking_rule, coast, pair_braking, pair_push, agent_distance,
-        in_window, window_start, periodic_interval, force_window_start,
+        steps_per_period, window_steps, periodic_interval, force_window_start,
     )  # fmt: skip
+
+
+def _check_spacing(config: EnvConfig, pairs: int = 2 * 10**7) -> None:
+    """Refuse initial-state ranges in which a draw (almost) never keeps every pair of
+    followers ``agent_collision_distance`` apart, as :meth:`Simulation.reset` needs.
+
+    Estimates the share of admissible draws from seeded draws (as many as keep the
+    pairwise distances computed under ``pairs``; 10 at least, 500 at most).
+
+    Raises:
+        ConfigError: the share is below
+            :data:`~auv_marl.obstacles.LEAST_PLACEMENT_RATE`, naming the distance.
+    """
+    n, distance = config.n_agents, config.agent_collision_distance
+    if distance <= 0 or n < 2:
+        return
+    draws = max(10, min(500, pairs // (n * n)))
+    init = config.initial_state
+    rng = np.random.default_rng(0)
+    low, high = np.asarray(init.low)[TRANSLATION], np.asarray(init.high)[TRANSLATION]
+    positions = rng.uniform(low, high, size=(draws, n, 3))
+    gaps = np.linalg.norm(positions[:, :, None] - positions[:, None], axis=-1)
+    gaps[:, np.arange(n), np.arange(n)] = np.inf
+    rate = float(np.mean(gaps.min(axis=(1, 2)) >= distance))
+    if rate < LEAST_PLACEMENT_RATE:
+        raise ConfigError(
+            f"EnvConfig.agent_collision_distance = {distance!r} is invalid: only {rate:.1%} "
+            f"of the draws of {n} initial positions in InitialStateConfig's ranges keep "
+            f"every pair of AUVs {distance} m apart, and a reset gives up after "
+            f"{PLACEMENT_ATTEMPTS} draws; expected at least {LEAST_PLACEMENT_RATE:.0%}: "
+            "widen the position ranges of InitialStateConfig.low/high or lower the distance"
+        )
 
 
 class Simulation:
@@ -567,6 +609,9 @@ class Simulation:
         self.laplacian = self.graph.laplacian
         self.pinning = self.graph.pinning
         self.trajectory = Trajectory(config.trajectory)
+        if config.obstacles.random_field is not None:
+            check_placeable(config.obstacles.random_field, self.trajectory)
+        _check_spacing(config)
         self.residual = make_residual(dyn)
         self.obstacles = ObstacleField(config.obstacles, num_envs)
         self.offsets = (
@@ -578,12 +623,10 @@ class Simulation:
         self.steps_per_period = round(comms.period / dyn.dt)
         self.window_steps = round(comms.window / dyn.dt)
         self.threshold_divisor = float(comms.threshold_divisor or n)
-        self._in_window, self._window_start = window_tables(
-            self.steps_per_period, self.window_steps
-        )
         # The leader and the trigger threshold depend on time only: tabulate them once
-        # on the episode's grid ([x_0, v_0, a_0] per step; times beyond it are computed).
-        grid = np.arange(config.steps_per_episode + 1) * dyn.dt
+        # on the episode's grid ([x_0, v_0, a_0] per step), up to TABLE_STEPS so that
+        # memory does not grow with max_time; later times are computed at each step.
+        grid = np.arange(min(config.steps_per_episode, TABLE_STEPS) + 1) * dyn.dt
         self._leader_table = np.concatenate(self.trajectory.leader_state(grid), axis=-1)
         self._threshold_table = self._threshold(grid)
         shape = (num_envs, n, 10)
@@ -763,11 +806,11 @@ class Simulation:
         """Uniform initial states (n, 10); redrawn while two followers would start in contact.
 
         Raises:
-            ValueError: if 100 draws all put two followers closer than
+            ValueError: if PLACEMENT_ATTEMPTS (100) draws all put two followers closer than
                 ``agent_collision_distance`` (the ranges are too narrow for it).
         """
         distance = self.config.agent_collision_distance
-        for _ in range(100):
+        for _ in range(PLACEMENT_ATTEMPTS):
             draw = rng.uniform(low, high, size=(self.n_agents, 10))
             if distance <= 0 or self.n_agents < 2:
                 return draw
@@ -777,8 +820,9 @@ class Simulation:
             if gap.min() >= distance:
                 return draw
         raise ValueError(
-            f"EnvConfig.agent_collision_distance = {distance} m: 100 draws of the initial "
-            "states all put two AUVs in contact; widen InitialStateConfig's position ranges"
+            f"EnvConfig.agent_collision_distance = {distance} m: {PLACEMENT_ATTEMPTS} draws of "
+            "the initial states all put two AUVs in contact; widen InitialStateConfig's "
+            "position ranges"
         )
 
     # ------------------------------------------------------------------ step
@@ -937,8 +981,8 @@ class Simulation:
             "pair_braking": self._pair_braking,
             "pair_push": self._pair_push,
             "agent_distance": float(config.agent_collision_distance) if self.n_agents > 1 else 0.0,
-            "in_window": self._in_window,
-            "window_start": self._window_start,
+            "steps_per_period": self.steps_per_period,
+            "window_steps": self.window_steps,
             "periodic_interval": int(comms.periodic_interval),
             "force_window_start": bool(comms.force_window_start),
         }

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from auv_marl.config import (
@@ -112,3 +113,129 @@ def test_custom_topology_shape_is_checked():
     topo = TopologyConfig(preset="custom", adjacency=((0.0, 1.0), (1.0, 0.0)), pinning=(1.0, 0.0))
     with pytest.raises(ConfigError, match=r"TopologyConfig\.adjacency"):
         EnvConfig(n_agents=3, topology=topo)
+
+
+# The adversarial pass's findings, one each: an unclear error (AttributeError, TypeError,
+# OverflowError, ZeroDivisionError, numpy's "Maximum allowed size exceeded"), a value that
+# put inf into the env, or one that stalled construction. Each is the config's own error now.
+REFUSED = [
+    (lambda: EnvConfig(dynamics="abc"), "EnvConfig.dynamics"),
+    (lambda: EnvConfig(comms=CBFConfig()), "EnvConfig.comms"),
+    (lambda: EnvConfig(obstacles=None), "EnvConfig.obstacles"),
+    (lambda: ObstacleConfig(random_field=5), "ObstacleConfig.random_field"),
+    (lambda: ObstacleConfig(obstacles=(5,)), r"ObstacleConfig.obstacles\[0\]"),
+    (lambda: ObstacleConfig(obstacles="abc"), "ObstacleConfig.obstacles"),
+    (lambda: TrajectoryConfig(origin=5.0), "TrajectoryConfig.origin"),
+    (lambda: ObstacleSpec(centre=None), "ObstacleSpec.centre"),
+    (lambda: InitialStateConfig(low=5.0), "InitialStateConfig.low"),
+    (lambda: EnvConfig(formation_offsets=5.0), "EnvConfig.formation_offsets"),
+    (lambda: DynamicsConfig(u_max=1e300), "DynamicsConfig.u_max"),
+    (lambda: DynamicsConfig(u_max=1e-300), "DynamicsConfig.u_max"),
+    (lambda: DynamicsConfig(dt=1e-300), "DynamicsConfig.dt"),
+    (lambda: DynamicsConfig(delay=1e-300), "DynamicsConfig.delay"),
+    (lambda: EnvConfig(max_time=1e300), "EnvConfig.max_time"),
+    (lambda: EnvConfig(max_time=1e-12), "EnvConfig.max_time"),
+    (lambda: CommsConfig(period=1e-300), "CommsConfig.window"),
+    (lambda: CommsConfig(period=1e300), "CommsConfig.period"),
+    (lambda: ObstacleSpec(centre=(0.0, 0.0, 0.0), period=1e-300), "ObstacleSpec.period"),
+    (lambda: RandomObstacleFieldConfig(lateral_spread="abc"), "lateral_spread"),
+    (lambda: RandomObstacleFieldConfig(time_range=5.0), "time_range"),
+    (lambda: RandomObstacleFieldConfig(count=10**7), "RandomObstacleFieldConfig.count"),
+    (lambda: ObstacleConfig(max_observed=10**7), "ObstacleConfig.max_observed"),
+    (lambda: EnvConfig(n_agents=10**7), "EnvConfig.n_agents"),
+    (lambda: CommsConfig(periodic_interval=2**70), "CommsConfig.periodic_interval"),
+    (lambda: RewardConfig(margin=2**70), "RewardConfig.margin"),
+    (lambda: EnvConfig(position_scale=1e-300), "EnvConfig.position_scale"),
+    (lambda: EnvConfig(velocity_scale=2**70), "EnvConfig.velocity_scale"),
+    (lambda: TrajectoryConfig(radius=1e300), "TrajectoryConfig.radius"),
+    (lambda: TrajectoryConfig(depth_offset=1e300), "TrajectoryConfig.depth_offset"),
+    (lambda: TrajectoryConfig(period=1e-3), "TrajectoryConfig.period"),  # a 2e6 m/s leader
+    (lambda: ObstacleSpec(centre=(1e300, 0.0, 0.0)), "ObstacleSpec.centre"),
+    (lambda: ObstacleSpec(centre=(0.0, 0.0, 0.0), safety_distance=1e300), "safety_distance"),
+    (lambda: CommsConfig(beta2=1e300), "CommsConfig.beta2"),
+    (lambda: CommsConfig(threshold_divisor=1e-300), "CommsConfig.threshold_divisor"),
+    (lambda: EnvConfig(formation_offsets=((1e300,) * 5,) * 5), r"formation_offsets\[0\]"),
+    (lambda: CBFConfig(alpha=True), "CBFConfig.alpha"),
+    (lambda: CBFConfig(solver=["auto"]), "CBFConfig.solver"),
+    (lambda: DynamicsConfig(residual=np.array(["zero"])), "DynamicsConfig.residual"),
+]
+
+
+@pytest.mark.parametrize("index", range(len(REFUSED)))
+def test_each_found_bad_value_is_the_configs_own_error(index):
+    build, needle = REFUSED[index]
+    with pytest.raises(ConfigError, match=needle) as info:
+        build()
+    assert "expected" in str(info.value)
+
+
+def test_numpy_scalars_and_arrays_are_taken_as_numbers_and_normalised():
+    config = EnvConfig(
+        n_agents=np.int64(3),
+        max_time=np.float32(10),
+        dynamics=DynamicsConfig(u_max=np.float64(8.0)),
+        trajectory=TrajectoryConfig(origin=np.array([1.0, 2.0, 3.0])),
+        comms=CommsConfig(periodic_interval=np.int32(5), force_window_start=np.bool_(True)),
+    )
+    assert config == EnvConfig(
+        n_agents=3,
+        max_time=10.0,
+        dynamics=DynamicsConfig(u_max=8.0),
+        trajectory=TrajectoryConfig(origin=(1.0, 2.0, 3.0)),
+        comms=CommsConfig(periodic_interval=5),
+    )
+    assert type(config.n_agents) is int and type(config.max_time) is float
+    assert type(config.trajectory.origin) is tuple and type(config.comms.force_window_start) is bool
+    hash(config)  # still hashable: no arrays kept
+    assert repr(RandomObstacleFieldConfig(max_speed=-0.0).max_speed) == "0.0"
+
+
+def test_memory_and_construction_time_do_not_grow_with_the_episode_or_the_period():
+    import tracemalloc
+
+    from auv_marl.simulation import TABLE_STEPS, Simulation
+
+    tracemalloc.start()
+    long = Simulation(EnvConfig(max_time=1e6, comms=CommsConfig(period=1e5, window=0.8)))
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak < 64 * 2**20  # 1e8 steps; the tables alone were 1.3 GB per 1e7 steps
+    assert len(long._leader_table) == TABLE_STEPS + 1
+
+
+def test_an_episode_beyond_the_tables_is_the_same_as_one_within_them(monkeypatch):
+    """Beyond TABLE_STEPS the leader and the threshold are computed at each step, as the
+    tables compute them: a run over the tables' end matches one with longer tables."""
+    from auv_marl import simulation
+
+    config = EnvConfig(max_time=0.6)
+    runs = []
+    for table_steps in (20, 1000):
+        monkeypatch.setattr(simulation, "TABLE_STEPS", table_steps)
+        sim = simulation.Simulation(config)
+        sim.reset([np.random.default_rng(0)])
+        for _ in range(config.steps_per_episode):
+            sim.step(np.full((1, 5, 5), 0.5))
+        runs.append((sim.z.copy(), sim.trigger_counts.copy(), sim.leader_z.copy()))
+    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    np.testing.assert_allclose(runs[0][2], runs[1][2], rtol=0, atol=1e-12)
+
+
+def test_a_config_that_can_never_reset_is_refused_when_the_env_is_built():
+    import auv_marl
+    from auv_marl import scenarios
+
+    with pytest.raises(ConfigError, match=r"EnvConfig\.agent_collision_distance = 2\.0.*0\.0%"):
+        auv_marl.MultiAUVEnv(scenarios.make("dense_swarm", agent_collision_distance=2.0))
+    crowded = RandomObstacleFieldConfig(time_range=(0.0, 1.0), start_clearance=500.0)
+    with pytest.raises(ConfigError, match=r"RandomObstacleFieldConfig\.start_clearance"):
+        auv_marl.MultiAUVEnv(EnvConfig(obstacles=ObstacleConfig(random_field=crowded)))
+    # wide enough ranges are taken, and reset
+    wide = InitialStateConfig(
+        low=(300.0, -20.0, -20.0) + (0.0,) * 7, high=(340.0, 20.0, 20.0) + (0.0,) * 7
+    )
+    env = auv_marl.MultiAUVEnv(
+        scenarios.make("dense_swarm", agent_collision_distance=2.0, initial_state=wide)
+    )
+    env.reset(seed=0)

@@ -166,3 +166,43 @@ def test_resume_refuses_a_complete_run_and_another_command(tmp_path, capsys):
     assert "this command asks" in capsys.readouterr().err
     assert cli_main([*BENCH, "--out", str(out), "--resume", "--overwrite"]) == 2
     assert "exclude each other" in capsys.readouterr().err
+
+
+def test_an_interrupted_reproduce_of_another_seed_never_mixes_with_the_previous_run(
+    tmp_path, monkeypatch, capsys
+):
+    """The adversarial pass's case: `reproduce --seed 1` interrupted in a folder holding a
+    seed-0 run left seed-1 figures beside seed-0 results.md. Now the seed-1 run is refused
+    without --overwrite; with it, the seed-0 files go first, and the interrupted run's
+    manifest names seed 1, lists what it left, and readers refuse the folder."""
+    from auv_marl import reproduction
+
+    out = tmp_path / "reproduction"
+    assert cli_main(["reproduce", "--no-progress", "--seed", "0", "--out", str(out)]) == 0
+    seed0_results = (out / "results.json").read_text()
+    capsys.readouterr()
+    assert cli_main(["reproduce", "--no-progress", "--seed", "1", "--out", str(out)]) == 2
+    assert "is not empty" in capsys.readouterr().err
+    assert (out / "results.json").read_text() == seed0_results  # untouched
+
+    write = reproduction.write
+
+    def interrupted_after_the_figures(result, folder):
+        # the figures of seed 1 are written, then Ctrl-C before results.md/results.json
+        monkeypatch.setattr(reproduction, "markdown_table", _interrupt)
+        return write(result, folder)
+
+    monkeypatch.setattr(reproduction, "write", interrupted_after_the_figures)
+    argv = ["reproduce", "--no-progress", "--seed", "1", "--out", str(out), "--overwrite"]
+    assert cli_main(argv) == 130
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["status"] == "interrupted" and manifest["seeds"] == [1]
+    assert not (out / "results.json").exists() and not (out / "results.md").exists()
+    assert set(manifest["files"]) == {"nominal", "cbf"}  # all that is in the folder
+    assert {p.name for p in out.iterdir()} == {"nominal", "cbf", MANIFEST}
+    with pytest.raises(RunFolderError, match="interrupted"):
+        read_manifest(out)
+
+
+def _interrupt(*args, **kwargs):
+    raise KeyboardInterrupt
