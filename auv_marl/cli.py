@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,7 +25,13 @@ from auv_marl import jsonio
 from auv_marl.metrics import communication_reduction
 from auv_marl.policies import NominalIETPolicy
 from auv_marl.rollout import Policy, Run, rollout
-from auv_marl.runs import OVERWRITE_HELP, RunFolder, RunFolderError, atomic_write_text
+from auv_marl.runs import (
+    OVERWRITE_HELP,
+    RunFolder,
+    RunFolderError,
+    atomic_write_text,
+    interrupt_on_signals,
+)
 from auv_marl.scenarios import UnknownScenarioError
 
 POLICIES = ("nominal", "expert", "zero", "random")
@@ -84,19 +89,6 @@ def _write(run: Run, env: auv_marl.MultiAUVEnv, out: Path) -> list[Path]:
     paths = save_run_figures(run, out, obstacles if len(obstacles) else None)
     metrics = atomic_write_text(out / "metrics.json", jsonio.dumps(run.metrics))
     return [*paths, metrics]
-
-
-def _interrupt_on_sigterm() -> None:
-    """SIGTERM and SIGINT (a supervisor's stop) end a run as Ctrl-C does: the run
-    folder's manifest says interrupted and the exit status is 130. SIGINT is taken even
-    when the shell started the run as a background job (which leaves it ignored)."""
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    with contextlib.suppress(ValueError):  # not the main thread: an embedding app's loop
-        signal.signal(signal.SIGTERM, interrupt)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _command(argv: Sequence[str] | None) -> str:
@@ -219,7 +211,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     run.add_argument("--out", type=Path, default=None, help="folder for figures and metrics.json")
     run.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     args = parser.parse_args(argv)
-    _interrupt_on_sigterm()
+    interrupt_on_signals()
     try:
         if args.command == "scenarios":
             for name, text in auv_marl.scenarios.describe().items():

@@ -21,6 +21,7 @@ import contextlib
 import datetime as _datetime
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from collections.abc import Iterator, Sequence
@@ -37,6 +38,7 @@ __all__ = [
     "RunFolderError",
     "atomic_path",
     "atomic_write_text",
+    "interrupt_on_signals",
     "read_manifest",
 ]
 
@@ -70,6 +72,20 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     with atomic_path(path) as temporary:
         temporary.write_text(text)
     return Path(path)
+
+
+def interrupt_on_signals() -> None:
+    """Make SIGTERM and SIGINT (a supervisor's stop) end a run as Ctrl-C does, with a
+    KeyboardInterrupt: the run folder's manifest says interrupted and the tools exit with
+    status 130. SIGINT is taken even when the shell started the run as a background job
+    (which leaves it ignored). Every tool that writes a run folder calls it first."""
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    with contextlib.suppress(ValueError):  # not the main thread: an embedding app's loop
+        signal.signal(signal.SIGTERM, interrupt)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _git_revision() -> str | None:

@@ -99,6 +99,15 @@ def test_dagger_rounds_write_a_model_that_starts_ppo(tmp_path):
     config = jsonio.loads((out / "config.json").read_text())
     assert config["options"]["comm_mode"] == "learned" and config["options"]["shield"]
     assert config["observation_version"] == OBSERVATION_VERSION
+    # a run folder: its manifest lists the model, config and history; a second run into
+    # it is refused (unless overwrite)
+    from auv_marl.runs import RunFolderError, read_manifest
+
+    manifest = read_manifest(out)
+    assert manifest["status"] == "complete" and manifest["seeds"] == [0]
+    assert {"model.zip", "config.json", "imitation.json"} <= set(manifest["files"])
+    with pytest.raises(RunFolderError, match="is not empty"):
+        imitate(options)
     started = train(_tiny_ppo(init=str(path), out=str(tmp_path / "ppo"), comm_mode="learned"))
     from stable_baselines3 import PPO
 

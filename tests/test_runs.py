@@ -206,3 +206,28 @@ def test_an_interrupted_reproduce_of_another_seed_never_mixes_with_the_previous_
 
 def _interrupt(*args, **kwargs):
     raise KeyboardInterrupt
+
+
+def test_sigterm_ends_a_run_as_ctrl_c_does_in_every_tool_that_calls_interrupt_on_signals(tmp_path):
+    """train.py, imitate.py, rllib_train.py and the CLI call interrupt_on_signals() first:
+    SIGTERM (a supervisor's stop) then marks the manifest interrupted instead of killing
+    the process with the manifest left 'running'."""
+    import os
+    import signal
+    import time
+
+    from auv_marl.runs import interrupt_on_signals
+
+    saved = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    try:
+        interrupt_on_signals()
+        out = tmp_path / "run"
+        with pytest.raises(KeyboardInterrupt), RunFolder(out, "test"):
+            (out / "partial.txt").write_text("half")
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(10)  # (the handler raises at once; the test would fail after 10 s)
+    finally:
+        signal.signal(signal.SIGTERM, saved[0])
+        signal.signal(signal.SIGINT, saved[1])
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["status"] == "interrupted" and manifest["files"] == ["partial.txt"]

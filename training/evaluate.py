@@ -24,6 +24,7 @@ import auv_marl
 from auv_marl import jsonio
 from auv_marl.cli import HelpFormatter
 from auv_marl.policies import ExpertPolicy
+from auv_marl.runs import atomic_path, atomic_write_text
 from auv_marl.training.common import build_config, evaluate_episodes, framed, summarise_episodes
 from auv_marl.training.train import EVAL_SEED, load_options
 from auv_marl.wrappers import CBFShield
@@ -63,7 +64,10 @@ def write_video(act: Any, config: Any, seed: int, shield: bool, path: Path, ever
     env.close()
     path.parent.mkdir(parents=True, exist_ok=True)
     duration = int(1000 * config.dynamics.dt * config.decision_interval * every)
-    frames[0].save(path, save_all=True, append_images=frames[1:], duration=duration, loop=0)
+    with atomic_path(path) as temporary:  # (the suffix is kept: PIL reads the format from it)
+        frames[0].save(
+            temporary, save_all=True, append_images=frames[1:], duration=duration, loop=0
+        )
     return len(frames)
 
 
@@ -164,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2
     if args.json:
-        Path(args.json).write_text(jsonio.dumps(result))
+        atomic_write_text(args.json, jsonio.dumps(result))
     return 0
 
 

@@ -34,6 +34,7 @@ from auv_marl import jsonio
 from auv_marl.baselines.learned import Checkpoint
 from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
+from auv_marl.runs import atomic_path, atomic_write_text
 from auv_marl.training.common import build_config, evaluate_episodes, framed, summarise_episodes
 from auv_marl.training.train import EVAL_SEED, load_options
 
@@ -111,20 +112,21 @@ def export(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "model.zip"
-    model.save(path)
+    with atomic_path(path) as temporary:
+        model.save(temporary)
     config = jsonio.loads(
         (Path(model_path).parent / "config.json").read_text(), allow_constants=True
     )
     config["exported_from"] = str(model_path)
     if selection is not None:
         config["selected_by"] = "lowest mean final team error on the validation seeds"
-    (out / "config.json").write_text(jsonio.dumps(config))
+    atomic_write_text(out / "config.json", jsonio.dumps(config))
     shipped = Checkpoint(path)
     after = shipped.model.predict(probe.astype(np.float32), deterministic=True)[0]
     if not np.array_equal(before, after):
         raise ValueError(f"the export of {model_path} acts differently: not written correctly")
     if selection is not None:
-        (out / "selection.json").write_text(jsonio.dumps(selection))
+        atomic_write_text(out / "selection.json", jsonio.dumps(selection))
     return path
 
 

@@ -100,6 +100,14 @@ from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION, HeadingFrame, ObservationLayout
 from auv_marl.policies import PREDICTIVE_MARGIN, ExpertPolicy
+from auv_marl.runs import (
+    OVERWRITE_HELP,
+    RunFolder,
+    RunFolderError,
+    atomic_path,
+    atomic_write_text,
+    interrupt_on_signals,
+)
 from auv_marl.training.common import (
     add_env_arguments,
     build_config,
@@ -195,6 +203,7 @@ class ImitationOptions:
     seed: int = 0
     eval_episodes: int = 5
     out: str = "runs/imitate"
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         for scenario in self.scenarios:
@@ -694,10 +703,26 @@ def fit(model: PPO, samples: Samples, options: ImitationOptions) -> dict[str, fl
     return {"loss": loss_value, **figures}
 
 
-def imitate(options: ImitationOptions) -> Path:
-    """Run behaviour cloning and the DAgger rounds; save and return OUT/model.zip."""
+def imitate(options: ImitationOptions, command: str | None = None) -> Path:
+    """Run behaviour cloning and the DAgger rounds; save and return OUT/model.zip.
+
+    OUT is a run folder (refused if not empty, unless ``options.overwrite``;
+    auv_marl.runs); OUT/model.zip and OUT/config.json are written together at the end,
+    OUT/imitation.json (the rounds so far) after each round, each atomically.
+    """
     out = Path(options.out)
-    out.mkdir(parents=True, exist_ok=True)
+    folder = RunFolder(
+        out,
+        command or "python training/imitate.py " + " ".join(sys.argv[1:]),
+        overwrite=options.overwrite,
+        seeds=[options.seed],
+        settings={"scenarios": list(options.scenarios), "teacher": options.teacher},
+    ).start()
+    with folder:
+        return _imitate(options, out)
+
+
+def _imitate(options: ImitationOptions, out: Path) -> Path:
     torch.manual_seed(options.seed)
     model = new_model(options)
     # an expert episode never trained on, of the first scenario
@@ -739,9 +764,10 @@ def imitate(options: ImitationOptions) -> Path:
             ),
             flush=True,
         )
-        (out / "imitation.json").write_text(jsonio.dumps(history))
+        atomic_write_text(out / "imitation.json", jsonio.dumps(history))
     path = out / "model.zip"
-    model.save(path)
+    with atomic_path(path) as temporary:
+        model.save(temporary)
     env_options = TrainOptions(
         algo="ppo",
         scenario=options.scenarios[0],
@@ -752,7 +778,8 @@ def imitate(options: ImitationOptions) -> Path:
         out=options.out,
         frame=options.frame,
     )
-    (out / "config.json").write_text(
+    atomic_write_text(
+        out / "config.json",
         jsonio.dumps(
             {
                 "options": dataclasses.asdict(env_options),
@@ -761,7 +788,7 @@ def imitate(options: ImitationOptions) -> Path:
                 "observation_slot_order": options.env_config.obstacles.slot_order,
                 "env_config": repr(options.env_config),
             }
-        )
+        ),
     )
     return path
 
@@ -909,18 +936,27 @@ def parse(argv: list[str] | None = None) -> ImitationOptions:
         help="shielded evaluation episodes after each round (0: none)",
     )
     parser.add_argument("--out", default=defaults.out, help="output folder")
+    parser.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     args = vars(parser.parse_args(argv))
     args["net"] = tuple(args["net"])
     return ImitationOptions(**args)
 
 
 def main(argv: list[str] | None = None) -> int:
+    interrupt_on_signals()  # SIGTERM too: the manifest says interrupted
     try:
         options = parse(argv)
     except ValueError as err:
         print(f"imitate.py: error: {err}", file=sys.stderr)
         return 2
-    path = imitate(options)
+    try:
+        path = imitate(options, "python training/imitate.py " + " ".join(argv or sys.argv[1:]))
+    except RunFolderError as err:  # a non-empty --out
+        print(f"imitate.py: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"imitate.py: interrupted; {options.out}/manifest.json says so", file=sys.stderr)
+        return 130
     print(f"saved {path} and {path.parent / 'config.json'}")
     return 0
 

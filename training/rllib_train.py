@@ -35,7 +35,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from auv_marl import jsonio
 from auv_marl.cli import HelpFormatter
 from auv_marl.observations import OBSERVATION_VERSION
-from auv_marl.runs import OVERWRITE_HELP, RunFolder, RunFolderError, atomic_write_text
+from auv_marl.runs import (
+    OVERWRITE_HELP,
+    RunFolder,
+    RunFolderError,
+    atomic_write_text,
+    interrupt_on_signals,
+)
 from auv_marl.training.common import add_client_arguments
 
 CHECKPOINT = "checkpoint"
@@ -176,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         settings={"scenario": args.scenario, "shield": args.shield},
     )
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # one torch thread per runner process
+    interrupt_on_signals()  # SIGTERM too: the manifest says interrupted
     try:
         folder.start()  # a non-empty --out is refused before Ray starts
         ray.init(address=args.address, include_dashboard=False, log_to_driver=False)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from auv_marl import jsonio
+from auv_marl.runs import RunFolderError, read_manifest
 
 STAGES = ("imitate", "finetune", "final", "final_eval_unshielded")
 METRICS = (
@@ -33,6 +34,13 @@ def main(argv: list[str]) -> int:
     if not runs:
         print("usage: summarise_study.py RUN_DIR [RUN_DIR ...]", file=sys.stderr)
         return 2
+    for run in runs:  # figures of a run that did not complete are not summarised
+        for stage in ("imitate", "finetune"):
+            try:
+                read_manifest(run / stage)
+            except RunFolderError as err:
+                print(f"summarise_study.py: error: {err}", file=sys.stderr)
+                return 2
     missing_any = False
     for stage in STAGES:
         name = stage if stage.endswith("unshielded") else f"{stage}_eval"

@@ -47,7 +47,13 @@ from auv_marl.baselines.learned import load_sb3
 from auv_marl.cli import HelpFormatter
 from auv_marl.config import EnvConfig
 from auv_marl.observations import OBSERVATION_VERSION
-from auv_marl.runs import OVERWRITE_HELP, RunFolder, atomic_path, atomic_write_text
+from auv_marl.runs import (
+    OVERWRITE_HELP,
+    RunFolder,
+    atomic_path,
+    atomic_write_text,
+    interrupt_on_signals,
+)
 from auv_marl.training.common import (
     add_env_arguments,
     build_config,
@@ -612,6 +618,7 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
 
 
 def main(argv: list[str] | None = None) -> int:
+    interrupt_on_signals()  # SIGTERM too: the manifest says interrupted
     try:
         options = parse(argv)
     except ValueError as err:
