@@ -75,6 +75,11 @@ def test_the_torchrl_mappo_example_trains_and_writes_its_results(tmp_path, capsy
             "--epochs", "1", "--shield", "--no-progress", "--out", str(tmp_path)]  # fmt: skip
     assert torchrl_mappo.main(argv) == 0
     assert "2 iterations, 400 frames" in capsys.readouterr().out
+    from auv_marl.runs import read_manifest
+
+    assert {"metrics.json", "policy.pt"} <= set(read_manifest(tmp_path)["files"])
+    assert torchrl_mappo.main(argv) == 2  # a run folder: not written over silently
+    assert "is not empty" in capsys.readouterr().err
     history = loads((tmp_path / "metrics.json").read_text())
     assert [row["iteration"] for row in history] == [0, 1]
     for row in history:

@@ -8,10 +8,11 @@ The recipe of TorchRL's multi-agent PPO tutorial, on auv-marl's PettingZoo face
 (``centralised=True``, which makes it MAPPO; ``--ippo`` gives each AUV its own view).
 The per-agent rewards go through GAE per agent and a clipped PPO loss.
 
-Writes ``OUT/metrics.json`` (one row per iteration: mean reward per agent-step, the
-mean return of the episodes that ended, the env's position error averaged over the
-batch, and the PPO losses) and ``OUT/policy.pt`` (the actor's
-state dict). This is an example to start from, not a tuned trainer:
+Writes the run folder OUT (auv_marl.runs: a non-empty one is refused unless
+``--overwrite``; a manifest says whether the run completed): ``OUT/metrics.json`` (one
+row per iteration: mean reward per agent-step, the mean return of the episodes that
+ended, the env's position error averaged over the batch, and the PPO losses) and
+``OUT/policy.pt`` (the actor's state dict). This is an example to start from, not a tuned trainer:
 ``training/train.py`` (SB3) is the path the project's figures come from.
 """
 
@@ -40,7 +41,13 @@ from tqdm import tqdm
 from auv_marl import jsonio
 from auv_marl.cli import HelpFormatter
 from auv_marl.integrations.torchrl import GROUP, make_env
-from auv_marl.runs import atomic_path, atomic_write_text
+from auv_marl.runs import (
+    OVERWRITE_HELP,
+    RunFolder,
+    atomic_path,
+    atomic_write_text,
+    interrupt_on_signals,
+)
 from auv_marl.training.common import add_client_arguments
 
 
@@ -247,7 +254,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--seed", type=int, default=defaults.seed, help="torch's and the env's first seed"
     )
-    parser.add_argument("--out", default=None, help="write metrics.json and policy.pt here")
+    parser.add_argument(
+        "--out", default=None, help="a run folder for metrics.json and policy.pt (auv_marl.runs)"
+    )
+    parser.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
@@ -264,10 +274,26 @@ def main(argv: list[str] | None = None) -> int:
             centralised_critic=not args.ippo,
             seed=args.seed,
         )
-        history = train(options, None if args.out is None else Path(args.out), not args.no_progress)
-    except (ValueError, KeyError) as err:
+        if args.out is None:
+            history = train(options, None, not args.no_progress)
+        else:
+            interrupt_on_signals()  # SIGTERM too: the manifest says interrupted
+            folder = RunFolder(
+                Path(args.out),
+                "python training/torchrl_mappo.py " + " ".join(argv or sys.argv[1:]),
+                overwrite=args.overwrite,
+                seeds=[args.seed],
+                settings={"scenario": args.scenario, "shield": args.shield},
+            ).start()  # a non-empty --out is refused before anything runs
+            with folder:
+                history = train(options, Path(args.out), not args.no_progress)
+    except (ValueError, KeyError) as err:  # RunFolderError is a ValueError
         print(f"torchrl_mappo.py: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        said = f"; {args.out}/manifest.json says so" if args.out is not None else ""
+        print(f"torchrl_mappo.py: interrupted{said}", file=sys.stderr)
+        return 130
     last = history[-1]
     print(
         f"{len(history)} iterations, {last['frames']} frames: reward per agent-step "
