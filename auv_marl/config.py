@@ -26,6 +26,8 @@ from auv_marl import solvers
 
 __all__ = [
     "AGENT_LIMIT",
+    "ANGLE_LIMIT",
+    "DELAY_STEP_LIMIT",
     "LENGTH_LIMIT",
     "OBSTACLE_LIMIT",
     "SPEED_LIMIT",
@@ -63,6 +65,8 @@ TIME_LIMIT = 1e7
 """Longest time a config takes (episode, periods, delays), s: about 116 days."""
 STEP_LIMIT = 10**9
 """Most physics steps in an episode (max_time / dt)."""
+DELAY_STEP_LIMIT = 1000
+"""Longest delay tau in physics steps (the delay line holds this many states per AUV)."""
 RATE_LIMIT = 1e6
 """Largest rate or gain (damping, decay sigma, residual gains, CBF alpha), in its unit."""
 WEIGHT_LIMIT = 1e9
@@ -77,6 +81,10 @@ COUNT_LIMIT = 10**9
 """Largest other integer setting (intervals in steps, iteration limits)."""
 SCALE_RANGE = (1e-3, 1e6)
 """Range of the observation scales (``EnvConfig.position_scale``, ``velocity_scale``)."""
+ANGLE_LIMIT = 1e6
+"""Largest angle (headings, phases, initial attitudes), rad."""
+STATE_BOUNDS = (LENGTH_LIMIT,) * 3 + (ANGLE_LIMIT,) * 2 + (SPEED_LIMIT,) * 5
+"""Bounds of the 10 components [x, y, z, theta, psi, u, v, w, q, r] of a state range."""
 
 
 class ConfigError(ValueError):
@@ -110,6 +118,23 @@ def _interval(low: float, high: float, low_open: bool, unit: str) -> str:
     return f"a finite number in {left}{low:g}, {high:g}]{suffix}"
 
 
+def _real(value: Any) -> float | None:
+    """``value`` as a finite float if it is a real number (numpy scalars included, bools
+    not), else None. A float32 or float16 scalar is read as the shortest decimal that
+    gives it (np.float32(0.01) is 0.01, not 0.009999999776...), what its user wrote;
+    -0.0 is 0.0 (for rng.uniform(0, x) and the repr)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        return None
+    try:
+        if isinstance(value, np.floating) and value.dtype.itemsize < 8:
+            number = float(str(value))
+        else:
+            number = float(value)
+    except (OverflowError, TypeError, ValueError):
+        return None
+    return number + 0.0 if math.isfinite(number) else None
+
+
 def _number(
     owner: str,
     name: str,
@@ -120,17 +145,11 @@ def _number(
     low_open: bool = False,
     unit: str = "",
 ) -> float:
-    """``value`` as a float, if it is a real number (numpy scalars included, bools not) in
-    the interval from ``low`` (excluded with ``low_open``) to ``high``."""
-    valid = _interval(low, high, low_open, unit)
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        _fail(owner, name, value, valid)
-    try:
-        number = float(value) + 0.0  # (+ 0.0: -0.0 is 0.0, for rng.uniform(0, x) and repr)
-    except (OverflowError, TypeError, ValueError):
-        _fail(owner, name, value, valid)
-    if not math.isfinite(number) or number > high or number < low or (low_open and number == low):
-        _fail(owner, name, value, valid)
+    """``value`` as a float (:func:`_real`), if it is in the interval from ``low``
+    (excluded with ``low_open``) to ``high``."""
+    number = _real(value)
+    if number is None or number > high or number < low or (low_open and number == low):
+        _fail(owner, name, value, _interval(low, high, low_open, unit))
     return number
 
 
@@ -168,36 +187,44 @@ def _whole_steps(owner: str, name: str, value: float, step: float) -> int:
 
 
 def _sequence(owner: str, name: str, value: Any, valid: str) -> list[Any]:
-    """The items of a sequence (a tuple, list or 1-D+ array), or fail with ``valid``."""
-    if isinstance(value, (str, bytes, dict)) or not isinstance(value, (Sequence, np.ndarray)):
+    """The items of a sequence (a tuple, list or array of one dimension or more), or
+    fail with ``valid`` (a string, bytes, a mapping, a 0-d array or a scalar)."""
+    if isinstance(value, (str, bytes, bytearray, memoryview, dict)) or not isinstance(
+        value, (Sequence, np.ndarray)
+    ):
+        _fail(owner, name, value, valid)
+    if isinstance(value, np.ndarray) and value.ndim == 0:
         _fail(owner, name, value, valid)
     return list(value)
 
 
 def _vector(
-    owner: str, name: str, value: Any, length: int | None, bound: float, unit: str = ""
+    owner: str,
+    name: str,
+    value: Any,
+    length: int | None,
+    bound: float | Sequence[float],
+    unit: str = "",
 ) -> tuple[float, ...]:
-    """``value`` as a tuple of floats, if it is a sequence of ``length`` (any length when
-    None) real numbers in [-bound, bound]."""
+    """``value`` as a tuple of floats (:func:`_real` each), if it is a sequence of
+    ``length`` (any length when None) real numbers, item k in [-bound_k, bound_k] (one
+    bound for all, or one per item)."""
     count = f"{length} " if length is not None else ""
-    valid = f"a sequence of {count}finite numbers in [{-bound:g}, {bound:g}]"
+    if isinstance(bound, (int, float)):
+        valid = f"a sequence of {count}finite numbers in [{-bound:g}, {bound:g}]"
+    else:
+        valid = f"a sequence of {count}finite numbers, item k within +/- {list(bound)}[k]"
     if unit:
         valid += f" {unit}"
     items = _sequence(owner, name, value, valid)
     if length is not None and len(items) != length:
         _fail(owner, name, value, valid)
-    numbers_ = []
-    for item in items:
-        if isinstance(item, (bool, np.bool_)) or not isinstance(item, numbers.Real):
+    bounds = [bound] * len(items) if isinstance(bound, (int, float)) else list(bound)
+    numbers_ = [_real(item) for item in items]
+    for number, limit in zip(numbers_, bounds, strict=True):
+        if number is None or abs(number) > limit:
             _fail(owner, name, value, valid)
-        try:
-            number = float(item)
-        except (OverflowError, TypeError, ValueError):
-            _fail(owner, name, value, valid)
-        if not math.isfinite(number) or abs(number) > bound:
-            _fail(owner, name, value, valid)
-        numbers_.append(number)
-    return tuple(numbers_)
+    return tuple(float(number) for number in numbers_ if number is not None)
 
 
 def _matrix(
@@ -247,8 +274,13 @@ class DynamicsConfig:
         _store(self, "dt", _number(owner, "dt", self.dt, SMALLEST_BOUND, 1.0, unit="s"))
         delay = _number(owner, "delay", self.delay, 0.0, TIME_LIMIT, low_open=True, unit="s")
         _store(self, "delay", delay)
-        if _whole_steps(owner, "delay", self.delay, self.dt) < 1:
-            _fail(owner, "delay", self.delay, f"at least one physics step ({self.dt} s)")
+        if not 1 <= _whole_steps(owner, "delay", self.delay, self.dt) <= DELAY_STEP_LIMIT:
+            _fail(
+                owner,
+                "delay",
+                self.delay,
+                f"between one and {DELAY_STEP_LIMIT} physics steps of {self.dt} s",
+            )
         for name, high, unit in (
             ("v_max", SPEED_LIMIT, "m/s"),
             ("u_max", ACCELERATION_LIMIT, "m/s^2"),
@@ -327,7 +359,7 @@ class TrajectoryConfig:
         for name, bound, unit in (
             ("climb_rate", SPEED_LIMIT, "m/s"),
             ("depth_offset", LENGTH_LIMIT, "m"),
-            ("heading", RATE_LIMIT, "rad"),
+            ("heading", ANGLE_LIMIT, "rad"),
         ):
             _store(self, name, _number(owner, name, getattr(self, name), -bound, bound, unit=unit))
         _store(self, "origin", _vector(owner, "origin", self.origin, 3, LENGTH_LIMIT, "m"))
@@ -423,7 +455,7 @@ class CommsConfig:
         _store(self, "period", period)
         window = _number(owner, "window", self.window, 0.0, TIME_LIMIT, low_open=True, unit="s")
         if window > period:
-            _fail(owner, "window", self.window, f"omega <= T = {period} s")
+            _fail(owner, "window", self.window, f"omega <= T = CommsConfig.period = {period} s")
         _store(self, "window", window)
         for name in ("beta1", "beta2"):
             _store(self, name, _number(owner, name, getattr(self, name), 0.0, WEIGHT_LIMIT))
@@ -475,8 +507,19 @@ class ObstacleSpec:
         _store(self, "amplitude", _vector(owner, "amplitude", self.amplitude, 3, LENGTH_LIMIT, "m"))
         _store(self, "period", _number(owner, "period", self.period, 1e-3, TIME_LIMIT, unit="s"))
         _store(
-            self, "phase", _number(owner, "phase", self.phase, -RATE_LIMIT, RATE_LIMIT, unit="rad")
+            self,
+            "phase",
+            _number(owner, "phase", self.phase, -ANGLE_LIMIT, ANGLE_LIMIT, unit="rad"),
         )
+        if self.speed_bound > SPEED_LIMIT or self.acceleration_bound > ACCELERATION_LIMIT:
+            _fail(
+                owner,
+                "period",
+                self.period,
+                f"an oscillation of amplitude {self.amplitude} m no faster than "
+                f"{SPEED_LIMIT:g} m/s and {ACCELERATION_LIMIT:g} m/s^2 (it reaches "
+                f"{self.speed_bound:.3g} m/s and {self.acceleration_bound:.3g} m/s^2)",
+            )
 
     @property
     def speed_bound(self) -> float:
@@ -566,7 +609,10 @@ class ObstacleConfig:
         if self.random_field is not None:
             _instance(owner, "random_field", self.random_field, RandomObstacleFieldConfig)
         if self.count > OBSTACLE_LIMIT:
-            _fail(owner, "obstacles", f"{self.count} obstacles", f"at most {OBSTACLE_LIMIT} in all")
+            raise ConfigError(
+                f"ObstacleConfig.obstacles and random_field.count: {self.count} obstacles in "
+                f"all is invalid: expected at most {OBSTACLE_LIMIT}"
+            )
         sensing = _number(
             owner, "sensing_range", self.sensing_range, 0.0, LENGTH_LIMIT, low_open=True, unit="m"
         )
@@ -645,8 +691,8 @@ class InitialStateConfig:
         _store(
             self, "relative_to_leader", _flag(owner, "relative_to_leader", self.relative_to_leader)
         )
-        _store(self, "low", _vector(owner, "low", self.low, 10, LENGTH_LIMIT))
-        _store(self, "high", _vector(owner, "high", self.high, 10, LENGTH_LIMIT))
+        _store(self, "low", _vector(owner, "low", self.low, 10, STATE_BOUNDS))
+        _store(self, "high", _vector(owner, "high", self.high, 10, STATE_BOUNDS))
         for k, (lo, hi) in enumerate(zip(self.low, self.high, strict=True)):
             if lo > hi:
                 _fail(owner, f"low[{k}]", lo, f"<= high[{k}] = {hi}")
@@ -771,7 +817,8 @@ class EnvConfig:
                 "CommsConfig",
                 "window",
                 self.comms.window,
-                f"omega > tau = {self.dynamics.delay} s (the paper requires tau < omega)",
+                f"omega > tau = DynamicsConfig.delay = {self.dynamics.delay} s (the paper "
+                "requires tau < omega)",
             )
         if self.formation_offsets is not None:
             offsets = _matrix(owner, "formation_offsets", self.formation_offsets, 5, LENGTH_LIMIT)

@@ -112,12 +112,18 @@ class ObstacleField:
 
 
 PLACEMENT_ATTEMPTS = 100
-"""Draws :func:`random_obstacles` makes for each obstacle before it gives up."""
+"""Draws :func:`random_obstacles` makes for each obstacle (and a reset for the AUVs'
+initial positions) before it gives up."""
 
-LEAST_PLACEMENT_RATE = 0.05
-"""The share of admissible draws below which a random field is refused at construction:
-at 5 % the 100 attempts of an obstacle all fail with probability 0.95^100 = 0.6 %, and
-below it resets fail often enough to end a training run."""
+MOST_RESET_FAILURES = 1e-3
+"""The largest chance that a reset gives up, estimated when the env is built, that is
+taken: one reset in a thousand; a config above it is refused at construction."""
+
+
+def reset_failure(rate: float, placements: int = 1) -> float:
+    """The chance that a reset gives up, when each of ``placements`` placements has
+    :data:`PLACEMENT_ATTEMPTS` draws, each admissible with probability ``rate``."""
+    return 1.0 - (1.0 - (1.0 - rate) ** PLACEMENT_ATTEMPTS) ** placements
 
 
 def random_obstacles(
@@ -134,8 +140,9 @@ def random_obstacles(
     drawn again, so no episode starts in a collision.
 
     Raises:
-        ValueError: if no admissible centre is found in 100 draws (the field's
-            time range and spread leave no room away from the start).
+        ConfigError: if no admissible centre is found in PLACEMENT_ATTEMPTS draws (the
+            field's time range and spread leave too little room away from the start;
+            :func:`check_placeable` refuses such a field when the env is built).
     """
     start = trajectory.translational(np.zeros(1))[0][0]
     specs = []
@@ -151,8 +158,9 @@ def random_obstacles(
             if np.linalg.norm(centre - start) >= distance + field.start_clearance:
                 break
         else:
-            raise ValueError(
-                f"RandomObstacleFieldConfig: no obstacle centre at least D_s + start_clearance = "
+            raise ConfigError(
+                f"RandomObstacleFieldConfig.start_clearance = {field.start_clearance!r}: no "
+                f"obstacle centre at least D_s + start_clearance = "
                 f"{distance + field.start_clearance:.1f} m from the start in {PLACEMENT_ATTEMPTS} "
                 f"draws; "
                 f"move time_range = {field.time_range} later or reduce start_clearance"
@@ -170,16 +178,16 @@ def random_obstacles(
 def check_placeable(
     field: RandomObstacleFieldConfig, trajectory: Trajectory, draws: int = 2000
 ) -> None:
-    """Refuse a random field whose obstacles can (almost) never be placed.
+    """Refuse a random field whose obstacles a reset would often fail to place.
 
     Estimates, from ``draws`` seeded draws of one attempt of :func:`random_obstacles`
     (anchor, offset and D_s), the share of centres at least D_s + ``start_clearance``
-    from the leader's start, so a field that would refuse every reset is refused when
-    the env is built instead.
+    from the leader's start, and from it the chance that a reset gives up on one of
+    the ``count`` obstacles (:func:`reset_failure`).
 
     Raises:
-        ConfigError: the share is below :data:`LEAST_PLACEMENT_RATE`, naming
-            ``start_clearance`` and the share.
+        ConfigError: that chance is above :data:`MOST_RESET_FAILURES`, naming
+            ``start_clearance``, the share and the chance.
     """
     rng = np.random.default_rng(0)
     start = trajectory.translational(np.zeros(1))[0][0]
@@ -188,12 +196,14 @@ def check_placeable(
     distances = rng.uniform(*field.safety_distance_range, size=draws)
     gaps = np.linalg.norm(centres - start, axis=-1)
     rate = float(np.mean(gaps >= distances + field.start_clearance))
-    if rate < LEAST_PLACEMENT_RATE:
+    failure = reset_failure(rate, field.count)
+    if failure > MOST_RESET_FAILURES:
         raise ConfigError(
             f"RandomObstacleFieldConfig.start_clearance = {field.start_clearance!r} is "
             f"invalid: only {rate:.1%} of the obstacle draws (time_range = "
             f"{field.time_range} s, lateral_spread = {field.lateral_spread} m) lie at least "
-            f"D_s + start_clearance from the leader's start, and a reset gives up after "
-            f"{PLACEMENT_ATTEMPTS} draws; expected at least {LEAST_PLACEMENT_RATE:.0%}: move "
-            "time_range later, widen lateral_spread or reduce start_clearance"
+            f"D_s + start_clearance from the leader's start, so a reset would fail to place "
+            f"one of the {field.count} obstacles in {PLACEMENT_ATTEMPTS} draws with chance "
+            f"{failure:.2g}; expected at most {MOST_RESET_FAILURES:g}: move time_range "
+            "later, widen lateral_spread or reduce start_clearance"
         )

@@ -39,10 +39,11 @@ from auv_marl.comms import TriggerTerms, trigger_terms
 from auv_marl.config import ConfigError, EnvConfig
 from auv_marl.dynamics import DelayBuffer, advance_controlled, make_residual, residual_rows
 from auv_marl.obstacles import (
-    LEAST_PLACEMENT_RATE,
+    MOST_RESET_FAILURES,
     PLACEMENT_ATTEMPTS,
     ObstacleField,
     check_placeable,
+    reset_failure,
 )
 from auv_marl.topology import build_graph
 from auv_marl.trajectories import Trajectory
@@ -101,6 +102,7 @@ MODEL = (
     "restoring",
     "leader_table",
     "threshold_table",
+    "table_start",
     "offsets_z",
     "laplacian",
     "pinning",
@@ -121,7 +123,8 @@ MODEL = (
 )
 """The last arguments of the instant's kernels, what stays fixed over an episode: the
 comms mode, the residual (kind, c, d, k) of :class:`~auv_marl.dynamics.Residual`, the
-leader table (S, 15) [x_0, v_0, a_0] per physics step and the threshold table (S,),
+leader table (S, 15) [x_0, v_0, a_0] per physics step and the threshold table (S,) from
+the step table_start[0] on,
 offsets_z (n, 10), L (n, n), c (n,), beta_1, D_s (B, m), each obstacle's braking b and
 coasting push (B, m) and the proximity rule's parameters (see :func:`_proximity`), the
 period and the window in physics steps, the periodic interval (steps)
@@ -131,7 +134,7 @@ elements (a physics step is a few microseconds)."""
 
 TABLE_STEPS = 2**17
 """Most physics steps of the leader and threshold tables (16 MiB; 1310.72 s at the paper's
-0.01 s step): instants beyond them are computed from the trajectory at each step."""
+0.01 s step): a longer episode's tables are filled anew when its steps pass their end."""
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -314,6 +317,7 @@ def _instant(
     restoring: float,
     leader_table: np.ndarray,
     threshold_table: np.ndarray,
+    table_start: np.ndarray,
     offsets_z: np.ndarray,
     laplacian: np.ndarray,
     pinning: np.ndarray,
@@ -360,12 +364,12 @@ def _instant(
     B, n = z.shape[0], z.shape[1]
     if from_table:
         for b in range(B):
-            row = leader_table[step_index[b]]
+            row = leader_table[step_index[b] - table_start[0]]
             for k in range(10):
                 leader_z[b, k] = row[k]
             for k in range(5):
                 leader_a[b, k] = row[10 + k]
-            threshold[b] = threshold_table[step_index[b]]
+            threshold[b] = threshold_table[step_index[b] - table_start[0]]
     residual_rows(
         delayed.reshape(B * n, 10), residual_kind, damping, drag, restoring,
         drift.reshape(B * n, 5),
@@ -390,8 +394,8 @@ def _instant(
         collided_now,
     )
     for b in range(B):
+        in_window = step_index[b] % steps_per_period < window_steps
         for i in range(n):
-            in_window = step_index[b] % steps_per_period < window_steps
             window_active[b, i] = in_window or near[b, i]
             closest = math.inf
             for o in range(distances.shape[2]):
@@ -490,6 +494,7 @@ def _physics_step(
     restoring: float,
     leader_table: np.ndarray,
     threshold_table: np.ndarray,
+    table_start: np.ndarray,
     offsets_z: np.ndarray,
     laplacian: np.ndarray,
     pinning: np.ndarray,
@@ -524,41 +529,50 @@ def _physics_step(
         window_active, errors, collided, broadcast, forced_broadcast, terms, hat_z,
         trigger_counts, forced_counts, last_broadcast_step, min_inter_event_steps,
         has_broadcast, mode, residual_kind, damping, drag, restoring, leader_table,
-        threshold_table, offsets_z, laplacian, pinning, beta1, safety_distances, braking,
-        push, near_radius, braking_rule, coast, pair_braking, pair_push, agent_distance,
+        threshold_table, table_start, offsets_z, laplacian, pinning, beta1, safety_distances,
+        braking, push, near_radius, braking_rule, coast, pair_braking, pair_push, agent_distance,
         steps_per_period, window_steps, periodic_interval, force_window_start,
     )  # fmt: skip
 
 
-def _check_spacing(config: EnvConfig, pairs: int = 2 * 10**7) -> None:
-    """Refuse initial-state ranges in which a draw (almost) never keeps every pair of
-    followers ``agent_collision_distance`` apart, as :meth:`Simulation.reset` needs.
+def _check_spacing(config: EnvConfig, pair_budget: int = 4 * 10**7) -> None:
+    """Refuse initial-state ranges in which a reset would often fail to draw positions
+    that keep every pair of followers ``agent_collision_distance`` apart.
 
-    Estimates the share of admissible draws from seeded draws (as many as keep the
-    pairwise distances computed under ``pairs``; 10 at least, 500 at most).
+    Estimates the share of admissible draws from seeded draws (400, fewer for large
+    teams: as many as keep the pairs computed under ``pair_budget``, 20 at least; one
+    draw at a time, so the memory is n x n) and from it the chance that a reset's
+    :data:`~auv_marl.obstacles.PLACEMENT_ATTEMPTS` draws all fail.
 
     Raises:
-        ConfigError: the share is below
-            :data:`~auv_marl.obstacles.LEAST_PLACEMENT_RATE`, naming the distance.
+        ConfigError: that chance is above
+            :data:`~auv_marl.obstacles.MOST_RESET_FAILURES`, naming the distance.
     """
     n, distance = config.n_agents, config.agent_collision_distance
     if distance <= 0 or n < 2:
         return
-    draws = max(10, min(500, pairs // (n * n)))
+    draws = max(20, min(400, pair_budget // (n * n)))
     init = config.initial_state
     rng = np.random.default_rng(0)
     low, high = np.asarray(init.low)[TRANSLATION], np.asarray(init.high)[TRANSLATION]
-    positions = rng.uniform(low, high, size=(draws, n, 3))
-    gaps = np.linalg.norm(positions[:, :, None] - positions[:, None], axis=-1)
-    gaps[:, np.arange(n), np.arange(n)] = np.inf
-    rate = float(np.mean(gaps.min(axis=(1, 2)) >= distance))
-    if rate < LEAST_PLACEMENT_RATE:
+    admissible = 0
+    for _ in range(draws):
+        p = rng.uniform(low, high, size=(n, 3))
+        squared = np.sum(p * p, axis=1)
+        gaps = squared[:, None] + squared[None, :] - 2.0 * (p @ p.T)  # squared distances
+        np.fill_diagonal(gaps, np.inf)
+        # (the expansion loses precision near 0: a margin of 1e-9 of the box's scale)
+        admissible += bool(gaps.min() >= distance**2 * (1.0 - 1e-9))
+    rate = admissible / draws
+    failure = reset_failure(rate)
+    if failure > MOST_RESET_FAILURES:
         raise ConfigError(
             f"EnvConfig.agent_collision_distance = {distance!r} is invalid: only {rate:.1%} "
-            f"of the draws of {n} initial positions in InitialStateConfig's ranges keep "
-            f"every pair of AUVs {distance} m apart, and a reset gives up after "
-            f"{PLACEMENT_ATTEMPTS} draws; expected at least {LEAST_PLACEMENT_RATE:.0%}: "
-            "widen the position ranges of InitialStateConfig.low/high or lower the distance"
+            f"of {draws} draws of {n} initial positions in InitialStateConfig's ranges keep "
+            f"every pair of AUVs {distance} m apart, so a reset would fail in "
+            f"{PLACEMENT_ATTEMPTS} draws with chance {failure:.2g}; expected at most "
+            f"{MOST_RESET_FAILURES:g}: widen the position ranges of "
+            "InitialStateConfig.low/high or lower the distance"
         )
 
 
@@ -623,12 +637,16 @@ class Simulation:
         self.steps_per_period = round(comms.period / dyn.dt)
         self.window_steps = round(comms.window / dyn.dt)
         self.threshold_divisor = float(comms.threshold_divisor or n)
-        # The leader and the trigger threshold depend on time only: tabulate them once
-        # on the episode's grid ([x_0, v_0, a_0] per step), up to TABLE_STEPS so that
-        # memory does not grow with max_time; later times are computed at each step.
+        # The leader and the trigger threshold depend on time only: tabulate them on the
+        # episode's grid ([x_0, v_0, a_0] per step), at most TABLE_STEPS + 1 rows so that
+        # memory does not grow with max_time; a longer episode's tables are filled anew
+        # from the batch's earliest step when it passes their end (_new_leader_rows).
         grid = np.arange(min(config.steps_per_episode, TABLE_STEPS) + 1) * dyn.dt
         self._leader_table = np.concatenate(self.trajectory.leader_state(grid), axis=-1)
         self._threshold_table = self._threshold(grid)
+        self._leader_origin = self._leader_table[0].copy()  # the leader at t = 0
+        self._table_start = np.zeros(1, dtype=np.int64)  # the tables' first step
+        self._start = 0  # (the same as a Python int, for the per-step check)
         shape = (num_envs, n, 10)
         self.step_index = np.zeros(num_envs, dtype=np.int64)
         self.z = np.zeros(shape)
@@ -711,8 +729,13 @@ class Simulation:
 
     def _new_leader_rows(self, ahead: int) -> bool:
         """New leader arrays for the instant ``ahead`` (0 or 1) steps after ``step_index``;
-        True if they are to be read from the episode's tables (by the instant's kernel),
-        False if they are written here, from the trajectory (an instant beyond the tables).
+        True if they are to be read from the tables (by the instant's kernel), False if
+        they are written here, from the trajectory.
+
+        The tables hold the steps from ``_start`` on; when the batch's instants leave
+        them but span fewer steps than they hold, they are filled anew (in place, from
+        the earliest instant), else (envs far apart in their episodes) the instants are
+        computed here. Both compute what the trajectory gives at ``step * dt``.
         """
         B = self.num_envs
         self.leader_z = np.empty((B, 10))
@@ -720,7 +743,17 @@ class Simulation:
         self._threshold_now = np.empty(B)
         # (a Python int: numpy scalar arithmetic costs a step more than the rest of this)
         last = (self.step_index.item(0) if B == 1 else int(self.step_index.max())) + ahead
-        if last < len(self._leader_table):
+        rows = len(self._leader_table)
+        if self._start == 0 and last < rows:
+            return True
+        first = (self.step_index.item(0) if B == 1 else int(self.step_index.min())) + ahead
+        if self._start <= first and last < self._start + rows:
+            return True
+        if last - first < rows:
+            grid = (first + np.arange(rows)) * self.dt
+            self._leader_table[:] = np.concatenate(self.trajectory.leader_state(grid), axis=-1)
+            self._threshold_table[:] = self._threshold(grid)
+            self._table_start[0] = self._start = first
             return True
         time = (self.step_index + ahead) * self.dt
         row = np.concatenate(self.trajectory.leader_state(time), axis=-1)
@@ -752,7 +785,7 @@ class Simulation:
         for env in np.flatnonzero(mask).tolist():
             draw = self._draw_initial_state(rngs[env], low, high)
             if init.relative_to_leader:
-                draw += self._leader_table[0, :10]
+                draw += self._leader_origin[:10]
             if initial_state is not None:
                 draw = np.asarray(initial_state[env], dtype=float)
             z[env] = draw
@@ -806,7 +839,7 @@ class Simulation:
         """Uniform initial states (n, 10); redrawn while two followers would start in contact.
 
         Raises:
-            ValueError: if PLACEMENT_ATTEMPTS (100) draws all put two followers closer than
+            ConfigError: if PLACEMENT_ATTEMPTS (100) draws all put two followers closer than
                 ``agent_collision_distance`` (the ranges are too narrow for it).
         """
         distance = self.config.agent_collision_distance
@@ -819,7 +852,7 @@ class Simulation:
             np.fill_diagonal(gap, np.inf)
             if gap.min() >= distance:
                 return draw
-        raise ValueError(
+        raise ConfigError(
             f"EnvConfig.agent_collision_distance = {distance} m: {PLACEMENT_ATTEMPTS} draws of "
             "the initial states all put two AUVs in contact; widen InitialStateConfig's "
             "position ranges"
@@ -968,6 +1001,7 @@ class Simulation:
             "restoring": residual.k,
             "leader_table": self._leader_table,
             "threshold_table": self._threshold_table,
+            "table_start": self._table_start,
             "offsets_z": self.offsets_z,
             "laplacian": self.laplacian,
             "pinning": self.pinning,

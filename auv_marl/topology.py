@@ -145,7 +145,8 @@ def build_graph(config: TopologyConfig, n_agents: int) -> Graph:
     if missing:
         names = ", ".join(f"auv_{i + 1}" for i in missing)
         raise GraphError(
-            f"the leader does not root a spanning tree ({config.preset!r} topology): "
+            f"TopologyConfig.adjacency and TopologyConfig.pinning ({config.preset!r} "
+            "topology): the leader does not root a spanning tree: "
             f"no directed path from the leader to {names}; pin one of them or add an edge "
             "from a reachable follower"
         )

@@ -158,6 +158,16 @@ REFUSED = [
     (lambda: CBFConfig(alpha=True), "CBFConfig.alpha"),
     (lambda: CBFConfig(solver=["auto"]), "CBFConfig.solver"),
     (lambda: DynamicsConfig(residual=np.array(["zero"])), "DynamicsConfig.residual"),
+    # and what an outside review found after them
+    (lambda: TrajectoryConfig(origin=np.array(1.0)), "TrajectoryConfig.origin"),  # 0-d
+    (lambda: TrajectoryConfig(origin=bytearray(b"abc")), "TrajectoryConfig.origin"),
+    (lambda: DynamicsConfig(dt=1e-6, delay=1e3), "DynamicsConfig.delay"),  # a 373 GiB line
+    (
+        lambda: ObstacleSpec(centre=(0.0, 0.0, 0.0), amplitude=(1e6, 0.0, 0.0), period=1e-3),
+        "ObstacleSpec.period",
+    ),
+    (lambda: InitialStateConfig(high=(325.0, 5.0, 0.0, 1.0, 3.0, 1e6, 5.0, 0.0, 0.2, 0.2)), "high"),
+    (lambda: CommsConfig(period=0.5), r"CommsConfig\.window.*CommsConfig\.period"),
 ]
 
 
@@ -188,6 +198,9 @@ def test_numpy_scalars_and_arrays_are_taken_as_numbers_and_normalised():
     assert type(config.trajectory.origin) is tuple and type(config.comms.force_window_start) is bool
     hash(config)  # still hashable: no arrays kept
     assert repr(RandomObstacleFieldConfig(max_speed=-0.0).max_speed) == "0.0"
+    assert repr(TrajectoryConfig(origin=(-0.0, 0.0, 1.0)).origin) == "(0.0, 0.0, 1.0)"
+    # a float32 is what its user wrote: the paper's step, not 0.009999999776...
+    assert DynamicsConfig(dt=np.float32(0.01)) == DynamicsConfig(dt=0.01)
 
 
 def test_memory_and_construction_time_do_not_grow_with_the_episode_or_the_period():
@@ -204,22 +217,30 @@ def test_memory_and_construction_time_do_not_grow_with_the_episode_or_the_period
 
 
 def test_an_episode_beyond_the_tables_is_the_same_as_one_within_them(monkeypatch):
-    """Beyond TABLE_STEPS the leader and the threshold are computed at each step, as the
-    tables compute them: a run over the tables' end matches one with longer tables."""
+    """Past TABLE_STEPS the tables are filled anew from the batch's earliest step, or,
+    for envs further apart than the tables hold, the instants are computed per step; both
+    give what one table over the whole episode gives, bit for bit (three envs, the
+    second reset partway so that their steps differ)."""
     from auv_marl import simulation
 
-    config = EnvConfig(max_time=0.6)
+    config = EnvConfig(max_time=1.2)
     runs = []
-    for table_steps in (20, 1000):
+    for table_steps in (16, 40, 1000):  # refills and per-step instants; refills; one table
         monkeypatch.setattr(simulation, "TABLE_STEPS", table_steps)
-        sim = simulation.Simulation(config)
-        sim.reset([np.random.default_rng(0)])
-        for _ in range(config.steps_per_episode):
-            sim.step(np.full((1, 5, 5), 0.5))
-        runs.append((sim.z.copy(), sim.trigger_counts.copy(), sim.leader_z.copy()))
-    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-9)
-    np.testing.assert_array_equal(runs[0][1], runs[1][1])
-    np.testing.assert_allclose(runs[0][2], runs[1][2], rtol=0, atol=1e-12)
+        sim = simulation.Simulation(config, num_envs=3)
+        rngs = [np.random.default_rng(seed) for seed in range(3)]
+        sim.reset(rngs)
+        record = []
+        for step in range(config.steps_per_episode - 1):
+            if step == 30:
+                sim.reset(rngs, env_mask=np.array([False, True, False]))
+            sim.step(np.full((3, 5, 5), 0.5))
+            record.append((sim.z.copy(), sim.leader_z.copy(), sim.trigger_counts.copy()))
+        runs.append(record)
+    for other in runs[:2]:
+        for a, b in zip(other, runs[2], strict=True):
+            for x, y in zip(a, b, strict=True):
+                np.testing.assert_array_equal(x, y)
 
 
 def test_a_config_that_can_never_reset_is_refused_when_the_env_is_built():

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from pettingzoo.utils import parallel_to_aec
 
 from auv_marl import ActionError, MultiAUVEnv
 from auv_marl import config as cfg
@@ -69,6 +70,8 @@ not_numbers = st.one_of(
     st.complex_numbers(max_magnitude=10),
     st.lists(st.floats(-10, 10), max_size=2),
     st.just(np.bool_(True)),
+    st.floats(-10, 10).map(np.array),  # a 0-d array
+    st.just(bytearray(b"abc")),
 )
 
 
@@ -124,6 +127,15 @@ CLASSES = [
 ]
 
 
+GRAPHS = st.lists(st.sampled_from([0.0, 1.0]), min_size=25, max_size=25).map(
+    lambda bits: tuple(
+        tuple(0.0 if i == j else bits[5 * i + j] for j in range(5)) for i in range(5)
+    )
+)
+"""5 x 5 adjacency matrices of 0 and 1 without self-loops (many without a spanning tree)."""
+PINS = st.lists(st.sampled_from([0.0, 1.0]), min_size=5, max_size=5).map(tuple)
+
+
 def _default(cls: type) -> Any:
     return OBSTACLE if cls is cfg.ObstacleSpec else cls()
 
@@ -133,7 +145,9 @@ def _value_strategy(cls: type, field: dataclasses.Field) -> st.SearchStrategy[An
     key = (cls.__name__, field.name)
     if key in CHOICES:
         return st.one_of(st.sampled_from(CHOICES[key]), st.text(max_size=4), numbers, not_numbers)
-    if field.name in ("adjacency", "pinning", "formation_offsets"):
+    if field.name in ("adjacency", "pinning"):
+        return st.one_of(GRAPHS, PINS, numbers, not_numbers, st.none())
+    if field.name == "formation_offsets":
         n = 5
         row = st.lists(
             st.sampled_from([0.0, 1.0, 0.5, 1e300, float("nan")]), min_size=n, max_size=n
@@ -163,11 +177,46 @@ def _value_strategy(cls: type, field: dataclasses.Field) -> st.SearchStrategy[An
 FIELDS = [(cls, f) for cls in CLASSES for f in dataclasses.fields(cls)]
 
 
+steps = st.sampled_from([1e-6, 1e-4, 1e-3, 0.01, 0.05, 0.1, 0.5, 1.0])
+multiples = st.sampled_from([1, 2, 3, 7, 10, 100, 999, 1000, 1001, 10**4, 10**6, 10**9])
+
+
+@st.composite
+def timings(draw: st.DrawFn) -> dict[type, dict[str, Any]]:
+    """dt, tau, omega, T and the episode drawn together as whole numbers of steps, so
+    that the cross-field rules (tau < omega <= T, whole steps) hold often and the sizes
+    derived from them (the delay line, the windows, the episode) reach their limits."""
+    dt = draw(steps)
+    delay, window, period, episode = (draw(multiples) for _ in range(4))
+    window += delay  # omega > tau, mostly
+    period += window
+    return {
+        cfg.DynamicsConfig: {"dt": dt, "delay": delay * dt},
+        cfg.CommsConfig: {"window": window * dt, "period": period * dt},
+        cfg.EnvConfig: {"max_time": min(episode, 30) * dt},
+    }
+
+
 @st.composite
 def config_changes(draw: st.DrawFn) -> dict[type, dict[str, Any]]:
-    """One to three field changes, each to a field of one of the config classes."""
+    """One to three field changes, each to a field of one of the config classes; or, as
+    often, a coordinated timing (:func:`timings`) or a custom graph, with one more."""
     changes: dict[type, dict[str, Any]] = {}
-    for _ in range(draw(st.integers(1, 3))):
+    group = draw(st.sampled_from(["fields", "fields", "timing", "graph"]))
+    if group == "timing":
+        changes.update(draw(timings()))
+    elif group == "graph":
+        topology = {f.name: f for f in dataclasses.fields(cfg.TopologyConfig)}
+        fuzzed = draw(st.sampled_from([None, None, None, "adjacency", "pinning"]))
+        changes[cfg.TopologyConfig] = {
+            "preset": "custom",
+            "adjacency": draw(GRAPHS),
+            "pinning": draw(PINS),
+        }
+        if fuzzed is not None:  # one of the two fuzzed, now and then
+            value = draw(_value_strategy(cfg.TopologyConfig, topology[fuzzed]))
+            changes[cfg.TopologyConfig][fuzzed] = value
+    for _ in range(draw(st.integers(1 if group == "fields" else 0, 3 if group == "fields" else 1))):
         cls, field = draw(st.sampled_from(FIELDS))
         changes.setdefault(cls, {})[field.name] = draw(_value_strategy(cls, field))
     return changes
@@ -194,10 +243,16 @@ def _build(changes: dict[type, dict[str, Any]]) -> cfg.EnvConfig:
         "initial_state": made(cfg.InitialStateConfig),
         "cbf": made(cfg.CBFConfig),
     }
-    return made(cfg.EnvConfig, max_time=0.2, **subs)
+    return made(cfg.EnvConfig, **{"max_time": 0.2, **subs})
 
 
-FIELD_NAMED = re.compile(r"\b(\w+Config|ObstacleSpec)\.\w+")
+FIELD_NAMED = re.compile(r"\b(\w+Config|ObstacleSpec)\.(\w+)")
+FIELD_NAMES = {cls.__name__: {f.name for f in dataclasses.fields(cls)} for cls in CLASSES}
+
+
+def _names_a_field(message: str) -> bool:
+    """Whether ``message`` names a real field of a config class, as ``Class.field``."""
+    return any(name in FIELD_NAMES.get(owner, ()) for owner, name in FIELD_NAMED.findall(message))
 
 
 def _finite(value: Any) -> bool:
@@ -221,11 +276,11 @@ def _finite_infos(infos: dict[str, dict[str, Any]], config: cfg.EnvConfig) -> bo
     return True
 
 
-def _episode(config: cfg.EnvConfig) -> None:
-    env = MultiAUVEnv(config, shield=True)
-    observations, infos = env.reset(seed=0)
+def _episode(env: MultiAUVEnv, seed: int = 0) -> None:
+    config = env.config
+    observations, infos = env.reset(seed=seed)
     assert _finite(observations) and _finite_infos(infos, config) and _finite(env.state())
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     for _ in range(STEPS):
         if not env.agents:
             break
@@ -239,27 +294,31 @@ def _episode(config: cfg.EnvConfig) -> None:
 @pytest.fixture(scope="module")
 def compiled() -> None:
     """Compile the kernels of every face once, before the deadline applies."""
-    _episode(_base())
-    _episode(_base(comms=cfg.CommsConfig(mode="learned")))
+    _episode(MultiAUVEnv(_base(), shield=True))
+    _episode(MultiAUVEnv(_base(comms=cfg.CommsConfig(mode="learned")), shield=True))
 
 
 @FUZZ
-@given(changes=config_changes())
-def test_a_fuzzed_config_gives_a_finite_env_or_names_the_field(compiled, changes):
+@given(
+    changes=config_changes(),
+    shield=st.booleans(),
+    seed=st.one_of(st.just(0), st.integers(0, 2**31 - 1)),
+)
+def test_a_fuzzed_config_gives_a_finite_env_or_names_the_field(compiled, changes, shield, seed):
     with warnings.catch_warnings():
         # The shield's warnings (an approach too fast to brake at the start) are its
         # report, not a failure; numpy's overflow warnings are turned into errors so
         # an inf on the way is caught even where it is clipped away afterwards.
         warnings.simplefilter("ignore", UserWarning)
         warnings.simplefilter("error", RuntimeWarning)
-        try:
-            config = _build(changes)
-            _episode(config)
+        try:  # a config is refused where it, or the env, is built; never later
+            env = MultiAUVEnv(_build(changes), shield=shield)
         except (cfg.ConfigError, GraphError) as error:
-            assert FIELD_NAMED.search(str(error)), f"{error} names no field"
+            assert _names_a_field(str(error)), f"{error} names no field"
             event(f"refused ({type(error).__name__})")
-        else:
-            event("ran a finite episode")
+            return
+        _episode(env, seed)
+        event("ran a finite episode")
 
 
 # ------------------------------------------------------------------------- actions
@@ -292,7 +351,10 @@ def action_arrays(draw: st.DrawFn, shape: tuple[int, ...]) -> Any:
         return np.nan_to_num(values, posinf=0.0, neginf=0.0).astype(dtype)
 
 
-def _check_step(step: Any, *readouts: Any) -> None:
+def _check_step(step: Any, state: Any) -> None:
+    """Run ``step``: either it is applied, and what it returns and ``state()`` after it are
+    finite, or it raises ActionError and leaves ``state()`` as it was."""
+    before = np.array(state(), copy=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         warnings.simplefilter("ignore", RuntimeWarning)  # float32 casts of 1e300 on the SB3 face
@@ -300,11 +362,11 @@ def _check_step(step: Any, *readouts: Any) -> None:
             result = step()
         except ActionError:
             event("refused (ActionError)")
+            np.testing.assert_array_equal(state(), before)  # nothing applied
             return
     event("applied")
     assert _finite(result)
-    for readout in readouts:
-        assert _finite(readout())
+    assert _finite(state())
 
 
 CONFIG = _base(comms=cfg.CommsConfig(mode="learned"), max_time=5.0)
@@ -313,7 +375,7 @@ CONFIG = _base(comms=cfg.CommsConfig(mode="learned"), max_time=5.0)
 @FUZZ
 @given(data=st.data())
 def test_fuzzed_actions_are_applied_finitely_or_refused_on_every_face(compiled, data):
-    face = data.draw(st.sampled_from(["parallel", "wrapper", "vector", "sb3"]))
+    face = data.draw(st.sampled_from(["parallel", "wrapper", "aec", "vector", "sb3"]))
     n, dim = CONFIG.n_agents, 6
     if face in ("parallel", "wrapper"):
         env = (
@@ -330,7 +392,19 @@ def test_fuzzed_actions_are_applied_finitely_or_refused_on_every_face(compiled, 
             actions.pop("auv_1")
         elif extra == "unknown":
             actions["auv_9"] = np.zeros(dim)
-        _check_step(lambda: env.step(actions), env.state)
+        _check_step(lambda: env.step(actions), env.unwrapped.state)
+    elif face == "aec":
+        env = parallel_to_aec(MultiAUVEnv(CONFIG, shield=True))
+        env.reset(seed=0)
+        fuzzed = data.draw(st.sampled_from(list(env.possible_agents)))
+        action = data.draw(action_arrays((dim,)))
+
+        def one_cycle() -> Any:  # every agent acts once; the physics steps after the last
+            for agent in env.agent_iter(len(env.possible_agents)):
+                env.step(action if agent == fuzzed else np.full(dim, 0.3, dtype=np.float32))
+            return env.last()[0]
+
+        _check_step(one_cycle, env.unwrapped.state)
     elif face == "vector":
         vector = VectorAUVEnv(CONFIG, 2, shield=True)
         vector.reset([0, 1])
@@ -341,4 +415,4 @@ def test_fuzzed_actions_are_applied_finitely_or_refused_on_every_face(compiled, 
         vec.seed(0)
         vec.reset()
         batch = data.draw(action_arrays((2 * n, dim)))
-        _check_step(lambda: vec.step(batch))
+        _check_step(lambda: vec.step(batch), lambda: vec.vector.sim.z)
