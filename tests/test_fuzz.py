@@ -54,6 +54,7 @@ def _base(**changes: Any) -> cfg.EnvConfig:
 # ---------------------------------------------------------------- value strategies
 EXTREMES = [0, 1, -1, 0.5, 3, 1e-300, 1e-12, 1e-6, 1e-3, 1e3, 1e6, 1e7, 1e12, 1e300, 10**7]
 EXTREMES += [2**70, float("nan"), float("inf"), -float("inf"), -1e300]
+EXTREMES += [1e-9, 1e4, 1e9, 1000, 1001, 1024, 1025, 10_000, 10_001]  # at and past the limits
 
 numbers = st.one_of(
     st.sampled_from(EXTREMES),
