@@ -13,12 +13,15 @@ from pathlib import Path
 from pettingzoo import AECEnv
 
 from auv_marl import infos, scenarios
-from auv_marl.config import CBFConfig, EnvConfig
+from auv_marl.config import CBFConfig, ConfigError, EnvConfig
 from auv_marl.env import ActionError, MultiAUVEnv
+from auv_marl.topology import GraphError
 
 __all__ = [
     "ActionError",
+    "ConfigError",
     "EnvConfig",
+    "GraphError",
     "MultiAUVEnv",
     "env",
     "infos",

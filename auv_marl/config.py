@@ -119,10 +119,12 @@ def _interval(low: float, high: float, low_open: bool, unit: str) -> str:
 
 
 def _real(value: Any) -> float | None:
-    """``value`` as a finite float if it is a real number (numpy scalars included, bools
-    not), else None. A float32 or float16 scalar is read as the shortest decimal that
-    gives it (np.float32(0.01) is 0.01, not 0.009999999776...), what its user wrote;
-    -0.0 is 0.0 (for rng.uniform(0, x) and the repr)."""
+    """``value`` as a finite float if it is a real number (numpy scalars included, and
+    0-d arrays of one; bools not), else None. A float32 or float16 scalar is read as the
+    shortest decimal that gives it (np.float32(0.01) is 0.01, not 0.009999999776...),
+    what its user wrote; -0.0 is 0.0 (for rng.uniform(0, x) and the repr)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "fiu":
+        value = value[()]  # a 0-d array of a number: that number
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         return None
     try:
@@ -156,6 +158,8 @@ def _number(
 def _count(owner: str, name: str, value: Any, minimum: int, maximum: int) -> int:
     """``value`` as an int, if it is an integer (numpy integers included, bools not) in
     [minimum, maximum]."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iu":
+        value = value[()]
     if (
         isinstance(value, (bool, np.bool_))
         or not isinstance(value, numbers.Integral)
@@ -220,11 +224,16 @@ def _vector(
     if length is not None and len(items) != length:
         _fail(owner, name, value, valid)
     bounds = [bound] * len(items) if isinstance(bound, (int, float)) else list(bound)
-    numbers_ = [_real(item) for item in items]
-    for number, limit in zip(numbers_, bounds, strict=True):
+    numbers_ = []
+    for k, (item, limit) in enumerate(zip(items, bounds, strict=True)):
+        number = _real(item)
         if number is None or abs(number) > limit:
-            _fail(owner, name, value, valid)
-    return tuple(float(number) for number in numbers_ if number is not None)
+            suffix = f" {unit}" if unit else ""
+            _fail(
+                owner, f"{name}[{k}]", item, f"a finite number in [{-limit:g}, {limit:g}]{suffix}"
+            )
+        numbers_.append(number)
+    return tuple(numbers_)
 
 
 def _matrix(
@@ -238,7 +247,7 @@ def _matrix(
 
 def _instance(owner: str, name: str, value: Any, kind: type) -> None:
     if not isinstance(value, kind):
-        _fail(owner, name, value, f"a {kind.__name__}")
+        _fail(owner, name, value, f"an instance of {kind.__name__}")
 
 
 RESIDUALS = ("zero", "damping", "nonlinear")
@@ -272,7 +281,8 @@ class DynamicsConfig:
     def __post_init__(self) -> None:
         owner = "DynamicsConfig"
         _store(self, "dt", _number(owner, "dt", self.dt, SMALLEST_BOUND, 1.0, unit="s"))
-        delay = _number(owner, "delay", self.delay, 0.0, TIME_LIMIT, low_open=True, unit="s")
+        most = DELAY_STEP_LIMIT * self.dt  # the delay line's length
+        delay = _number(owner, "delay", self.delay, 0.0, most, low_open=True, unit="s")
         _store(self, "delay", delay)
         if not 1 <= _whole_steps(owner, "delay", self.delay, self.dt) <= DELAY_STEP_LIMIT:
             _fail(
@@ -511,6 +521,8 @@ class ObstacleSpec:
             "phase",
             _number(owner, "phase", self.phase, -ANGLE_LIMIT, ANGLE_LIMIT, unit="rad"),
         )
+        if math.hypot(*self.velocity) > SPEED_LIMIT:
+            _fail(owner, "velocity", self.velocity, f"a speed <= {SPEED_LIMIT:g} m/s")
         if self.speed_bound > SPEED_LIMIT or self.acceleration_bound > ACCELERATION_LIMIT:
             _fail(
                 owner,

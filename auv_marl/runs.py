@@ -199,6 +199,15 @@ class RunFolder:
                 f"--resume: the run in {self.path} is complete: nothing to resume "
                 "(--overwrite runs it again)"
             )
+        # the same run or none: checked before the manifest is touched, so a refused
+        # --resume leaves the interrupted run's record as it was
+        asked = jsonio.loads(jsonio.dumps(self.manifest["settings"]))
+        seeds = self.manifest["seeds"]
+        if previous.get("settings") != asked or previous.get("seeds") != seeds:
+            raise RunFolderError(
+                f"--resume: {self.path} holds a run of {previous.get('settings')} with seeds "
+                f"{previous.get('seeds')}; this command asks {asked} with seeds {seeds}"
+            )
         self.previous = dict(previous)
         self.written = [str(name) for name in previous.get("files", [])]
         self._before = set()  # what the interrupted run left is this run's too
@@ -233,11 +242,20 @@ class RunFolder:
         atomic_write_text(self.path / MANIFEST, jsonio.dumps(self.manifest, indent=1) + "\n")
 
     def record(self, paths: Sequence[str | Path]) -> None:
-        """Note files written into the folder (relative or absolute paths)."""
+        """Note files written into the folder: paths as the writers return them (absolute,
+        or relative to the working directory, such as ``out / "results.md"``), or names
+        relative to the folder.
+
+        Raises:
+            RunFolderError: a path outside the folder.
+        """
         root = self.path.resolve()
         for path in paths:
-            resolved = (self.path / path).resolve()  # (an absolute path stays itself)
-            self.written.append(str(resolved.relative_to(root)))
+            as_given = Path(path).resolve()  # (relative: to the working directory)
+            inside = as_given if root in as_given.parents else (self.path / path).resolve()
+            if root not in inside.parents:
+                raise RunFolderError(f"{path}: not inside the run folder {self.path}")
+            self.written.append(str(inside.relative_to(root)))
 
     def finish(self, status: str, error: str | None = None) -> None:
         """Complete the manifest with ``status`` (``complete``/``interrupted``/``failed``)."""

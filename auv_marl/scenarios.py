@@ -10,6 +10,8 @@ paper              5     120 s  0.01 s    the paper's CBF experiment: helix (57)
 paper_nominal      5     40 s   0.01 s    the paper's nominal experiment: helix, no obstacles
 consensus_rl       5     20 s   0.1 s     RL: random starts around the leader, damped residual
 obstacles_rl       5     30 s   0.1 s     RL: as consensus_rl plus a seeded random obstacle field
+generalist_rl      5     40 s   0.1 s     RL: wider starts, paper's residual, 7 drifting obstacles
+swarm_rl           12    40 s   0.1 s     RL: generalist_rl with 12 AUVs and 10 drifting obstacles
 moving_obstacles   5     60 s   0.01 s    transect through drifting and oscillating obstacles
 random_field       5     60 s   0.01 s    the paper's helix and starts, six seeded random obstacles
 dense_swarm        12    60 s   0.01 s    12 AUVs through twelve random obstacles, some drifting

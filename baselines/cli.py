@@ -170,7 +170,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     ).start()  # before the episodes: a non-empty --out is refused at once
     done: list[dict[str, Any]] = []
     if folder.previous is not None:
-        done = _resumable(folder, settings, list(suite.seeds))
+        done = _resumable(folder)
     with folder:
         return _run_into(folder, args, suite, names, command, done)
 
@@ -179,14 +179,9 @@ CELLS = "cells.jsonl"
 """The run folder's record of the cells done so far, one JSON row a line (--resume)."""
 
 
-def _resumable(folder: RunFolder, settings: dict[str, Any], seeds: list[int]) -> list[dict]:
-    """The rows an interrupted run completed, if it ran what this one asks."""
-    previous = folder.previous or {}
-    if previous.get("settings") != settings or previous.get("seeds") != seeds:
-        raise ValueError(
-            f"--resume: {folder.path} holds a run of {previous.get('settings')} with seeds "
-            f"{previous.get('seeds')}; this command asks {settings} with seeds {seeds}"
-        )
+def _resumable(folder: RunFolder) -> list[dict]:
+    """The rows an interrupted run completed (RunFolder checked that it ran what this one
+    asks: the same settings and seeds)."""
     path = folder.path / CELLS
     rows = []
     if path.is_file():
@@ -247,8 +242,11 @@ def _run_into(
     written = report.write(args.out, rows, meta)
     folder.record(written)
     print((args.out / "results.md").read_text())
+    ran = f"{len(rows) - len(done)} episodes in {elapsed:.1f} s"
+    if done:  # a resumed run: the interrupted one's episodes are in the rows too
+        ran += f" ({len(done)} more from the interrupted run)"
     print(
-        f"{len(rows)} episodes in {elapsed:.1f} s; wrote {len(written)} files to {args.out}/: "
+        f"{ran}; wrote {len(written)} files to {args.out}/: "
         + ", ".join(path.name for path in written)
     )
     return 0

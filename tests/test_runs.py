@@ -161,9 +161,13 @@ def test_resume_refuses_a_complete_run_and_another_command(tmp_path, capsys):
     manifest = json.loads((out / MANIFEST).read_text())
     manifest["status"] = "interrupted"
     (out / MANIFEST).write_text(json.dumps(manifest))
+    (out / MANIFEST).write_text(json.dumps(manifest))
+    record = (out / MANIFEST).read_text()
     other = [*BENCH[:-2], "nominal", "--no-progress"]
-    assert cli_main([*other, "--workers", "0", "--out", str(out), "--resume"]) == 2
-    assert "this command asks" in capsys.readouterr().err
+    for _ in range(2):  # refused again: the refusal left the interrupted run's record alone
+        assert cli_main([*other, "--workers", "0", "--out", str(out), "--resume"]) == 2
+        assert "this command asks" in capsys.readouterr().err
+        assert (out / MANIFEST).read_text() == record
     assert cli_main([*BENCH, "--out", str(out), "--resume", "--overwrite"]) == 2
     assert "exclude each other" in capsys.readouterr().err
 
@@ -231,3 +235,19 @@ def test_sigterm_ends_a_run_as_ctrl_c_does_in_every_tool_that_calls_interrupt_on
         signal.signal(signal.SIGINT, saved[1])
     manifest = json.loads((out / MANIFEST).read_text())
     assert manifest["status"] == "interrupted" and manifest["files"] == ["partial.txt"]
+
+
+def test_a_relative_out_lists_the_files_relative_to_the_folder(tmp_path, monkeypatch):
+    """Writers return paths relative to the working directory (``out / "x"``): the
+    manifest lists them relative to the folder, so --overwrite removes those and no
+    others (a user's rel/rel/metrics.json is not the run's rel/metrics.json)."""
+    monkeypatch.chdir(tmp_path)
+    assert cli_main([*RUN, "--out", "rel"]) == 0
+    files = json.loads((tmp_path / "rel" / MANIFEST).read_text())["files"]
+    assert set(files) == {"trajectories_3d.png", "positions.png", "rates.png", "metrics.json"}
+    (tmp_path / "rel" / "rel").mkdir()
+    (tmp_path / "rel" / "rel" / "metrics.json").write_text("mine")
+    assert cli_main([*RUN, "--out", "rel", "--overwrite"]) == 0
+    assert (tmp_path / "rel" / "rel" / "metrics.json").read_text() == "mine"
+    with pytest.raises(RunFolderError, match="not inside the run folder"):
+        RunFolder(tmp_path / "other", "test").start().record([tmp_path / "rel" / "rates.png"])
