@@ -65,8 +65,9 @@ TIME_LIMIT = 1e7
 """Longest time a config takes (episode, periods, delays), s: about 116 days."""
 STEP_LIMIT = 10**9
 """Most physics steps in an episode (max_time / dt)."""
-DELAY_STEP_LIMIT = 1000
-"""Longest delay tau in physics steps (the delay line holds this many states per AUV)."""
+DELAY_STEP_LIMIT = 10_000
+"""Longest delay tau in physics steps: the delay line holds this many states per AUV
+(800 kB each; ``Simulation`` also refuses a batch whose line would pass 2 GiB)."""
 RATE_LIMIT = 1e6
 """Largest rate or gain (damping, decay sigma, residual gains, CBF alpha), in its unit."""
 WEIGHT_LIMIT = 1e9
@@ -129,7 +130,7 @@ def _real(value: Any) -> float | None:
         return None
     try:
         if isinstance(value, np.floating) and value.dtype.itemsize < 8:
-            number = float(str(value))
+            number = float(np.format_float_positional(value, unique=True))
         else:
             number = float(value)
     except (OverflowError, TypeError, ValueError):
@@ -281,15 +282,15 @@ class DynamicsConfig:
     def __post_init__(self) -> None:
         owner = "DynamicsConfig"
         _store(self, "dt", _number(owner, "dt", self.dt, SMALLEST_BOUND, 1.0, unit="s"))
-        most = DELAY_STEP_LIMIT * self.dt  # the delay line's length
-        delay = _number(owner, "delay", self.delay, 0.0, most, low_open=True, unit="s")
+        delay = _number(owner, "delay", self.delay, 0.0, TIME_LIMIT, low_open=True, unit="s")
         _store(self, "delay", delay)
         if not 1 <= _whole_steps(owner, "delay", self.delay, self.dt) <= DELAY_STEP_LIMIT:
             _fail(
                 owner,
                 "delay",
                 self.delay,
-                f"between one and {DELAY_STEP_LIMIT} physics steps of {self.dt} s",
+                f"between one and {DELAY_STEP_LIMIT} physics steps of dt = {self.dt} s (the "
+                f"delay line holds that many states per AUV)",
             )
         for name, high, unit in (
             ("v_max", SPEED_LIMIT, "m/s"),

@@ -14,6 +14,7 @@ the centre's depth z, D_s = 15 m.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -111,19 +112,33 @@ class ObstacleField:
         return ObstacleState(positions, velocities, accelerations)
 
 
-PLACEMENT_ATTEMPTS = 100
+PLACEMENT_ATTEMPTS = 10_000
 """Draws :func:`random_obstacles` makes for each obstacle (and a reset for the AUVs'
-initial positions) before it gives up."""
+initial positions) before it gives up. Redrawing is cheap and every draw that succeeds
+is the same draw as before (the first ones), so a large number only turns rare failed
+resets, which end a training run, into a few more draws."""
 
-MOST_RESET_FAILURES = 1e-3
-"""The largest chance that a reset gives up, estimated when the env is built, that is
-taken: one reset in a thousand; a config above it is refused at construction."""
+MOST_RESET_FAILURES = 1e-9
+"""The largest chance that a reset gives up that a config is built with: a reset fails
+then less than once in a billion (a long training run makes millions)."""
+
+
+def admissible_share(admissible: int, draws: int, z: float = 3.0) -> float:
+    """A lower bound on the share of admissible draws, from ``admissible`` of ``draws``
+    seeded ones (Wilson's score interval at ``z`` standard errors, 3: 99.9 % one-sided),
+    so that a config judged from a few hundred draws is not taken on luck."""
+    if draws <= 0:
+        return 0.0
+    share = admissible / draws
+    spread = z * math.sqrt(share * (1.0 - share) / draws + z * z / (4.0 * draws * draws))
+    return max(0.0, (share + z * z / (2.0 * draws) - spread) / (1.0 + z * z / draws))
 
 
 def reset_failure(rate: float, placements: int = 1) -> float:
     """The chance that a reset gives up, when each of ``placements`` placements has
     :data:`PLACEMENT_ATTEMPTS` draws, each admissible with probability ``rate``."""
-    return 1.0 - (1.0 - (1.0 - rate) ** PLACEMENT_ATTEMPTS) ** placements
+    miss = (1.0 - rate) ** PLACEMENT_ATTEMPTS
+    return -math.expm1(placements * math.log1p(-miss)) if miss < 1.0 else 1.0
 
 
 def random_obstacles(
@@ -182,8 +197,9 @@ def check_placeable(
 
     Estimates, from ``draws`` seeded draws of one attempt of :func:`random_obstacles`
     (anchor, offset and D_s), the share of centres at least D_s + ``start_clearance``
-    from the leader's start, and from it the chance that a reset gives up on one of
-    the ``count`` obstacles (:func:`reset_failure`).
+    from the leader's start, and from a lower bound of it (:func:`admissible_share`)
+    the chance that a reset gives up on one of the ``count`` obstacles
+    (:func:`reset_failure`).
 
     Raises:
         ConfigError: that chance is above :data:`MOST_RESET_FAILURES`, naming
@@ -195,8 +211,9 @@ def check_placeable(
     centres = anchors + rng.normal(0.0, field.lateral_spread, size=(draws, 3))
     distances = rng.uniform(*field.safety_distance_range, size=draws)
     gaps = np.linalg.norm(centres - start, axis=-1)
-    rate = float(np.mean(gaps >= distances + field.start_clearance))
-    failure = reset_failure(rate, field.count)
+    admissible = int(np.sum(gaps >= distances + field.start_clearance))
+    rate = admissible / draws
+    failure = reset_failure(admissible_share(admissible, draws), field.count)
     if failure > MOST_RESET_FAILURES:
         raise ConfigError(
             f"RandomObstacleFieldConfig.start_clearance = {field.start_clearance!r} is "

@@ -42,6 +42,7 @@ from auv_marl.obstacles import (
     MOST_RESET_FAILURES,
     PLACEMENT_ATTEMPTS,
     ObstacleField,
+    admissible_share,
     check_placeable,
     reset_failure,
 )
@@ -131,6 +132,10 @@ period and the window in physics steps, the periodic interval (steps)
 and force_window_start. Passed flat: a nested tuple costs the call more than its
 elements (a physics step is a few microseconds)."""
 
+
+DELAY_LINE_BYTES = 2 * 2**30
+"""Largest delay line (delay steps x envs x AUVs x 10 states of 8 bytes) a Simulation
+builds."""
 
 TABLE_STEPS = 2**17
 """Most physics steps of the leader and threshold tables (16 MiB; 1310.72 s at the paper's
@@ -541,7 +546,8 @@ def _check_spacing(config: EnvConfig, pair_budget: int = 4 * 10**7) -> None:
 
     Estimates the share of admissible draws from seeded draws (400, fewer for large
     teams: as many as keep the pairs computed under ``pair_budget``, 20 at least; one
-    draw at a time, so the memory is n x n) and from it the chance that a reset's
+    draw at a time, so the memory is n x n) and, from a lower bound of it
+    (:func:`~auv_marl.obstacles.admissible_share`), the chance that a reset's
     :data:`~auv_marl.obstacles.PLACEMENT_ATTEMPTS` draws all fail.
 
     Raises:
@@ -564,7 +570,7 @@ def _check_spacing(config: EnvConfig, pair_budget: int = 4 * 10**7) -> None:
         # (the expansion loses precision near 0: a margin of 1e-9 of the box's scale)
         admissible += bool(gaps.min() >= distance**2 * (1.0 - 1e-9))
     rate = admissible / draws
-    failure = reset_failure(rate)
+    failure = reset_failure(admissible_share(admissible, draws))
     if failure > MOST_RESET_FAILURES:
         raise ConfigError(
             f"EnvConfig.agent_collision_distance = {distance!r} is invalid: only {rate:.1%} "
@@ -651,6 +657,13 @@ class Simulation:
         self.step_index = np.zeros(num_envs, dtype=np.int64)
         self.z = np.zeros(shape)
         self.hat_z = np.zeros(shape)
+        line = dyn.delay_steps * num_envs * n * 10 * 8  # bytes of the delay line
+        if line > DELAY_LINE_BYTES:
+            raise ConfigError(
+                f"DynamicsConfig.delay = {dyn.delay!r} is invalid for {num_envs} envs of {n} "
+                f"AUVs: expected a delay line ({dyn.delay_steps} steps x {num_envs} x {n} "
+                f"states, {line / 2**30:.1f} GiB) of at most {DELAY_LINE_BYTES / 2**30:g} GiB"
+            )
         self.buffer = DelayBuffer(dyn.delay_steps, shape)
         self.window_active = np.ones((num_envs, n), dtype=bool)
         self.broadcast = np.zeros((num_envs, n), dtype=bool)
@@ -733,9 +746,10 @@ class Simulation:
         they are written here, from the trajectory.
 
         The tables hold the steps from ``_start`` on; when the batch's instants leave
-        them but span fewer steps than they hold, they are filled anew (in place, from
-        the earliest instant), else (envs far apart in their episodes) the instants are
-        computed here. Both compute what the trajectory gives at ``step * dt``.
+        them but span at most half the steps they hold, they are filled anew (in place,
+        from the earliest instant; so a refill serves at least that many steps), else
+        (envs far apart in their episodes) the instants are computed here. Both compute
+        what the trajectory gives at ``step * dt``.
         """
         B = self.num_envs
         self.leader_z = np.empty((B, 10))
@@ -749,7 +763,7 @@ class Simulation:
         first = (self.step_index.item(0) if B == 1 else int(self.step_index.min())) + ahead
         if self._start <= first and last < self._start + rows:
             return True
-        if last - first < rows:
+        if last - first <= rows // 2:  # (a refill then lasts at least rows / 2 steps)
             grid = (first + np.arange(rows)) * self.dt
             self._leader_table[:] = np.concatenate(self.trajectory.leader_state(grid), axis=-1)
             self._threshold_table[:] = self._threshold(grid)
@@ -839,7 +853,7 @@ class Simulation:
         """Uniform initial states (n, 10); redrawn while two followers would start in contact.
 
         Raises:
-            ConfigError: if PLACEMENT_ATTEMPTS (100) draws all put two followers closer than
+            ConfigError: if PLACEMENT_ATTEMPTS (10,000) draws all put two followers closer than
                 ``agent_collision_distance`` (the ranges are too narrow for it).
         """
         distance = self.config.agent_collision_distance

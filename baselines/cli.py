@@ -154,7 +154,8 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         "suite": suite.name,
         "policies": names,
         "scenarios": [case.scenario for case in suite.cases],
-        "checkpoint": args.checkpoint,
+        # resolved: --resume from another folder names the same checkpoint otherwise
+        "checkpoint": None if args.checkpoint is None else str(Path(args.checkpoint).resolve()),
     }
     if args.checkpoint is not None and any(policies.get(n).learned for n in names):
         from auv_marl.baselines import runner

@@ -20,15 +20,23 @@ import numpy as np
 from auv_marl import EnvConfig, simulation
 
 
-def _microseconds_per_step(table_steps: int, steps: int, rounds: int) -> float:
+def _microseconds_per_step(table_steps: int, steps: int, rounds: int, gap: int = -1) -> float:
+    """Best time per physics step of a Simulation whose tables hold ``table_steps``;
+    with ``gap`` >= 0, of a batch of two envs ``gap`` steps apart in their episodes."""
     original = simulation.TABLE_STEPS
     simulation.TABLE_STEPS = table_steps
+    envs = 1 if gap < 0 else 2
     try:
-        sim = simulation.Simulation(EnvConfig(max_time=100.0))
+        sim = simulation.Simulation(EnvConfig(max_time=200.0), num_envs=envs)
     finally:
         simulation.TABLE_STEPS = original
-    sim.reset([np.random.default_rng(0)])
-    u = np.zeros((1, 5, 5))
+    rngs = [np.random.default_rng(env) for env in range(envs)]
+    sim.reset(rngs)
+    u = np.zeros((envs, 5, 5))
+    for _ in range(max(gap, 0)):  # the first env runs ahead
+        sim.step(u)
+    if gap >= 0:
+        sim.reset(rngs, env_mask=np.array([False, True]))
     for _ in range(200):  # compiled, warm
         sim.step(u)
     best = np.inf
@@ -50,6 +58,10 @@ def main() -> None:
     for rows in (simulation.TABLE_STEPS, 1024, 64):
         label = "one table (no refill)" if rows == simulation.TABLE_STEPS else f"{rows} rows"
         print(f"| {label} | {_microseconds_per_step(rows, args.steps, args.rounds):.1f} |")
+    print("\n| two envs, tables of 1024 rows, steps apart | us per physics step |")
+    print("|---|---|")
+    for gap in (10, 500, 600, 2000):  # refills up to 512 apart, computed instants beyond
+        print(f"| {gap} | {_microseconds_per_step(1024, args.steps, args.rounds, gap):.1f} |")
     tracemalloc.start()
     start = time.perf_counter()
     simulation.Simulation(EnvConfig(max_time=1e6))

@@ -225,7 +225,7 @@ def test_an_episode_beyond_the_tables_is_the_same_as_one_within_them(monkeypatch
 
     config = EnvConfig(max_time=1.2)
     runs = []
-    for table_steps in (16, 40, 1000):  # refills and per-step instants; refills; one table
+    for table_steps in (16, 80, 1000):  # refills and per-step instants; refills; one table
         monkeypatch.setattr(simulation, "TABLE_STEPS", table_steps)
         sim = simulation.Simulation(config, num_envs=3)
         rngs = [np.random.default_rng(seed) for seed in range(3)]

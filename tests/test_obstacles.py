@@ -178,3 +178,42 @@ def test_barrier_slot_order_puts_the_obstacle_approached_first():
     assert keys[1] < keys[0] < keys[2]
     with pytest.raises(ConfigError, match=r"ObstacleConfig.slot_order = 'nearest' is invalid"):
         ObstacleConfig(slot_order="nearest")
+
+
+def test_a_sparse_random_field_resets_every_time_and_an_empty_one_is_refused_when_built(
+    monkeypatch,
+):
+    """About 1.1 % of this field's draws lie far enough from the start: 100 draws (the
+    old limit) missed a third of the time, ending a training run at its first such
+    reset; a reset now draws up to PLACEMENT_ATTEMPTS (10,000), and the env is built."""
+    import pytest
+
+    from auv_marl.config import ConfigError, EnvConfig, ObstacleConfig
+    from auv_marl.obstacles import PLACEMENT_ATTEMPTS, admissible_share, reset_failure
+
+    sparse = RandomObstacleFieldConfig(count=1, time_range=(0.0, 10.0), start_clearance=40.0)
+    traj = Trajectory(TrajectoryConfig())
+    for seed in range(40):
+        (spec,) = random_obstacles(sparse, traj, np.random.default_rng(seed))
+        start = traj.translational(np.zeros(1))[0][0]
+        assert np.linalg.norm(np.array(spec.centre) - start) >= spec.safety_distance + 40.0
+    auv_marl.MultiAUVEnv(EnvConfig(obstacles=ObstacleConfig(random_field=sparse))).reset(seed=0)
+    from auv_marl import obstacles
+
+    monkeypatch.setattr(obstacles, "PLACEMENT_ATTEMPTS", 100)  # the old limit
+    failed = 0
+    for seed in range(40):
+        try:
+            random_obstacles(sparse, traj, np.random.default_rng(seed))
+        except ConfigError:
+            failed += 1
+    assert failed >= 5  # a third of the resets gave up; none does with 10,000 draws
+    monkeypatch.undo()
+    assert obstacles.PLACEMENT_ATTEMPTS == PLACEMENT_ATTEMPTS == 10_000
+    empty = RandomObstacleFieldConfig(count=1, time_range=(0.0, 1.0), start_clearance=200.0)
+    with pytest.raises(ConfigError, match=r"start_clearance = 200\.0 .* 0\.0%"):
+        auv_marl.MultiAUVEnv(EnvConfig(obstacles=ObstacleConfig(random_field=empty)))
+    # the rule: a lower bound of the share, and the chance that a reset gives up
+    assert admissible_share(0, 400) == 0.0 and 0.02 < admissible_share(20, 400) < 0.05
+    assert reset_failure(0.0) == 1.0 and reset_failure(1.0) == 0.0
+    assert reset_failure(0.01, placements=10) < 1e-40
