@@ -361,7 +361,7 @@ class TrajectoryConfig:
         _store(self, "kind", _choice(owner, "kind", self.kind, TRAJECTORIES))
         for name, low, high, unit in (
             ("radius", 0.0, LENGTH_LIMIT, "m"),
-            ("period", 0.0, TIME_LIMIT, "s"),
+            ("period", 1e-3, TIME_LIMIT, "s"),  # (over 1 ms: its rates stay finite)
             ("speed", 0.0, SPEED_LIMIT, "m/s"),
             ("lane_spacing", 0.0, LENGTH_LIMIT, "m"),
         ):
@@ -375,9 +375,19 @@ class TrajectoryConfig:
             _store(self, name, _number(owner, name, getattr(self, name), -bound, bound, unit=unit))
         _store(self, "origin", _vector(owner, "origin", self.origin, 3, LENGTH_LIMIT, "m"))
         if self.kind in ("helix", "figure_eight"):
-            # The leader's speed in the plane is about 2 pi radius / period (the figure
-            # eight's peak is at most twice that).
+            # The leader's speed in the plane is about 2 pi radius / period and its
+            # acceleration (2 pi / period)^2 radius (the figure eight's peaks are at most
+            # twice and four times those).
             speed = 4.0 * math.pi * self.radius / self.period
+            acceleration = (4.0 * math.pi / self.period) ** 2 * self.radius
+            if acceleration > ACCELERATION_LIMIT:
+                _fail(
+                    owner,
+                    "period",
+                    self.period,
+                    f"a leader acceleration (4 pi / period)^2 radius <= {ACCELERATION_LIMIT:g} "
+                    f"m/s^2 for radius {self.radius:g} m (it is {acceleration:.3g})",
+                )
             if speed > SPEED_LIMIT:
                 _fail(
                     owner,

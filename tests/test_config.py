@@ -168,6 +168,10 @@ REFUSED = [
     ),
     (lambda: InitialStateConfig(high=(325.0, 5.0, 0.0, 1.0, 3.0, 1e6, 5.0, 0.0, 0.2, 0.2)), "high"),
     (lambda: CommsConfig(period=0.5), r"CommsConfig\.window.*CommsConfig\.period"),
+    # and what the fuzz test found after them: a 4 pi m/s leader whose rates overflow
+    (lambda: TrajectoryConfig(radius=1e-300, period=1e-300), "TrajectoryConfig.period"),
+    (lambda: TrajectoryConfig(radius=1e5, period=10.0), "TrajectoryConfig.period"),  # 1.3e5 m/s
+    (lambda: TrajectoryConfig(radius=10.0, period=0.01), r"period.*acceleration"),  # 1.6e7
 ]
 
 
