@@ -32,6 +32,12 @@ from auv_marl._jit import njit
 from auv_marl.config import DynamicsConfig
 
 __all__ = [
+    "ATTITUDE",
+    "COORDINATES",
+    "DOF",
+    "POSITION",
+    "RATES",
+    "STATE_WIDTH",
     "DelayBuffer",
     "Residual",
     "advance_controlled",
@@ -39,6 +45,19 @@ __all__ = [
     "make_residual",
 ]
 
+DOF = 5
+"""Generalised coordinates of an AUV, x = [x, y, z, theta, psi] (m, m, m, rad, rad); its
+rates v = [u, v, w, q, r] and inputs u have as many components."""
+STATE_WIDTH = 2 * DOF
+"""Numbers of a stacked state row z = [x, v]: the coordinates, then their rates."""
+COORDINATES = slice(0, DOF)
+"""x within a state row."""
+RATES = slice(DOF, STATE_WIDTH)
+"""v within a state row."""
+POSITION = slice(0, 3)
+"""The translational part, [x, y, z], of x (and [u, v, w] of v, of u)."""
+ATTITUDE = slice(3, DOF)
+"""The attitude part, [theta, psi], of x (and [q, r] of v, of u)."""
 PITCH = 3
 ZERO, DAMPING, NONLINEAR = range(3)
 _KINDS = {"zero": ZERO, "damping": DAMPING, "nonlinear": NONLINEAR}
@@ -48,8 +67,8 @@ _KINDS = {"zero": ZERO, "damping": DAMPING, "nonlinear": NONLINEAR}
 def residual_rows(z: np.ndarray, kind: int, c: float, d: float, k: float, out: np.ndarray) -> None:
     """f of (23) row by row: z (R, 10) states [x, v] -> out (R, 5), m/s^2 and rad/s^2."""
     for r in range(z.shape[0]):
-        for j in range(5):
-            v = z[r, 5 + j]
+        for j in range(DOF):
+            v = z[r, DOF + j]
             if kind == ZERO:
                 out[r, j] = 0.0
             elif kind == DAMPING:
@@ -76,10 +95,10 @@ class Residual:
 
     def of_states(self, z: np.ndarray) -> np.ndarray:
         """f of stacked states z (..., 10) -> (..., 5), a new array."""
-        rows = np.ascontiguousarray(z, dtype=float).reshape(-1, 10)
-        out = np.empty((rows.shape[0], 5))
+        rows = np.ascontiguousarray(z, dtype=float).reshape(-1, STATE_WIDTH)
+        out = np.empty((rows.shape[0], DOF))
         residual_rows(rows, self.kind, self.c, self.d, self.k, out)
-        return out.reshape(*np.shape(z)[:-1], 5)
+        return out.reshape(*np.shape(z)[:-1], DOF)
 
     def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self.of_states(np.concatenate(np.broadcast_arrays(x, v), axis=-1))
@@ -136,10 +155,10 @@ def advance_controlled(
     for b in range(z.shape[0]):
         for i in range(z.shape[1]):
             on = 1.0 if active[b, i] else 0.0
-            for j in range(5):
+            for j in range(DOF):
                 applied[b, i, j] = u[b, i, j] * on
-                out[b, i, j], out[b, i, 5 + j] = _held(
-                    z[b, i, j], z[b, i, 5 + j], drift[b, i, j] + applied[b, i, j], dt, v_max
+                out[b, i, j], out[b, i, DOF + j] = _held(
+                    z[b, i, j], z[b, i, DOF + j], drift[b, i, j] + applied[b, i, j], dt, v_max
                 )
 
 

@@ -37,7 +37,18 @@ from auv_marl._jit import njit
 from auv_marl.barrier import braking_table
 from auv_marl.comms import TriggerTerms, trigger_terms
 from auv_marl.config import ConfigError, EnvConfig
-from auv_marl.dynamics import DelayBuffer, advance_controlled, make_residual, residual_rows
+from auv_marl.dynamics import (
+    ATTITUDE,
+    COORDINATES,
+    DOF,
+    POSITION,
+    RATES,
+    STATE_WIDTH,
+    DelayBuffer,
+    advance_controlled,
+    make_residual,
+    residual_rows,
+)
 from auv_marl.obstacles import (
     MOST_RESET_FAILURES,
     PLACEMENT_ATTEMPTS,
@@ -55,8 +66,7 @@ NO_GAP = np.iinfo(np.int64).max
 """min_inter_event_steps of a follower with fewer than two broadcasts."""
 MODES = ("event", "periodic", "continuous", "learned")
 EVENT, PERIODIC, CONTINUOUS, LEARNED = range(len(MODES))
-TRANSLATION = slice(0, 3)
-ATTITUDE = slice(3, 5)
+TRANSLATION = POSITION  # (the name the modules reading Simulation's views know)
 
 
 @dataclass(frozen=True)
@@ -215,7 +225,7 @@ def _proximity(
             for o in range(m):
                 for k in range(3):
                     rel[k] = z[b, i, k] - obstacle_positions[b, o, k]
-                    dv[k] = z[b, i, 5 + k] - obstacle_velocities[b, o, k]
+                    dv[k] = z[b, i, DOF + k] - obstacle_velocities[b, o, k]
                 d = math.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
                 distances[b, i, o] = d
                 clearance = d - safety_distances[b, o]
@@ -229,7 +239,7 @@ def _proximity(
                         continue
                     for k in range(3):
                         rel[k] = z[b, i, k] - z[b, j, k]
-                        dv[k] = z[b, i, 5 + k] - z[b, j, 5 + k]
+                        dv[k] = z[b, i, DOF + k] - z[b, j, DOF + k]
                     gap = math.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
                     clearance = gap - agent_distance
                     is_collided |= clearance < 0.0
@@ -253,9 +263,9 @@ def _tracking_errors(
             for k in range(3):
                 e = z[b, i, k] - offsets_z[i, k] - leader_z[b, k]
                 position += e * e
-                e = z[b, i, 5 + k] - offsets_z[i, 5 + k] - leader_z[b, 5 + k]
+                e = z[b, i, DOF + k] - offsets_z[i, DOF + k] - leader_z[b, DOF + k]
                 velocity += e * e
-            for k in range(3, 5):
+            for k in range(ATTITUDE.start, ATTITUDE.stop):
                 e = z[b, i, k] - offsets_z[i, k] - leader_z[b, k]
                 attitude += e * e
             out[0, b, i] = math.sqrt(position)
@@ -370,14 +380,14 @@ def _instant(
     if from_table:
         for b in range(B):
             row = leader_table[step_index[b] - table_start[0]]
-            for k in range(10):
+            for k in range(STATE_WIDTH):
                 leader_z[b, k] = row[k]
-            for k in range(5):
-                leader_a[b, k] = row[10 + k]
+            for k in range(DOF):
+                leader_a[b, k] = row[STATE_WIDTH + k]
             threshold[b] = threshold_table[step_index[b] - table_start[0]]
     residual_rows(
-        delayed.reshape(B * n, 10), residual_kind, damping, drag, restoring,
-        drift.reshape(B * n, 5),
+        delayed.reshape(B * n, STATE_WIDTH), residual_kind, damping, drag, restoring,
+        drift.reshape(B * n, DOF),
     )  # fmt: skip
     near = np.empty((B, n), dtype=np.bool_)
     collided_now = np.empty((B, n), dtype=np.bool_)
@@ -635,11 +645,11 @@ class Simulation:
         self.residual = make_residual(dyn)
         self.obstacles = ObstacleField(config.obstacles, num_envs)
         self.offsets = (
-            np.zeros((n, 5))
+            np.zeros((n, DOF))
             if config.formation_offsets is None
             else np.asarray(config.formation_offsets, dtype=float)
         )
-        self.offsets_z = np.concatenate([self.offsets, np.zeros((n, 5))], axis=1)
+        self.offsets_z = np.concatenate([self.offsets, np.zeros((n, DOF))], axis=1)
         self.steps_per_period = round(comms.period / dyn.dt)
         self.window_steps = round(comms.window / dyn.dt)
         self.threshold_divisor = float(comms.threshold_divisor or n)
@@ -653,11 +663,11 @@ class Simulation:
         self._leader_origin = self._leader_table[0].copy()  # the leader at t = 0
         self._table_start = np.zeros(1, dtype=np.int64)  # the tables' first step
         self._start = 0  # (the same as a Python int, for the per-step check)
-        shape = (num_envs, n, 10)
+        shape = (num_envs, n, STATE_WIDTH)
         self.step_index = np.zeros(num_envs, dtype=np.int64)
         self.z = np.zeros(shape)
         self.hat_z = np.zeros(shape)
-        line = dyn.delay_steps * num_envs * n * 10 * 8  # bytes of the delay line
+        line = dyn.delay_steps * num_envs * n * STATE_WIDTH * 8  # bytes of the delay line
         if line > DELAY_LINE_BYTES:
             raise ConfigError(
                 f"DynamicsConfig.delay = {dyn.delay!r} is invalid for {num_envs} envs of {n} "
@@ -674,7 +684,7 @@ class Simulation:
         self.min_inter_event_steps = np.full((num_envs, n), NO_GAP, dtype=np.int64)
         self.collided = np.zeros((num_envs, n), dtype=bool)
         self._has_broadcast = np.zeros((num_envs, n), dtype=bool)
-        self.applied_u = np.zeros((num_envs, n, 5))
+        self.applied_u = np.zeros((num_envs, n, DOF))
         self._terms = np.zeros((4, num_envs, n))
         self._every_env = np.ones(num_envs, dtype=np.bool_)
         self._mode = MODES.index(comms.mode)
@@ -691,44 +701,44 @@ class Simulation:
         self._obstacle_velocities = self._obstacle_accelerations = self._still
         self.obstacle_distances = np.zeros((num_envs, n, self.obstacles.count))
         self.nearest_obstacle_distance = np.full((num_envs, n), np.inf)
-        self.drift = np.zeros((num_envs, n, 5))
+        self.drift = np.zeros((num_envs, n, DOF))
         self._set_model()
         self._sampled = False  # no instant yet (the first reset samples t = 0)
         if self._new_leader_rows(0):  # the leader at t = 0 until then
-            self.leader_z[:] = self._leader_table[0, :10]
-            self.leader_a[:] = self._leader_table[0, 10:]
+            self.leader_z[:] = self._leader_table[0, :STATE_WIDTH]
+            self.leader_a[:] = self._leader_table[0, STATE_WIDTH:]
             self._threshold_now[:] = self._threshold_table[0]
 
     # ------------------------------------------------------------- state views
     @property
     def x(self) -> np.ndarray:
         """(B, n, 5) generalised positions [x, y, z, theta, psi], m and rad."""
-        return self.z[..., :5]
+        return self.z[..., COORDINATES]
 
     @property
     def v(self) -> np.ndarray:
         """(B, n, 5) generalised velocities [u, v, w, q, r], m/s and rad/s."""
-        return self.z[..., 5:]
+        return self.z[..., RATES]
 
     @property
     def hat_x(self) -> np.ndarray:
         """(B, n, 5) latest broadcast positions."""
-        return self.hat_z[..., :5]
+        return self.hat_z[..., COORDINATES]
 
     @property
     def hat_v(self) -> np.ndarray:
         """(B, n, 5) latest broadcast velocities."""
-        return self.hat_z[..., 5:]
+        return self.hat_z[..., RATES]
 
     @property
     def leader_x(self) -> np.ndarray:
         """(B, 5) the leader's position now."""
-        return self.leader_z[:, :5]
+        return self.leader_z[:, COORDINATES]
 
     @property
     def leader_v(self) -> np.ndarray:
         """(B, 5) the leader's velocity now."""
-        return self.leader_z[:, 5:]
+        return self.leader_z[:, RATES]
 
     # ------------------------------------------------------------------ time
     @property
@@ -752,8 +762,8 @@ class Simulation:
         what the trajectory gives at ``step * dt``.
         """
         B = self.num_envs
-        self.leader_z = np.empty((B, 10))
-        self.leader_a = np.empty((B, 5))
+        self.leader_z = np.empty((B, STATE_WIDTH))
+        self.leader_a = np.empty((B, DOF))
         self._threshold_now = np.empty(B)
         # (a Python int: numpy scalar arithmetic costs a step more than the rest of this)
         last = (self.step_index.item(0) if B == 1 else int(self.step_index.max())) + ahead
@@ -771,8 +781,8 @@ class Simulation:
             return True
         time = (self.step_index + ahead) * self.dt
         row = np.concatenate(self.trajectory.leader_state(time), axis=-1)
-        self.leader_z[:] = row[:, :10]
-        self.leader_a[:] = row[:, 10:]
+        self.leader_z[:] = row[:, :STATE_WIDTH]
+        self.leader_a[:] = row[:, STATE_WIDTH:]
         self._threshold_now[:] = self._threshold(time)
         return False
 
@@ -799,12 +809,12 @@ class Simulation:
         for env in np.flatnonzero(mask).tolist():
             draw = self._draw_initial_state(rngs[env], low, high)
             if init.relative_to_leader:
-                draw += self._leader_origin[:10]
+                draw += self._leader_origin[:STATE_WIDTH]
             if initial_state is not None:
                 draw = np.asarray(initial_state[env], dtype=float)
             z[env] = draw
         v_max = self.config.dynamics.v_max
-        np.clip(z[..., 5:], -v_max, v_max, out=z[..., 5:])
+        np.clip(z[..., RATES], -v_max, v_max, out=z[..., RATES])
         self.z = z
         self.obstacles.randomise_envs(rngs, self.trajectory, mask)
         if self.obstacles.config.random_field is not None:
@@ -858,7 +868,7 @@ class Simulation:
         """
         distance = self.config.agent_collision_distance
         for _ in range(PLACEMENT_ATTEMPTS):
-            draw = rng.uniform(low, high, size=(self.n_agents, 10))
+            draw = rng.uniform(low, high, size=(self.n_agents, STATE_WIDTH))
             if distance <= 0 or self.n_agents < 2:
                 return draw
             p = draw[:, TRANSLATION]
@@ -962,7 +972,7 @@ class Simulation:
         else:  # (a field drawn again may have stopped moving)
             self._obstacle_positions = self.obstacles.centres
             self._obstacle_velocities = self._obstacle_accelerations = self._still
-        self.drift = np.empty((B, n, 5))
+        self.drift = np.empty((B, n, DOF))
         self.obstacle_distances = np.empty((B, n, self.obstacles.count))
         self.nearest_obstacle_distance = np.empty((B, n))
         self.window_active = np.empty((B, n), dtype=np.bool_)
