@@ -27,11 +27,13 @@ from auv_marl import solvers
 __all__ = [
     "AGENT_LIMIT",
     "ANGLE_LIMIT",
+    "CONFIG_CLASSES",
     "DELAY_STEP_LIMIT",
     "LENGTH_LIMIT",
     "OBSTACLE_LIMIT",
     "SPEED_LIMIT",
     "STEP_LIMIT",
+    "SUB_CONFIGS",
     "TIME_LIMIT",
     "CBFConfig",
     "CommsConfig",
@@ -176,7 +178,7 @@ def _flag(owner: str, name: str, value: Any) -> bool:
     return bool(value)
 
 
-def _choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -> str:
+def _choice(owner: str, name: str, value: Any, choices: Sequence[str]) -> str:
     if not isinstance(value, str) or value not in choices:
         _fail(owner, name, value, f"one of {choices}")
     return str(value)
@@ -251,6 +253,55 @@ def _instance(owner: str, name: str, value: Any, kind: type) -> None:
         _fail(owner, name, value, f"an instance of {kind.__name__}")
 
 
+def _set_number(
+    config: Any, name: str, low: float, high: float, *, low_open: bool = False, unit: str = ""
+) -> float:
+    """Check ``config``'s field ``name`` with :func:`_number` and store the float."""
+    owner = type(config).__name__
+    value = _number(owner, name, getattr(config, name), low, high, low_open=low_open, unit=unit)
+    _store(config, name, value)
+    return value
+
+
+def _set_count(config: Any, name: str, minimum: int, maximum: int) -> int:
+    """Check ``config``'s field ``name`` with :func:`_count` and store the int."""
+    value = _count(type(config).__name__, name, getattr(config, name), minimum, maximum)
+    _store(config, name, value)
+    return value
+
+
+def _set_flag(config: Any, name: str) -> bool:
+    """Check ``config``'s field ``name`` with :func:`_flag` and store the bool."""
+    value = _flag(type(config).__name__, name, getattr(config, name))
+    _store(config, name, value)
+    return value
+
+
+def _set_choice(config: Any, name: str, choices: Sequence[str]) -> str:
+    """Check ``config``'s field ``name`` with :func:`_choice` and store the str."""
+    value = _choice(type(config).__name__, name, getattr(config, name), choices)
+    _store(config, name, value)
+    return value
+
+
+def _set_vector(
+    config: Any, name: str, length: int | None, bound: float | Sequence[float], unit: str = ""
+) -> tuple[float, ...]:
+    """Check ``config``'s field ``name`` with :func:`_vector` and store the tuple."""
+    value = _vector(type(config).__name__, name, getattr(config, name), length, bound, unit)
+    _store(config, name, value)
+    return value
+
+
+def _set_matrix(
+    config: Any, name: str, width: int | None, bound: float
+) -> tuple[tuple[float, ...], ...]:
+    """Check ``config``'s field ``name`` with :func:`_matrix` and store the rows."""
+    value = _matrix(type(config).__name__, name, getattr(config, name), width, bound)
+    _store(config, name, value)
+    return value
+
+
 RESIDUALS = ("zero", "damping", "nonlinear")
 
 
@@ -280,30 +331,25 @@ class DynamicsConfig:
     """Pitch restoring gain of the "nonlinear" residual (-restoring * sin(theta(t-tau))), 1/s^2."""
 
     def __post_init__(self) -> None:
-        owner = "DynamicsConfig"
-        _store(self, "dt", _number(owner, "dt", self.dt, SMALLEST_BOUND, 1.0, unit="s"))
-        delay = _number(owner, "delay", self.delay, 0.0, TIME_LIMIT, low_open=True, unit="s")
-        _store(self, "delay", delay)
-        if not 1 <= _whole_steps(owner, "delay", self.delay, self.dt) <= DELAY_STEP_LIMIT:
+        _set_number(self, "dt", SMALLEST_BOUND, 1.0, unit="s")
+        _set_number(self, "delay", 0.0, TIME_LIMIT, low_open=True, unit="s")
+        if (
+            not 1
+            <= _whole_steps("DynamicsConfig", "delay", self.delay, self.dt)
+            <= DELAY_STEP_LIMIT
+        ):
             _fail(
-                owner,
+                "DynamicsConfig",
                 "delay",
                 self.delay,
                 f"between one and {DELAY_STEP_LIMIT} physics steps of dt = {self.dt} s (the "
                 f"delay line holds that many states per AUV)",
             )
-        for name, high, unit in (
-            ("v_max", SPEED_LIMIT, "m/s"),
-            ("u_max", ACCELERATION_LIMIT, "m/s^2"),
-        ):
-            _store(
-                self,
-                name,
-                _number(owner, name, getattr(self, name), SMALLEST_BOUND, high, unit=unit),
-            )
-        _store(self, "residual", _choice(owner, "residual", self.residual, RESIDUALS))
+        _set_number(self, "v_max", SMALLEST_BOUND, SPEED_LIMIT, unit="m/s")
+        _set_number(self, "u_max", SMALLEST_BOUND, ACCELERATION_LIMIT, unit="m/s^2")
+        _set_choice(self, "residual", RESIDUALS)
         for name in ("damping", "drag", "restoring"):
-            _store(self, name, _number(owner, name, getattr(self, name), 0.0, RATE_LIMIT))
+            _set_number(self, name, 0.0, RATE_LIMIT)
 
     @property
     def delay_steps(self) -> int:
@@ -357,44 +403,35 @@ class TrajectoryConfig:
     """Lawnmower distance between legs, m."""
 
     def __post_init__(self) -> None:
-        owner = "TrajectoryConfig"
-        _store(self, "kind", _choice(owner, "kind", self.kind, TRAJECTORIES))
-        for name, low, high, unit in (
-            ("radius", 0.0, LENGTH_LIMIT, "m"),
-            ("period", 1e-3, TIME_LIMIT, "s"),  # (over 1 ms: its rates stay finite)
-            ("speed", 0.0, SPEED_LIMIT, "m/s"),
-            ("lane_spacing", 0.0, LENGTH_LIMIT, "m"),
-        ):
-            value = _number(owner, name, getattr(self, name), low, high, low_open=True, unit=unit)
-            _store(self, name, value)
-        for name, bound, unit in (
-            ("climb_rate", SPEED_LIMIT, "m/s"),
-            ("depth_offset", LENGTH_LIMIT, "m"),
-            ("heading", ANGLE_LIMIT, "rad"),
-        ):
-            _store(self, name, _number(owner, name, getattr(self, name), -bound, bound, unit=unit))
-        _store(self, "origin", _vector(owner, "origin", self.origin, 3, LENGTH_LIMIT, "m"))
+        _set_choice(self, "kind", TRAJECTORIES)
+        _set_number(self, "radius", 0.0, LENGTH_LIMIT, low_open=True, unit="m")
+        _set_number(self, "period", 1e-3, TIME_LIMIT, low_open=True, unit="s")  # rates finite
+        _set_number(self, "speed", 0.0, SPEED_LIMIT, low_open=True, unit="m/s")
+        _set_number(self, "lane_spacing", 0.0, LENGTH_LIMIT, low_open=True, unit="m")
+        _set_number(self, "climb_rate", -SPEED_LIMIT, SPEED_LIMIT, unit="m/s")
+        _set_number(self, "depth_offset", -LENGTH_LIMIT, LENGTH_LIMIT, unit="m")
+        _set_number(self, "heading", -ANGLE_LIMIT, ANGLE_LIMIT, unit="rad")
+        _set_vector(self, "origin", 3, LENGTH_LIMIT, "m")
         if self.kind in ("helix", "figure_eight"):
             # The leader's speed in the plane is about 2 pi radius / period and its
             # acceleration (2 pi / period)^2 radius (the figure eight's peaks are at most
             # twice and four times those).
-            speed = 4.0 * math.pi * self.radius / self.period
             acceleration = (4.0 * math.pi / self.period) ** 2 * self.radius
             if acceleration > ACCELERATION_LIMIT:
                 _fail(
-                    owner,
+                    "TrajectoryConfig",
                     "period",
                     self.period,
                     f"a leader acceleration (4 pi / period)^2 radius <= {ACCELERATION_LIMIT:g} "
                     f"m/s^2 for radius {self.radius:g} m (it is {acceleration:.3g})",
                 )
-            if speed > SPEED_LIMIT:
+            shortest = 4.0 * math.pi * self.radius / SPEED_LIMIT
+            if 4.0 * math.pi * self.radius / self.period > SPEED_LIMIT:
                 _fail(
-                    owner,
+                    "TrajectoryConfig",
                     "period",
                     self.period,
-                    f">= 4 pi radius / {SPEED_LIMIT:g} m/s = "
-                    f"{4.0 * math.pi * self.radius / SPEED_LIMIT:g} s for radius "
+                    f">= 4 pi radius / {SPEED_LIMIT:g} m/s = {shortest:g} s for radius "
                     f"{self.radius:g} m (a leader faster than {SPEED_LIMIT:g} m/s)",
                 )
 
@@ -419,20 +456,24 @@ class TopologyConfig:
     """(n,) pinning gains c_i in {0, 1}, only with preset "custom"."""
 
     def __post_init__(self) -> None:
-        owner = "TopologyConfig"
-        _store(self, "preset", _choice(owner, "preset", self.preset, TOPOLOGIES))
+        _set_choice(self, "preset", TOPOLOGIES)
         if self.preset == "custom":
             if self.adjacency is None or self.pinning is None:
-                _fail(owner, "preset", self.preset, "adjacency and pinning both given")
+                _fail("TopologyConfig", "preset", self.preset, "adjacency and pinning both given")
         else:
             for name in ("adjacency", "pinning"):
                 if getattr(self, name) is not None:
-                    _fail(owner, name, getattr(self, name), 'None unless preset == "custom"')
+                    _fail(
+                        "TopologyConfig",
+                        name,
+                        getattr(self, name),
+                        'None unless preset == "custom"',
+                    )
             return
         # Numbers here; 0 or 1 and a spanning tree are checked by topology.build_graph,
         # the n x n shape by EnvConfig.
-        _store(self, "adjacency", _matrix(owner, "adjacency", self.adjacency, None, WEIGHT_LIMIT))
-        _store(self, "pinning", _vector(owner, "pinning", self.pinning, None, WEIGHT_LIMIT))
+        _set_matrix(self, "adjacency", None, WEIGHT_LIMIT)
+        _set_vector(self, "pinning", None, WEIGHT_LIMIT)
 
 
 COMM_MODES = ("event", "periodic", "continuous", "learned")
@@ -470,28 +511,20 @@ class CommsConfig:
     assumption true at any speed; at the paper's speeds the radius rule alone decides."""
 
     def __post_init__(self) -> None:
-        owner = "CommsConfig"
-        _store(self, "mode", _choice(owner, "mode", self.mode, COMM_MODES))
-        period = _number(owner, "period", self.period, 0.0, TIME_LIMIT, low_open=True, unit="s")
-        _store(self, "period", period)
-        window = _number(owner, "window", self.window, 0.0, TIME_LIMIT, low_open=True, unit="s")
-        if window > period:
-            _fail(owner, "window", self.window, f"omega <= T = CommsConfig.period = {period} s")
-        _store(self, "window", window)
+        _set_choice(self, "mode", COMM_MODES)
+        period = _set_number(self, "period", 0.0, TIME_LIMIT, low_open=True, unit="s")
+        window = self.window  # (as given, for the message)
+        if _set_number(self, "window", 0.0, TIME_LIMIT, low_open=True, unit="s") > period:
+            _fail("CommsConfig", "window", window, f"omega <= T = CommsConfig.period = {period} s")
         for name in ("beta1", "beta2"):
-            _store(self, name, _number(owner, name, getattr(self, name), 0.0, WEIGHT_LIMIT))
-        _store(self, "sigma", _number(owner, "sigma", self.sigma, 0.0, RATE_LIMIT, unit="1/s"))
+            _set_number(self, name, 0.0, WEIGHT_LIMIT)
+        _set_number(self, "sigma", 0.0, RATE_LIMIT, unit="1/s")
         if self.threshold_divisor is not None:
-            divisor = _number(owner, "threshold_divisor", self.threshold_divisor, 1e-9, 1e9)
-            _store(self, "threshold_divisor", divisor)
-        interval = _count(owner, "periodic_interval", self.periodic_interval, 1, COUNT_LIMIT)
-        _store(self, "periodic_interval", interval)
-        radius = _number(
-            owner, "near_obstacle_radius", self.near_obstacle_radius, 0.0, LENGTH_LIMIT, unit="m"
-        )
-        _store(self, "near_obstacle_radius", radius)
+            _set_number(self, "threshold_divisor", 1e-9, 1e9)
+        _set_count(self, "periodic_interval", 1, COUNT_LIMIT)
+        _set_number(self, "near_obstacle_radius", 0.0, LENGTH_LIMIT, unit="m")
         for name in ("force_window_start", "near_obstacle_braking"):
-            _store(self, name, _flag(owner, name, getattr(self, name)))
+            _set_flag(self, name)
 
 
 @dataclass(frozen=True)
@@ -512,31 +545,17 @@ class ObstacleSpec:
     """Oscillation phase, rad."""
 
     def __post_init__(self) -> None:
-        owner = "ObstacleSpec"
-        _store(self, "centre", _vector(owner, "centre", self.centre, 3, LENGTH_LIMIT, "m"))
-        distance = _number(
-            owner,
-            "safety_distance",
-            self.safety_distance,
-            0.0,
-            LENGTH_LIMIT,
-            low_open=True,
-            unit="m",
-        )
-        _store(self, "safety_distance", distance)
-        _store(self, "velocity", _vector(owner, "velocity", self.velocity, 3, SPEED_LIMIT, "m/s"))
-        _store(self, "amplitude", _vector(owner, "amplitude", self.amplitude, 3, LENGTH_LIMIT, "m"))
-        _store(self, "period", _number(owner, "period", self.period, 1e-3, TIME_LIMIT, unit="s"))
-        _store(
-            self,
-            "phase",
-            _number(owner, "phase", self.phase, -ANGLE_LIMIT, ANGLE_LIMIT, unit="rad"),
-        )
+        _set_vector(self, "centre", 3, LENGTH_LIMIT, "m")
+        _set_number(self, "safety_distance", 0.0, LENGTH_LIMIT, low_open=True, unit="m")
+        _set_vector(self, "velocity", 3, SPEED_LIMIT, "m/s")
+        _set_vector(self, "amplitude", 3, LENGTH_LIMIT, "m")
+        _set_number(self, "period", 1e-3, TIME_LIMIT, unit="s")
+        _set_number(self, "phase", -ANGLE_LIMIT, ANGLE_LIMIT, unit="rad")
         if math.hypot(*self.velocity) > SPEED_LIMIT:
-            _fail(owner, "velocity", self.velocity, f"a speed <= {SPEED_LIMIT:g} m/s")
+            _fail("ObstacleSpec", "velocity", self.velocity, f"a speed <= {SPEED_LIMIT:g} m/s")
         if self.speed_bound > SPEED_LIMIT or self.acceleration_bound > ACCELERATION_LIMIT:
             _fail(
-                owner,
+                "ObstacleSpec",
                 "period",
                 self.period,
                 f"an oscillation of amplitude {self.amplitude} m no faster than "
@@ -576,28 +595,18 @@ class RandomObstacleFieldConfig:
 
     def __post_init__(self) -> None:
         owner = "RandomObstacleFieldConfig"
-        _store(self, "count", _count(owner, "count", self.count, 1, OBSTACLE_LIMIT))
-        times = _vector(owner, "time_range", self.time_range, 2, TIME_LIMIT, "s")
+        _set_count(self, "count", 1, OBSTACLE_LIMIT)
+        given = self.time_range  # (as given, for the message)
+        times = _set_vector(self, "time_range", 2, TIME_LIMIT, "s")
         if not 0 <= times[0] <= times[1]:
-            _fail(owner, "time_range", self.time_range, "0 <= start <= end")
-        _store(self, "time_range", times)
-        spread = _number(owner, "lateral_spread", self.lateral_spread, 0.0, LENGTH_LIMIT, unit="m")
-        _store(self, "lateral_spread", spread)
-        distances = _vector(
-            owner, "safety_distance_range", self.safety_distance_range, 2, LENGTH_LIMIT, "m"
-        )
+            _fail(owner, "time_range", given, "0 <= start <= end")
+        _set_number(self, "lateral_spread", 0.0, LENGTH_LIMIT, unit="m")
+        given = self.safety_distance_range
+        distances = _set_vector(self, "safety_distance_range", 2, LENGTH_LIMIT, "m")
         if not 0 < distances[0] <= distances[1]:
-            _fail(owner, "safety_distance_range", self.safety_distance_range, "0 < low <= high")
-        _store(self, "safety_distance_range", distances)
-        _store(
-            self,
-            "max_speed",
-            _number(owner, "max_speed", self.max_speed, 0.0, SPEED_LIMIT, unit="m/s"),
-        )
-        clearance = _number(
-            owner, "start_clearance", self.start_clearance, 0.0, LENGTH_LIMIT, unit="m"
-        )
-        _store(self, "start_clearance", clearance)
+            _fail(owner, "safety_distance_range", given, "0 < low <= high")
+        _set_number(self, "max_speed", 0.0, SPEED_LIMIT, unit="m/s")
+        _set_number(self, "start_clearance", 0.0, LENGTH_LIMIT, unit="m")
 
 
 SLOT_ORDERS = ("distance", "barrier")
@@ -636,14 +645,9 @@ class ObstacleConfig:
                 f"ObstacleConfig.obstacles and random_field.count: {self.count} obstacles in "
                 f"all is invalid: expected at most {OBSTACLE_LIMIT}"
             )
-        sensing = _number(
-            owner, "sensing_range", self.sensing_range, 0.0, LENGTH_LIMIT, low_open=True, unit="m"
-        )
-        _store(self, "sensing_range", sensing)
-        _store(
-            self, "max_observed", _count(owner, "max_observed", self.max_observed, 0, SLOT_LIMIT)
-        )
-        _store(self, "slot_order", _choice(owner, "slot_order", self.slot_order, SLOT_ORDERS))
+        _set_number(self, "sensing_range", 0.0, LENGTH_LIMIT, low_open=True, unit="m")
+        _set_count(self, "max_observed", 0, SLOT_LIMIT)
+        _set_choice(self, "slot_order", SLOT_ORDERS)
 
     @property
     def count(self) -> int:
@@ -685,17 +689,11 @@ class RewardConfig:
     broadcasts a follower makes, which help their tracking, not its own."""
 
     def __post_init__(self) -> None:
-        owner = "RewardConfig"
         weights = ("tracking", "control_effort", "broadcast", "collision", "safety_margin")
         for name in (*weights, "shield_correction", "neighbour_tracking"):
-            _store(self, name, _number(owner, name, getattr(self, name), 0.0, WEIGHT_LIMIT))
-        _store(
-            self,
-            "margin",
-            _number(owner, "margin", self.margin, 0.0, LENGTH_LIMIT, low_open=True, unit="m"),
-        )
-        charge = _flag(owner, "charge_forced_broadcasts", self.charge_forced_broadcasts)
-        _store(self, "charge_forced_broadcasts", charge)
+            _set_number(self, name, 0.0, WEIGHT_LIMIT)
+        _set_number(self, "margin", 0.0, LENGTH_LIMIT, low_open=True, unit="m")
+        _set_flag(self, "charge_forced_broadcasts")
 
 
 @dataclass(frozen=True)
@@ -710,15 +708,12 @@ class InitialStateConfig:
     """If True the bounds are offsets from the leader's state at t = 0."""
 
     def __post_init__(self) -> None:
-        owner = "InitialStateConfig"
-        _store(
-            self, "relative_to_leader", _flag(owner, "relative_to_leader", self.relative_to_leader)
-        )
-        _store(self, "low", _vector(owner, "low", self.low, 10, STATE_BOUNDS))
-        _store(self, "high", _vector(owner, "high", self.high, 10, STATE_BOUNDS))
+        _set_flag(self, "relative_to_leader")
+        _set_vector(self, "low", 10, STATE_BOUNDS)
+        _set_vector(self, "high", 10, STATE_BOUNDS)
         for k, (lo, hi) in enumerate(zip(self.low, self.high, strict=True)):
             if lo > hi:
-                _fail(owner, f"low[{k}]", lo, f"<= high[{k}] = {hi}")
+                _fail("InitialStateConfig", f"low[{k}]", lo, f"<= high[{k}] = {hi}")
 
 
 INPUT_BOUNDS = ("box", "norm")
@@ -755,22 +750,18 @@ class CBFConfig:
     tightens (77); False gives the paper's (77) alone."""
 
     def __post_init__(self) -> None:
-        owner = "CBFConfig"
-        _store(self, "alpha", _number(owner, "alpha", self.alpha, 0.0, RATE_LIMIT, low_open=True))
-        _store(self, "input_bound", _choice(owner, "input_bound", self.input_bound, INPUT_BOUNDS))
-        share = _number(owner, "agent_share", self.agent_share, 0.0, 1.0, low_open=True)
-        _store(self, "agent_share", share)
-        _store(self, "tolerance", _number(owner, "tolerance", self.tolerance, 1e-12, 1.0))
-        _store(self, "slack_weight", _number(owner, "slack_weight", self.slack_weight, 1e-6, 1e12))
-        _store(self, "max_iter", _count(owner, "max_iter", self.max_iter, 1, COUNT_LIMIT))
-        _store(self, "closed_form", _flag(owner, "closed_form", self.closed_form))
-        _store(self, "sampled_data", _flag(owner, "sampled_data", self.sampled_data))
-        if not isinstance(self.solver, str) or self.solver not in solvers.names():
-            _fail(owner, "solver", self.solver, f"one of {solvers.names()}")
-        _store(self, "solver", str(self.solver))
+        _set_number(self, "alpha", 0.0, RATE_LIMIT, low_open=True)
+        _set_choice(self, "input_bound", INPUT_BOUNDS)
+        _set_number(self, "agent_share", 0.0, 1.0, low_open=True)
+        _set_number(self, "tolerance", 1e-12, 1.0)
+        _set_number(self, "slack_weight", 1e-6, 1e12)
+        _set_count(self, "max_iter", 1, COUNT_LIMIT)
+        _set_flag(self, "closed_form")
+        _set_flag(self, "sampled_data")
+        _set_choice(self, "solver", solvers.names())
 
 
-_SUB_CONFIGS: dict[str, type] = {
+SUB_CONFIGS: dict[str, type] = {
     "dynamics": DynamicsConfig,
     "trajectory": TrajectoryConfig,
     "topology": TopologyConfig,
@@ -780,6 +771,7 @@ _SUB_CONFIGS: dict[str, type] = {
     "initial_state": InitialStateConfig,
     "cbf": CBFConfig,
 }
+"""The fields of EnvConfig that hold a sub-config, and the class each holds."""
 
 
 @dataclass(frozen=True)
@@ -813,17 +805,12 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         owner = "EnvConfig"
-        for name, kind in _SUB_CONFIGS.items():
+        for name, kind in SUB_CONFIGS.items():
             _instance(owner, name, getattr(self, name), kind)
-        _store(self, "n_agents", _count(owner, "n_agents", self.n_agents, 1, AGENT_LIMIT))
-        max_time = _number(
-            owner, "max_time", self.max_time, 0.0, TIME_LIMIT, low_open=True, unit="s"
-        )
-        _store(self, "max_time", max_time)
-        interval = _count(owner, "decision_interval", self.decision_interval, 1, COUNT_LIMIT)
-        _store(self, "decision_interval", interval)
-        terminate = _flag(owner, "terminate_on_collision", self.terminate_on_collision)
-        _store(self, "terminate_on_collision", terminate)
+        _set_count(self, "n_agents", 1, AGENT_LIMIT)
+        _set_number(self, "max_time", 0.0, TIME_LIMIT, low_open=True, unit="s")
+        _set_count(self, "decision_interval", 1, COUNT_LIMIT)
+        _set_flag(self, "terminate_on_collision")
         dt = self.dynamics.dt
         steps = _whole_steps(owner, "max_time", self.max_time, dt)
         if not 1 <= steps <= STEP_LIMIT:
@@ -848,17 +835,9 @@ class EnvConfig:
             if len(offsets) != self.n_agents:
                 _fail(owner, "formation_offsets", self.formation_offsets, f"{self.n_agents} rows")
             _store(self, "formation_offsets", offsets)
-        distance = _number(
-            owner,
-            "agent_collision_distance",
-            self.agent_collision_distance,
-            0.0,
-            LENGTH_LIMIT,
-            unit="m",
-        )
-        _store(self, "agent_collision_distance", distance)
+        _set_number(self, "agent_collision_distance", 0.0, LENGTH_LIMIT, unit="m")
         for name in ("position_scale", "velocity_scale"):
-            _store(self, name, _number(owner, name, getattr(self, name), *SCALE_RANGE))
+            _set_number(self, name, *SCALE_RANGE)
         if self.topology.preset == "custom":
             # Shape checks here, graph checks (spanning tree) in topology.py.
             adjacency, pinning = self.topology.adjacency, self.topology.pinning
@@ -887,3 +866,19 @@ class EnvConfig:
     def max_env_steps(self) -> int:
         """Env steps in an episode (the last may be shorter if the interval does not divide it)."""
         return -(-self.steps_per_episode // self.decision_interval)
+
+
+CONFIG_CLASSES: tuple[type, ...] = (
+    DynamicsConfig,
+    TrajectoryConfig,
+    TopologyConfig,
+    CommsConfig,
+    ObstacleSpec,
+    RandomObstacleFieldConfig,
+    ObstacleConfig,
+    RewardConfig,
+    InitialStateConfig,
+    CBFConfig,
+    EnvConfig,
+)
+"""Every config class, the parts before the whole (for tools that walk every field)."""

@@ -76,15 +76,8 @@ def _values(cls: type, field: dataclasses.Field) -> list[Any]:
     return [cfg.CBFConfig() if v == "a CBFConfig" else v for v in SUB_CONFIGS]
 
 
-SUB_FIELDS = {
-    cfg.DynamicsConfig: "dynamics",
-    cfg.TrajectoryConfig: "trajectory",
-    cfg.TopologyConfig: "topology",
-    cfg.CommsConfig: "comms",
-    cfg.RewardConfig: "reward",
-    cfg.InitialStateConfig: "initial_state",
-    cfg.CBFConfig: "cbf",
-}
+SUB_FIELDS = {kind: name for name, kind in cfg.SUB_CONFIGS.items()}
+"""EnvConfig's field of each sub-config class."""
 
 
 def _config(cls: type, name: str, value: Any) -> cfg.EnvConfig:
@@ -173,19 +166,7 @@ def _outcome(cls: type, field: dataclasses.Field, value: Any, timeout: int) -> s
         signal.alarm(0)
 
 
-CLASSES = [
-    cfg.DynamicsConfig,
-    cfg.TrajectoryConfig,
-    cfg.TopologyConfig,
-    cfg.CommsConfig,
-    cfg.ObstacleSpec,
-    cfg.RandomObstacleFieldConfig,
-    cfg.ObstacleConfig,
-    cfg.RewardConfig,
-    cfg.InitialStateConfig,
-    cfg.CBFConfig,
-    cfg.EnvConfig,
-]
+CLASSES = cfg.CONFIG_CLASSES
 
 
 def main() -> None:

@@ -113,19 +113,7 @@ CHOICES = {
     ("CBFConfig", "solver"): ("auto", "active_set", "osqp"),
 }
 
-CLASSES = [
-    cfg.DynamicsConfig,
-    cfg.TrajectoryConfig,
-    cfg.TopologyConfig,
-    cfg.CommsConfig,
-    cfg.ObstacleSpec,
-    cfg.RandomObstacleFieldConfig,
-    cfg.ObstacleConfig,
-    cfg.RewardConfig,
-    cfg.InitialStateConfig,
-    cfg.CBFConfig,
-    cfg.EnvConfig,
-]
+CLASSES = cfg.CONFIG_CLASSES
 
 
 GRAPHS = st.lists(st.sampled_from([0.0, 1.0]), min_size=25, max_size=25).map(
@@ -235,14 +223,8 @@ def _build(changes: dict[type, dict[str, Any]]) -> cfg.EnvConfig:
     )
     obstacles = made(cfg.ObstacleConfig, obstacles=(spec,), random_field=random_field)
     subs = {
-        "dynamics": made(cfg.DynamicsConfig),
-        "trajectory": made(cfg.TrajectoryConfig),
-        "topology": made(cfg.TopologyConfig),
-        "comms": made(cfg.CommsConfig),
-        "obstacles": obstacles,
-        "reward": made(cfg.RewardConfig),
-        "initial_state": made(cfg.InitialStateConfig),
-        "cbf": made(cfg.CBFConfig),
+        name: obstacles if name == "obstacles" else made(kind)
+        for name, kind in cfg.SUB_CONFIGS.items()
     }
     return made(cfg.EnvConfig, **{"max_time": 0.2, **subs})
 
