@@ -30,6 +30,7 @@ from auv_marl.runs import (
     RunFolder,
     RunFolderError,
     atomic_write_text,
+    command_line,
     interrupt_on_signals,
 )
 from auv_marl.scenarios import UnknownScenarioError
@@ -89,11 +90,6 @@ def _write(run: Run, env: auv_marl.MultiAUVEnv, out: Path) -> list[Path]:
     paths = save_run_figures(run, out, obstacles if len(obstacles) else None)
     metrics = atomic_write_text(out / "metrics.json", jsonio.dumps(run.metrics))
     return [*paths, metrics]
-
-
-def _command(argv: Sequence[str] | None) -> str:
-    """The command line as typed (for the manifest)."""
-    return "auv-marl " + " ".join(list(argv) if argv is not None else sys.argv[1:])
 
 
 def _run(
@@ -212,29 +208,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     run.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     args = parser.parse_args(argv)
     interrupt_on_signals()
+    command = command_line("auv-marl", argv)
     try:
         if args.command == "scenarios":
             for name, text in auv_marl.scenarios.describe().items():
                 print(f"{name:<18} {text}")
             return 0
         if args.command == "demo":
-            return _run(
-                "paper_nominal", "nominal", args.seed, args.out, args.overwrite, _command(argv)
-            )
+            return _run("paper_nominal", "nominal", args.seed, args.out, args.overwrite, command)
         if args.command == "reproduce":
             return _reproduce(
-                args.out,
-                args.seed,
-                not args.no_progress,
-                args.sensitivity,
-                args.overwrite,
-                _command(argv),
+                args.out, args.seed, not args.no_progress, args.sensitivity, args.overwrite, command
             )
         if args.command == "check-stability":
             return _check_stability(args.scenario, args.gain)
         if args.command == "benchmark":
             return benchmark_cli.run(args, None if argv is None else list(argv)[1:])
-        return _run(args.scenario, args.policy, args.seed, args.out, args.overwrite, _command(argv))
+        return _run(args.scenario, args.policy, args.seed, args.out, args.overwrite, command)
     except KeyboardInterrupt:
         out = getattr(args, "out", None)
         where = f"; {out}/manifest.json says interrupted" if out is not None else ""

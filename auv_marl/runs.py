@@ -38,6 +38,7 @@ __all__ = [
     "RunFolderError",
     "atomic_path",
     "atomic_write_text",
+    "command_line",
     "interrupt_on_signals",
     "read_manifest",
 ]
@@ -72,6 +73,13 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     with atomic_path(path) as temporary:
         temporary.write_text(text)
     return Path(path)
+
+
+def command_line(program: str, argv: Sequence[str] | None, skip: int = 1) -> str:
+    """The command as typed, for a manifest: ``program`` and ``argv``, or, when ``argv``
+    is None, the process's arguments after the first ``skip`` (the script, and a
+    subcommand that ``program`` already names)."""
+    return " ".join([program, *(argv if argv is not None else sys.argv[skip:])])
 
 
 def interrupt_on_signals() -> None:

@@ -658,8 +658,7 @@ class Simulation:
         # memory does not grow with max_time; a longer episode's tables are filled anew
         # from the batch's earliest step when it passes their end (_new_leader_rows).
         grid = np.arange(min(config.steps_per_episode, TABLE_STEPS) + 1) * dyn.dt
-        self._leader_table = np.concatenate(self.trajectory.leader_state(grid), axis=-1)
-        self._threshold_table = self._threshold(grid)
+        self._leader_table, self._threshold_table = self._time_rows(grid)
         self._leader_origin = self._leader_table[0].copy()  # the leader at t = 0
         self._table_start = np.zeros(1, dtype=np.int64)  # the tables' first step
         self._start = 0  # (the same as a Python int, for the per-step check)
@@ -746,9 +745,12 @@ class Simulation:
         """(B,) current time, s."""
         return self.step_index * self.dt
 
-    def _threshold(self, t: np.ndarray) -> np.ndarray:
+    def _time_rows(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What depends on time only, at times t (S,): the leader's [x_0, v_0, a_0] (S, 15)
+        and the trigger's threshold beta_2 / divisor e^{-sigma t} (S,) of (28)."""
         comms = self.config.comms
-        return (comms.beta2 / self.threshold_divisor) * np.exp(-comms.sigma * t)
+        threshold = (comms.beta2 / self.threshold_divisor) * np.exp(-comms.sigma * t)
+        return np.concatenate(self.trajectory.leader_state(t), axis=-1), threshold
 
     def _new_leader_rows(self, ahead: int) -> bool:
         """New leader arrays for the instant ``ahead`` (0 or 1) steps after ``step_index``;
@@ -768,22 +770,20 @@ class Simulation:
         # (a Python int: numpy scalar arithmetic costs a step more than the rest of this)
         last = (self.step_index.item(0) if B == 1 else int(self.step_index.max())) + ahead
         rows = len(self._leader_table)
-        if self._start == 0 and last < rows:
+        if self._start == 0 and last < rows:  # (the common case, without the batch's min)
             return True
         first = (self.step_index.item(0) if B == 1 else int(self.step_index.min())) + ahead
         if self._start <= first and last < self._start + rows:
             return True
         if last - first <= rows // 2:  # (a refill then lasts at least rows / 2 steps)
-            grid = (first + np.arange(rows)) * self.dt
-            self._leader_table[:] = np.concatenate(self.trajectory.leader_state(grid), axis=-1)
-            self._threshold_table[:] = self._threshold(grid)
+            self._leader_table[:], self._threshold_table[:] = self._time_rows(
+                (first + np.arange(rows)) * self.dt
+            )
             self._table_start[0] = self._start = first
             return True
-        time = (self.step_index + ahead) * self.dt
-        row = np.concatenate(self.trajectory.leader_state(time), axis=-1)
+        row, self._threshold_now[:] = self._time_rows((self.step_index + ahead) * self.dt)
         self.leader_z[:] = row[:, :STATE_WIDTH]
         self.leader_a[:] = row[:, STATE_WIDTH:]
-        self._threshold_now[:] = self._threshold(time)
         return False
 
     # ----------------------------------------------------------------- reset

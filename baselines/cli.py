@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ from auv_marl.baselines import policies, suites
 from auv_marl.baselines.policies import UnknownPolicyError
 from auv_marl.baselines.runner import CellError
 from auv_marl.baselines.suites import UnknownSuiteError
-from auv_marl.runs import OVERWRITE_HELP, RunFolder
+from auv_marl.runs import OVERWRITE_HELP, RunFolder, command_line
 
 __all__ = ["CellError", "UnknownPolicyError", "UnknownSuiteError", "add_arguments", "run"]
 
@@ -149,7 +148,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     names = _policy_names(_names(args.policies), args.checkpoint)
     if args.like_learned:
         names = _like_learned(names, args.checkpoint, suite)
-    command = "auv-marl benchmark " + " ".join(argv if argv is not None else sys.argv[2:])
+    command = command_line("auv-marl benchmark", argv, skip=2)
     settings = {
         "suite": suite.name,
         "policies": names,

@@ -106,6 +106,7 @@ from auv_marl.runs import (
     RunFolderError,
     atomic_path,
     atomic_write_text,
+    command_line,
     interrupt_on_signals,
 )
 from auv_marl.training.common import (
@@ -713,7 +714,7 @@ def imitate(options: ImitationOptions, command: str | None = None) -> Path:
     out = Path(options.out)
     folder = RunFolder(
         out,
-        command or "python training/imitate.py " + " ".join(sys.argv[1:]),
+        command or command_line("python training/imitate.py", None),
         overwrite=options.overwrite,
         seeds=[options.seed],
         settings={"scenarios": list(options.scenarios), "teacher": options.teacher},
@@ -950,7 +951,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"imitate.py: error: {err}", file=sys.stderr)
         return 2
     try:
-        path = imitate(options, "python training/imitate.py " + " ".join(argv or sys.argv[1:]))
+        path = imitate(options, command_line("python training/imitate.py", argv))
     except RunFolderError as err:  # a non-empty --out
         print(f"imitate.py: error: {err}", file=sys.stderr)
         return 2

@@ -40,6 +40,7 @@ from auv_marl.runs import (
     RunFolder,
     RunFolderError,
     atomic_write_text,
+    command_line,
     interrupt_on_signals,
 )
 from auv_marl.training.common import add_client_arguments
@@ -176,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     folder = RunFolder(
         out,
-        "python training/rllib_train.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        command_line("python training/rllib_train.py", argv),
         overwrite=args.overwrite,
         seeds=[args.seed],
         settings={"scenario": args.scenario, "shield": args.shield},

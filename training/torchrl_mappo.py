@@ -46,6 +46,7 @@ from auv_marl.runs import (
     RunFolder,
     atomic_path,
     atomic_write_text,
+    command_line,
     interrupt_on_signals,
 )
 from auv_marl.training.common import add_client_arguments
@@ -280,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
             interrupt_on_signals()  # SIGTERM too: the manifest says interrupted
             folder = RunFolder(
                 Path(args.out),
-                "python training/torchrl_mappo.py " + " ".join(argv or sys.argv[1:]),
+                command_line("python training/torchrl_mappo.py", argv),
                 overwrite=args.overwrite,
                 seeds=[args.seed],
                 settings={"scenario": args.scenario, "shield": args.shield},

@@ -52,6 +52,7 @@ from auv_marl.runs import (
     RunFolder,
     atomic_path,
     atomic_write_text,
+    command_line,
     interrupt_on_signals,
 )
 from auv_marl.training.common import (
@@ -404,7 +405,7 @@ def train(options: TrainOptions, command: str | None = None) -> Path:
     out = Path(options.out)
     folder = RunFolder(
         out,
-        command or "python training/train.py " + " ".join(sys.argv[1:]),
+        command or command_line("python training/train.py", None),
         overwrite=options.overwrite,
         seeds=[options.seed],
         settings={"algo": options.algo, "scenario": options.scenario},
@@ -625,7 +626,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"train.py: error: {err}", file=sys.stderr)
         return 2
     try:
-        path = train(options, "python training/train.py " + " ".join(argv or sys.argv[1:]))
+        path = train(options, command_line("python training/train.py", argv))
     except ValueError as err:  # a non-empty --out; what only building the model shows
         print(f"train.py: error: {err}", file=sys.stderr)
         return 2
