@@ -55,47 +55,52 @@ def _temporary_cache() -> str | None:
     return str(folder)
 
 
+def _cached(function: F, settings: dict[str, Any]) -> F | None:
+    """``numba.njit(cache=True, ...)(function)``, or None where numba finds no writable
+    cache location ("no locator available")."""
+    try:
+        return cast(F, numba.njit(cache=True, **settings)(function))
+    except RuntimeError as err:
+        if "no locator available" not in str(err):
+            raise
+        return None
+
+
 def _compile(function: F, options: dict[str, Any]) -> F:
     """``numba.njit(cache=True, ...)``, or, where numba finds no writable cache location
     (a read-only install, no writable home: "no locator available"), the same kernels
     cached in a temporary folder, else compiled in memory; one warning says which."""
     settings = {**_OPTIONS, **options}
-    if _CACHE["mode"] != "memory":
-        try:
-            return cast(F, numba.njit(cache=True, **settings)(function))
-        except RuntimeError as err:
-            if "no locator available" not in str(err):
-                raise
-        if _CACHE["mode"] == "package":
-            folder = _temporary_cache()
-            if folder is not None:
-                # read by numba's user-provided locator when each kernel is decorated
-                before = numba.core.config.CACHE_DIR  # type: ignore[attr-defined]
-                setattr(numba.core.config, "CACHE_DIR", folder)  # noqa: B010
-                try:
-                    compiled = cast(F, numba.njit(cache=True, **settings)(function))
-                except RuntimeError as err:
-                    if "no locator available" not in str(err):
-                        raise
-                    setattr(numba.core.config, "CACHE_DIR", before)  # noqa: B010
-                else:
-                    _CACHE["mode"] = "temporary"
-                    warnings.warn(
-                        "auv_marl: no writable cache location for the compiled kernels "
-                        "beside the package or in the user's cache folder; caching them in "
-                        f"{folder} (set NUMBA_CACHE_DIR to a writable folder to choose one)",
-                        RuntimeWarning,
-                        stacklevel=3,
-                    )
-                    return compiled
-        _CACHE["mode"] = "memory"
-        warnings.warn(
-            "auv_marl: no writable cache location for the compiled kernels; they compile in "
-            "memory on every import (about 30 s; set NUMBA_CACHE_DIR to a writable folder "
-            "to keep them)",
-            RuntimeWarning,
-            stacklevel=3,
-        )
+    if _CACHE["mode"] == "memory":
+        return cast(F, numba.njit(cache=False, **settings)(function))
+    compiled = _cached(function, settings)
+    if compiled is not None:
+        return compiled
+    folder = _temporary_cache() if _CACHE["mode"] == "package" else None
+    if folder is not None:
+        # read by numba's user-provided locator when each kernel is decorated
+        before = numba.core.config.CACHE_DIR  # type: ignore[attr-defined]
+        setattr(numba.core.config, "CACHE_DIR", folder)  # noqa: B010
+        compiled = _cached(function, settings)
+        if compiled is not None:
+            _CACHE["mode"] = "temporary"
+            warnings.warn(
+                "auv_marl: no writable cache location for the compiled kernels beside the "
+                f"package or in the user's cache folder; caching them in {folder} (set "
+                "NUMBA_CACHE_DIR to a writable folder to choose one)",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return compiled
+        setattr(numba.core.config, "CACHE_DIR", before)  # noqa: B010
+    _CACHE["mode"] = "memory"
+    warnings.warn(
+        "auv_marl: no writable cache location for the compiled kernels; they compile in "
+        "memory on every import (about 30 s; set NUMBA_CACHE_DIR to a writable folder "
+        "to keep them)",
+        RuntimeWarning,
+        stacklevel=3,
+    )
     return cast(F, numba.njit(cache=False, **settings)(function))
 
 
