@@ -36,6 +36,7 @@ __all__ = [
     "SUB_CONFIGS",
     "TIME_LIMIT",
     "CBFConfig",
+    "ChannelConfig",
     "CommsConfig",
     "ConfigError",
     "DynamicsConfig",
@@ -476,6 +477,100 @@ class TopologyConfig:
         _set_vector(self, "pinning", None, WEIGHT_LIMIT)
 
 
+CHANNELS = ("ideal", "acoustic")
+"""The communication channels (``ChannelConfig.kind``)."""
+ACCESS_RULES = ("none", "tdma")
+"""The medium-access rules of the acoustic channel (``ChannelConfig.access``)."""
+SOUND_SPEED_RANGE = (1.0, 1e5)
+"""Range of ``ChannelConfig.sound_speed``, m/s (water: about 1500)."""
+FLIGHT_STEP_LIMIT = 100_000
+"""Most physics steps a message may spend in flight (range / sound speed plus its
+duration): each sender keeps a ring of this many messages at most."""
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """The channel broadcasts travel through (docs/communication.md).
+
+    ``"ideal"``, the paper's: a broadcast reaches every receiver at the instant it is
+    sent, always. ``"acoustic"``: a message from a sender at distance d starts to arrive
+    d / ``sound_speed`` after it is sent (the distance at the send instant) and is
+    delivered once wholly received, ``message_bits / bit_rate`` later; it is lost beyond
+    ``max_range``, and else with probability
+    1 - (1 - ``loss_probability``) (1 - 1 / (1 + exp(-(d - ``loss_range``) / ``loss_width``)));
+    with ``collisions``, two messages whose receptions overlap at a receiver are both
+    lost, and so is a message that arrives while the receiver transmits (half duplex).
+    A sender whose modem is still transmitting cannot broadcast.
+    """
+
+    kind: str = "ideal"
+    """"ideal" (the paper's; the default) or "acoustic"."""
+    sound_speed: float = 1500.0
+    """Speed of sound c, m/s (sea water: 1450-1550)."""
+    max_range: float = 2000.0
+    """Messages to a receiver farther than this from the sender are lost, m."""
+    loss_probability: float = 0.0
+    """Chance that a message within range is lost whatever its range, in [0, 1]."""
+    loss_range: float | None = None
+    """Range at which the range-dependent loss reaches 1/2, m (logistic in range); None:
+    no range-dependent loss."""
+    loss_width: float = 100.0
+    """Width of the logistic range-dependent loss, m (it rises from 12 % to 88 % over
+    4 widths about ``loss_range``)."""
+    bit_rate: float | None = None
+    """Modem bit rate, bit/s; None: a message takes no time to send (no busy sender, no
+    collisions). WHOI Micromodem PSK: 5400; FSK: 80."""
+    message_bits: int = 384
+    """Length of a state message, bits (10 float32 numbers and an 8-byte header)."""
+    collisions: bool = True
+    """Whether overlapping receptions at a receiver (and receptions while it transmits)
+    are lost (with a ``bit_rate`` only: messages that take no time never overlap)."""
+    access: str = "none"
+    """Medium access: ``"none"``, a sender transmits as soon as its modem is free;
+    ``"tdma"``, follower i (0-based) may start a transmission only at the start of its
+    slot, the i-th of a frame of n slots of ``tdma_slot`` (collision-free while the
+    slot exceeds the message's duration by the spread of the propagation delays)."""
+    tdma_slot: float = 0.1
+    """Length of a TDMA slot, s, a whole number of physics steps and at least the message
+    duration (0.1 s: a 384-bit message at 5400 bit/s, 71 ms, and a 29 ms guard, 43 m of
+    sound)."""
+
+    def __post_init__(self) -> None:
+        owner = "ChannelConfig"
+        _set_choice(self, "kind", CHANNELS)
+        _set_number(self, "sound_speed", *SOUND_SPEED_RANGE, unit="m/s")
+        _set_number(self, "max_range", 0.0, LENGTH_LIMIT, low_open=True, unit="m")
+        _set_number(self, "loss_probability", 0.0, 1.0)
+        if self.loss_range is not None:
+            _set_number(self, "loss_range", 0.0, LENGTH_LIMIT, unit="m")
+        _set_number(self, "loss_width", 1e-3, LENGTH_LIMIT, unit="m")
+        if self.bit_rate is not None:
+            _set_number(self, "bit_rate", 1e-3, 1e12, low_open=False, unit="bit/s")
+        _set_count(self, "message_bits", 1, COUNT_LIMIT)
+        _set_flag(self, "collisions")
+        _set_choice(self, "access", ACCESS_RULES)
+        _set_number(self, "tdma_slot", 0.0, TIME_LIMIT, low_open=True, unit="s")
+        if self.kind == "acoustic" and self.duration > TIME_LIMIT:
+            _fail(owner, "bit_rate", self.bit_rate, f"a message duration <= {TIME_LIMIT:g} s")
+        if self.access == "tdma" and self.tdma_slot < self.duration:
+            _fail(
+                owner,
+                "tdma_slot",
+                self.tdma_slot,
+                f">= the message duration message_bits / bit_rate = {self.duration:g} s",
+            )
+
+    @property
+    def duration(self) -> float:
+        """Time to send one message, message_bits / bit_rate, s (0 without a bit rate)."""
+        return 0.0 if self.bit_rate is None else self.message_bits / self.bit_rate
+
+    def flight_steps(self, dt: float) -> int:
+        """Most physics steps a message is in flight: ceil((max_range / c + duration) /
+        dt), plus one (the step it is sent in)."""
+        return math.ceil((self.max_range / self.sound_speed + self.duration) / dt) + 1
+
+
 COMM_MODES = ("event", "periodic", "continuous", "learned")
 
 
@@ -509,9 +604,12 @@ class CommsConfig:
     by the drift and the obstacle's acceleration bounds, then braking with the shield's
     sampled-data braking b (:func:`auv_marl.barrier.braking_table`). Keeps the CBF's braking
     assumption true at any speed; at the paper's speeds the radius rule alone decides."""
+    channel: ChannelConfig = field(default_factory=ChannelConfig)
+    """What the broadcasts travel through: ideal (the paper's) or acoustic."""
 
     def __post_init__(self) -> None:
         _set_choice(self, "mode", COMM_MODES)
+        _instance("CommsConfig", "channel", self.channel, ChannelConfig)
         period = _set_number(self, "period", 0.0, TIME_LIMIT, low_open=True, unit="s")
         window = self.window  # (as given, for the message)
         if _set_number(self, "window", 0.0, TIME_LIMIT, low_open=True, unit="s") > period:
@@ -822,6 +920,24 @@ class EnvConfig:
             )
         _whole_steps("CommsConfig", "period", self.comms.period, dt)
         _whole_steps("CommsConfig", "window", self.comms.window, dt)
+        channel = self.comms.channel
+        if channel.kind == "acoustic" and channel.flight_steps(dt) > FLIGHT_STEP_LIMIT:
+            # (named after the larger part: the propagation over max_range, or the duration)
+            name = (
+                "message_bits"
+                if channel.duration > channel.max_range / channel.sound_speed
+                else "max_range"
+            )
+            _fail(
+                "ChannelConfig",
+                name,
+                getattr(channel, name),
+                f"a flight of at most {FLIGHT_STEP_LIMIT} physics steps of {dt} s "
+                f"((max_range / sound_speed + message_bits / bit_rate) / dt; it is "
+                f"{channel.flight_steps(dt)})",
+            )
+        if channel.access == "tdma":
+            _whole_steps("ChannelConfig", "tdma_slot", channel.tdma_slot, dt)
         if self.dynamics.delay >= self.comms.window:
             _fail(
                 "CommsConfig",
@@ -872,6 +988,7 @@ CONFIG_CLASSES: tuple[type, ...] = (
     DynamicsConfig,
     TrajectoryConfig,
     TopologyConfig,
+    ChannelConfig,
     CommsConfig,
     ObstacleSpec,
     RandomObstacleFieldConfig,

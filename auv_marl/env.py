@@ -427,6 +427,7 @@ class MultiAUVEnv(ParallelEnv):
         fired, counts = triggered.tolist(), sim.trigger_counts[0].tolist()
         active, collision = sim.window_active[0].tolist(), sim.collided[0].tolist()
         clip = clipped.tolist()
+        delivered, lost, collided, blocked, age = sim.channel_summary()[0].T.tolist()
         # a literal flat dict per agent, the reward terms in TERMS order: the fastest to
         # build (tests/test_env.py holds its keys to auv_marl.infos.BASE_KEYS)
         n = len(self.possible_agents)
@@ -444,6 +445,11 @@ class MultiAUVEnv(ParallelEnv):
                 "min_obstacle_distance": min_distance[i],
                 "collision": collision[i],
                 "action_clipped": clip[i],
+                "messages_delivered": int(delivered[i]),
+                "messages_lost": int(lost[i]),
+                "messages_collided": int(collided[i]),
+                "broadcasts_blocked": int(blocked[i]),
+                "message_age": age[i],
                 "time": time,
                 "reward_tracking": tracking,
                 "reward_control_effort": effort,

@@ -18,6 +18,14 @@ attitude_error             float, rad
 min_obstacle_distance      float, m: to the nearest obstacle centre (inf without one)
 collision                  bool
 action_clipped             bool: its action was clipped to [-1, 1]
+messages_delivered         int: messages from its in-neighbours that reached it this
+                           episode (with the ideal channel, all their broadcasts)
+messages_lost              int: those lost (out of range, or the channel's loss chance;
+                           acoustic channel, docs/communication.md)
+messages_collided          int: those lost to collisions at it (acoustic, with a bit rate)
+broadcasts_blocked         int: instants its broadcast was due but its modem was busy
+message_age                float, s: the age of the oldest message it holds of an
+                           in-neighbour (0 without one)
 time                       float, s
 reward_<term>              float: each weighted reward term of
                            :data:`auv_marl.rewards.TERMS` (0.0 at reset); they sum to
@@ -45,6 +53,7 @@ from auv_marl.rewards import TERMS
 
 __all__ = [
     "BASE_KEYS",
+    "CHANNEL_KEYS",
     "REWARD_KEYS",
     "SHIELD_KEYS",
     "SHIELD_STATUS_CODES",
@@ -54,6 +63,15 @@ __all__ = [
 
 REWARD_KEYS = tuple(f"reward_{term}" for term in TERMS)
 """``reward_<term>`` for each term of :data:`auv_marl.rewards.TERMS`, in its order."""
+
+CHANNEL_KEYS = (
+    "messages_delivered",
+    "messages_lost",
+    "messages_collided",
+    "broadcasts_blocked",
+    "message_age",
+)
+"""The channel's keys, in the order of :meth:`auv_marl.simulation.Simulation.channel_summary`."""
 
 BASE_KEYS = (
     "triggered",
@@ -65,6 +83,7 @@ BASE_KEYS = (
     "min_obstacle_distance",
     "collision",
     "action_clipped",
+    *CHANNEL_KEYS,
     "time",
     *REWARD_KEYS,
 )

@@ -351,6 +351,9 @@ def _barrier_keys(
 def _observe(
     z: np.ndarray,
     hat_z: np.ndarray,
+    heard: bool,
+    heard_z: np.ndarray,
+    heard_step: np.ndarray,
     offsets_z: np.ndarray,
     leader_z: np.ndarray,
     drift: np.ndarray,
@@ -389,6 +392,9 @@ def _observe(
 
     Args:
         z, hat_z: (B, n, 10) states and latest broadcasts.  offsets_z: (n, 10) [delta, 0].
+        heard: whether follower i's view of neighbour j is ``heard_z[b, i, j]`` (B, n, n,
+            10), sent at ``heard_step[b, i, j]`` (the acoustic channel), else ``hat_z[b, j]``
+            sent at ``last_broadcast_step[b, j]`` (the ideal channel).
         leader_z: (B, 10).  drift: (B, n, 5) f of the delayed states.
         template: (n, size) the constant entries (pinned, neighbour mask), zero elsewhere.
         own_inverse: (n, 32) 1 / scale of the leading own block (zero leader part if unpinned).
@@ -438,14 +444,13 @@ def _observe(
                 row[22 + j] = (hat_z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
             for slot in range(d):
                 nb = neighbours[i, slot]
+                view = heard_z[b, i, nb] if heard else hat_z[b, nb]
+                sent = heard_step[b, i, nb] if heard else last_broadcast_step[b, nb]
                 base = neighbour_start + 10 * slot
                 for j in range(10):
-                    relative = (hat_z[b, i, j] - offsets_z[i, j]) - (
-                        hat_z[b, nb, j] - offsets_z[nb, j]
-                    )
+                    relative = (hat_z[b, i, j] - offsets_z[i, j]) - (view[j] - offsets_z[nb, j])
                     row[base + j] = relative * neighbour_inverse[i, slot, j]
-                age = step_index[b] - last_broadcast_step[b, nb]
-                row[age_start + slot] = age * neighbour_age[i, slot]
+                row[age_start + slot] = (step_index[b] - sent) * neighbour_age[i, slot]
             if take > 0:
                 if by_barrier:
                     _barrier_keys(z[b, i], obstacle_features[b], distances[b, i],
@@ -484,13 +489,15 @@ def _observe(
                 row[lead + 15 + j] = count * (hat_z[b, i, 5 + j] - z[b, i, 5 + j]) * inv[12 + j]
             for slot in range(d):
                 nb = neighbours[i, slot]
-                age = (step_index[b] - last_broadcast_step[b, nb]) * dt
+                view = heard_z[b, i, nb] if heard else hat_z[b, nb]
+                sent = heard_step[b, i, nb] if heard else last_broadcast_step[b, nb]
+                age = (step_index[b] - sent) * dt
                 base = prediction_start + 5 + 10 * slot
                 for j in range(5):
-                    predicted = hat_z[b, nb, j] + hat_z[b, nb, 5 + j] * age - offsets_z[nb, j]
+                    predicted = view[j] + view[5 + j] * age - offsets_z[nb, j]
                     relative = (z[b, i, j] - offsets_z[i, j]) - predicted
                     row[base + j] = relative * neighbour_inverse[i, slot, j]  # 0 for padding
-                    relative_v = z[b, i, 5 + j] - hat_z[b, nb, 5 + j]
+                    relative_v = z[b, i, 5 + j] - view[5 + j]
                     row[base + 5 + j] = relative_v * neighbour_inverse[i, slot, 5 + j]
             for j in range(10):  # the true own state against the leader (0 unpinned)
                 row[lead + j] = (z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
@@ -548,6 +555,8 @@ class ObservationBuilder:
         self.consensus_count = np.ascontiguousarray(valid.sum(axis=1) + sim.pinning, dtype=float)
         self.prediction_inverse = 1.0 / layout.position_scale
         self._no_correction = np.zeros((sim.num_envs, n, 3))
+        self._unheard_z = np.zeros((0, 0, 0, 10))  # (the ideal channel: nothing heard apart)
+        self._unheard_step = np.zeros((0, 0, 0), dtype=np.int64)
         self.template = np.zeros((n, layout.size))
         self.template[:, layout["pinned"].slice] = sim.pinning[:, None]
         self.template[:, layout["neighbour_mask"].slice] = valid.astype(float)
@@ -589,9 +598,13 @@ class ObservationBuilder:
         """
         sim = self.sim
         out = np.empty((sim.num_envs, sim.n_agents, self.layout.size), dtype=np.float32)
+        heard = sim.acoustic
         _observe(
             sim.z,
             sim.hat_z,
+            heard,
+            sim.heard_z if heard else self._unheard_z,
+            sim.heard_step if heard else self._unheard_step,
             sim.offsets_z,
             sim.leader_z,
             sim.drift,

@@ -15,6 +15,8 @@ swarm_rl           12    40 s   0.1 s     RL: generalist_rl with 12 AUVs and 10 
 moving_obstacles   5     60 s   0.01 s    transect through drifting and oscillating obstacles
 random_field       5     60 s   0.01 s    the paper's helix and starts, six seeded random obstacles
 dense_swarm        12    60 s   0.01 s    12 AUVs through twelve random obstacles, some drifting
+paper_acoustic     5     120 s  0.01 s    paper through an acoustic channel (MICROMODEM_TDMA)
+acoustic_rl        5     30 s   0.1 s     RL: obstacles_rl through the same acoustic channel
 =================  ====  =====  ========  =========================================================
 """
 
@@ -26,6 +28,7 @@ from collections.abc import Callable
 from typing import Any
 
 from auv_marl.config import (
+    ChannelConfig,
     DynamicsConfig,
     EnvConfig,
     InitialStateConfig,
@@ -36,7 +39,7 @@ from auv_marl.config import (
 )
 from auv_marl.obstacles import PAPER_OBSTACLES
 
-__all__ = ["UnknownScenarioError", "describe", "make", "names", "register"]
+__all__ = ["MICROMODEM_TDMA", "UnknownScenarioError", "describe", "make", "names", "register"]
 
 
 class UnknownScenarioError(KeyError):
@@ -74,6 +77,33 @@ def make(name: str, **overrides: Any) -> EnvConfig:
 def describe() -> dict[str, str]:
     """name -> one-line description."""
     return {name: description for name, (_, description) in _REGISTRY.items()}
+
+
+MICROMODEM_TDMA = ChannelConfig(
+    kind="acoustic",
+    sound_speed=1500.0,
+    max_range=2000.0,
+    loss_probability=0.05,
+    loss_range=1500.0,
+    loss_width=200.0,
+    bit_rate=5400.0,
+    message_bits=384,
+    collisions=True,
+    access="tdma",
+    tdma_slot=0.1,
+)
+"""The acoustic channel of ``paper_acoustic`` and ``acoustic_rl`` (docs/communication.md):
+sound at 1500 m/s; the WHOI Micromodem's PSK rate, 5400 bit/s, so a 384-bit state message
+(10 float32 and an 8-byte header) takes 71 ms; a 5 % packet loss at any range, rising
+logistically to half at 1.5 km (width 200 m), none beyond 2 km; collisions on, and TDMA
+slots of 0.1 s (a frame of 0.5 s for 5 AUVs) so that the followers' window-start samples,
+which the paper takes all at once, do not all collide."""
+
+
+def _acoustic(config: EnvConfig) -> EnvConfig:
+    return dataclasses.replace(
+        config, comms=dataclasses.replace(config.comms, channel=MICROMODEM_TDMA)
+    )
 
 
 def _paper() -> EnvConfig:
@@ -240,4 +270,14 @@ register(
     "dense_swarm",
     _dense_swarm,
     "12 AUVs, helix, 60 s, twelve seeded random obstacles on the path, some drifting",
+)
+register(
+    "paper_acoustic",
+    lambda: _acoustic(_paper()),
+    "paper through an acoustic channel: 1500 m/s, 5400 bit/s, 5 % loss, collisions, TDMA",
+)
+register(
+    "acoustic_rl",
+    lambda: _acoustic(_obstacles_rl()),
+    "RL: obstacles_rl through paper_acoustic's acoustic channel (delays, loss, TDMA)",
 )

@@ -35,7 +35,22 @@ import numpy as np
 
 from auv_marl._jit import njit
 from auv_marl.barrier import braking_table
-from auv_marl.comms import TriggerTerms, trigger_terms
+from auv_marl.comms import (
+    ACOUSTIC,
+    CHANNEL_COUNTS,
+    EVENT,
+    LEARNED,
+    MODES,
+    ChannelState,
+    TriggerTerms,
+    channel_parameters,
+    decide,
+    receive,
+    sample,
+    send,
+    summarise,
+    trigger_terms,
+)
 from auv_marl.config import ConfigError, EnvConfig
 from auv_marl.dynamics import (
     ATTITUDE,
@@ -64,8 +79,6 @@ __all__ = ["Simulation", "Snapshot"]
 
 NO_GAP = np.iinfo(np.int64).max
 """min_inter_event_steps of a follower with fewer than two broadcasts."""
-MODES = ("event", "periodic", "continuous", "learned")
-EVENT, PERIODIC, CONTINUOUS, LEARNED = range(len(MODES))
 TRANSLATION = POSITION  # (the name the modules reading Simulation's views know)
 
 
@@ -84,6 +97,8 @@ class Snapshot:
         broadcast_states, broadcast_rates: (n, 5) latest broadcasts hat x, hat v.
         trigger_counts: (n,) broadcasts so far this episode.
         window_active: (n,) whether each follower's actuators are on.
+        message_ages: (n, n) s since the message follower i holds of follower j was sent
+            (row [i, j]; :meth:`Simulation.message_ages`).
     """
 
     time: float
@@ -103,6 +118,7 @@ class Snapshot:
     broadcast_rates: np.ndarray
     trigger_counts: np.ndarray
     window_active: np.ndarray
+    message_ages: np.ndarray
 
 
 MODEL = (
@@ -131,6 +147,7 @@ MODEL = (
     "window_steps",
     "periodic_interval",
     "force_window_start",
+    "channel",
 )
 """The last arguments of the instant's kernels, what stays fixed over an episode: the
 comms mode, the residual (kind, c, d, k) of :class:`~auv_marl.dynamics.Residual`, the
@@ -138,14 +155,19 @@ leader table (S, 15) [x_0, v_0, a_0] per physics step and the threshold table (S
 the step table_start[0] on,
 offsets_z (n, 10), L (n, n), c (n,), beta_1, D_s (B, m), each obstacle's braking b and
 coasting push (B, m) and the proximity rule's parameters (see :func:`_proximity`), the
-period and the window in physics steps, the periodic interval (steps)
-and force_window_start. Passed flat: a nested tuple costs the call more than its
-elements (a physics step is a few microseconds)."""
+period and the window in physics steps, the periodic interval (steps),
+force_window_start and the channel (:func:`auv_marl.comms.channel_parameters`). Passed
+flat: a nested tuple costs the call more than its elements (a physics step is a few
+microseconds)."""
 
 
 DELAY_LINE_BYTES = 2 * 2**30
 """Largest delay line (delay steps x envs x AUVs x 10 states of 8 bytes) a Simulation
 builds."""
+
+CHANNEL_BYTES = 2 * 2**30
+"""Largest acoustic channel state (messages in flight, :class:`auv_marl.comms.ChannelState`)
+a Simulation builds."""
 
 TABLE_STEPS = 2**17
 """Most physics steps of the leader and threshold tables (16 MiB; 1310.72 s at the paper's
@@ -274,31 +296,6 @@ def _tracking_errors(
 
 
 @njit
-def _deliver(
-    fire: np.ndarray,
-    step_index: np.ndarray,
-    z: np.ndarray,
-    hat_z: np.ndarray,
-    trigger_counts: np.ndarray,
-    last_broadcast_step: np.ndarray,
-    min_inter_event_steps: np.ndarray,
-    has_broadcast: np.ndarray,
-) -> None:
-    """Sample and broadcast the current state of the followers in ``fire`` (B, n), in place."""
-    for b in range(fire.shape[0]):
-        for i in range(fire.shape[1]):
-            if not fire[b, i]:
-                continue
-            if has_broadcast[b, i]:
-                gap = step_index[b] - last_broadcast_step[b, i]
-                min_inter_event_steps[b, i] = min(min_inter_event_steps[b, i], gap)
-            has_broadcast[b, i] = True
-            hat_z[b, i] = z[b, i]
-            trigger_counts[b, i] += 1
-            last_broadcast_step[b, i] = step_index[b]
-
-
-@njit
 def _instant(
     z: np.ndarray,
     delayed: np.ndarray,
@@ -325,6 +322,16 @@ def _instant(
     last_broadcast_step: np.ndarray,
     min_inter_event_steps: np.ndarray,
     has_broadcast: np.ndarray,
+    heard_z: np.ndarray,
+    heard_step: np.ndarray,
+    flight_z: np.ndarray,
+    flight_step: np.ndarray,
+    flight_times: np.ndarray,
+    flight_status: np.ndarray,
+    flight_bounds: np.ndarray,
+    modem: np.ndarray,
+    channel_counts: np.ndarray,
+    channel_keys: np.ndarray,
     mode: int,
     residual_kind: int,
     damping: float,
@@ -350,6 +357,7 @@ def _instant(
     window_steps: int,
     periodic_interval: int,
     force_window_start: bool,
+    channel: np.ndarray,
 ) -> bool:
     """Step 3 of the module docstring for the envs in ``mask`` (B,), in place; True if a
     follower of a masked env is in collision.
@@ -358,13 +366,11 @@ def _instant(
     else ``leader_z``, ``leader_a`` and ``threshold`` as the caller wrote them), the drift
     f of its delayed state, its obstacle distances, its window flags (of the phase, or
     near an obstacle or another AUV) and its tracking errors; the masked envs also take
-    this instant's collisions, trigger terms (28) (event mode) and broadcasts, which are
-    decided from the buffer as it was, then delivered.
-
-    Broadcasts by mode: event, g_i > 0 inside an active window or the forced sample at a
-    window start; periodic, every active follower on a beat of ``periodic_interval``
-    steps; continuous, every active follower; learned, the forced samples only (the
-    agents' requests are delivered in ``Simulation.step``).
+    this instant's collisions, trigger terms (28) (event mode) and broadcasts
+    (:func:`auv_marl.comms.decide`), which are decided from what each follower holds
+    (with the acoustic channel, after the messages due by now have arrived:
+    :func:`auv_marl.comms.receive`), then sent (:func:`auv_marl.comms.send`) and sampled
+    (:func:`auv_marl.comms.sample`).
 
     Args:
         leader_z, leader_a, threshold: (B, 10), (B, 5), (B,).
@@ -373,8 +379,10 @@ def _instant(
             ``distances``, inf without obstacles).
         collided, broadcast, forced_broadcast (the forced window-start samples among the
             broadcasts), terms (4, B, n), hat_z and the broadcast bookkeeping (trigger and
-            forced counts, ...): updated for the masked envs only.
-        mode ... force_window_start: what stays fixed over an episode (:data:`MODEL`).
+            forced counts, ...) and the channel's arrays (heard_z ... channel_keys, of
+            :class:`auv_marl.comms.ChannelState`; empty with the ideal channel): updated for
+            the masked envs only.
+        mode ... channel: what stays fixed over an episode (:data:`MODEL`).
     """
     B, n = z.shape[0], z.shape[1]
     if from_table:
@@ -421,48 +429,44 @@ def _instant(
                         break
             nearest[b, i] = closest
     _tracking_errors(z, offsets_z, leader_z, errors)
+    acoustic = channel[0] == ACOUSTIC
+    if acoustic:  # the messages due by now arrive before this instant's decisions
+        receive(mask, step_index, laplacian, heard_z, heard_step, flight_z, flight_step,
+                flight_times, flight_status, flight_bounds, channel_counts)  # fmt: skip
     terms_now = np.empty((4, B, n))
     if mode == EVENT:
         trigger_terms(
-            beta1, threshold, z, hat_z, offsets_z, laplacian, pinning, leader_z, terms_now
-        )
+            beta1, threshold, z, hat_z, offsets_z, laplacian, pinning, leader_z, acoustic,
+            heard_z, terms_now,
+        )  # fmt: skip
     fire = np.zeros((B, n), dtype=np.bool_)
+    forced = np.zeros((B, n), dtype=np.bool_)
     any_collision = False
     for b in range(B):
         if not mask[b]:
             continue
-        phase = step_index[b] % steps_per_period
-        starts = phase == 0 and force_window_start
-        on_beat = mode == PERIODIC and phase % periodic_interval == 0
+        decide(b, step_index[b], mode, steps_per_period, window_steps, periodic_interval,
+               force_window_start, window_active, terms_now[3], fire, forced)  # fmt: skip
         for i in range(n):
-            active = window_active[b, i]
-            forced = starts and active
             if mode == EVENT:
-                fire[b, i] = forced or (active and terms_now[3, b, i] > 0.0)
                 for part in range(4):
                     terms[part, b, i] = terms_now[part, b, i]
-            elif mode == PERIODIC:
-                fire[b, i] = active and on_beat
-            elif mode == CONTINUOUS:
-                fire[b, i] = active
-            else:
-                fire[b, i] = forced
-            broadcast[b, i] = fire[b, i]
-            is_forced = forced and mode in (EVENT, LEARNED)  # (a forced sample fires)
-            forced_broadcast[b, i] = is_forced
-            forced_counts[b, i] += 1 if is_forced else 0
             collided[b, i] = collided_now[b, i]
             any_collision |= collided_now[b, i]
-    _deliver(
-        fire,
-        step_index,
-        z,
-        hat_z,
-        trigger_counts,
-        last_broadcast_step,
-        min_inter_event_steps,
-        has_broadcast,
-    )
+    if acoustic:  # (takes the senders whose modem is busy out of fire)
+        send(fire, step_index, z, channel, heard_z, heard_step, flight_z, flight_step,
+             flight_times, flight_status, flight_bounds, modem, channel_counts,
+             channel_keys)  # fmt: skip
+    for b in range(B):
+        if not mask[b]:
+            continue
+        for i in range(n):
+            broadcast[b, i] = fire[b, i]
+            is_forced = forced[b, i] and fire[b, i]
+            forced_broadcast[b, i] = is_forced
+            forced_counts[b, i] += 1 if is_forced else 0
+    sample(fire, step_index, z, hat_z, trigger_counts, last_broadcast_step,
+           min_inter_event_steps, has_broadcast)  # fmt: skip
     return any_collision
 
 
@@ -502,6 +506,16 @@ def _physics_step(
     last_broadcast_step: np.ndarray,
     min_inter_event_steps: np.ndarray,
     has_broadcast: np.ndarray,
+    heard_z: np.ndarray,
+    heard_step: np.ndarray,
+    flight_z: np.ndarray,
+    flight_step: np.ndarray,
+    flight_times: np.ndarray,
+    flight_status: np.ndarray,
+    flight_bounds: np.ndarray,
+    modem: np.ndarray,
+    channel_counts: np.ndarray,
+    channel_keys: np.ndarray,
     mode: int,
     residual_kind: int,
     damping: float,
@@ -527,6 +541,7 @@ def _physics_step(
     window_steps: int,
     periodic_interval: int,
     force_window_start: bool,
+    channel: np.ndarray,
 ) -> bool:
     """Steps 2 and 3 of the module docstring in one call (a physics step costs a few
     microseconds, so the calls themselves would dominate): the held step
@@ -543,10 +558,12 @@ def _physics_step(
         threshold, obstacle_positions, obstacle_velocities, drift_next, distances, nearest,
         window_active, errors, collided, broadcast, forced_broadcast, terms, hat_z,
         trigger_counts, forced_counts, last_broadcast_step, min_inter_event_steps,
-        has_broadcast, mode, residual_kind, damping, drag, restoring, leader_table,
-        threshold_table, table_start, offsets_z, laplacian, pinning, beta1, safety_distances,
-        braking, push, near_radius, braking_rule, coast, pair_braking, pair_push, agent_distance,
-        steps_per_period, window_steps, periodic_interval, force_window_start,
+        has_broadcast, heard_z, heard_step, flight_z, flight_step, flight_times, flight_status,
+        flight_bounds, modem, channel_counts, channel_keys, mode, residual_kind, damping, drag,
+        restoring, leader_table, threshold_table, table_start, offsets_z, laplacian, pinning,
+        beta1, safety_distances, braking, push, near_radius, braking_rule, coast, pair_braking,
+        pair_push, agent_distance, steps_per_period, window_steps, periodic_interval,
+        force_window_start, channel,
     )  # fmt: skip
 
 
@@ -638,6 +655,9 @@ class Simulation:
         self.graph = build_graph(config.topology, n)
         self.laplacian = self.graph.laplacian
         self.pinning = self.graph.pinning
+        # in_neighbours[i, j] = 1 if follower i receives j's broadcasts (a_ij != 0)
+        self._in_neighbours = (self.laplacian != 0).astype(np.int64)
+        np.fill_diagonal(self._in_neighbours, 0)
         self.trajectory = Trajectory(config.trajectory)
         if config.obstacles.random_field is not None:
             check_placeable(config.obstacles.random_field, self.trajectory)
@@ -687,6 +707,22 @@ class Simulation:
         self._terms = np.zeros((4, num_envs, n))
         self._every_env = np.ones(num_envs, dtype=np.bool_)
         self._mode = MODES.index(comms.mode)
+        self._channel_parameters = channel_parameters(comms.channel, dyn.dt)
+        self._acoustic = comms.channel.kind == "acoustic"
+        # Each sender sends at most two messages a step (a learned request before the step,
+        # a forced sample at its instant), each in flight for at most flight_steps.
+        capacity = 2 * comms.channel.flight_steps(dyn.dt) + 2 if self._acoustic else 0
+        channel_bytes = ChannelState.nbytes(num_envs, n, capacity) if self._acoustic else 0
+        if channel_bytes > CHANNEL_BYTES:
+            raise ConfigError(
+                f"ChannelConfig.max_range = {comms.channel.max_range!r} is invalid for "
+                f"{num_envs} envs of {n} AUVs: expected messages in flight of at most "
+                f"{CHANNEL_BYTES / 2**30:g} GiB ({capacity} per sender and receiver, "
+                f"{channel_bytes / 2**30:.1f} GiB); a shorter range or fewer AUVs"
+            )
+        self._channel_state = (
+            ChannelState(num_envs, n, capacity) if self._acoustic else ChannelState(0, 0, 0)
+        )
         pair_braking, pair_push = braking_table(
             config, np.zeros(1), np.zeros(1), np.array([config.agent_collision_distance]), 2.0
         )
@@ -820,6 +856,11 @@ class Simulation:
         if self.obstacles.config.random_field is not None:
             self._braking, self._push = self._braking_tables()
             self._set_model()
+        if self._acoustic:  # (after every other draw: the ideal channel draws nothing)
+            keys = np.zeros(self.num_envs, dtype=np.uint64)
+            for env in np.flatnonzero(mask).tolist():
+                keys[env] = rngs[env].integers(0, 2**64, dtype=np.uint64)
+            self._channel_state.reset(self.z, mask, keys)
         self.step_index[mask] = 0
         self.buffer.reset(self.z, None if env_mask is None else mask)
         self.hat_z = np.where(mask[:, None, None], self.z, self.hat_z)
@@ -923,7 +964,8 @@ class Simulation:
             self.forced_broadcast &= ~requested  # a requested broadcast is optional
 
     def _deliver(self, fire: np.ndarray) -> None:
-        """Sample and broadcast the current state of the followers in ``fire`` (B, n)."""
+        """Sample and broadcast the current state of the followers in ``fire`` (B, n), in
+        place (with the acoustic channel, a follower whose modem is busy is taken out)."""
         if not fire.any():
             return
         # new arrays, not writes into the old ones (see the class docstring)
@@ -931,7 +973,13 @@ class Simulation:
         self.trigger_counts = self.trigger_counts.copy()
         self.last_broadcast_step = self.last_broadcast_step.copy()
         self.min_inter_event_steps = self.min_inter_event_steps.copy()
-        _deliver(
+        if self._acoustic:
+            state = self._channel_state
+            state.heard_z = state.heard_z.copy()
+            state.heard_step = state.heard_step.copy()
+            state.counts = state.counts.copy()
+            send(fire, self.step_index, self.z, self._channel_parameters, *state.arrays())
+        sample(
             fire,
             self.step_index,
             self.z,
@@ -986,6 +1034,11 @@ class Simulation:
         self.forced_counts = self.forced_counts.copy()
         self.last_broadcast_step = self.last_broadcast_step.copy()
         self.min_inter_event_steps = self.min_inter_event_steps.copy()
+        if self._acoustic:  # (the public ones; the messages in flight are private)
+            channel = self._channel_state
+            channel.heard_z = channel.heard_z.copy()
+            channel.heard_step = channel.heard_step.copy()
+            channel.counts = channel.counts.copy()
         return (
             mask,
             self.step_index,
@@ -1010,6 +1063,7 @@ class Simulation:
             self.last_broadcast_step,
             self.min_inter_event_steps,
             self._has_broadcast,
+            *self._channel_state.arrays(),
             *self._model,
         )
 
@@ -1043,6 +1097,7 @@ class Simulation:
             "window_steps": self.window_steps,
             "periodic_interval": int(comms.periodic_interval),
             "force_window_start": bool(comms.force_window_start),
+            "channel": self._channel_parameters,
         }
         self._model = tuple(values[name] for name in MODEL)
 
@@ -1074,6 +1129,56 @@ class Simulation:
     def tracking_error_array(self) -> np.ndarray:
         """:meth:`tracking_errors` stacked, (3, B, n), computed at each instant."""
         return self._errors
+
+    # ---------------------------------------------------------------- channel
+    @property
+    def acoustic(self) -> bool:
+        """Whether the broadcasts travel through the acoustic channel."""
+        return self._acoustic
+
+    @property
+    def heard_z(self) -> np.ndarray:
+        """(B, n, n, 10) what each follower holds of each sender's latest broadcast, row
+        [i, j]: of j, at i (row [i, i]: its own, ``hat_z[:, i]``). With the ideal channel
+        every receiver holds ``hat_z`` (a read-only broadcast view)."""
+        if self._acoustic:
+            return self._channel_state.heard_z
+        B, n = self.num_envs, self.n_agents
+        return np.broadcast_to(self.hat_z[:, None], (B, n, n, STATE_WIDTH))
+
+    @property
+    def heard_step(self) -> np.ndarray:
+        """(B, n, n) int: the physics step the message of ``heard_z`` was sent at."""
+        if self._acoustic:
+            return self._channel_state.heard_step
+        B, n = self.num_envs, self.n_agents
+        return np.broadcast_to(self.last_broadcast_step[:, None], (B, n, n))
+
+    def message_ages(self) -> np.ndarray:
+        """(B, n, n) seconds since the message each follower holds of each sender was
+        sent, row [i, j]: of j, at i."""
+        return (self.step_index[:, None, None] - self.heard_step) * self.dt
+
+    def channel_summary(self) -> np.ndarray:
+        """(B, n, 5) per follower: :meth:`channel_counts` and the age of the oldest message it
+        holds of an in-neighbour, s (what the infos report; one compiled call)."""
+        out = np.empty((self.num_envs, self.n_agents, len(CHANNEL_COUNTS) + 1))
+        state = self._channel_state
+        summarise(self._acoustic, self.step_index, self._in_neighbours, state.heard_step,
+                  state.counts, self.last_broadcast_step, self.trigger_counts, self.dt,
+                  out)  # fmt: skip
+        return out
+
+    def channel_counts(self) -> np.ndarray:
+        """(B, n, 4) int, this episode's :data:`auv_marl.comms.CHANNEL_COUNTS` per follower:
+        the messages from its in-neighbours delivered to it, lost and collided, and its own
+        broadcasts blocked by a busy modem (messages still in flight are not counted yet).
+        With the ideal channel every broadcast is delivered at once and nothing is lost."""
+        if self._acoustic:
+            return self._channel_state.counts
+        counts = np.zeros((self.num_envs, self.n_agents, len(CHANNEL_COUNTS)), dtype=np.int64)
+        counts[..., 0] = self.trigger_counts @ self._in_neighbours.T
+        return counts
 
     def delayed_drift(self) -> np.ndarray:
         """f(x(t - tau), v(t - tau)) that the next step will apply, (B, n, 5)."""
@@ -1114,4 +1219,5 @@ class Simulation:
             broadcast_rates=_frozen(self.hat_v[env]),
             trigger_counts=_frozen(self.trigger_counts[env]),
             window_active=_frozen(self.window_active[env]),
+            message_ages=_frozen(self.message_ages()[env]),
         )

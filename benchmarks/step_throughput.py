@@ -1,5 +1,9 @@
 """Env-steps per second of parallel_env("paper_nominal") with random actions, beside mpe2.
 
+Also the same scenario through the acoustic channel (issue 15's budget: at most 1.5x the
+ideal step): with delays only, and with ``paper_acoustic``'s channel
+(:data:`auv_marl.scenarios.MICROMODEM_TDMA`: delays, loss, a bit rate, collisions, TDMA).
+
 The peer is mpe2's simple_spread parallel env (``_v4`` since mpe2 1.2, ``_v3`` before)
 with N = 5 and continuous actions, a multi-agent env users know. Both get the same
 treatment: random actions drawn from their action spaces beforehand (so sampling is
@@ -12,6 +16,7 @@ timed runs.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import time
 from collections.abc import Callable
@@ -21,6 +26,7 @@ import _peers  # benchmarks/_peers.py, beside this script
 import numpy as np
 
 import auv_marl
+from auv_marl.config import ChannelConfig
 
 
 def _throughput(make_env: Callable[[], Any], steps: int, repeats: int, seed: int = 0) -> float:
@@ -49,6 +55,17 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed runs; the best is kept")
     args = parser.parse_args()
     ours = _throughput(lambda: auv_marl.parallel_env("paper_nominal"), args.steps, args.repeats)
+    base = auv_marl.scenarios.make("paper_nominal")
+    variants = {
+        "acoustic, delays only": ChannelConfig(kind="acoustic"),
+        "acoustic, MICROMODEM_TDMA": auv_marl.scenarios.MICROMODEM_TDMA,
+    }
+    realism = {}
+    for label, channel in variants.items():
+        config = dataclasses.replace(base, comms=dataclasses.replace(base.comms, channel=channel))
+        realism[label] = _throughput(
+            lambda config=config: auv_marl.parallel_env(config=config), args.steps, args.repeats
+        )
     try:
         simple_spread = _peers.simple_spread()
     except ImportError:
@@ -56,6 +73,8 @@ def main() -> None:
             f"auv_marl paper_nominal: {ours:9.0f} env-steps/s "
             "(mpe2 not installed: pip install mpe2)"
         )
+        for label, rate in realism.items():
+            print(f"  {label}: {rate:9.0f} env-steps/s, a step {ours / rate:.2f}x the ideal's")
         return
 
     def make_peer() -> Any:
@@ -68,6 +87,8 @@ def main() -> None:
         f"numpy {np.__version__}"
     )
     print(f"auv_marl paper_nominal (5 AUVs): {ours:9.0f} env-steps/s")
+    for label, rate in realism.items():
+        print(f"  {label:<29}: {rate:9.0f} env-steps/s, a step {ours / rate:.2f}x the ideal's")
     print(f"{'mpe2 ' + _peers.name(simple_spread) + ' (N=5)':<31}: {peer:9.0f} env-steps/s")
     print(f"ratio                          : {ours / peer:9.2f}x")
 

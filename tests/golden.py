@@ -41,6 +41,8 @@ SCENARIOS = (
     "moving_obstacles",
     "random_field",
     "dense_swarm",
+    "paper_acoustic",
+    "acoustic_rl",
 )
 """The built-in scenarios (the tests register their own, named test_...)."""
 

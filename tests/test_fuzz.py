@@ -108,6 +108,8 @@ CHOICES = {
     ("TrajectoryConfig", "kind"): cfg.TRAJECTORIES,
     ("TopologyConfig", "preset"): cfg.TOPOLOGIES,
     ("CommsConfig", "mode"): cfg.COMM_MODES,
+    ("ChannelConfig", "kind"): cfg.CHANNELS,
+    ("ChannelConfig", "access"): cfg.ACCESS_RULES,
     ("ObstacleConfig", "slot_order"): cfg.SLOT_ORDERS,
     ("CBFConfig", "input_bound"): cfg.INPUT_BOUNDS,
     ("CBFConfig", "solver"): ("auto", "active_set", "osqp"),
@@ -222,9 +224,13 @@ def _build(changes: dict[type, dict[str, Any]]) -> cfg.EnvConfig:
         made(cfg.RandomObstacleFieldConfig) if cfg.RandomObstacleFieldConfig in changes else None
     )
     obstacles = made(cfg.ObstacleConfig, obstacles=(spec,), random_field=random_field)
+    # an acoustic channel with a bit rate when its fields are fuzzed, so that they all act
+    fuzzed_channel = cfg.ChannelConfig in changes
+    channel = made(cfg.ChannelConfig, kind="acoustic", bit_rate=5400.0) if fuzzed_channel else None
+    comms = made(cfg.CommsConfig) if channel is None else made(cfg.CommsConfig, channel=channel)
+    built = {"obstacles": obstacles, "comms": comms}
     subs = {
-        name: obstacles if name == "obstacles" else made(kind)
-        for name, kind in cfg.SUB_CONFIGS.items()
+        name: built[name] if name in built else made(kind) for name, kind in cfg.SUB_CONFIGS.items()
     }
     return made(cfg.EnvConfig, **{"max_time": 0.2, **subs})
 

@@ -157,6 +157,8 @@ class AUVTask(Task):
     MOVING_OBSTACLES = None
     RANDOM_FIELD = None
     DENSE_SWARM = None
+    PAPER_ACOUSTIC = None
+    ACOUSTIC_RL = None
 
     @staticmethod
     def associated_class() -> type[AUVTaskClass]:
