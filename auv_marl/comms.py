@@ -58,6 +58,7 @@ import numpy as np
 from auv_marl._jit import inline_njit, njit
 from auv_marl.config import ChannelConfig
 from auv_marl.dynamics import POSITION, STATE_WIDTH
+from auv_marl.streams import uniform
 
 __all__ = [
     "CHANNEL_COUNTS",
@@ -112,13 +113,13 @@ CHANNEL_COUNTS = ("delivered", "lost", "collided", "blocked")
 it, lost (out of range or by the loss chance) and collided; and its own broadcasts
 that had to wait for the modem (busy, or outside its TDMA slot)."""
 DELIVERED, LOST, COLLIDED, BLOCKED = range(len(CHANNEL_COUNTS))
+WAITING, WAITING_FORCED = 1.0, 2.0
+"""``ChannelState.modem[..., 2]`` of a sender whose broadcast waits: an optional one, or a
+forced window-start sample (which stays forced when it goes)."""
 NONE, IN_FLIGHT, FADED, JAMMED, OUT_OF_RANGE = range(5)
 """A message's state at one receiver: no message, in flight, lost by the loss chance
 (its sound still occupies the receiver), collided, beyond max_range."""
 _ARRIVAL_TOLERANCE = 1e-9  # steps: an arrival at k + 1e-12 is at step k
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 
 
 @njit
@@ -278,7 +279,8 @@ class ChannelState:
             out of range (the module's NONE ... OUT_OF_RANGE).
         flight_bounds: (B, n, 2) [first message still in flight, next message], counts.
         modem: (B, n, 3) each sender's latest transmission [start, end] (physics steps) and
-            whether a broadcast of it waits for the modem (1.0) or not (0.0).
+            whether a broadcast of it waits for the modem: 0.0 none, WAITING (an optional
+            one) or WAITING_FORCED (a forced window-start sample).
         counts: (B, n, 4) the counters of :data:`CHANNEL_COUNTS`, this episode.
         keys: (B,) uint64, each env's key for :func:`channel_uniform` (drawn at reset).
     """
@@ -301,7 +303,7 @@ class ChannelState:
     def nbytes(num_envs: int, n: int, capacity: int) -> int:
         """Bytes the arrays of a batch take (for the simulation's memory check)."""
         per_message = n * (STATE_WIDTH * 8 + 8 + n * (2 * 8 + 1))  # z, step, times, status
-        return num_envs * (capacity * per_message + n * n * (STATE_WIDTH * 8 + 8) + n * 72)
+        return num_envs * (capacity * per_message + n * n * (STATE_WIDTH * 8 + 8) + n * 72 + 8)
 
     def reset(self, z: np.ndarray, mask: np.ndarray, keys: np.ndarray) -> None:
         """Start the masked envs' episodes: every receiver has heard every sender's state z
@@ -331,24 +333,12 @@ class ChannelState:
         )
 
 
-@inline_njit
-def _mix(x: np.uint64) -> np.uint64:
-    """splitmix64's finaliser (Steele, Lea and Flood 2014): a bijection of 64-bit words
-    whose output bits each depend on every input bit."""
-    x = (x ^ (x >> np.uint64(30))) * _M1
-    x = (x ^ (x >> np.uint64(27))) * _M2
-    return x ^ (x >> np.uint64(31))
-
-
 @njit
 def channel_uniform(key: np.uint64, step: int, sender: int, receiver: int) -> float:
-    """A uniform draw in [0, 1) for one message on one link: a hash of the env's key, the
-    send step and the link (counter-based: no state, so the draw does not depend on the
-    batch, the order of the calls or anything else the env drew)."""
-    x = _mix(key + np.uint64(step) * _GOLDEN)
-    x = _mix(x + np.uint64(sender + 1) * _GOLDEN)
-    x = _mix(x + np.uint64(receiver + 1) * _GOLDEN)
-    return float(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)  # 53 bits / 2^53
+    """A uniform draw in [0, 1) for one message on one link: a counter-based hash of the
+    env's key, the send step and the link (:func:`auv_marl.streams.uniform`), so the draw
+    does not depend on the batch, the order of the calls or anything else the env drew."""
+    return uniform(key, step, sender, receiver)
 
 
 @njit
@@ -426,7 +416,9 @@ def sample(
 
 @inline_njit
 def _overlap(start: float, end: float, other_start: float, other_end: float) -> bool:
-    return start < other_end and other_start < end
+    """Whether two intervals (physics steps) overlap by more than the tolerance: receptions
+    that only touch, to within rounding, do not collide."""
+    return start < other_end - _ARRIVAL_TOLERANCE and other_start < end - _ARRIVAL_TOLERANCE
 
 
 @njit
@@ -462,7 +454,9 @@ def _jam_receptions(
 
 @njit
 def send(
+    mask: np.ndarray,
     fire: np.ndarray,
+    forced: np.ndarray,
     step_index: np.ndarray,
     z: np.ndarray,
     params: np.ndarray,
@@ -477,15 +471,18 @@ def send(
     counts: np.ndarray,
     keys: np.ndarray,
 ) -> None:
-    """The acoustic channel's side of the broadcasts in ``fire`` (B, n), in place.
+    """The acoustic channel's side of the broadcasts in ``fire`` (B, n) of the envs in
+    ``mask`` (B,), in place.
 
     A broadcast is due when it fires or waits. A sender that may not transmit now (its
-    modem busy, or with TDMA outside the start of its slot) is taken out of ``fire`` and
-    its broadcast waits (counted as blocked once); a sender that may puts it in ``fire``
-    and its message in flight to every other follower, with its arrival times, its fate
-    (out of range, faded by the loss chance, or in flight) and, with collisions, the
-    collisions it makes with the receptions it overlaps and with the receivers'
-    transmissions."""
+    modem busy, its ring full, or with TDMA outside the start of its slot) is taken out of
+    ``fire`` and its broadcast waits (counted as blocked once; a waiting forced
+    window-start sample, ``forced`` (B, n), stays forced); a sender that may puts it in
+    ``fire`` (and a forced one that waited in ``forced``) and its message in flight to
+    every other follower, with its arrival times, its fate (out of range, faded by the
+    loss chance, or in flight) and, with collisions, the collisions it makes with the
+    receptions it overlaps and with the receivers' transmissions. A message out of range
+    is counted lost at the next instant (it occupies no receiver and no slot for long)."""
     duration = params[DURATION]
     collisions = params[COLLISIONS] != 0.0
     tdma = params[TDMA] != 0.0
@@ -493,22 +490,26 @@ def send(
     K = flight_status.shape[2]
     n = fire.shape[1]
     for b in range(fire.shape[0]):
+        if not mask[b]:
+            continue
         step = step_index[b]
         for i in range(n):
-            waiting = modem[b, i, 2] != 0.0
-            if not (fire[b, i] or waiting):
+            waiting = modem[b, i, 2]  # 0 none, 1 an optional broadcast, 2 a forced one
+            if not (fire[b, i] or waiting != 0.0):
                 continue
+            is_forced = waiting == WAITING_FORCED or (fire[b, i] and forced[b, i])
             free = step >= modem[b, i, 1] - _ARRIVAL_TOLERANCE
             free = free and flight_bounds[b, i, 1] - flight_bounds[b, i, 0] < K
             if tdma:
                 free = free and step % (n * slot_steps) == i * slot_steps
             if not free:
-                if not waiting:
+                if waiting == 0.0:
                     counts[b, i, BLOCKED] += 1
-                modem[b, i, 2] = 1.0
+                modem[b, i, 2] = WAITING_FORCED if is_forced else WAITING
                 fire[b, i] = False
                 continue
             fire[b, i] = True  # (a broadcast that waited goes now)
+            forced[b, i] = is_forced
             modem[b, i, 2] = 0.0
             message = flight_bounds[b, i, 1]
             slot = message % K
@@ -535,7 +536,8 @@ def send(
                 end = start + duration
                 flight_times[b, i, slot, r, 0] = start
                 flight_times[b, i, slot, r, 1] = end
-                if not distance <= params[MAX_RANGE]:  # (NaN too)
+                if not distance <= params[MAX_RANGE]:  # (NaN too): lost at the next instant
+                    flight_times[b, i, slot, r, 0] = flight_times[b, i, slot, r, 1] = step
                     flight_status[b, i, slot, r] = OUT_OF_RANGE
                     continue
                 chance = loss_chance(distance, params[LOSS], params[LOSS_RANGE], params[LOSS_WIDTH])

@@ -39,6 +39,7 @@ __all__ = [
     "ChannelConfig",
     "CommsConfig",
     "ConfigError",
+    "CurrentConfig",
     "DynamicsConfig",
     "EnvConfig",
     "InitialStateConfig",
@@ -550,7 +551,18 @@ class ChannelConfig:
         _set_flag(self, "collisions")
         _set_choice(self, "access", ACCESS_RULES)
         _set_number(self, "tdma_slot", 0.0, TIME_LIMIT, low_open=True, unit="s")
-        if self.kind == "acoustic" and self.duration > TIME_LIMIT:
+        if self.kind == "ideal":  # (nothing set is silently ignored)
+            for item in dataclasses.fields(self):
+                if item.name != "kind" and getattr(self, item.name) != item.default:
+                    _fail(
+                        owner,
+                        item.name,
+                        getattr(self, item.name),
+                        f'its default, {item.default!r}, with kind = "ideal" (it acts with '
+                        'kind = "acoustic" only)',
+                    )
+            return
+        if self.duration > TIME_LIMIT:
             _fail(owner, "bit_rate", self.bit_rate, f"a message duration <= {TIME_LIMIT:g} s")
         if self.access == "tdma" and self.tdma_slot < self.duration:
             _fail(
@@ -859,6 +871,50 @@ class CBFConfig:
         _set_choice(self, "solver", solvers.names())
 
 
+CURRENT_LIMIT = 10.0
+"""Fastest ocean current a config takes (its mean, or its deviation), m/s: the strongest
+tidal streams run at about 5 m/s."""
+
+
+@dataclass(frozen=True)
+class CurrentConfig:
+    """The water's velocity over ground, the same at every AUV (docs/realism.md).
+
+    c(t) = ``mean`` + g(t), with each component of g a first-order Gauss-Markov process
+    of stationary standard deviation ``deviation`` and correlation time
+    ``correlation_time``: g(t + h) = phi g(t) + deviation sqrt(1 - phi^2) n, phi =
+    exp(-h / correlation_time), n standard normal (drawn per env and step from a
+    counter-based stream keyed at reset), g(0) drawn from the stationary law. The
+    model's rates are the vehicles' velocities through the water, so the positions move
+    at v + c over ground (Fossen's relative-velocity form for an irrotational current).
+    The default is still water.
+    """
+
+    mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """The mean current [north/x, east/y, down/z], m/s, in the world frame."""
+    deviation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Stationary standard deviation of each component's Gauss-Markov part, m/s."""
+    correlation_time: float = 300.0
+    """Correlation time of the Gauss-Markov part, s."""
+
+    def __post_init__(self) -> None:
+        _set_vector(self, "mean", 3, CURRENT_LIMIT, "m/s")
+        deviation = _set_vector(self, "deviation", 3, CURRENT_LIMIT, "m/s")
+        if min(deviation) < 0.0:
+            _fail("CurrentConfig", "deviation", self.deviation, "values >= 0 m/s")
+        _set_number(self, "correlation_time", 1e-3, TIME_LIMIT, low_open=True, unit="s")
+
+    @property
+    def is_still(self) -> bool:
+        """Whether there is no current at all (the default)."""
+        return not any(self.mean) and not any(self.deviation)
+
+    @property
+    def varies(self) -> bool:
+        """Whether the current has a random (Gauss-Markov) part."""
+        return any(self.deviation)
+
+
 SUB_CONFIGS: dict[str, type] = {
     "dynamics": DynamicsConfig,
     "trajectory": TrajectoryConfig,
@@ -868,6 +924,7 @@ SUB_CONFIGS: dict[str, type] = {
     "reward": RewardConfig,
     "initial_state": InitialStateConfig,
     "cbf": CBFConfig,
+    "current": CurrentConfig,
 }
 """The fields of EnvConfig that hold a sub-config, and the class each holds."""
 
@@ -890,6 +947,7 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
     cbf: CBFConfig = field(default_factory=CBFConfig)
+    current: CurrentConfig = field(default_factory=CurrentConfig)
     formation_offsets: tuple[tuple[float, ...], ...] | None = None
     """(n, 5) offsets delta_i: consensus drives x_i - delta_i to x_0. None = all zero (paper)."""
     agent_collision_distance: float = 0.0
@@ -996,6 +1054,7 @@ CONFIG_CLASSES: tuple[type, ...] = (
     RewardConfig,
     InitialStateConfig,
     CBFConfig,
+    CurrentConfig,
     EnvConfig,
 )
 """Every config class, the parts before the whole (for tools that walk every field)."""

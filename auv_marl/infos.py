@@ -23,7 +23,8 @@ messages_delivered         int: messages from its in-neighbours that reached it 
 messages_lost              int: those lost (out of range, or the channel's loss chance;
                            acoustic channel, docs/communication.md)
 messages_collided          int: those lost to collisions at it (acoustic, with a bit rate)
-broadcasts_blocked         int: instants its broadcast was due but its modem was busy
+broadcasts_blocked         int: its broadcasts that had to wait (its modem busy, outside
+                           its TDMA slot), each counted once
 message_age                float, s: the age of the oldest message it holds of an
                            in-neighbour (0 without one)
 time                       float, s

@@ -569,23 +569,26 @@ class ObservationBuilder:
         self._features_version = -1
 
     def _obstacle_features(self) -> np.ndarray:
-        """(B, m, OBSTACLE_FEATURES) [centre, velocity, acceleration, D_s, u_mo] now; kept
-        while the obstacles stand still and the field is not drawn again."""
+        """(B, m, OBSTACLE_FEATURES) [centre, velocity, acceleration, D_s, u_mo] now, the
+        velocity and the bound relative to the water (with a current, an obstacle's
+        velocity minus the own is the relative velocity a sonar measures); kept while the
+        obstacles stand still in still water and the field is not drawn again."""
         sim = self.sim
         obstacles = sim.obstacles
-        if not obstacles.is_moving and self._features_version == obstacles.version:
+        still = not obstacles.is_moving and not sim.has_current
+        if still and self._features_version == obstacles.version:
             return self._features
         self._features = np.concatenate(
             [
                 sim.obstacle_positions,
-                sim.obstacle_velocities,
+                sim.obstacle_water_velocities,
                 sim.obstacle_accelerations,
                 obstacles.safety_distances[..., None],
-                obstacles.acceleration_bounds[..., None],
+                sim.obstacle_acceleration_bounds[..., None],
             ],
             axis=-1,
         )
-        self._features_version = obstacles.version if not obstacles.is_moving else -1
+        self._features_version = obstacles.version if still else -1
         return self._features
 
     def build(self, correction: np.ndarray | None = None) -> np.ndarray:

@@ -17,6 +17,7 @@ random_field       5     60 s   0.01 s    the paper's helix and starts, six seed
 dense_swarm        12    60 s   0.01 s    12 AUVs through twelve random obstacles, some drifting
 paper_acoustic     5     120 s  0.01 s    paper through an acoustic channel (MICROMODEM_TDMA)
 acoustic_rl        5     30 s   0.1 s     RL: obstacles_rl through the same acoustic channel
+currents           5     120 s  0.01 s    paper in a current: 0.36 m/s mean, 0.1 m/s Gauss-Markov
 =================  ====  =====  ========  =========================================================
 """
 
@@ -29,6 +30,7 @@ from typing import Any
 
 from auv_marl.config import (
     ChannelConfig,
+    CurrentConfig,
     DynamicsConfig,
     EnvConfig,
     InitialStateConfig,
@@ -39,7 +41,15 @@ from auv_marl.config import (
 )
 from auv_marl.obstacles import PAPER_OBSTACLES
 
-__all__ = ["MICROMODEM_TDMA", "UnknownScenarioError", "describe", "make", "names", "register"]
+__all__ = [
+    "COASTAL_CURRENT",
+    "MICROMODEM_TDMA",
+    "UnknownScenarioError",
+    "describe",
+    "make",
+    "names",
+    "register",
+]
 
 
 class UnknownScenarioError(KeyError):
@@ -98,6 +108,14 @@ sound at 1500 m/s; the WHOI Micromodem's PSK rate, 5400 bit/s, so a 384-bit stat
 logistically to half at 1.5 km (width 200 m), none beyond 2 km; collisions on, and TDMA
 slots of 0.1 s (a frame of 0.5 s for 5 AUVs) so that the followers' window-start samples,
 which the paper takes all at once, do not all collide."""
+
+
+COASTAL_CURRENT = CurrentConfig(
+    mean=(0.3, -0.2, 0.0), deviation=(0.1, 0.1, 0.02), correlation_time=120.0
+)
+"""The current of ``currents`` (docs/realism.md): a 0.36 m/s mean across the helix, with
+Gauss-Markov variations of 0.1 m/s horizontally and 0.02 m/s vertically over about two
+minutes (a coastal current's order of magnitude: 0.1-1 m/s)."""
 
 
 def _acoustic(config: EnvConfig) -> EnvConfig:
@@ -280,4 +298,9 @@ register(
     "acoustic_rl",
     lambda: _acoustic(_obstacles_rl()),
     "RL: obstacles_rl through paper_acoustic's acoustic channel (delays, loss, TDMA)",
+)
+register(
+    "currents",
+    lambda: dataclasses.replace(_paper(), current=COASTAL_CURRENT),
+    "paper in an ocean current: 0.36 m/s mean, 0.1 m/s Gauss-Markov variations over 2 min",
 )

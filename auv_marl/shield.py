@@ -153,11 +153,11 @@ def state_rows(sim: Simulation, cbf: CBFConfig, hold: HoldModel | None = None) -
         sim.drift,
         sim.window_active,
         sim.obstacle_positions,
-        sim.obstacle_velocities,
+        sim.obstacle_water_velocities,  # (the AUVs' rates are through the water)
         sim.obstacle_accelerations,
         sim.obstacles.safety_distances,
-        sim.obstacles.acceleration_bounds,
-        sim.obstacles.speed_bounds,
+        sim.obstacle_acceleration_bounds,
+        sim.obstacle_speed_bounds,
         float(config.dynamics.u_max),
         float(cbf.alpha),
         float(distance),
@@ -417,7 +417,7 @@ class Shield:
         count = np.zeros(sim.num_envs, dtype=np.int64)
         if sim.obstacles.count:
             rel = p[:, :, None] - sim.obstacle_positions[:, None]
-            dv = v[:, :, None] - sim.obstacle_velocities[:, None]
+            dv = v[:, :, None] - sim.obstacle_water_velocities[:, None]
             braking = sim.off_window_braking[:, None, :]
             count += _unbrakeable(rel, dv, sim.obstacles.safety_distances[:, None], braking)
         if self._pairs:

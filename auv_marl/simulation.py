@@ -52,6 +52,7 @@ from auv_marl.comms import (
     trigger_terms,
 )
 from auv_marl.config import ConfigError, EnvConfig
+from auv_marl.currents import current_bounds, current_model, initial_current, step_current
 from auv_marl.dynamics import (
     ATTITUDE,
     COORDINATES,
@@ -453,9 +454,9 @@ def _instant(
                     terms[part, b, i] = terms_now[part, b, i]
             collided[b, i] = collided_now[b, i]
             any_collision |= collided_now[b, i]
-    if acoustic:  # (takes the senders whose modem is busy out of fire)
-        send(fire, step_index, z, channel, heard_z, heard_step, flight_z, flight_step,
-             flight_times, flight_status, flight_bounds, modem, channel_counts,
+    if acoustic:  # (takes the senders that may not transmit out of fire, adds those that may)
+        send(mask, fire, forced, step_index, z, channel, heard_z, heard_step, flight_z,
+             flight_step, flight_times, flight_status, flight_bounds, modem, channel_counts,
              channel_keys)  # fmt: skip
     for b in range(B):
         if not mask[b]:
@@ -483,6 +484,10 @@ def _physics_step(
     history: np.ndarray,
     write_slot: int,
     read_slot: int,
+    current: np.ndarray,
+    current_keys: np.ndarray,
+    current_model: np.ndarray,
+    water_velocities: np.ndarray,
     mask: np.ndarray,
     step_index: np.ndarray,
     from_table: bool,
@@ -546,16 +551,31 @@ def _physics_step(
     """Steps 2 and 3 of the module docstring in one call (a physics step costs a few
     microseconds, so the calls themselves would dominate): the held step
     (:func:`~auv_marl.dynamics.advance_controlled`) from ``z`` to ``z_next``, the state
-    ``z`` stored in the delay history (``history[write_slot]``), the step counters, and
-    the new instant (:func:`_instant`, delayed state ``history[read_slot]``). True if a
-    follower is in collision at the new instant."""
+    ``z`` stored in the delay history (``history[write_slot]``), the current's drift of
+    the positions and its step (``current`` (B, 3), :mod:`auv_marl.currents`; the
+    obstacles' velocities in the water, ``water_velocities`` (B, m, 3), written), the step
+    counters, and the new instant (:func:`_instant`, delayed state ``history[read_slot]``,
+    the obstacles' velocities relative to the water). True if a follower is in collision
+    at the new instant."""
     advance_controlled(z, drift, u, actuators_on, dt, v_max, applied, z_next)
+    relative_velocities = obstacle_velocities
+    if current_model[0] != 0.0:  # the water carries every AUV: c held over the step
+        for b in range(z.shape[0]):
+            for i in range(z.shape[1]):
+                for k in range(POSITION.start, POSITION.stop):
+                    z_next[b, i, k] += current[b, k] * dt
+        step_current(current_model, current_keys, step_index, current)
+        for b in range(obstacle_velocities.shape[0]):
+            for o in range(obstacle_velocities.shape[1]):
+                for k in range(3):
+                    water_velocities[b, o, k] = obstacle_velocities[b, o, k] - current[b, k]
+        relative_velocities = water_velocities
     history[write_slot] = z
     for b in range(step_index.shape[0]):
         step_index[b] += 1
     return _instant(
         z_next, history[read_slot], mask, step_index, from_table, leader_z, leader_a,
-        threshold, obstacle_positions, obstacle_velocities, drift_next, distances, nearest,
+        threshold, obstacle_positions, relative_velocities, drift_next, distances, nearest,
         window_active, errors, collided, broadcast, forced_broadcast, terms, hat_z,
         trigger_counts, forced_counts, last_broadcast_step, min_inter_event_steps,
         has_broadcast, heard_z, heard_step, flight_z, flight_step, flight_times, flight_status,
@@ -663,6 +683,12 @@ class Simulation:
             check_placeable(config.obstacles.random_field, self.trajectory)
         _check_spacing(config)
         self.residual = make_residual(dyn)
+        current = config.current
+        self._has_current = not current.is_still
+        self._current_model = current_model(current, dyn.dt)
+        self._current_speed, self._current_acceleration = current_bounds(current, dyn.dt)
+        self.current = np.zeros((num_envs, 3))  # the water's velocity over ground now, m/s
+        self._current_keys = np.zeros(num_envs, dtype=np.uint64)
         self.obstacles = ObstacleField(config.obstacles, num_envs)
         self.offsets = (
             np.zeros((n, DOF))
@@ -718,7 +744,8 @@ class Simulation:
                 f"ChannelConfig.max_range = {comms.channel.max_range!r} is invalid for "
                 f"{num_envs} envs of {n} AUVs: expected messages in flight of at most "
                 f"{CHANNEL_BYTES / 2**30:g} GiB ({capacity} per sender and receiver, "
-                f"{channel_bytes / 2**30:.1f} GiB); a shorter range or fewer AUVs"
+                f"{channel_bytes / 2**30:.1f} GiB): a shorter max_range, a shorter message "
+                "(message_bits / bit_rate), fewer AUVs or fewer envs"
             )
         self._channel_state = (
             ChannelState(num_envs, n, capacity) if self._acoustic else ChannelState(0, 0, 0)
@@ -733,6 +760,7 @@ class Simulation:
         self._any_collision = False
         self._obstacle_positions = self.obstacles.centres
         self._still = np.zeros_like(self.obstacles.centres)  # the motion of still obstacles
+        self._water_velocities = self._still
         self._obstacle_velocities = self._obstacle_accelerations = self._still
         self.obstacle_distances = np.zeros((num_envs, n, self.obstacles.count))
         self.nearest_obstacle_distance = np.full((num_envs, n), np.inf)
@@ -861,6 +889,14 @@ class Simulation:
             for env in np.flatnonzero(mask).tolist():
                 keys[env] = rngs[env].integers(0, 2**64, dtype=np.uint64)
             self._channel_state.reset(self.z, mask, keys)
+        if self._has_current:
+            current = self.config.current
+            mean, deviation = np.asarray(current.mean), np.asarray(current.deviation)
+            self.current = self.current.copy()
+            for env in np.flatnonzero(mask).tolist():
+                if current.varies:  # (a key only for a varying current; after the channel's)
+                    self._current_keys[env] = rngs[env].integers(0, 2**64, dtype=np.uint64)
+                initial_current(mean, deviation, self._current_keys[env], self.current[env])
         self.step_index[mask] = 0
         self.buffer.reset(self.z, None if env_mask is None else mask)
         self.hat_z = np.where(mask[:, None, None], self.z, self.hat_z)
@@ -889,12 +925,11 @@ class Simulation:
         if not self.obstacles.count:
             empty = np.zeros((self.num_envs, 0))
             return empty, empty
-        obstacles = self.obstacles
         return braking_table(
             self.config,
-            obstacles.acceleration_bounds,
-            obstacles.speed_bounds,
-            obstacles.safety_distances,
+            self.obstacle_acceleration_bounds,
+            self.obstacle_speed_bounds,
+            self.obstacles.safety_distances,
             1.0,
         )
 
@@ -942,6 +977,8 @@ class Simulation:
         z, z_next = self.z, np.empty_like(self.z)
         drift, actuators_on = self.drift, self.window_active
         write_slot, read_slot = self.buffer.advance()
+        current = self.current.copy() if self._has_current else self.current
+        water = np.empty_like(self._obstacle_positions) if self._has_current else self._still
         self.z = z_next
         self._sampled = True
         self._any_collision = _physics_step(
@@ -956,8 +993,15 @@ class Simulation:
             self.buffer.history,
             write_slot,
             read_slot,
+            current,
+            self._current_keys,
+            self._current_model,
+            water,
             *self._instant_arguments(self._every_env, 1),
         )
+        self.current = current
+        if self._has_current:
+            self._water_velocities = water
         self.applied_u = applied
         if requested is not None:
             self.broadcast |= requested
@@ -978,7 +1022,9 @@ class Simulation:
             state.heard_z = state.heard_z.copy()
             state.heard_step = state.heard_step.copy()
             state.counts = state.counts.copy()
-            send(fire, self.step_index, self.z, self._channel_parameters, *state.arrays())
+            optional = np.zeros_like(fire)  # (a requested broadcast is optional)
+            send(self._every_env, fire, optional, self.step_index, self.z,
+                 self._channel_parameters, *state.arrays())  # fmt: skip
         sample(
             fire,
             self.step_index,
@@ -1020,6 +1066,10 @@ class Simulation:
         else:  # (a field drawn again may have stopped moving)
             self._obstacle_positions = self.obstacles.centres
             self._obstacle_velocities = self._obstacle_accelerations = self._still
+        relative = self._obstacle_velocities  # (the step's kernel subtracts its own current)
+        if self._has_current and ahead == 0:
+            self._water_velocities = self._obstacle_velocities - self.current[:, None]
+            relative = self._water_velocities
         self.drift = np.empty((B, n, DOF))
         self.obstacle_distances = np.empty((B, n, self.obstacles.count))
         self.nearest_obstacle_distance = np.empty((B, n))
@@ -1047,7 +1097,7 @@ class Simulation:
             self.leader_a,
             self._threshold_now,
             self._obstacle_positions,
-            self._obstacle_velocities,
+            relative,
             self.drift,
             self.obstacle_distances,
             self.nearest_obstacle_distance,
@@ -1193,6 +1243,31 @@ class Simulation:
     def obstacle_velocities(self) -> np.ndarray:
         """(B, m, 3) obstacle velocities now, m/s."""
         return self._obstacle_velocities
+
+    @property
+    def has_current(self) -> bool:
+        """Whether the water moves (``EnvConfig.current`` is not still water)."""
+        return self._has_current
+
+    @property
+    def obstacle_water_velocities(self) -> np.ndarray:
+        """(B, m, 3) obstacle velocities relative to the water, w - c, m/s: how the AUVs,
+        whose rates are velocities through the water, see the obstacles move (the
+        shield, the off-window rule and the observations use them). ``obstacle_velocities``
+        without a current."""
+        return self._water_velocities if self._has_current else self._obstacle_velocities
+
+    @property
+    def obstacle_speed_bounds(self) -> np.ndarray:
+        """(B, m) bounds of the obstacles' speeds relative to the water, m/s: their own plus
+        the current's (:func:`auv_marl.currents.current_bounds`)."""
+        return self.obstacles.speed_bounds + self._current_speed
+
+    @property
+    def obstacle_acceleration_bounds(self) -> np.ndarray:
+        """(B, m) bounds of the obstacles' accelerations relative to the water, m/s^2: their
+        own plus the current's."""
+        return self.obstacles.acceleration_bounds + self._current_acceleration
 
     @property
     def obstacle_accelerations(self) -> np.ndarray:

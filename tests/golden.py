@@ -43,6 +43,7 @@ SCENARIOS = (
     "dense_swarm",
     "paper_acoustic",
     "acoustic_rl",
+    "currents",
 )
 """The built-in scenarios (the tests register their own, named test_...)."""
 

@@ -119,10 +119,23 @@ def test_messages_beyond_max_range_are_lost():
     for _ in range(200):
         _step(sim)
     counts = sim.channel_counts()[0]
-    # one message a step from t = 0; counted lost when it would have arrived, 54 steps on
-    np.testing.assert_array_equal(counts[:, LOST], [200 - 54 + 1] * 2)
-    assert counts[:, DELIVERED].sum() == 0
+    # one message a step from t = 0 (201 instants), each counted lost at the next instant
+    np.testing.assert_array_equal(counts[:, LOST], [200, 200])
+    assert counts[:, DELIVERED].sum() == 0 and counts[:, BLOCKED].sum() == 0
     assert (sim.heard_step[0, 1, 0], sim.heard_step[0, 0, 1]) == (0, 0)  # the reset's only
+
+
+def test_a_follower_out_of_range_does_not_starve_the_others():
+    positions = np.array([[0.0, 0.0, 0.0], [50.0, 0.0, 0.0], [1e5, 0.0, 0.0]])
+    sim = _at_rest(_config(positions, max_range=100.0, mode="continuous"), positions)
+    for _ in range(200):
+        _step(sim)
+    np.testing.assert_array_equal(sim.trigger_counts[0], [201] * 3)
+    counts = sim.channel_counts()[0]
+    # 1 hears 0 (50 m: 4 steps of sound, 197 arrived) and loses all of 2's
+    assert (counts[1, DELIVERED], counts[1, LOST]) == (197, 200)
+    assert counts[:, BLOCKED].sum() == 0
+    assert sim.heard_step[0, 1, 2] == 0  # the reset's only
 
 
 @pytest.mark.parametrize("collisions", [True, False])
@@ -210,7 +223,9 @@ def test_tdma_gives_each_follower_its_slot():
     counts = sim.channel_counts()[0]
     assert counts[:, COLLIDED].sum() == 0 and counts[:, DELIVERED].sum() > 0
     with pytest.raises(ConfigError, match=r"ChannelConfig\.tdma_slot = 0\.01 .* duration"):
-        ChannelConfig(access="tdma", tdma_slot=0.01, bit_rate=1000.0, message_bits=100)
+        ChannelConfig(
+            kind="acoustic", access="tdma", tdma_slot=0.01, bit_rate=1000.0, message_bits=100
+        )
 
 
 def test_messages_arrive_in_order_per_link_while_the_team_moves():
@@ -313,3 +328,38 @@ WIDE = InitialStateConfig(
     low=(-5000.0, -5000.0, -5000.0, 0, 0, 0, 0, 0, 0, 0),
     high=(5000.0, 5000.0, 5000.0, 0, 0, 0, 0, 0, 0, 0),
 )
+
+
+def test_a_forced_sample_that_waits_stays_forced():
+    positions = np.array([[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [0.0, 20.0, 0.0]])
+    config = _config(positions, mode="event", bit_rate=2000.0, message_bits=100,
+                     access="tdma", tdma_slot=0.1)  # fmt: skip
+    config = dataclasses.replace(
+        config, comms=dataclasses.replace(config.comms, window=0.8, force_window_start=True)
+    )
+    sim = _at_rest(config, positions)
+    for _ in range(300):
+        _step(sim)
+    # each forced sample goes in its sender's slot (0 at kT, 1 at kT + 0.1, 2 at kT + 0.2)
+    np.testing.assert_array_equal(sim.forced_counts[0], [4, 3, 3])  # t = 0, 1, 2, 3 s for 0
+
+
+def test_receptions_that_touch_within_rounding_do_not_collide():
+    # a 7-step message (0.07 s = 7.000000000000001 steps) and two senders 7 steps apart
+    positions = np.array([[-33.3, 0.0, 0.0], [33.3, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    sim = _at_rest(_config(positions, bit_rate=1000.0, message_bits=70), positions)
+    _step(sim, np.array([[True, False, False]]))
+    for _ in range(6):
+        _step(sim)
+    _step(sim, np.array([[False, True, False]]))
+    for _ in range(30):
+        _step(sim)
+    np.testing.assert_array_equal(sim.channel_counts()[0, 2, [DELIVERED, COLLIDED]], [2, 0])
+
+
+@pytest.mark.parametrize(
+    "field, value", [("loss_probability", 0.3), ("bit_rate", 5400.0), ("access", "tdma")]
+)
+def test_acoustic_fields_are_refused_on_the_ideal_channel(field, value):
+    with pytest.raises(ConfigError, match=rf"ChannelConfig\.{field} = .* kind = \"ideal\""):
+        ChannelConfig(**{field: value})

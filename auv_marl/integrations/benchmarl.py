@@ -159,6 +159,7 @@ class AUVTask(Task):
     DENSE_SWARM = None
     PAPER_ACOUSTIC = None
     ACOUSTIC_RL = None
+    CURRENTS = None
 
     @staticmethod
     def associated_class() -> type[AUVTaskClass]:

@@ -10,7 +10,8 @@ environment clips the action to +/- u_m (README, "Decisions").
 
 :class:`NominalIETPolicy` acts from each agent's observation alone;
 :func:`iet_consensus_control` computes the same from the privileged stacked
-state with the Laplacian, and a test checks the two agree.
+state with the Laplacian, and a test checks the two agree (through the ideal channel:
+through the acoustic one each receiver holds its own view of the broadcasts).
 """
 
 from __future__ import annotations
@@ -48,7 +49,10 @@ def iet_consensus_control(
     leader_v: np.ndarray,
     gain: np.ndarray | tuple[float, ...] = PAPER_GAIN,
 ) -> np.ndarray:
-    """(27) for all followers from the stacked broadcast buffer.
+    """(27) for all followers from the stacked broadcast buffer (each sender's latest
+    broadcast, as every receiver holds it through the ideal channel; through the acoustic
+    channel each receiver holds its own view, ``Simulation.heard_z``, which the
+    observations and so :class:`NominalIETPolicy` use).
 
     Args:
         laplacian: (n, n) L.  pinning: (n,) c_i.
