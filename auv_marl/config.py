@@ -49,6 +49,7 @@ __all__ = [
     "RewardConfig",
     "TopologyConfig",
     "TrajectoryConfig",
+    "VehicleConfig",
     "replace_fields",
 ]
 
@@ -305,6 +306,78 @@ def _set_matrix(
 
 
 RESIDUALS = ("zero", "damping", "nonlinear")
+MODELS = ("linearised", "full")
+"""The vehicle models (``DynamicsConfig.model``)."""
+LINEARISATIONS = ("delayed", "continuous")
+"""How the full model's feedback linearisation is evaluated (``VehicleConfig.linearisation``)."""
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The full 5-DOF vehicle of the paper's (7)-(22) (``DynamicsConfig.model = "full"``;
+    auv_marl/vehicle.py, docs/realism.md has the sources).
+
+    The defaults are a REMUS-100 (Prestero 2001, MIT MSc thesis "Verification of a
+    six-degree of freedom simulation model for the REMUS autonomous underwater vehicle",
+    Tables 2.3-2.6 and Appendix B), in his SNAME convention: each coefficient multiplies
+    its term in the force sum (Y contains Y_v|v| v|v| + Y_uv u v + ...); the cross terms
+    hold the added-mass Coriolis and Munk parts; the rigid-body Coriolis is added apart.
+    """
+
+    mass: float = 30.48
+    """Mass m, kg (W / g, W = 299 N)."""
+    inertia: tuple[float, float] = (3.45, 3.45)
+    """[I_yy, I_zz] about the centre of buoyancy, kg m^2."""
+    restoring: float = 5.86
+    """z_g W, N m, of the pitch-restoring moment z_g W sin(theta) (z_g = 1.96 cm below the
+    centre of buoyancy; neutral buoyancy, W = B = 299 N)."""
+    added_mass: tuple[float, ...] = (-0.93, -35.5, 1.93, -35.5, -1.93, -1.93, -4.88, 1.93, -4.88)
+    """[X_u., Y_v., Y_r., Z_w., Z_q., M_w., M_q., N_v., N_r.], kg, kg m, kg m^2."""
+    quadratic_drag: tuple[float, ...] = (
+        -1.62, -1310.0, 0.632, -131.0, -0.632, 3.18, -188.0, -3.18, -94.0
+    )  # fmt: skip
+    """[X_u|u|, Y_v|v|, Y_r|r|, Z_w|w|, Z_q|q|, M_w|w|, M_q|q|, N_v|v|, N_r|r|] (Appendix B,
+    the values Prestero adjusted to his field data)."""
+    cross_terms: tuple[float, ...] = (
+        -35.5, -1.93, 35.5, -1.93, -28.6, 5.22, -28.6, -5.22, 24.0, -2.0, -24.0, -2.0
+    )  # fmt: skip
+    """[X_wq, X_qq, X_vr, X_rr, Y_uv, Y_ur, Z_uw, Z_uq, M_uw, M_uq, N_uv, N_ur]."""
+    linearisation: str = "delayed"
+    """"delayed": the paper's feedback linearisation (22) from the state measured
+    ``DynamicsConfig.delay`` ago, held over a physics step (it leaves a residual f);
+    "continuous": from the true state at every stage of the integrator (the perfect
+    linearisation: the closed loop is (23) with f = 0)."""
+    residual_bound: float = 2.0
+    """The bound on the translational residual ||f_T|| the shield and the off-window rule
+    assume, m/s^2 (no analytic bound exists; docs/realism.md gives the measured one)."""
+
+    def __post_init__(self) -> None:
+        _set_number(self, "mass", 1e-3, 1e9, low_open=False, unit="kg")
+        inertia = _set_vector(self, "inertia", 2, 1e9, "kg m^2")
+        if min(inertia) <= 0.0:
+            _fail("VehicleConfig", "inertia", self.inertia, "values > 0 kg m^2")
+        _set_number(self, "restoring", -1e9, 1e9, unit="N m")
+        _set_vector(self, "added_mass", 9, 1e9)
+        _set_vector(self, "quadratic_drag", 9, 1e9)
+        _set_vector(self, "cross_terms", 12, 1e9)
+        _set_choice(self, "linearisation", LINEARISATIONS)
+        _set_number(self, "residual_bound", 0.0, ACCELERATION_LIMIT, unit="m/s^2")
+        mass = np.array(
+            [
+                [self.mass - self.added_mass[0], 0, 0, 0, 0],
+                [0, self.mass - self.added_mass[1], 0, 0, -self.added_mass[2]],
+                [0, 0, self.mass - self.added_mass[3], -self.added_mass[4], 0],
+                [0, 0, -self.added_mass[5], inertia[0] - self.added_mass[6], 0],
+                [0, -self.added_mass[7], 0, 0, inertia[1] - self.added_mass[8]],
+            ]
+        )
+        if np.linalg.eigvalsh(0.5 * (mass + mass.T)).min() <= 0.0:
+            _fail(
+                "VehicleConfig",
+                "added_mass",
+                self.added_mass,
+                "a mass matrix M = M_RB + M_A whose symmetric part is positive definite",
+            )
 
 
 @dataclass(frozen=True)
@@ -331,8 +404,16 @@ class DynamicsConfig:
     """Saturating drag gain of the "nonlinear" residual (-drag * tanh(v(t-tau))), m/s^2."""
     restoring: float = 0.5
     """Pitch restoring gain of the "nonlinear" residual (-restoring * sin(theta(t-tau))), 1/s^2."""
+    model: str = "linearised"
+    """"linearised", the paper's (23) (the residual f as ``residual`` says), or "full", the
+    5-DOF vehicle (7)-(22) under its feedback linearisation (``vehicle``), whose residual
+    is what the linearisation misses (``residual`` must then be "zero")."""
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    """The full model's vehicle (a REMUS-100 by default); used with model = "full"."""
 
     def __post_init__(self) -> None:
+        _set_choice(self, "model", MODELS)
+        _instance("DynamicsConfig", "vehicle", self.vehicle, VehicleConfig)
         _set_number(self, "dt", SMALLEST_BOUND, 1.0, unit="s")
         _set_number(self, "delay", 0.0, TIME_LIMIT, low_open=True, unit="s")
         if (
@@ -352,6 +433,20 @@ class DynamicsConfig:
         _set_choice(self, "residual", RESIDUALS)
         for name in ("damping", "drag", "restoring"):
             _set_number(self, name, 0.0, RATE_LIMIT)
+        if self.model == "full" and self.residual != "zero":
+            _fail(
+                "DynamicsConfig",
+                "residual",
+                self.residual,
+                '"zero" with model = "full" (its residual is what the linearisation misses)',
+            )
+        if self.model == "linearised" and self.vehicle != VehicleConfig():
+            _fail(
+                "DynamicsConfig",
+                "vehicle",
+                self.vehicle,
+                'the default VehicleConfig with model = "linearised" (it acts with "full" only)',
+            )
 
     @property
     def delay_steps(self) -> int:
@@ -361,6 +456,8 @@ class DynamicsConfig:
     @property
     def translational_drift_bound(self) -> float:
         """A bound on ||f_T|| (the translational residual) over |v_k| <= v_max, m/s^2."""
+        if self.model == "full":
+            return self.vehicle.residual_bound
         if self.residual == "zero":
             return 0.0
         per_component = self.damping * self.v_max
@@ -1043,6 +1140,7 @@ class EnvConfig:
 
 
 CONFIG_CLASSES: tuple[type, ...] = (
+    VehicleConfig,
     DynamicsConfig,
     TrajectoryConfig,
     TopologyConfig,

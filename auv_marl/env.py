@@ -342,9 +342,11 @@ class MultiAUVEnv(ParallelEnv):
                 collision = True
                 if cfg.terminate_on_collision:
                     break  # the episode ends at the collision instant
+            if sim.lost_control.any():
+                break  # a full-model vehicle lost control: the episode ends there
         terms, reward = accumulator.weighted()
         raw = accumulator.raw
-        terminated = cfg.terminate_on_collision and collision
+        terminated = (cfg.terminate_on_collision and collision) or bool(sim.lost_control.any())
         truncated = not terminated and steps_left <= 0
         observations = self._observations()
         # broadcasts during the decision: the raw term counts them, unless it leaves the
@@ -426,6 +428,7 @@ class MultiAUVEnv(ParallelEnv):
         time = sim.step_index.item(0) * sim.dt  # a Python int: numpy scalar arithmetic is slow
         fired, counts = triggered.tolist(), sim.trigger_counts[0].tolist()
         active, collision = sim.window_active[0].tolist(), sim.collided[0].tolist()
+        lost_control = sim.lost_control[0].tolist()
         clip = clipped.tolist()
         delivered, lost, collided, blocked, age = sim.channel_summary()[0].T.tolist()
         # a literal flat dict per agent, the reward terms in TERMS order: the fastest to
@@ -444,6 +447,7 @@ class MultiAUVEnv(ParallelEnv):
                 "attitude_error": att_err[i],
                 "min_obstacle_distance": min_distance[i],
                 "collision": collision[i],
+                "lost_control": lost_control[i],
                 "action_clipped": clip[i],
                 "messages_delivered": int(delivered[i]),
                 "messages_lost": int(lost[i]),

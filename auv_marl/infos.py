@@ -17,6 +17,9 @@ velocity_error             float, m/s
 attitude_error             float, rad
 min_obstacle_distance      float, m: to the nearest obstacle centre (inf without one)
 collision                  bool
+lost_control               bool: a full-model vehicle lost control (its pitch reached 85
+                           deg, or its state blew up); it ends the episode (always False
+                           with model (23))
 action_clipped             bool: its action was clipped to [-1, 1]
 messages_delivered         int: messages from its in-neighbours that reached it this
                            episode (with the ideal channel, all their broadcasts)
@@ -83,6 +86,7 @@ BASE_KEYS = (
     "attitude_error",
     "min_obstacle_distance",
     "collision",
+    "lost_control",
     "action_clipped",
     *CHANNEL_KEYS,
     "time",

@@ -18,6 +18,7 @@ dense_swarm        12    60 s   0.01 s    12 AUVs through twelve random obstacle
 paper_acoustic     5     120 s  0.01 s    paper through an acoustic channel (MICROMODEM_TDMA)
 acoustic_rl        5     30 s   0.1 s     RL: obstacles_rl through the same acoustic channel
 currents           5     120 s  0.01 s    paper in a current: 0.36 m/s mean, 0.1 m/s Gauss-Markov
+paper_full_dynamics 5    120 s  0.01 s    paper with the full 5-DOF REMUS-100 (7)-(22) linearised
 =================  ====  =====  ========  =========================================================
 """
 
@@ -303,4 +304,9 @@ register(
     "currents",
     lambda: dataclasses.replace(_paper(), current=COASTAL_CURRENT),
     "paper in an ocean current: 0.36 m/s mean, 0.1 m/s Gauss-Markov variations over 2 min",
+)
+register(
+    "paper_full_dynamics",
+    lambda: dataclasses.replace(_paper(), dynamics=DynamicsConfig(model="full")),
+    "paper with the full 5-DOF vehicle (a REMUS-100) under the delayed feedback linearisation",
 )

@@ -75,6 +75,7 @@ from auv_marl.obstacles import (
 )
 from auv_marl.topology import build_graph
 from auv_marl.trajectories import Trajectory
+from auv_marl.vehicle import advance_full, vehicle_parameters
 
 __all__ = ["Simulation", "Snapshot"]
 
@@ -165,6 +166,11 @@ microseconds)."""
 DELAY_LINE_BYTES = 2 * 2**30
 """Largest delay line (delay steps x envs x AUVs x 10 states of 8 bytes) a Simulation
 builds."""
+
+LOST_PITCH = math.radians(85.0)
+"""A full-model vehicle whose pitch reaches this has lost control: its Euler angles near
+their singularity (psi' = r / cos(theta)), the episode ends (``Simulation.lost_control``)."""
+PITCH_INDEX = ATTITUDE.start
 
 CHANNEL_BYTES = 2 * 2**30
 """Largest acoustic channel state (messages in flight, :class:`auv_marl.comms.ChannelState`)
@@ -488,6 +494,7 @@ def _physics_step(
     current_keys: np.ndarray,
     current_model: np.ndarray,
     water_velocities: np.ndarray,
+    vehicle: np.ndarray,
     mask: np.ndarray,
     step_index: np.ndarray,
     from_table: bool,
@@ -557,7 +564,13 @@ def _physics_step(
     counters, and the new instant (:func:`_instant`, delayed state ``history[read_slot]``,
     the obstacles' velocities relative to the water). True if a follower is in collision
     at the new instant."""
-    advance_controlled(z, drift, u, actuators_on, dt, v_max, applied, z_next)
+    full = vehicle.shape[0] > 0
+    realised = np.empty((z.shape[0], z.shape[1], DOF))
+    if full:  # (history[write_slot] still holds the delayed state of this instant)
+        advance_full(z, history[write_slot], u, actuators_on, dt, vehicle, applied, z_next,
+                     realised)  # fmt: skip
+    else:
+        advance_controlled(z, drift, u, actuators_on, dt, v_max, applied, z_next)
     relative_velocities = obstacle_velocities
     if current_model[0] != 0.0:  # the water carries every AUV: c held over the step
         for b in range(z.shape[0]):
@@ -573,7 +586,7 @@ def _physics_step(
     history[write_slot] = z
     for b in range(step_index.shape[0]):
         step_index[b] += 1
-    return _instant(
+    any_collision = _instant(
         z_next, history[read_slot], mask, step_index, from_table, leader_z, leader_a,
         threshold, obstacle_positions, relative_velocities, drift_next, distances, nearest,
         window_active, errors, collided, broadcast, forced_broadcast, terms, hat_z,
@@ -585,6 +598,9 @@ def _physics_step(
         pair_push, agent_distance, steps_per_period, window_steps, periodic_interval,
         force_window_start, channel,
     )  # fmt: skip
+    if full:  # the full model's drift: the residual its last step realised
+        drift_next[:] = realised
+    return any_collision
 
 
 def _check_spacing(config: EnvConfig, pair_budget: int = 4 * 10**7) -> None:
@@ -658,6 +674,9 @@ class Simulation:
         nearest_obstacle_distance: (B, n) the least of them (inf without obstacles), m.
         collided: (B, n) follower closer than D_s to an obstacle (or another follower).
         any_collision: whether ``collided`` holds anywhere (see the property).
+        lost_control: (B, n) a full-model vehicle whose pitch reached LOST_PITCH (85 deg)
+            or whose state is not finite (always False with model (23)); the faces end
+            its episode.
         applied_u: (B, n, 5) the control applied over the last step (zero off-window).
         trigger_terms: the parts of g_i (28) at the current instant (event mode), or None.
     """
@@ -683,6 +702,9 @@ class Simulation:
             check_placeable(config.obstacles.random_field, self.trajectory)
         _check_spacing(config)
         self.residual = make_residual(dyn)
+        self._full = dyn.model == "full"
+        self.lost_control = np.zeros((num_envs, n), dtype=bool)
+        self._vehicle = vehicle_parameters(dyn.vehicle) if self._full else np.zeros(0)
         current = config.current
         self._has_current = not current.is_still
         self._current_model = current_model(current, dyn.dt)
@@ -898,6 +920,8 @@ class Simulation:
                     self._current_keys[env] = rngs[env].integers(0, 2**64, dtype=np.uint64)
                 initial_current(mean, deviation, self._current_keys[env], self.current[env])
         self.step_index[mask] = 0
+        self.lost_control = self.lost_control.copy()
+        self.lost_control[mask] = False
         self.buffer.reset(self.z, None if env_mask is None else mask)
         self.hat_z = np.where(mask[:, None, None], self.z, self.hat_z)
         self.trigger_counts[mask] = 0
@@ -997,12 +1021,17 @@ class Simulation:
             self._current_keys,
             self._current_model,
             water,
+            self._vehicle,
             *self._instant_arguments(self._every_env, 1),
         )
         self.current = current
         if self._has_current:
             self._water_velocities = water
         self.applied_u = applied
+        if self._full:  # (the Euler angles' singularity, or a state that blew up)
+            self.lost_control = ~np.isfinite(z_next).all(axis=-1) | (
+                np.abs(z_next[..., PITCH_INDEX]) >= LOST_PITCH
+            )
         if requested is not None:
             self.broadcast |= requested
             self.forced_broadcast &= ~requested  # a requested broadcast is optional

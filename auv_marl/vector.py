@@ -130,8 +130,10 @@ class VectorAUVEnv:
             applied = u if self.shield is None else self.shield(sim, u)
             sim.step(applied, request if substep == 0 else None)
             accumulator.add_physics_step(live, u, applied)
+            hit = live & sim.lost_control.any(axis=1)  # (a full-model vehicle lost control)
             if cfg.terminate_on_collision:
-                hit = live & sim.collided.any(axis=1)
+                hit |= live & sim.collided.any(axis=1)
+            if hit.any():
                 terminated |= hit
                 if substep + 1 < cfg.decision_interval:
                     end(hit)

@@ -94,6 +94,9 @@ def _config(cls: type, name: str, value: Any) -> cfg.EnvConfig:
     if cls is cfg.ObstacleConfig:
         obstacles = cfg.ObstacleConfig(**{"obstacles": (OBSTACLE,), name: value})
         return cfg.EnvConfig(max_time=MAX_TIME, obstacles=obstacles)
+    if cls is cfg.VehicleConfig:  # the full model, so every field acts
+        dynamics = cfg.DynamicsConfig(model="full", vehicle=cfg.VehicleConfig(**{name: value}))
+        return cfg.EnvConfig(max_time=MAX_TIME, obstacles=fixed, dynamics=dynamics)
     if cls is cfg.ChannelConfig:  # an acoustic channel with a bit rate, so every field acts
         channel = cfg.ChannelConfig(**{"kind": "acoustic", "bit_rate": 5400.0, name: value})
         comms = cfg.CommsConfig(channel=channel)

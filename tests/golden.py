@@ -44,6 +44,7 @@ SCENARIOS = (
     "paper_acoustic",
     "acoustic_rl",
     "currents",
+    "paper_full_dynamics",
 )
 """The built-in scenarios (the tests register their own, named test_...)."""
 

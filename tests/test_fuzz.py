@@ -110,6 +110,8 @@ CHOICES = {
     ("CommsConfig", "mode"): cfg.COMM_MODES,
     ("ChannelConfig", "kind"): cfg.CHANNELS,
     ("ChannelConfig", "access"): cfg.ACCESS_RULES,
+    ("DynamicsConfig", "model"): cfg.MODELS,
+    ("VehicleConfig", "linearisation"): cfg.LINEARISATIONS,
     ("ObstacleConfig", "slot_order"): cfg.SLOT_ORDERS,
     ("CBFConfig", "input_bound"): cfg.INPUT_BOUNDS,
     ("CBFConfig", "solver"): ("auto", "active_set", "osqp"),
@@ -228,7 +230,15 @@ def _build(changes: dict[type, dict[str, Any]]) -> cfg.EnvConfig:
     fuzzed_channel = cfg.ChannelConfig in changes
     channel = made(cfg.ChannelConfig, kind="acoustic", bit_rate=5400.0) if fuzzed_channel else None
     comms = made(cfg.CommsConfig) if channel is None else made(cfg.CommsConfig, channel=channel)
-    built = {"obstacles": obstacles, "comms": comms}
+    # the full model when the vehicle's fields are fuzzed
+    fuzzed_vehicle = cfg.VehicleConfig in changes
+    vehicle = made(cfg.VehicleConfig) if fuzzed_vehicle else None
+    dynamics = (
+        made(cfg.DynamicsConfig)
+        if vehicle is None
+        else made(cfg.DynamicsConfig, model="full", vehicle=vehicle)
+    )
+    built = {"obstacles": obstacles, "comms": comms, "dynamics": dynamics}
     subs = {
         name: built[name] if name in built else made(kind) for name, kind in cfg.SUB_CONFIGS.items()
     }

@@ -160,6 +160,7 @@ class AUVTask(Task):
     PAPER_ACOUSTIC = None
     ACOUSTIC_RL = None
     CURRENTS = None
+    PAPER_FULL_DYNAMICS = None
 
     @staticmethod
     def associated_class() -> type[AUVTaskClass]:

@@ -1,0 +1,197 @@
+"""The full 5-DOF vehicle (7)-(22): its equations against an independent integration, the
+perfect linearisation against model (23), the delayed one's residual, coasting, control
+loss."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import auv_marl
+from auv_marl.config import (
+    CommsConfig,
+    ConfigError,
+    DynamicsConfig,
+    EnvConfig,
+    InitialStateConfig,
+    VehicleConfig,
+)
+from auv_marl.policies import NominalIETPolicy
+from auv_marl.simulation import LOST_PITCH
+from auv_marl.vehicle import advance_full, mass_matrix, vehicle_parameters
+
+REMUS = VehicleConfig()
+
+
+def _jacobian(eta):
+    theta, psi = eta[3], eta[4]
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    J = np.zeros((5, 5))
+    J[:3, :3] = [[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0, ct]]
+    J[3, 3], J[4, 4] = 1.0, 1.0 / ct
+    return J
+
+
+def _forces(vehicle, eta, nu):
+    """Prestero's force sums, the rigid-body Coriolis and the restoring moment, written
+    out again (independently of auv_marl/vehicle.py)."""
+    u, v, w, q, r = nu
+    Xuu, Yvv, Yrr, Zww, Zqq, Mww, Mqq, Nvv, Nrr = vehicle.quadratic_drag
+    Xwq, Xqq, Xvr, Xrr, Yuv, Yur, Zuw, Zuq, Muw, Muq, Nuv, Nur = vehicle.cross_terms
+    m = vehicle.mass
+    return np.array([
+        Xuu * u * abs(u) + (Xwq - m) * w * q + Xqq * q * q + (Xvr + m) * v * r + Xrr * r * r,
+        Yvv * v * abs(v) + Yrr * r * abs(r) + Yuv * u * v + (Yur - m) * u * r,
+        Zww * w * abs(w) + Zqq * q * abs(q) + Zuw * u * w + (Zuq + m) * u * q,
+        Mww * w * abs(w) + Mqq * q * abs(q) + Muw * u * w + Muq * u * q
+        - vehicle.restoring * np.sin(eta[3]),
+        Nvv * v * abs(v) + Nrr * r * abs(r) + Nuv * u * v + Nur * u * r,
+    ])  # fmt: skip
+
+
+def _reference_step(vehicle, z, tau, dt):
+    """One step of (7) under a held tau, by scipy's adaptive Runge-Kutta at a tight
+    tolerance, from z = [eta, J nu]."""
+    M = mass_matrix(vehicle)
+    eta0 = z[:5]
+    nu0 = np.linalg.solve(_jacobian(eta0), z[5:])
+
+    def rhs(_, y):
+        eta, nu = y[:5], y[5:]
+        return np.concatenate(
+            [_jacobian(eta) @ nu, np.linalg.solve(M, tau + _forces(vehicle, eta, nu))]
+        )
+
+    end = solve_ivp(rhs, (0.0, dt), np.concatenate([eta0, nu0]), rtol=1e-12, atol=1e-12).y[:, -1]
+    return np.concatenate([end[:5], _jacobian(end[:5]) @ end[5:]])
+
+
+def _linearising_force(vehicle, z, u_cmd, eps=1e-7):
+    """tau giving eta'' = u_cmd at z, with J' nu by central differences."""
+    M = mass_matrix(vehicle)
+    eta = z[:5]
+    nu = np.linalg.solve(_jacobian(eta), z[5:])
+    eta_dot = _jacobian(eta) @ nu
+    J_dot = (_jacobian(eta + eps * eta_dot) - _jacobian(eta - eps * eta_dot)) / (2 * eps)
+    nu_dot = np.linalg.solve(_jacobian(eta), u_cmd - J_dot @ nu)
+    return M @ nu_dot - _forces(vehicle, eta, nu)
+
+
+STATE = np.array([3.0, -2.0, 10.0, 0.2, 0.7, 1.8, 0.9, -0.3, 0.05, -0.1])
+DELAYED = np.array([2.9, -2.05, 10.01, 0.199, 0.699, 1.7, 0.95, -0.28, 0.06, -0.12])
+
+
+def _kernel_step(z, delayed, u, on=True, vehicle=REMUS):
+    out, applied, residual = np.empty((1, 1, 10)), np.empty((1, 1, 5)), np.empty((1, 1, 5))
+    advance_full(z[None, None], delayed[None, None], u[None, None], np.array([[on]]), 0.01,
+                 vehicle_parameters(vehicle), applied, out, residual)  # fmt: skip
+    return out[0, 0], residual[0, 0]
+
+
+def test_a_step_matches_an_independent_integration_of_the_equations():
+    u = np.array([1.0, -2.0, 0.5, 0.1, -0.2])
+    tau = _linearising_force(REMUS, DELAYED, u)  # the delayed linearisation, held
+    expected = _reference_step(REMUS, STATE, tau, 0.01)
+    got, _ = _kernel_step(STATE, DELAYED, u)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+    coasting, _ = _kernel_step(STATE, DELAYED, u, on=False)  # the actuators off: tau = 0
+    np.testing.assert_allclose(coasting, _reference_step(REMUS, STATE, np.zeros(5), 0.01),
+                               rtol=0, atol=1e-9)  # fmt: skip
+
+
+def test_the_linearisation_of_the_current_state_leaves_only_the_hold():
+    u = np.array([1.0, -2.0, 0.5, 0.1, -0.2])
+    # no delay: what is left is the hold over the step (the drag moves within it), 0.14
+    _, residual = _kernel_step(STATE, STATE, u)
+    assert np.abs(residual).max() < 0.2
+    _, delayed = _kernel_step(STATE, DELAYED, u)  # 0.1 m/s old: the sway drag misjudged
+    assert np.abs(delayed[:3]).max() > 1.0
+
+
+def _nominal_run(dynamics, seconds=10.0):
+    config = dataclasses.replace(
+        auv_marl.scenarios.make("paper_nominal"),
+        max_time=seconds,
+        dynamics=dynamics,
+        # always on (off-windows coast differently) and continuous broadcasting (an event
+        # trigger's decision flips on a 1e-9 difference, and the runs part after it)
+        comms=CommsConfig(mode="continuous", window=1.0),
+    )
+    env = auv_marl.parallel_env(config=config)
+    observations, _ = env.reset(seed=0)
+    policy = NominalIETPolicy(env)
+    states, residuals = [], []
+    while env.agents:
+        observations, *_ = env.step(policy(observations))
+        states.append(env.simulation.z[0].copy())
+        residuals.append(np.abs(env.simulation.drift[0]).max())
+    return np.array(states), np.array(residuals)
+
+
+def test_the_perfect_linearisation_closes_the_loop_as_model_23():
+    linearised, _ = _nominal_run(DynamicsConfig())
+    full = DynamicsConfig(model="full", vehicle=VehicleConfig(linearisation="continuous"))
+    states, residuals = _nominal_run(full)
+    assert residuals.max() < 1e-6
+    scale = np.maximum(1.0, np.abs(linearised))
+    assert (np.abs(states - linearised) / scale).max() < 1e-6
+
+
+def test_the_delayed_linearisation_leaves_a_residual():
+    _, residuals = _nominal_run(DynamicsConfig(model="full"), seconds=2.0)
+    assert residuals.max() > 0.1  # tau matters
+    assert np.isfinite(residuals).all()
+
+
+def test_a_coasting_vehicle_slows():
+    M = mass_matrix(REMUS)
+    z = np.array([0.0, 0.0, 0.0, 0.0, 0.3, 2.0, 0.5, 0.2, 0.0, 0.1])  # level, no restoring
+    energies = []
+    for _ in range(500):
+        nu = np.linalg.solve(_jacobian(z[:5]), z[5:])
+        energies.append(0.5 * nu @ (0.5 * (M + M.T)) @ nu)
+        z, _ = _kernel_step(z, z, np.zeros(5), on=False)
+    energies = np.array(energies)
+    assert (np.diff(energies) < 0).all()  # drag only takes energy
+    assert energies[-1] < 0.5 * energies[0]
+
+
+def test_a_vehicle_that_pitches_over_loses_control_and_ends_the_episode():
+    start = InitialStateConfig(
+        low=(0, 0, 0, 1.4, 0, 0, 0, 0, 1.5, 0), high=(0, 0, 0, 1.4, 0, 0, 0, 0, 1.5, 0),
+        relative_to_leader=True,
+    )  # fmt: skip
+    config = EnvConfig(max_time=5.0, dynamics=DynamicsConfig(model="full"), initial_state=start)
+    env = auv_marl.parallel_env(config=config)
+    env.reset(seed=0)
+    ended = False
+    while env.agents:
+        observations, _, terminations, _, infos = env.step(
+            {a: np.zeros(5, dtype=np.float32) for a in env.agents}
+        )
+        if any(info["lost_control"] for info in infos.values()):
+            ended = all(terminations.values())
+            break
+    assert ended
+    assert all(np.isfinite(o).all() for o in observations.values())
+    assert np.abs(env.simulation.x[0, :, 3]).max() >= LOST_PITCH
+
+
+@pytest.mark.parametrize(
+    "build, field",
+    [
+        (lambda: DynamicsConfig(model="full", residual="damping"), r"DynamicsConfig\.residual"),
+        (lambda: DynamicsConfig(vehicle=VehicleConfig(mass=40.0)), r"DynamicsConfig\.vehicle"),
+        (lambda: DynamicsConfig(model="rigid"), r"DynamicsConfig\.model"),
+        (lambda: VehicleConfig(added_mass=(100.0, *REMUS.added_mass[1:])), "added_mass"),
+        (lambda: VehicleConfig(inertia=(3.45, 0.0)), "inertia"),
+        (lambda: VehicleConfig(linearisation="exact"), "linearisation"),
+        (lambda: VehicleConfig(quadratic_drag=(1.0,) * 8), "quadratic_drag"),
+    ],
+)
+def test_bad_vehicle_settings_name_the_field(build, field):
+    with pytest.raises(ConfigError, match=field):
+        build()
