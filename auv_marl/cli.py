@@ -6,6 +6,7 @@
     auv-marl run --scenario NAME   one episode of an analytic policy, its metrics (and figures)
     auv-marl check-stability --scenario NAME   Theorem 1's sufficient conditions
     auv-marl benchmark --suite quick|full      policies x scenarios x seeds (baselines/)
+    auv-marl study realism --out DIR           the expert beyond the paper (docs/realism.md)
 
 argparse (standard library) is enough for a few flat sub-commands.
 """
@@ -134,6 +135,34 @@ def _reproduce(
     return 0
 
 
+def _study(
+    out: Path,
+    seeds: int,
+    axes: list[str] | None,
+    progress: bool,
+    overwrite: bool,
+    command: str,
+) -> int:
+    from auv_marl import realism
+
+    chosen = tuple(axes) if axes else realism.AXES
+    unknown = sorted(set(chosen) - set(realism.AXES))
+    if unknown:
+        raise ValueError(f"--axes {unknown} are unknown: expected some of {list(realism.AXES)}")
+    if seeds < 1:
+        raise ValueError(f"--seeds {seeds} is invalid: expected an integer >= 1")
+    settings = {"study": "realism", "axes": list(chosen)}
+    with RunFolder(
+        out, command, overwrite=overwrite, seeds=list(range(seeds)), settings=settings
+    ) as folder:
+        rows = realism.run_study(seeds=seeds, axes=chosen, progress=progress)
+        written = realism.write(rows, out)
+        folder.record(written)
+        print(realism.markdown(rows))
+    print(f"wrote {len(written)} files to {out}/")
+    return 0
+
+
 def _check_stability(scenario: str, gain: list[float] | None) -> int:
     from auv_marl.theory import PAPER_GAIN, check_stability
 
@@ -185,6 +214,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="the diagonal of K (None: the paper's 2 2 2 1 1)",
     )
     sub.add_parser("scenarios", formatter_class=HelpFormatter, help="list the registered scenarios")
+    study = sub.add_parser(
+        "study",
+        formatter_class=HelpFormatter,
+        help="a study beyond the paper: realism (acoustic channel, currents, full vehicle)",
+    )
+    study.add_argument("name", choices=["realism"], help="the study (docs/realism.md)")
+    study.add_argument("--out", type=Path, required=True, help="output folder")
+    study.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1 per variant")
+    study.add_argument(
+        "--axes", nargs="+", default=None, help="some of the axes (default: all of them)"
+    )
+    study.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    study.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     # The benchmark suite lives in baselines/ (above this package in the dependency
     # order); the CLI, the top of the stack, only lends it a sub-command.
     from auv_marl.baselines import cli as benchmark_cli
@@ -219,6 +261,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "reproduce":
             return _reproduce(
                 args.out, args.seed, not args.no_progress, args.sensitivity, args.overwrite, command
+            )
+        if args.command == "study":
+            return _study(
+                args.out, args.seeds, args.axes, not args.no_progress, args.overwrite, command
             )
         if args.command == "check-stability":
             return _check_stability(args.scenario, args.gain)

@@ -308,7 +308,7 @@ def _set_matrix(
 RESIDUALS = ("zero", "damping", "nonlinear")
 MODELS = ("linearised", "full")
 """The vehicle models (``DynamicsConfig.model``)."""
-LINEARISATIONS = ("delayed", "continuous")
+LINEARISATIONS = ("delayed", "continuous", "bare")
 """How the full model's feedback linearisation is evaluated (``VehicleConfig.linearisation``)."""
 
 
@@ -346,7 +346,8 @@ class VehicleConfig:
     """"delayed": the paper's feedback linearisation (22) from the state measured
     ``DynamicsConfig.delay`` ago, held over a physics step (it leaves a residual f);
     "continuous": from the true state at every stage of the integrator (the perfect
-    linearisation: the closed loop is (23) with f = 0)."""
+    linearisation: the closed loop is (23) with f = 0); "bare": none, tau = 0 (the hull
+    alone, whatever the controller asks: for studies of the hydrodynamics)."""
     residual_bound: float = 2.0
     """The bound on the translational residual ||f_T|| the shield and the off-window rule
     assume, m/s^2 (no analytic bound exists; docs/realism.md gives the measured one)."""

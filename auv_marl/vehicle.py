@@ -22,8 +22,10 @@ from the state measured tau_d ago (``DynamicsConfig.delay``), ``linearisation =
 "delayed"``, and held over the physics step, it leaves a residual
 f = eta'' - u, the f of (23); ``"continuous"`` evaluates it from the true state at every
 stage of the integrator, the perfect linearisation, under which the closed loop is the
-double integrator (23) with f = 0 (to the integrator's error). When the actuators are
-off (h(t) = 0) tau = 0 and the vehicle coasts.
+double integrator (23) with f = 0 (to the integrator's error). In an off-window (h(t) =
+0) the linearisation keeps running with u = 0, as (23) puts h(t) on u in the linearised
+coordinates: the vehicle holds its rates, up to the residual. ``"bare"``: no input at
+all (tau = 0), the hull alone (a coasting vehicle slows).
 
 Integration: classical Runge-Kutta (RK4) on (eta, nu) over the physics step. The
 simulation stores z = [eta, eta' - [c, 0, 0]] = [eta, J(eta) nu], the rates of (23), so
@@ -45,12 +47,14 @@ __all__ = ["VEHICLE_PARAMETERS", "advance_full", "vehicle_parameters"]
 
 # indices into the parameter array of vehicle_parameters()
 _MASS = 0
-_CONTINUOUS = 1
+_MODE = 1  # DELAYED, CONTINUOUS or BARE
+DELAYED, CONTINUOUS, BARE = 0.0, 1.0, 2.0
 _RESTORING = 2
 _DRAG = 3  # 9: X_u|u|, Y_v|v|, Y_r|r|, Z_w|w|, Z_q|q|, M_w|w|, M_q|q|, N_v|v|, N_r|r|
 _CROSS = 12  # 12: X_wq, X_qq, X_vr, X_rr, Y_uv, Y_ur, Z_uw, Z_uq, M_uw, M_uq, N_uv, N_ur
 _M = 24  # 25: M row by row
 _M_INV = 49  # 25: M^-1 row by row
+_MODES = {"delayed": DELAYED, "continuous": CONTINUOUS, "bare": BARE}
 VEHICLE_PARAMETERS = 74
 """Length of :func:`vehicle_parameters`' array."""
 
@@ -77,7 +81,7 @@ def vehicle_parameters(vehicle: VehicleConfig) -> np.ndarray:
     M = mass_matrix(vehicle)
     return np.concatenate(
         [
-            [vehicle.mass, float(vehicle.linearisation == "continuous"), vehicle.restoring],
+            [vehicle.mass, _MODES[vehicle.linearisation], vehicle.restoring],
             vehicle.quadratic_drag,
             vehicle.cross_terms,
             M.ravel(),
@@ -175,14 +179,13 @@ def _derivative(
     tau: np.ndarray,
     u_cmd: np.ndarray,
     continuous: bool,
-    on: bool,
     scratch: np.ndarray,
     d_eta: np.ndarray,
     d_nu: np.ndarray,
 ) -> None:
-    """(eta', nu') of the vehicle at (eta, nu) under tau (or, ``continuous`` and ``on``,
-    under the linearising force of that very state)."""
-    if continuous and on:
+    """(eta', nu') of the vehicle at (eta, nu) under tau (or, ``continuous``, under the
+    linearising force of that very state)."""
+    if continuous:
         _linearising_force(p, eta, nu, u_cmd, scratch, tau)
     _to_world(eta, nu, d_eta)
     forces = scratch[3]
@@ -238,8 +241,8 @@ def advance_full(
     residual: np.ndarray,
 ) -> None:
     """One physics step of the full vehicle for a batch: the linearising force of the
-    commanded input h(t) u from the delayed state (held over the step; zero force with the
-    actuators off), RK4 on (eta, nu), and the residual the step realised.
+    commanded input h(t) u (from the delayed state, held over the step; or at every stage;
+    or none, for the bare hull), RK4 on (eta, nu), and the residual the step realised.
 
     Args:
         z: (B, n, 10) states [eta, J(eta) nu].  delayed: (B, n, 10) the states tau_d ago.
@@ -249,7 +252,8 @@ def advance_full(
         residual: (B, n, 5) written: f = (eta'(t + h) - eta'(t)) / h - h(t) u, m/s^2 and
             rad/s^2, the mean of eta'' - u over the step (the linearisation's residual).
     """
-    continuous = p[_CONTINUOUS] != 0.0
+    continuous = p[_MODE] == CONTINUOUS
+    delayed_mode = p[_MODE] == DELAYED
     scratch = np.empty((4, DOF))
     eta, nu, tau = np.empty(DOF), np.empty(DOF), np.empty(DOF)
     stage_eta, stage_nu = np.empty(DOF), np.empty(DOF)
@@ -264,10 +268,10 @@ def advance_full(
                 delayed_eta[k] = delayed[b, i, k]
             _to_body(eta, z[b, i, DOF:], nu)
             _to_body(delayed_eta, delayed[b, i, DOF:], delayed_nu)
-            if on and not continuous:
+            if delayed_mode:
                 _linearising_force(p, delayed_eta, delayed_nu, applied[b, i], scratch, tau)
             else:
-                tau[:] = 0.0
+                tau[:] = 0.0  # (continuous: each stage sets it; bare: no input)
             substeps = _substeps(p, nu, dt)
             h = dt / substeps
             for _ in range(substeps):
@@ -276,7 +280,7 @@ def advance_full(
                     for k in range(DOF):
                         stage_eta[k] = eta[k] + share * h * (k_eta[stage - 1, k] if stage else 0.0)
                         stage_nu[k] = nu[k] + share * h * (k_nu[stage - 1, k] if stage else 0.0)
-                    _derivative(p, stage_eta, stage_nu, tau, applied[b, i], continuous, on,
+                    _derivative(p, stage_eta, stage_nu, tau, applied[b, i], continuous,
                                 scratch, k_eta[stage], k_nu[stage])  # fmt: skip
                 for k in range(DOF):
                     eta[k] += (

@@ -1,8 +1,9 @@
 """Env-steps per second of parallel_env("paper_nominal") with random actions, beside mpe2.
 
-Also the same scenario through the acoustic channel (issue 15's budget: at most 1.5x the
-ideal step): with delays only, and with ``paper_acoustic``'s channel
-(:data:`auv_marl.scenarios.MICROMODEM_TDMA`: delays, loss, a bit rate, collisions, TDMA).
+Also the same scenario through the acoustic channel and in a current (issue 15's budget:
+at most 1.5x the ideal step): with delays only, with ``paper_acoustic``'s channel
+(:data:`auv_marl.scenarios.MICROMODEM_TDMA`: delays, loss, a bit rate, collisions, TDMA),
+with ``currents``'s current (:data:`auv_marl.scenarios.COASTAL_CURRENT`), and both.
 
 The peer is mpe2's simple_spread parallel env (``_v4`` since mpe2 1.2, ``_v3`` before)
 with N = 5 and continuous actions, a multi-agent env users know. Both get the same
@@ -56,13 +57,21 @@ def main() -> None:
     args = parser.parse_args()
     ours = _throughput(lambda: auv_marl.parallel_env("paper_nominal"), args.steps, args.repeats)
     base = auv_marl.scenarios.make("paper_nominal")
+    acoustic = auv_marl.scenarios.MICROMODEM_TDMA
     variants = {
-        "acoustic, delays only": ChannelConfig(kind="acoustic"),
-        "acoustic, MICROMODEM_TDMA": auv_marl.scenarios.MICROMODEM_TDMA,
+        "acoustic, delays only": {"channel": ChannelConfig(kind="acoustic")},
+        "acoustic, MICROMODEM_TDMA": {"channel": acoustic},
+        "current, COASTAL_CURRENT": {"current": auv_marl.scenarios.COASTAL_CURRENT},
+        "both": {"channel": acoustic, "current": auv_marl.scenarios.COASTAL_CURRENT},
     }
     realism = {}
-    for label, channel in variants.items():
-        config = dataclasses.replace(base, comms=dataclasses.replace(base.comms, channel=channel))
+    for label, changes in variants.items():
+        config = base
+        if "channel" in changes:
+            comms = dataclasses.replace(base.comms, channel=changes["channel"])
+            config = dataclasses.replace(config, comms=comms)
+        if "current" in changes:
+            config = dataclasses.replace(config, current=changes["current"])
         realism[label] = _throughput(
             lambda config=config: auv_marl.parallel_env(config=config), args.steps, args.repeats
         )

@@ -44,3 +44,31 @@ def test_the_shield_keeps_random_actions_clear_over_20_seeds(scenario):
         if truncated.any():
             break
     assert truncated.all()
+
+
+def test_the_study_measures_the_current_s_lag(tmp_path):
+    """The realism study's current axis, one seed: the expert treats the current as
+    unknown, so the consensus lags the leader by the current's speed (docs/realism.md)."""
+    from auv_marl import realism
+
+    rows = realism.run_study(seeds=1, axes=("current",), progress=False)
+    assert [row["label"] for row in rows][:2] == ["0 m/s uniform", "0.25 m/s uniform"]
+    for row in rows[1:5]:  # the uniform currents
+        assert row["final_error"][0] == pytest.approx(row["value"], rel=0.15, abs=0.05)
+        assert row["collided"][0] == 0.0 and row["min_clearance"][0] >= 0.0
+    written = realism.write(rows, tmp_path)
+    assert {p.name for p in written} == {"results.json", "realism.md", "realism_current.png"}
+    assert "| 2 m/s uniform |" in (tmp_path / "realism.md").read_text()
+
+
+def test_the_study_command_refuses_unknown_axes(tmp_path):
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [sys.executable, "-m", "auv_marl.cli", "study", "realism", "--out", str(tmp_path / "s"),
+         "--axes", "weather"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 2
+    assert "--axes ['weather'] are unknown" in result.stderr

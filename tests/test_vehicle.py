@@ -84,6 +84,9 @@ STATE = np.array([3.0, -2.0, 10.0, 0.2, 0.7, 1.8, 0.9, -0.3, 0.05, -0.1])
 DELAYED = np.array([2.9, -2.05, 10.01, 0.199, 0.699, 1.7, 0.95, -0.28, 0.06, -0.12])
 
 
+BARE = VehicleConfig(linearisation="bare")
+
+
 def _kernel_step(z, delayed, u, on=True, vehicle=REMUS):
     out, applied, residual = np.empty((1, 1, 10)), np.empty((1, 1, 5)), np.empty((1, 1, 5))
     advance_full(z[None, None], delayed[None, None], u[None, None], np.array([[on]]), 0.01,
@@ -97,7 +100,7 @@ def test_a_step_matches_an_independent_integration_of_the_equations():
     expected = _reference_step(REMUS, STATE, tau, 0.01)
     got, _ = _kernel_step(STATE, DELAYED, u)
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
-    coasting, _ = _kernel_step(STATE, DELAYED, u, on=False)  # the actuators off: tau = 0
+    coasting, _ = _kernel_step(STATE, DELAYED, u, vehicle=BARE)  # the bare hull: tau = 0
     np.testing.assert_allclose(coasting, _reference_step(REMUS, STATE, np.zeros(5), 0.01),
                                rtol=0, atol=1e-9)  # fmt: skip
 
@@ -116,9 +119,9 @@ def _nominal_run(dynamics, seconds=10.0):
         auv_marl.scenarios.make("paper_nominal"),
         max_time=seconds,
         dynamics=dynamics,
-        # always on (off-windows coast differently) and continuous broadcasting (an event
-        # trigger's decision flips on a 1e-9 difference, and the runs part after it)
-        comms=CommsConfig(mode="continuous", window=1.0),
+        # continuous broadcasting (an event trigger's decision flips on a 1e-9 difference,
+        # and the runs part after it; the paper's windows stay)
+        comms=CommsConfig(mode="continuous"),
     )
     env = auv_marl.parallel_env(config=config)
     observations, _ = env.reset(seed=0)
@@ -153,7 +156,7 @@ def test_a_coasting_vehicle_slows():
     for _ in range(500):
         nu = np.linalg.solve(_jacobian(z[:5]), z[5:])
         energies.append(0.5 * nu @ (0.5 * (M + M.T)) @ nu)
-        z, _ = _kernel_step(z, z, np.zeros(5), on=False)
+        z, _ = _kernel_step(z, z, np.zeros(5), vehicle=BARE)
     energies = np.array(energies)
     assert (np.diff(energies) < 0).all()  # drag only takes energy
     assert energies[-1] < 0.5 * energies[0]
@@ -195,3 +198,13 @@ def test_a_vehicle_that_pitches_over_loses_control_and_ends_the_episode():
 def test_bad_vehicle_settings_name_the_field(build, field):
     with pytest.raises(ConfigError, match=field):
         build()
+
+
+def test_an_off_window_keeps_the_linearisation_with_no_input():
+    # h(t) = 0: u = 0 in the linearised coordinates, so the perfect linearisation holds
+    # the rates (eta'' = 0), as (23) does; the bare hull slows
+    held, _ = _kernel_step(STATE, STATE, np.ones(5), on=False,
+                           vehicle=VehicleConfig(linearisation="continuous"))  # fmt: skip
+    np.testing.assert_allclose(held[5:], STATE[5:], rtol=0, atol=1e-9)
+    bare, _ = _kernel_step(STATE, STATE, np.ones(5), vehicle=BARE)
+    assert np.linalg.norm(bare[5:8]) < np.linalg.norm(STATE[5:8])
