@@ -15,6 +15,7 @@ from pettingzoo import ParallelEnv
 from auv_marl._jit import njit
 from auv_marl.actions import REAL_KINDS, ActionError, real_array
 from auv_marl.config import CBFConfig, EnvConfig
+from auv_marl.dynamics import DOF, POSITION, STATE_WIDTH
 from auv_marl.observations import (
     ObservationBuilder,
     ObservationLayout,
@@ -124,13 +125,17 @@ class MultiAUVEnv(ParallelEnv):
     ## Episode End
     Termination (all agents) at the first collision: an AUV centre closer than D_s
     to an obstacle centre (or than ``agent_collision_distance`` to another AUV),
-    when ``terminate_on_collision``. Truncation (all agents) at ``max_time``.
+    when ``terminate_on_collision``; and, with the full vehicle model, when a vehicle
+    loses control (its pitch at 85 deg, or a state that blew up). Truncation (all
+    agents) at ``max_time``.
 
     ## Infos (per agent, at reset and every step: flat, numeric, the same keys)
     ``triggered`` (broadcast during this step), ``trigger_count`` (this episode),
     ``window_active``, ``position_error`` (m), ``velocity_error`` (m/s),
     ``attitude_error`` (rad) to the formation slot, ``min_obstacle_distance`` (m, to
-    centres; inf without obstacles), ``collision``, ``action_clipped``, ``time`` (s),
+    centres; inf without obstacles), ``collision``, ``lost_control``, ``action_clipped``,
+    the channel's ``messages_delivered``, ``messages_lost``, ``messages_collided``,
+    ``broadcasts_blocked`` and ``message_age`` (s), ``time`` (s),
     ``reward_<term>`` for each reward term (0.0 at reset); with the shield also
     ``shield_active``, ``shield_correction`` (m/s^2) and ``shield_status`` (an integer
     code). The table, and helpers that give back the reward terms as a dict and the
@@ -237,7 +242,7 @@ class MultiAUVEnv(ParallelEnv):
                 )
         if options and "initial_state" in options:
             initial_state = np.asarray(options["initial_state"], dtype=float)
-            expected = (self.config.n_agents, 10)
+            expected = (self.config.n_agents, STATE_WIDTH)
             if initial_state.shape != expected or not np.all(np.isfinite(initial_state)):
                 raise ValueError(
                     f"options['initial_state'] has shape {initial_state.shape}: "
@@ -250,7 +255,7 @@ class MultiAUVEnv(ParallelEnv):
         shield = self.shield_stage
         if shield is not None:
             shield.reset_envs(sim=self._sim)
-        self._trail = [self._sim.x[0, :, :3].copy()]
+        self._trail = [self._sim.x[0, :, POSITION].copy()]
         if self._renderer is not None:
             self._renderer.new_episode()  # the view is fixed per episode
         observations = self._observations()
@@ -282,7 +287,7 @@ class MultiAUVEnv(ParallelEnv):
             ):
                 stacked = np.array(values, dtype=float)
         clipped = np.empty(n, dtype=np.bool_)
-        u, request = np.empty((1, n, 5)), np.empty((1, n), dtype=np.bool_)
+        u, request = np.empty((1, n, DOF)), np.empty((1, n), dtype=np.bool_)
         u_max = self._u_max
         if stacked is None or not _scale_actions(stacked, u_max, u, request, clipped):
             stacked = self._checked_actions(actions)  # raises on what the fast path refused
@@ -363,7 +368,7 @@ class MultiAUVEnv(ParallelEnv):
         if terminated or truncated:
             self.agents = []
         if self.render_mode is not None:
-            self._trail.append(sim.x[0, :, :3].copy())
+            self._trail.append(sim.x[0, :, POSITION].copy())
             if self.render_mode == "human":
                 self.render()
         return observations, rewards, terminations, truncations, infos

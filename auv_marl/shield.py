@@ -52,6 +52,7 @@ from auv_marl.barrier import (
     store_normal,
 )
 from auv_marl.config import CBFConfig, EnvConfig
+from auv_marl.dynamics import POSITION, RATES
 from auv_marl.filter import (
     FALLBACK,
     PASSTHROUGH,
@@ -103,7 +104,7 @@ def _state_rows(
         for i in range(n):
             row = b * n + i
             on = active[b, i]
-            x, v, f = z[b, i], z[b, i, 5:], drift[b, i]
+            x, v, f = z[b, i], z[b, i, RATES], drift[b, i]
             for o in range(m):
                 p, w, a = (
                     obstacle_positions[b, o],
@@ -125,7 +126,7 @@ def _state_rows(
             for j in range(n):
                 if j == i:
                     continue
-                y, u = z[b, j], z[b, j, 5:]
+                y, u = z[b, j], z[b, j, RATES]
                 rhs, safe, value, gap, binds, entered, n0, n1, n2 = barrier_row(
                     x[0] - y[0], x[1] - y[1], x[2] - y[2], v[0] - u[0], v[1] - u[1], v[2] - u[2],
                     f[0], f[1], f[2], agent_distance, 2.0 * u_max, 0.0, share, alpha, u_max, on,
@@ -413,7 +414,7 @@ class Shield:
         """(B,) the number of AUV-obstacle (and AUV-AUV) pairs whose approach cannot be
         stopped from the current state: approach speed s > sqrt(2 b c), b the
         sampled-data braking (:func:`~auv_marl.barrier.sampled_braking`), c the clearance."""
-        p, v = sim.x[..., :3], sim.v[..., :3]
+        p, v = sim.x[..., POSITION], sim.v[..., POSITION]
         count = np.zeros(sim.num_envs, dtype=np.int64)
         if sim.obstacles.count:
             rel = p[:, :, None] - sim.obstacle_positions[:, None]
@@ -437,13 +438,13 @@ class Shield:
         else:
             dynamics = self.config.dynamics
             lower, upper = input_box(
-                sim.v[..., :3].reshape(-1, 3),
-                sim.drift[..., :3].reshape(-1, 3),
+                sim.v[..., POSITION].reshape(-1, 3),
+                sim.drift[..., POSITION].reshape(-1, 3),
                 dynamics.u_max,
                 dynamics.v_max,
                 dynamics.dt,
             )
-        u_nom = np.ascontiguousarray(u[..., :3].reshape(B * n, 3))
+        u_nom = np.ascontiguousarray(u[..., POSITION].reshape(B * n, 3))
         result = self.filter.filter(u_nom, rows, lower, upper)
         if self._pairs:
             self._rescue(sim, u_nom, rows, lower, upper, result)
@@ -461,8 +462,8 @@ class Shield:
             self.episode_unguarded,
         )
         filtered = np.array(u, dtype=float)
-        filtered[..., :3] = result.u.reshape(B, n, 3)
-        np.subtract(filtered[..., :3], u[..., :3], out=self.last_correction)
+        filtered[..., POSITION] = result.u.reshape(B, n, 3)
+        np.subtract(filtered[..., POSITION], u[..., POSITION], out=self.last_correction)
         return filtered
 
     def _rescue(
@@ -490,7 +491,7 @@ class Shield:
         m = self.config.obstacles.count
         u = result.u.copy()
         active = sim.window_active.reshape(B * n)
-        drift = np.ascontiguousarray(sim.drift[..., :3].reshape(B * n, 3))
+        drift = np.ascontiguousarray(sim.drift[..., POSITION].reshape(B * n, 3))
         for rhs, status in ((rows.g, SOLVED), (rows.g_safe, RELAXED)):
             solved = np.zeros(B, dtype=np.bool_)
             _joint(

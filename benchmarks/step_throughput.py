@@ -9,7 +9,7 @@ The peer is mpe2's simple_spread parallel env (``_v4`` since mpe2 1.2, ``_v3`` b
 with N = 5 and continuous actions, a multi-agent env users know. Both get the same
 treatment: random actions drawn from their action spaces beforehand (so sampling is
 not timed), episodes reset when they end (reset time included), best of ``--repeats``
-timed runs.
+timed runs (the auv_marl variants take turns, run by run).
 
     python benchmarks/step_throughput.py [--steps 5000] [--repeats 3]
 """
@@ -30,23 +30,37 @@ import auv_marl
 from auv_marl.config import ChannelConfig
 
 
-def _throughput(make_env: Callable[[], Any], steps: int, repeats: int, seed: int = 0) -> float:
+def _prepared(make_env: Callable[[], Any], seed: int) -> tuple[Any, list[dict[str, Any]]]:
     env = make_env()
     env.reset(seed=seed)
     agents = list(env.possible_agents)
     for agent in agents:
         env.action_space(agent).seed(seed)
-    pool = [{a: env.action_space(a).sample() for a in agents} for _ in range(256)]
-    best = 0.0
+    return env, [{a: env.action_space(a).sample() for a in agents} for _ in range(256)]
+
+
+def _timed(env: Any, pool: list[dict[str, Any]], steps: int, seed: int) -> float:
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for k in range(steps):
+        if not env.agents:
+            env.reset()
+        env.step(pool[k % len(pool)])
+    return steps / (time.perf_counter() - start)
+
+
+def _throughputs(
+    makers: dict[str, Callable[[], Any]], steps: int, repeats: int, seed: int = 0
+) -> dict[str, float]:
+    """The best env-steps per second of each env over ``repeats`` timed runs, the envs
+    taking turns run by run (so that a busy spell of the machine falls on all of them)."""
+    prepared = {name: _prepared(make, seed) for name, make in makers.items()}
+    best = dict.fromkeys(makers, 0.0)
     for _ in range(repeats):
-        env.reset(seed=seed)
-        start = time.perf_counter()
-        for k in range(steps):
-            if not env.agents:
-                env.reset()
-            env.step(pool[k % len(pool)])
-        best = max(best, steps / (time.perf_counter() - start))
-    env.close()
+        for name, (env, pool) in prepared.items():
+            best[name] = max(best[name], _timed(env, pool, steps, seed))
+    for env, _ in prepared.values():
+        env.close()
     return best
 
 
@@ -55,7 +69,6 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000, help="env steps per timed run")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs; the best is kept")
     args = parser.parse_args()
-    ours = _throughput(lambda: auv_marl.parallel_env("paper_nominal"), args.steps, args.repeats)
     base = auv_marl.scenarios.make("paper_nominal")
     acoustic = auv_marl.scenarios.MICROMODEM_TDMA
     variants = {
@@ -64,7 +77,7 @@ def main() -> None:
         "current, COASTAL_CURRENT": {"current": auv_marl.scenarios.COASTAL_CURRENT},
         "both": {"channel": acoustic, "current": auv_marl.scenarios.COASTAL_CURRENT},
     }
-    realism = {}
+    makers: dict[str, Callable[[], Any]] = {"ideal": lambda: auv_marl.parallel_env(config=base)}
     for label, changes in variants.items():
         config = base
         if "channel" in changes:
@@ -72,9 +85,9 @@ def main() -> None:
             config = dataclasses.replace(config, comms=comms)
         if "current" in changes:
             config = dataclasses.replace(config, current=changes["current"])
-        realism[label] = _throughput(
-            lambda config=config: auv_marl.parallel_env(config=config), args.steps, args.repeats
-        )
+        makers[label] = lambda config=config: auv_marl.parallel_env(config=config)
+    realism = _throughputs(makers, args.steps, args.repeats)
+    ours = realism.pop("ideal")
     try:
         simple_spread = _peers.simple_spread()
     except ImportError:
@@ -89,7 +102,7 @@ def main() -> None:
     def make_peer() -> Any:
         return simple_spread.parallel_env(N=5, continuous_actions=True, max_cycles=10**9)
 
-    peer = _throughput(make_peer, args.steps, args.repeats)
+    peer = _throughputs({"peer": make_peer}, args.steps, args.repeats)["peer"]
     print(
         f"machine: {platform.processor() or platform.machine()}, "
         f"Python {platform.python_version()}, "

@@ -208,3 +208,18 @@ def test_an_off_window_keeps_the_linearisation_with_no_input():
     np.testing.assert_allclose(held[5:], STATE[5:], rtol=0, atol=1e-9)
     bare, _ = _kernel_step(STATE, STATE, np.ones(5), vehicle=BARE)
     assert np.linalg.norm(bare[5:8]) < np.linalg.norm(STATE[5:8])
+
+
+def test_the_residual_is_the_drag_the_late_linearisation_misjudged():
+    """Level flight in surge, the state measured at another speed: the linearisation
+    cancels the drag of u_d, the hull feels that of u, and f_x = X_u|u| (u^2 - u_d^2) /
+    (m - X_u.), the bound docs/realism.md gives for one coefficient (to the hold's order)."""
+    z = np.zeros(10)
+    z[5] = 2.0  # 2 m/s ahead, heading north, level
+    delayed = z.copy()
+    delayed[5] = 1.9
+    _, residual = _kernel_step(z, delayed, np.zeros(5))
+    Xuu = REMUS.quadratic_drag[0]
+    expected = Xuu * (2.0**2 - 1.9**2) / (REMUS.mass - REMUS.added_mass[0])
+    assert residual[0] == pytest.approx(expected, rel=2e-3)
+    np.testing.assert_allclose(residual[1:], 0.0, atol=1e-12)

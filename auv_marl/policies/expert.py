@@ -31,6 +31,7 @@ from auv_marl.barrier import (
     store_normal,
 )
 from auv_marl.config import CBFConfig
+from auv_marl.dynamics import DOF, STATE_WIDTH
 from auv_marl.filter import STATUSES, FilterResult, QPFilter, bound_and_check, solve_outside
 from auv_marl.observations import OBSTACLE_FEATURES
 from auv_marl.policies.nominal import (
@@ -355,7 +356,7 @@ class ExpertPolicy:
         self._rows = empty_rows(n, self._offsets[-1])
         self._box = (np.empty((n, 3)), np.empty((n, 3)))
         self._nominal_parameters = self.nominal.kernel_parameters()
-        self._u, self._fire = np.empty((n, 5)), np.empty(n, dtype=np.bool_)
+        self._u, self._fire = np.empty((n, DOF)), np.empty(n, dtype=np.bool_)
         self._margin = np.full(n, np.nan)  # NaN before the first call
         self._u_nom = np.empty((n, 3))
         self._need, self._within = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
@@ -436,7 +437,11 @@ class ExpertPolicy:
         ``nominal.kernel_parameters()[6]``)."""
         if not self._acted:
             n = len(self.agents)
-            return np.full((n, 10), np.nan), np.full((n, 10), np.nan), np.full(n, np.nan)
+            return (
+                np.full((n, STATE_WIDTH), np.nan),
+                np.full((n, STATE_WIDTH), np.nan),
+                np.full(n, np.nan),
+            )
         values, layout = self._values, self.layout
         error = values[:, layout["measurement_error"].slice].copy()
         neighbours = values[:, layout["neighbour_relative"].slice].reshape(len(values), -1, 10)
@@ -449,7 +454,7 @@ class ExpertPolicy:
         """(n, 5) of the latest call: the consensus (27) before the CBF-QP, u / u_m clipped
         to [-1, 1] (what the shield would filter); a copy; NaN before the first call."""
         if not self._acted:
-            return np.full((len(self.agents), 5), np.nan)
+            return np.full((len(self.agents), DOF), np.nan)
         return np.clip(self._u / self.u_max, -1.0, 1.0)
 
     @property
