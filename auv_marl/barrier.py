@@ -56,12 +56,14 @@ the filter is the paper's.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import NamedTuple
 
 import numpy as np
 
 from auv_marl._jit import inline_njit, njit
 from auv_marl.config import CBFConfig, ConfigError, EnvConfig
+from auv_marl.currents import current_bounds
 
 __all__ = [
     "BarrierRows",
@@ -618,19 +620,22 @@ def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[
     u_max, v_max = dynamics.u_max, dynamics.v_max
     problems = []
     speeds, accelerations, distances = [], [], []
+    # seen from the water (the AUVs' rates are through it), an obstacle moves at w - c
+    current_speed, current_acceleration = current_bounds(config.current, dynamics.dt)
+    water = " relative to the water (EnvConfig.current)" if current_speed > 0 else ""
     for k, spec in enumerate(config.obstacles.obstacles):
-        speeds.append((f"obstacles[{k}]", spec.speed_bound))
-        accelerations.append(spec.acceleration_bound)
+        speeds.append((f"obstacles[{k}]", spec.speed_bound + current_speed))
+        accelerations.append(spec.acceleration_bound + current_acceleration)
         distances.append(spec.safety_distance)
     field = config.obstacles.random_field
     if field is not None:
-        speeds.append(("random_field.max_speed", field.max_speed))
-        accelerations.append(0.0)
+        speeds.append(("random_field.max_speed", field.max_speed + current_speed))
+        accelerations.append(current_acceleration)
         distances.append(field.safety_distance_range[0])
     for name, speed in speeds:
         if speed >= v_max:
             problems.append(
-                f"ObstacleConfig.{name} moves at up to {speed:.3g} m/s, not below "
+                f"ObstacleConfig.{name} moves at up to {speed:.3g} m/s{water}, not below "
                 f"DynamicsConfig.v_max = {v_max:.3g} m/s: it can run an AUV down"
             )
     fastest = max((speed for _, speed in speeds), default=0.0)
@@ -651,7 +656,7 @@ def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[
                 f"(DynamicsConfig.residual = {dynamics.residual!r} at v_max = {v_max:.3g} m/s)"
             )
         if u_mo > 0:
-            causes.append(f"an obstacle acceleration bound of {u_mo:.3g} m/s^2")
+            causes.append(f"an obstacle acceleration bound of {u_mo:.3g} m/s^2{water}")
         if v_mo > 0:
             causes.append(f"a step's push of only (v_max - v_mo) / dt with v_mo = {v_mo:.3g} m/s")
         if pair > 1.0:
@@ -677,6 +682,21 @@ def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[
     return problems
 
 
+def assumption_warnings(config: EnvConfig) -> list[str]:
+    """What the guarantee assumes but the configuration cannot promise ([] if nothing): the
+    full vehicle's residual has no bound known in advance, so the guarantee holds only
+    while it stays within ``VehicleConfig.residual_bound``."""
+    dynamics = config.dynamics
+    if dynamics.model != "full" or dynamics.vehicle.linearisation == "continuous":
+        return []
+    return [
+        f"the full vehicle's residual is assumed within VehicleConfig.residual_bound = "
+        f"{dynamics.vehicle.residual_bound:g} m/s^2, which nothing guarantees (under the "
+        f"{dynamics.vehicle.linearisation!r} linearisation on the paper's scenario it is "
+        "passed in most steps: docs/realism.md)"
+    ]
+
+
 def check_guarantee(config: EnvConfig, cbf: CBFConfig | None = None) -> None:
     """Raise :class:`~auv_marl.config.ConfigError` listing :func:`guarantee_problems`."""
     problems = guarantee_problems(config, cbf)
@@ -684,3 +704,5 @@ def check_guarantee(config: EnvConfig, cbf: CBFConfig | None = None) -> None:
         raise ConfigError(
             "the shield cannot guarantee D_s under this configuration: " + "; ".join(problems)
         )
+    for warning in assumption_warnings(config):
+        warnings.warn(f"the shield's guarantee: {warning}", stacklevel=3)

@@ -172,6 +172,16 @@ def _check_stability(scenario: str, gain: list[float] | None) -> int:
     report = check_stability(config, tuple(gain) if gain else PAPER_GAIN)
     print(f"Theorem 1 for scenario {scenario} ({config.topology.preset} topology):")
     print(report.describe())
+    uncovered = []  # what the theorem's assumptions leave out (docs/realism.md)
+    if config.comms.channel.kind != "ideal":
+        uncovered.append("an acoustic channel (the theorem assumes every broadcast at once)")
+    if not config.current.is_still:
+        uncovered.append("a current (a disturbance with f(0, 0) != 0, against Assumption 2)")
+    if config.dynamics.model == "full":
+        uncovered.append("the full vehicle (its residual is not Assumption 2's Lipschitz f)")
+    if uncovered:
+        print("not covered by the theorem, so the conditions above say nothing of it: "
+              + "; ".join(uncovered))  # fmt: skip
     return 0
 
 

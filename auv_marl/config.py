@@ -394,7 +394,9 @@ class DynamicsConfig:
     delay: float = 0.03
     """Inner state delay tau of the residual f, s; a whole number of steps. Paper: 0.03."""
     v_max: float = 20.0
-    """Velocity bound v_m, applied per component to v, (m/s or rad/s). Paper: 20."""
+    """Velocity bound v_m, applied per component to v, (m/s or rad/s). Paper: 20. Model (23)
+    clips at it exactly; the full vehicle is not clipped (its drag bounds it), only the
+    shield's input box keeps its commanded rates within it."""
     u_max: float = 10.0
     """Actuator bound u_m, applied per component to u, (m/s^2 or rad/s^2). Paper: 10."""
     residual: str = "zero"

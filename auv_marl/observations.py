@@ -13,7 +13,8 @@ slice                  size       content (SI unit before scaling)
 own_velocity           5          v_i (m/s, rad/s)
 own_attitude           2          [theta_i, psi_i] (rad)
 measurement_error      10         [hat x_i - x_i, hat v_i - v_i] (m, rad, m/s, rad/s)
-own_drift              5          f(x_i(t - tau), v_i(t - tau)) / u_m (dimensionless)
+own_drift              5          f(x_i(t - tau), v_i(t - tau)) / u_m (dimensionless; the
+                                  full vehicle: the residual of its last step)
 leader_relative        10         [tx_i - x_0(t), hat v_i - v_0(t)] if pinned, else 0
 pinned                 1          c_i
 neighbour_relative     10 * d     per in-neighbour slot: [tx_i - tx_j, hat v_i - hat v_j]

@@ -23,7 +23,10 @@ obstacles (distance to the centre minus D_s, m, at every physics instant), colli
 a vehicle's loss of control, the episode's length, the translational residual ||f_T||
 (its median and 99th percentile over physics steps and followers, and how often it
 passed the bound the CBF assumes) and the age of the messages the followers hold.
-Reported: the mean over the seeds and a 95 % t-interval, and how many seeds ended early.
+Reported: the mean over the seeds and a 95 % t-interval, how many seeds collided or lost
+control, and when the episodes ended: a run that ended early (a collision, a loss of
+control) gives its values at its end, so its errors and rates are over a shorter time
+than the others' (the "ended at" column says how much shorter).
 """
 
 from __future__ import annotations
@@ -237,9 +240,12 @@ def run_episode(config: EnvConfig, seed: int) -> dict[str, float]:
 
 
 def _interval(values: list[float]) -> tuple[float, float]:
-    """Mean and the half-width of a 95 % t-interval (0 for one value)."""
+    """Mean and the half-width of a 95 % t-interval (0 for one value; NaN when a value is
+    not finite, printed as such)."""
     array = np.asarray(values, dtype=float)
-    if len(array) < 2 or not np.isfinite(array).all():
+    if not np.isfinite(array).all():
+        return float(array.mean()), math.nan
+    if len(array) < 2:
         return float(array.mean()), 0.0
     half = stats.t.ppf(0.975, len(array) - 1) * array.std(ddof=1) / math.sqrt(len(array))
     return float(array.mean()), float(half)
@@ -275,6 +281,8 @@ def run_study(
 
 def _cell(interval: tuple[float, float], digits: int = 2) -> str:
     mean, half = interval
+    if math.isnan(half):
+        return f"{mean:.{digits}f} (not all finite)"
     return f"{mean:.{digits}f} +/- {half:.{digits}f}"
 
 

@@ -1028,9 +1028,12 @@ class Simulation:
         if self._has_current:
             self._water_velocities = water
         self.applied_u = applied
-        if self._full:  # (the Euler angles' singularity, or a state that blew up)
-            self.lost_control = ~np.isfinite(z_next).all(axis=-1) | (
-                np.abs(z_next[..., PITCH_INDEX]) >= LOST_PITCH
+        if self._full:  # (the Euler angles' singularity, or a state that blew up; it stays
+            # lost until the reset)
+            self.lost_control = (
+                self.lost_control
+                | ~np.isfinite(z_next).all(axis=-1)
+                | (np.abs(z_next[..., PITCH_INDEX]) >= LOST_PITCH)
             )
         if requested is not None:
             self.broadcast |= requested
@@ -1072,6 +1075,7 @@ class Simulation:
         broadcasts and collisions: the others already sampled it.
         """
         self._sampled = True
+        previous = self.drift
         self._any_collision = _instant(
             self.z,
             self.buffer.delayed(),
@@ -1079,6 +1083,12 @@ class Simulation:
                 self._every_env if mask is None else np.asarray(mask, dtype=np.bool_), 0
             ),
         )
+        if self._full:  # the full model's drift is its last step's residual: 0 at a reset,
+            # and what it was in the envs a partial reset leaves alone
+            self.drift[:] = 0.0
+            if mask is not None:
+                kept = ~np.asarray(mask, dtype=bool)
+                self.drift[kept] = previous[kept]
 
     def _instant_arguments(self, mask: np.ndarray, ahead: int) -> tuple:  # type: ignore[type-arg]
         """The arguments of :func:`_instant` after the state and the delayed state, for the
@@ -1260,7 +1270,8 @@ class Simulation:
         return counts
 
     def delayed_drift(self) -> np.ndarray:
-        """f(x(t - tau), v(t - tau)) that the next step will apply, (B, n, 5)."""
+        """(B, n, 5) f(x(t - tau), v(t - tau)) that the next step will apply; with the full
+        vehicle model, the residual its last step realised (0 after a reset)."""
         return self.drift
 
     @property

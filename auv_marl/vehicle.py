@@ -60,8 +60,11 @@ VEHICLE_PARAMETERS = 74
 
 
 def mass_matrix(vehicle: VehicleConfig) -> np.ndarray:
-    """M = M_RB + M_A (5, 5) of (7), for [u, v, w, q, r] (the centre of gravity on the
-    vertical through the centre of buoyancy, so M_RB = diag(m, m, m, I_y, I_z))."""
+    """M = M_RB + M_A (5, 5) of (7), for [u, v, w, q, r], with M_RB = diag(m, m, m, I_y,
+    I_z): the centre of gravity's offset below the centre of buoyancy (z_g = 1.96 cm for
+    the REMUS-100) enters the restoring moment only; its couplings m z_g between surge
+    and pitch (0.6 kg m against I_y - M_q. = 8.3 kg m^2) are neglected, as the paper's
+    M and C_R do."""
     m = vehicle.mass
     Iy, Iz = vehicle.inertia
     Xud, Yvd, Yrd, Zwd, Zqd, Mwd, Mqd, Nvd, Nrd = vehicle.added_mass
@@ -198,11 +201,16 @@ def _derivative(
 
 
 STIFFNESS_STEP = 0.05
-"""Largest product of a substep and the stiffest rate of the drag, lambda h (RK4 is stable
-up to 2.78 on the real axis; 0.05 keeps its error under 1e-9 a step): the quadratic drag's rate
-2 |d| |nu| / M grows with the speed (about 200 1/s for a REMUS-100 sliding sideways at
-5 m/s), so a physics step is cut into as many substeps as it takes."""
+"""Largest product of a substep and the stiffest rate of the drag, lambda h, as the
+diagonal estimate of :func:`_substeps` gives it (RK4 is stable up to 2.78 on the real
+axis; the true largest eigenvalue of the Jacobian, sampled, reaches 1.4 times the
+estimate, so 0.07 at most, 40 times inside): the quadratic drag's rate 2 |d| |nu| / M
+grows with the speed (about 200 1/s for a REMUS-100 sliding sideways at 5 m/s), so a
+physics step is cut into as many substeps as it takes. A step agrees with scipy's
+adaptive integration to 1e-9 (tests/test_vehicle.py)."""
 MOST_SUBSTEPS = 1000
+"""The most substeps of a physics step (a vehicle this stiff, sliding at thousands of m/s,
+has lost control long before: ``Simulation.lost_control``)."""
 
 
 @inline_njit

@@ -101,8 +101,8 @@ def test_obstacles_are_seen_moving_against_the_current():
 
 def test_the_shield_keeps_a_vehicle_the_current_pushes_at_an_obstacle_clear():
     obstacle = ObstacleSpec(centre=(30.0, 0.0, 0.0), safety_distance=10.0)
-    current = CurrentConfig(mean=(2.0, 0.0, 0.0), deviation=(0.3, 0.3, 0.0),
-                            correlation_time=20.0)  # fmt: skip
+    current = CurrentConfig(mean=(2.0, 0.0, 0.0), deviation=(0.1, 0.1, 0.0),
+                            correlation_time=120.0)  # fmt: skip
     config = EnvConfig(n_agents=1, max_time=20.0, current=current,
                        obstacles=ObstacleConfig(obstacles=(obstacle,)))  # fmt: skip
 
@@ -134,3 +134,27 @@ def test_the_shield_keeps_a_vehicle_the_current_pushes_at_an_obstacle_clear():
 def test_bad_currents_name_the_field(changes, field):
     with pytest.raises(ConfigError, match=rf"CurrentConfig\.{field} = "):
         CurrentConfig(**changes)
+
+
+def test_a_current_the_shield_cannot_brake_against_is_refused():
+    current = CurrentConfig(deviation=(3.0, 3.0, 3.0), correlation_time=0.05)
+    config = dataclasses.replace(auv_marl.scenarios.make("paper"), current=current)
+    with pytest.raises(ConfigError, match=r"relative to the water \(EnvConfig\.current\)"):
+        auv_marl.parallel_env(config=config, shield=True)
+    fast = CurrentConfig(mean=(25.0 / 2.5, 0.0, 0.0))  # 10 m/s, with v_max = 5 m/s
+    slow_vehicle = dataclasses.replace(config.dynamics, v_max=5.0)
+    config = dataclasses.replace(config, current=fast, dynamics=slow_vehicle)
+    with pytest.raises(ConfigError, match="can run an AUV down"):
+        auv_marl.parallel_env(config=config, shield=True)
+
+
+def test_check_stability_says_what_theorem_1_does_not_cover():
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [sys.executable, "-m", "auv_marl.cli", "check-stability", "--scenario", "currents"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "not covered by the theorem" in result.stdout and "a current" in result.stdout

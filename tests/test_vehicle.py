@@ -20,7 +20,7 @@ from auv_marl.config import (
     VehicleConfig,
 )
 from auv_marl.policies import NominalIETPolicy
-from auv_marl.simulation import LOST_PITCH
+from auv_marl.simulation import LOST_PITCH, Simulation
 from auv_marl.vehicle import advance_full, mass_matrix, vehicle_parameters
 
 REMUS = VehicleConfig()
@@ -223,3 +223,23 @@ def test_the_residual_is_the_drag_the_late_linearisation_misjudged():
     expected = Xuu * (2.0**2 - 1.9**2) / (REMUS.mass - REMUS.added_mass[0])
     assert residual[0] == pytest.approx(expected, rel=2e-3)
     np.testing.assert_allclose(residual[1:], 0.0, atol=1e-12)
+
+
+def test_a_partial_reset_keeps_the_other_envs_residual():
+    config = dataclasses.replace(auv_marl.scenarios.make("paper_full_dynamics"), max_time=5.0)
+    sim = Simulation(config, 3)
+    sim.reset([np.random.default_rng(b) for b in range(3)])
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        sim.step(rng.uniform(-5, 5, size=(3, 5, 5)))
+    before = sim.drift.copy()
+    assert np.abs(before[1:]).max() > 0.1
+    sim.reset([np.random.default_rng(7)] * 3, env_mask=np.array([True, False, False]))
+    np.testing.assert_array_equal(sim.drift[1:], before[1:])
+    np.testing.assert_array_equal(sim.drift[0], 0.0)
+
+
+def test_the_shield_warns_that_the_full_vehicle_s_residual_is_assumed():
+    config = auv_marl.scenarios.make("paper_full_dynamics")
+    with pytest.warns(UserWarning, match=r"VehicleConfig\.residual_bound = 2 m/s\^2"):
+        auv_marl.parallel_env(config=config, shield=True)

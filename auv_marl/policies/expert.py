@@ -23,6 +23,7 @@ from auv_marl._jit import njit
 from auv_marl.barrier import (
     BarrierRows,
     HoldModel,
+    assumption_warnings,
     barrier_row,
     empty_rows,
     guarantee_problems,
@@ -346,6 +347,8 @@ class ExpertPolicy:
                 "ExpertPolicy: no filter can guarantee D_s here (" + "; ".join(problems) + ")",
                 stacklevel=2,
             )
+        for warning in assumption_warnings(env.config) if self.cbf.sampled_data else []:
+            warnings.warn(f"ExpertPolicy: {warning}", stacklevel=2)
         self._acted = False
         self._counts = np.zeros(len(STATUSES), dtype=np.int64)
         self._offsets = _offsets(self.layout)
