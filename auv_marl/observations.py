@@ -91,6 +91,7 @@ import numpy as np
 
 from auv_marl._jit import inline_njit, njit
 from auv_marl.config import EnvConfig
+from auv_marl.dynamics import ATTITUDE, DOF, STATE_WIDTH
 from auv_marl.simulation import Simulation
 
 __all__ = [
@@ -433,22 +434,22 @@ def _observe(
             row = out[b, i]
             row[:] = template[i]
             inv = own_inverse[i]
-            for j in range(5):
-                row[j] = z[b, i, 5 + j] * inv[j]  # own velocity
+            for j in range(DOF):
+                row[j] = z[b, i, DOF + j] * inv[j]  # own velocity
             for j in range(2):
-                row[5 + j] = z[b, i, 3 + j] * inv[5 + j]  # own attitude
-            for j in range(10):
+                row[5 + j] = z[b, i, ATTITUDE.start + j] * inv[5 + j]  # own attitude
+            for j in range(STATE_WIDTH):
                 row[7 + j] = (hat_z[b, i, j] - z[b, i, j]) * inv[7 + j]  # measurement error
-            for j in range(5):
+            for j in range(DOF):
                 row[17 + j] = drift[b, i, j] * inv[17 + j]
-            for j in range(10):  # leader relative: tx_i - x_0, hat v_i - v_0
+            for j in range(STATE_WIDTH):  # leader relative: tx_i - x_0, hat v_i - v_0
                 row[22 + j] = (hat_z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
             for slot in range(d):
                 nb = neighbours[i, slot]
                 view = heard_z[b, i, nb] if heard else hat_z[b, nb]
                 sent = heard_step[b, i, nb] if heard else last_broadcast_step[b, nb]
-                base = neighbour_start + 10 * slot
-                for j in range(10):
+                base = neighbour_start + STATE_WIDTH * slot
+                for j in range(STATE_WIDTH):
                     relative = (hat_z[b, i, j] - offsets_z[i, j]) - (view[j] - offsets_z[nb, j])
                     row[base + j] = relative * neighbour_inverse[i, slot, j]
                 row[age_start + slot] = (step_index[b] - sent) * neighbour_age[i, slot]
@@ -469,7 +470,7 @@ def _observe(
                         if j < 3:
                             value -= z[b, i, j]  # centre minus own position
                         elif j < 6:
-                            value -= z[b, i, 2 + j]  # velocity minus own velocity
+                            value -= z[b, i, DOF + j - 3]  # velocity minus own velocity
                         row[base + j] = value * obstacle_inverse[j]
                     row[mask_start + slot] = 1.0
             row[window_start] = 1.0 if window_active[b, i] else 0.0
@@ -481,26 +482,27 @@ def _observe(
             # the constant-velocity predictions hat x + hat v a (a: the broadcast's age, s);
             # the own prediction's error also once per term of s_i (consensus_own_error)
             own_age = (step_index[b] - last_broadcast_step[b, i]) * dt
-            lead = prediction_start + 5 + 10 * d
+            lead = prediction_start + DOF + STATE_WIDTH * d
             count = consensus_count[i]
-            for j in range(5):
-                predicted = hat_z[b, i, j] + hat_z[b, i, 5 + j] * own_age
+            for j in range(DOF):
+                predicted = hat_z[b, i, j] + hat_z[b, i, DOF + j] * own_age
                 row[prediction_start + j] = (predicted - z[b, i, j]) * prediction_inverse[j]
                 row[lead + 10 + j] = count * (predicted - z[b, i, j]) * prediction_inverse[j]
-                row[lead + 15 + j] = count * (hat_z[b, i, 5 + j] - z[b, i, 5 + j]) * inv[12 + j]
+                own_rate_error = hat_z[b, i, DOF + j] - z[b, i, DOF + j]
+                row[lead + 15 + j] = count * own_rate_error * inv[12 + j]
             for slot in range(d):
                 nb = neighbours[i, slot]
                 view = heard_z[b, i, nb] if heard else hat_z[b, nb]
                 sent = heard_step[b, i, nb] if heard else last_broadcast_step[b, nb]
                 age = (step_index[b] - sent) * dt
-                base = prediction_start + 5 + 10 * slot
-                for j in range(5):
-                    predicted = view[j] + view[5 + j] * age - offsets_z[nb, j]
+                base = prediction_start + DOF + STATE_WIDTH * slot
+                for j in range(DOF):
+                    predicted = view[j] + view[DOF + j] * age - offsets_z[nb, j]
                     relative = (z[b, i, j] - offsets_z[i, j]) - predicted
                     row[base + j] = relative * neighbour_inverse[i, slot, j]  # 0 for padding
-                    relative_v = z[b, i, 5 + j] - view[5 + j]
-                    row[base + 5 + j] = relative_v * neighbour_inverse[i, slot, 5 + j]
-            for j in range(10):  # the true own state against the leader (0 unpinned)
+                    relative_v = z[b, i, DOF + j] - view[DOF + j]
+                    row[base + DOF + j] = relative_v * neighbour_inverse[i, slot, DOF + j]
+            for j in range(STATE_WIDTH):  # the true own state against the leader (0 unpinned)
                 row[lead + j] = (z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
             row[lead + 20] = threshold * decay  # trigger_threshold
 
@@ -556,7 +558,9 @@ class ObservationBuilder:
         self.consensus_count = np.ascontiguousarray(valid.sum(axis=1) + sim.pinning, dtype=float)
         self.prediction_inverse = 1.0 / layout.position_scale
         self._no_correction = np.zeros((sim.num_envs, n, 3))
-        self._unheard_z = np.zeros((0, 0, 0, 10))  # (the ideal channel: nothing heard apart)
+        self._unheard_z = np.zeros(
+            (0, 0, 0, STATE_WIDTH)
+        )  # (the ideal channel: nothing heard apart)
         self._unheard_step = np.zeros((0, 0, 0), dtype=np.int64)
         self.template = np.zeros((n, layout.size))
         self.template[:, layout["pinned"].slice] = sim.pinning[:, None]

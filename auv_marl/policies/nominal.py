@@ -23,6 +23,7 @@ import numpy as np
 
 from auv_marl._jit import njit
 from auv_marl.comms import consensus_disagreement
+from auv_marl.dynamics import COORDINATES, DOF, RATES, STATE_WIDTH
 
 if TYPE_CHECKING:
     from auv_marl.env import MultiAUVEnv
@@ -67,7 +68,7 @@ def iet_consensus_control(
     tz = np.concatenate([tx, hat_v], axis=-1)
     leader_z = np.concatenate([leader_x, leader_v], axis=-1)
     s = consensus_disagreement(laplacian, pinning, tz, leader_z)
-    return -np.asarray(gain) * (s[..., :5] + s[..., 5:])
+    return -np.asarray(gain) * (s[..., COORDINATES] + s[..., RATES])
 
 
 @njit
@@ -100,20 +101,20 @@ def nominal_rows(
             log ||e||^2 - log(beta_1 Theta + threshold) (> 0 where it fires; -inf without
             error), a soft label of the broadcast decision for imitation.
     """
-    s = np.empty(10)
+    s = np.empty(STATE_WIDTH)
     for r in range(values.shape[0]):
         row = values[r]
         error_sq = 0.0
         theta = 0.0
-        for k in range(10):
+        for k in range(STATE_WIDTH):
             total = 0.0
             for slot in range(degree):
-                total += row[neighbour_start + 10 * slot + k]
+                total += row[neighbour_start + STATE_WIDTH * slot + k]
             s[k] = total + row[leader_start + k]
             theta += s[k] * s[k]
             error_sq += row[error_start + k] * row[error_start + k]
-        for k in range(5):
-            u[r, k] = -gain[k] * (s[k] + s[5 + k])
+        for k in range(DOF):
+            u[r, k] = -gain[k] * (s[k] + s[DOF + k])
         threshold = threshold_scale * row[decay_index]  # beta_2 / divisor exp(-sigma t)
         fire[r] = error_sq - beta1 * theta - threshold > 0.0
         bound = beta1 * theta + threshold
@@ -164,30 +165,30 @@ def extrapolate_rows(
         row = values[r]
         own_age = row[own_age_index]
         pinned = row[pinned_index]
-        for k in range(10):
+        for k in range(STATE_WIDTH):
             # the own held state -> the own true state (hat z_i - (hat z_i - z_i)) ...
             shift = -row[error_start + k]
             if own_share != 0.0:  # ... then own_share of the way to its prediction
                 ahead = row[error_start + k]  # prediction - true state: hat z_i - z_i ...
-                if k < 5:  # ... + hat v_i a_i for the positions
-                    ahead += (row[velocity_start + k] + row[error_start + 5 + k]) * own_age
+                if k < DOF:  # ... + hat v_i a_i for the positions
+                    ahead += (row[velocity_start + k] + row[error_start + DOF + k]) * own_age
                 shift += own_share * ahead
             if pinned > 0.0:
                 row[leader_start + k] += shift
             for slot in range(degree):
                 if row[mask_start + slot] > 0.0:
-                    row[neighbour_start + 10 * slot + k] += shift
-        for k in range(5):
-            hat_v = row[velocity_start + k] + row[error_start + 5 + k]  # v_i + (hat v_i - v_i)
+                    row[neighbour_start + STATE_WIDTH * slot + k] += shift
+        for k in range(DOF):
+            hat_v = row[velocity_start + k] + row[error_start + DOF + k]  # v_i + (hat v_i - v_i)
             row[error_start + k] += hat_v * own_age  # what the listeners predict, minus x_i
             own_v = row[velocity_start + k]  # the own velocity in the slots, as moved above
             if own_share != 0.0:
-                own_v += own_share * row[error_start + 5 + k]
+                own_v += own_share * row[error_start + DOF + k]
             for slot in range(degree):
                 if row[mask_start + slot] <= 0.0:
                     continue
-                base = neighbour_start + 10 * slot
-                neighbour_v = own_v - row[base + 5 + k]  # own_v - (own_v - hat v_j)
+                base = neighbour_start + STATE_WIDTH * slot
+                neighbour_v = own_v - row[base + DOF + k]  # own_v - (own_v - hat v_j)
                 row[base + k] -= neighbour_v * row[age_start + slot]
 
 
@@ -267,10 +268,10 @@ class NominalIETPolicy:
         """:meth:`control_and_trigger` from observations in SI units (``layout.si(obs)``)."""
         lead = values.shape[:-1]
         rows = np.ascontiguousarray(values, dtype=float).reshape(-1, values.shape[-1])
-        u = np.empty((rows.shape[0], 5))
+        u = np.empty((rows.shape[0], DOF))
         fire = np.empty(rows.shape[0], dtype=np.bool_)
         nominal_rows(rows, *self.kernel_parameters(), u, fire, np.empty(len(rows)))
-        return u.reshape(*lead, 5), fire.reshape(lead)
+        return u.reshape(*lead, DOF), fire.reshape(lead)
 
     def to_action(self, u: np.ndarray, fire: np.ndarray) -> np.ndarray:
         """u / u_m clipped to [-1, 1], plus the broadcast component in ``learned`` mode."""
