@@ -1003,6 +1003,15 @@ class CurrentConfig:
         if min(deviation) < 0.0:
             _fail("CurrentConfig", "deviation", self.deviation, "values >= 0 m/s")
         _set_number(self, "correlation_time", 1e-3, TIME_LIMIT, low_open=True, unit="s")
+        default = CurrentConfig.__dataclass_fields__["correlation_time"].default
+        if not any(deviation) and self.correlation_time != default:  # (nothing ignored)
+            _fail(
+                "CurrentConfig",
+                "correlation_time",
+                self.correlation_time,
+                f"its default, {default}, without a deviation (it acts on the Gauss-Markov "
+                "part only)",
+            )
 
     @property
     def is_still(self) -> bool:

@@ -129,6 +129,7 @@ def test_the_shield_keeps_a_vehicle_the_current_pushes_at_an_obstacle_clear():
         ({"deviation": (0.1, -0.1, 0.0)}, "deviation"),
         ({"deviation": (float("nan"), 0.0, 0.0)}, r"deviation\[0\]"),
         ({"correlation_time": 0.0}, "correlation_time"),
+        ({"correlation_time": 60.0}, "correlation_time"),  # no deviation: it would not act
     ],
 )
 def test_bad_currents_name_the_field(changes, field):
