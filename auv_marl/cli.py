@@ -106,6 +106,13 @@ def _run(
         env = auv_marl.parallel_env(scenario)
         run = rollout(env, _policy(policy, env, seed), seed=seed)
         print(_summary(run, scenario))
+        lost = np.flatnonzero(env.simulation.lost_control[0]).tolist()
+        if lost:  # (the full vehicle model's end of an episode)
+            print(
+                f"the episode ended at {run.duration:.2f} s: "
+                + ", ".join(env.possible_agents[i] for i in lost)
+                + " lost control (pitch at 85 deg, or a state that blew up; docs/realism.md)"
+            )
         if folder is not None:
             written = _write(run, env, folder.path)
             folder.record(written)

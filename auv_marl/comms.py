@@ -619,9 +619,10 @@ def summarise(
     trigger_counts: np.ndarray,
     dt: float,
     out: np.ndarray,
+    ages: np.ndarray,
 ) -> None:
-    """Per follower, into out (B, n, 5): the four :data:`CHANNEL_COUNTS` and the age of the
-    oldest message it holds of an in-neighbour, s (0 without one).
+    """Per follower, into out (B, n, 4) int the four :data:`CHANNEL_COUNTS`, and into ages
+    (B, n) the age of the oldest message it holds of an in-neighbour, s (0 without one).
 
     With ``heard`` (the acoustic channel) from the channel's ``heard_step`` (B, n, n) and
     ``counts`` (B, n, 4); else (the ideal channel: every broadcast delivered at once) from
@@ -645,5 +646,5 @@ def summarise(
             else:
                 out[b, i, 0] = delivered
                 for k in range(1, 4):
-                    out[b, i, k] = 0.0
-            out[b, i, 4] = oldest * dt
+                    out[b, i, k] = 0
+            ages[b, i] = oldest * dt

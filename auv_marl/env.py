@@ -347,11 +347,11 @@ class MultiAUVEnv(ParallelEnv):
                 collision = True
                 if cfg.terminate_on_collision:
                     break  # the episode ends at the collision instant
-            if sim.lost_control.any():
+            if sim.any_lost_control:
                 break  # a full-model vehicle lost control: the episode ends there
         terms, reward = accumulator.weighted()
         raw = accumulator.raw
-        terminated = (cfg.terminate_on_collision and collision) or bool(sim.lost_control.any())
+        terminated = (cfg.terminate_on_collision and collision) or sim.any_lost_control
         truncated = not terminated and steps_left <= 0
         observations = self._observations()
         # broadcasts during the decision: the raw term counts them, unless it leaves the
@@ -435,7 +435,9 @@ class MultiAUVEnv(ParallelEnv):
         active, collision = sim.window_active[0].tolist(), sim.collided[0].tolist()
         lost_control = sim.lost_control[0].tolist()
         clip = clipped.tolist()
-        delivered, lost, collided, blocked, age = sim.channel_summary()[0].T.tolist()
+        counts_, ages = sim.channel_summary()
+        delivered, lost, collided, blocked = counts_[0].T.tolist()
+        age = ages[0].tolist()
         # a literal flat dict per agent, the reward terms in TERMS order: the fastest to
         # build (tests/test_env.py holds its keys to auv_marl.infos.BASE_KEYS)
         n = len(self.possible_agents)
@@ -454,10 +456,10 @@ class MultiAUVEnv(ParallelEnv):
                 "collision": collision[i],
                 "lost_control": lost_control[i],
                 "action_clipped": clip[i],
-                "messages_delivered": int(delivered[i]),
-                "messages_lost": int(lost[i]),
-                "messages_collided": int(collided[i]),
-                "broadcasts_blocked": int(blocked[i]),
+                "messages_delivered": delivered[i],
+                "messages_lost": lost[i],
+                "messages_collided": collided[i],
+                "broadcasts_blocked": blocked[i],
                 "message_age": age[i],
                 "time": time,
                 "reward_tracking": tracking,

@@ -7,8 +7,9 @@ five obstacles, Table 2's random starts) over several seeds, one axis at a time:
 - ``packet_loss``: ``paper_acoustic``'s channel (:data:`~auv_marl.scenarios.MICROMODEM_TDMA`)
   with a range-independent loss of 0 to 50 %;
 - ``sound_speed``: the acoustic channel with delays only (no loss, no bit rate), the
-  sound slowed from 1500 m/s to 15 m/s, so the delay at the team's distances (about 10 to
-  60 m) goes from 0.01-0.04 s to 0.7-4 s; the ideal channel first;
+  sound slowed from 1500 m/s to 15 m/s, so the delay over the team's starting distances
+  (about 10 to 60 m) goes from 0.01-0.04 s to 0.7-4 s (the followers then converge much
+  closer); the ideal channel first;
 - ``medium_access``: the ideal channel; delays only; the Micromodem's 5400 bit/s without
   medium access (collisions); with TDMA (``paper_acoustic``); a 640 bit/s modem with a
   512-bit message and TDMA slots of 0.9 s;

@@ -565,7 +565,7 @@ def _physics_step(
     the obstacles' velocities relative to the water). True if a follower is in collision
     at the new instant."""
     full = vehicle.shape[0] > 0
-    realised = np.empty((z.shape[0], z.shape[1], DOF))
+    realised = np.empty((z.shape[0] if full else 0, z.shape[1], DOF))
     if full:  # (history[write_slot] still holds the delayed state of this instant)
         advance_full(z, history[write_slot], u, actuators_on, dt, vehicle, applied, z_next,
                      realised)  # fmt: skip
@@ -704,6 +704,7 @@ class Simulation:
         self.residual = make_residual(dyn)
         self._full = dyn.model == "full"
         self.lost_control = np.zeros((num_envs, n), dtype=bool)
+        self.any_lost_control = False  # (whether lost_control holds anywhere)
         self._vehicle = vehicle_parameters(dyn.vehicle) if self._full else np.zeros(0)
         current = config.current
         self._has_current = not current.is_still
@@ -922,6 +923,7 @@ class Simulation:
         self.step_index[mask] = 0
         self.lost_control = self.lost_control.copy()
         self.lost_control[mask] = False
+        self.any_lost_control = bool(self.lost_control.any())
         self.buffer.reset(self.z, None if env_mask is None else mask)
         self.hat_z = np.where(mask[:, None, None], self.z, self.hat_z)
         self.trigger_counts[mask] = 0
@@ -1035,6 +1037,7 @@ class Simulation:
                 | ~np.isfinite(z_next).all(axis=-1)
                 | (np.abs(z_next[..., PITCH_INDEX]) >= LOST_PITCH)
             )
+            self.any_lost_control = bool(self.lost_control.any())
         if requested is not None:
             self.broadcast |= requested
             self.forced_broadcast &= ~requested  # a requested broadcast is optional
@@ -1248,15 +1251,17 @@ class Simulation:
         sent, row [i, j]: of j, at i."""
         return (self.step_index[:, None, None] - self.heard_step) * self.dt
 
-    def channel_summary(self) -> np.ndarray:
-        """(B, n, 5) per follower: :meth:`channel_counts` and the age of the oldest message it
-        holds of an in-neighbour, s (what the infos report; one compiled call)."""
-        out = np.empty((self.num_envs, self.n_agents, len(CHANNEL_COUNTS) + 1))
+    def channel_summary(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per follower: :meth:`channel_counts` (B, n, 4) int and the age of the oldest message
+        it holds of an in-neighbour (B, n), s (what the infos report; one compiled call)."""
+        B, n = self.num_envs, self.n_agents
+        counts = np.empty((B, n, len(CHANNEL_COUNTS)), dtype=np.int64)
+        ages = np.empty((B, n))
         state = self._channel_state
         summarise(self._acoustic, self.step_index, self._in_neighbours, state.heard_step,
                   state.counts, self.last_broadcast_step, self.trigger_counts, self.dt,
-                  out)  # fmt: skip
-        return out
+                  counts, ages)  # fmt: skip
+        return counts, ages
 
     def channel_counts(self) -> np.ndarray:
         """(B, n, 4) int, this episode's :data:`auv_marl.comms.CHANNEL_COUNTS` per follower:
