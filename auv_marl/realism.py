@@ -42,11 +42,11 @@ from typing import Any
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from scipy import stats
 from tqdm import tqdm
 
 import auv_marl
 from auv_marl import jsonio
+from auv_marl.baselines.statistics import mean_interval
 from auv_marl.config import ChannelConfig, CurrentConfig, EnvConfig, VehicleConfig
 from auv_marl.policies import ExpertPolicy
 from auv_marl.runs import atomic_path, atomic_write_text
@@ -241,15 +241,11 @@ def run_episode(config: EnvConfig, seed: int) -> dict[str, float]:
 
 
 def _interval(values: list[float]) -> tuple[float, float]:
-    """Mean and the half-width of a 95 % t-interval (0 for one value; NaN when a value is
-    not finite, printed as such)."""
-    array = np.asarray(values, dtype=float)
-    if not np.isfinite(array).all():
-        return float(array.mean()), math.nan
-    if len(array) < 2:
-        return float(array.mean()), 0.0
-    half = stats.t.ppf(0.975, len(array) - 1) * array.std(ddof=1) / math.sqrt(len(array))
-    return float(array.mean()), float(half)
+    """Mean and the half-width of the 95 % t-interval
+    (:func:`auv_marl.baselines.statistics.mean_interval`; NaN with one seed or a value
+    that is not finite)."""
+    interval = mean_interval(values)
+    return interval.mean, interval.high - interval.mean
 
 
 def run_study(
@@ -283,7 +279,7 @@ def run_study(
 def _cell(interval: tuple[float, float], digits: int = 2) -> str:
     mean, half = interval
     if math.isnan(half):
-        return f"{mean:.{digits}f} (not all finite)"
+        return f"{mean:.{digits}f} (no interval)"
     return f"{mean:.{digits}f} +/- {half:.{digits}f}"
 
 

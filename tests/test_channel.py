@@ -26,6 +26,7 @@ from auv_marl.config import (
     TopologyConfig,
 )
 from auv_marl.simulation import Simulation
+from tests.resting import resting
 
 C = 1500.0
 H = 0.01
@@ -54,14 +55,6 @@ def _config(positions, *, mode="learned", max_time=60.0, **channel):
     )
 
 
-def _at_rest(config, positions, seed=0, num_envs=1):
-    sim = Simulation(config, num_envs)
-    state = np.zeros((num_envs, len(positions), 10))
-    state[..., :3] = positions
-    sim.reset([np.random.default_rng(seed + b) for b in range(num_envs)], initial_state=state)
-    return sim
-
-
 def _step(sim, request=None):
     B, n = sim.num_envs, sim.n_agents
     broadcast = np.zeros((B, n), dtype=bool) if request is None else request
@@ -71,7 +64,7 @@ def _step(sim, request=None):
 @pytest.mark.parametrize("distance", [1.0, 14.99, 15.0, 15.01, 100.0, 150.0, 1234.5])
 def test_a_message_arrives_after_ceil_distance_over_c_h_steps(distance):
     positions = np.array([[0.0, 0.0, 0.0], [distance, 0.0, 0.0]])
-    sim = _at_rest(_config(positions), positions)
+    sim = resting(_config(positions), positions)
     expected = max(1, math.ceil(distance / C / H - 1e-9))
     request = np.array([[True, False]])
     send_step = int(sim.step_index[0])
@@ -89,7 +82,7 @@ def test_a_message_arrives_after_ceil_distance_over_c_h_steps(distance):
 
 def test_a_bit_rate_adds_the_message_duration():
     positions = np.array([[0.0, 0.0, 0.0], [300.0, 0.0, 0.0]])  # 20 steps of sound
-    sim = _at_rest(_config(positions, bit_rate=1000.0, message_bits=250), positions)  # 0.25 s
+    sim = resting(_config(positions, bit_rate=1000.0, message_bits=250), positions)  # 0.25 s
     _step(sim, np.array([[True, False]]))  # sent at step 0
     while sim.channel_counts()[0, 1, DELIVERED] == 0 and sim.step_index[0] < 60:
         _step(sim)
@@ -103,7 +96,7 @@ def test_loss_within_the_binomial_99_percent_interval():
     channel = {"loss_probability": 0.2, "loss_range": 520.0, "loss_width": 40.0}
     chance = loss_chance(distance, 0.2, 520.0, 40.0)
     assert chance == pytest.approx(1 - 0.8 * (1 - 1 / (1 + math.exp(20 / 40))))
-    sim = _at_rest(_config(positions, mode="continuous", max_time=101.0, **channel), positions)
+    sim = resting(_config(positions, mode="continuous", max_time=101.0, **channel), positions)
     messages = 10_000
     while sim.channel_counts()[0, 1, [DELIVERED, LOST]].sum() < messages:
         _step(sim)
@@ -115,7 +108,7 @@ def test_loss_within_the_binomial_99_percent_interval():
 
 def test_messages_beyond_max_range_are_lost():
     positions = np.array([[0.0, 0.0, 0.0], [800.0, 0.0, 0.0]])
-    sim = _at_rest(_config(positions, max_range=700.0, mode="continuous"), positions)
+    sim = resting(_config(positions, max_range=700.0, mode="continuous"), positions)
     for _ in range(200):
         _step(sim)
     counts = sim.channel_counts()[0]
@@ -127,7 +120,7 @@ def test_messages_beyond_max_range_are_lost():
 
 def test_a_follower_out_of_range_does_not_starve_the_others():
     positions = np.array([[0.0, 0.0, 0.0], [50.0, 0.0, 0.0], [1e5, 0.0, 0.0]])
-    sim = _at_rest(_config(positions, max_range=100.0, mode="continuous"), positions)
+    sim = resting(_config(positions, max_range=100.0, mode="continuous"), positions)
     for _ in range(200):
         _step(sim)
     np.testing.assert_array_equal(sim.trigger_counts[0], [201] * 3)
@@ -144,7 +137,7 @@ def test_two_overlapping_messages_collide_at_a_receiver(collisions):
     # reach 3 over the same 0.1 s; they reach each other after 3's reception ended.
     positions = np.array([[-100.0, 0.0, 0.0], [100.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     config = _config(positions, bit_rate=1000.0, message_bits=100, collisions=collisions)
-    sim = _at_rest(config, positions)
+    sim = resting(config, positions)
     _step(sim, np.array([[True, True, False]]))
     for _ in range(40):
         _step(sim)
@@ -160,7 +153,7 @@ def test_two_overlapping_messages_collide_at_a_receiver(collisions):
 
 def test_messages_that_do_not_overlap_do_not_collide():
     positions = np.array([[-100.0, 0.0, 0.0], [100.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    sim = _at_rest(_config(positions, bit_rate=1000.0, message_bits=100), positions)
+    sim = resting(_config(positions, bit_rate=1000.0, message_bits=100), positions)
     _step(sim, np.array([[True, False, False]]))
     for _ in range(10):  # 1's reception at 3 is over [6.67, 16.67) steps
         _step(sim)
@@ -172,7 +165,7 @@ def test_messages_that_do_not_overlap_do_not_collide():
 
 def test_a_receiver_that_transmits_cannot_hear():
     positions = np.array([[0.0, 0.0, 0.0], [30.0, 0.0, 0.0]])  # 2 steps of sound
-    sim = _at_rest(_config(positions, bit_rate=1000.0, message_bits=100), positions)  # 10 steps
+    sim = resting(_config(positions, bit_rate=1000.0, message_bits=100), positions)  # 10 steps
     _step(sim, np.array([[True, False]]))
     _step(sim, np.array([[False, True]]))  # 2 transmits over [1, 11): 1's arrives [2, 12)
     for _ in range(40):
@@ -184,7 +177,7 @@ def test_a_receiver_that_transmits_cannot_hear():
 def test_a_busy_modem_blocks_broadcasts():
     positions = np.array([[0.0, 0.0, 0.0], [50.0, 0.0, 0.0]])
     config = _config(positions, mode="continuous", bit_rate=1000.0, message_bits=100)
-    sim = _at_rest(config, positions)
+    sim = resting(config, positions)
     for _ in range(99):
         _step(sim)
     # 100 instants (t = 0 ... 0.99 s) of a 0.1 s message: one broadcast each 10 steps;
@@ -196,7 +189,7 @@ def test_a_busy_modem_blocks_broadcasts():
 
 def test_a_waiting_broadcast_goes_with_the_state_of_its_instant():
     positions = np.array([[0.0, 0.0, 0.0], [50.0, 0.0, 0.0]])
-    sim = _at_rest(_config(positions, bit_rate=1000.0, message_bits=100), positions)
+    sim = resting(_config(positions, bit_rate=1000.0, message_bits=100), positions)
     _step(sim, np.array([[True, False]]))  # at step 0; busy until 10
     _step(sim, np.array([[True, False]]))  # at step 1: waits
     for _ in range(7):  # to the instant of step 9
@@ -213,7 +206,7 @@ def test_tdma_gives_each_follower_its_slot():
         positions, mode="continuous", bit_rate=2000.0, message_bits=100, access="tdma",
         tdma_slot=0.1,
     )  # fmt: skip
-    sim = _at_rest(config, positions)
+    sim = resting(config, positions)
     sends = {i: [] for i in range(3)}
     for _ in range(90):  # instants 1 ... 90; frames of 30 steps, slots at 0, 10, 20
         _step(sim)
@@ -337,7 +330,7 @@ def test_a_forced_sample_that_waits_stays_forced():
     config = dataclasses.replace(
         config, comms=dataclasses.replace(config.comms, window=0.8, force_window_start=True)
     )
-    sim = _at_rest(config, positions)
+    sim = resting(config, positions)
     for _ in range(300):
         _step(sim)
     # each forced sample goes in its sender's slot (0 at kT, 1 at kT + 0.1, 2 at kT + 0.2)
@@ -347,7 +340,7 @@ def test_a_forced_sample_that_waits_stays_forced():
 def test_receptions_that_touch_within_rounding_do_not_collide():
     # a 7-step message (0.07 s = 7.000000000000001 steps) and two senders 7 steps apart
     positions = np.array([[-33.3, 0.0, 0.0], [33.3, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    sim = _at_rest(_config(positions, bit_rate=1000.0, message_bits=70), positions)
+    sim = resting(_config(positions, bit_rate=1000.0, message_bits=70), positions)
     _step(sim, np.array([[True, False, False]]))
     for _ in range(6):
         _step(sim)

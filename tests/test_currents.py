@@ -18,21 +18,14 @@ from auv_marl.config import (
 )
 from auv_marl.currents import current_bounds
 from auv_marl.simulation import Simulation
-
-
-def _resting(config, positions, seed=0, num_envs=1):
-    sim = Simulation(config, num_envs)
-    state = np.zeros((num_envs, len(positions), 10))
-    state[..., :3] = positions
-    sim.reset([np.random.default_rng(seed + b) for b in range(num_envs)], initial_state=state)
-    return sim
+from tests.resting import resting
 
 
 def test_a_uniform_current_carries_a_resting_vehicle_at_its_speed():
     current = CurrentConfig(mean=(0.4, -0.3, 0.05))
     config = EnvConfig(n_agents=2, max_time=20.0, current=current)
     start = np.array([[0.0, 0.0, 0.0], [10.0, 5.0, 0.0]])
-    sim = _resting(config, start)
+    sim = resting(config, start)
     for _ in range(1000):
         sim.step(np.zeros((1, 2, 5)))
     expected = start + 1000 * 0.01 * np.array(current.mean)
@@ -46,7 +39,7 @@ def test_the_gauss_markov_part_has_its_stationary_law_and_correlation():
     current = CurrentConfig(mean=(1.0, 0.0, 0.0), deviation=deviation,
                             correlation_time=correlation_time)  # fmt: skip
     config = EnvConfig(n_agents=1, max_time=10.0, current=current)
-    sim = _resting(config, np.zeros((1, 3)), num_envs=4000)
+    sim = resting(config, np.zeros((1, 3)), num_envs=4000)
     start = sim.current.copy()
     np.testing.assert_allclose(start.mean(axis=0), current.mean, atol=4 * 0.2 / math.sqrt(4000))
     np.testing.assert_allclose(start.std(axis=0), deviation, rtol=0.05)
