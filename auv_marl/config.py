@@ -1145,11 +1145,6 @@ class EnvConfig:
         """Seconds per env step."""
         return self.decision_interval * self.dynamics.dt
 
-    @property
-    def max_env_steps(self) -> int:
-        """Env steps in an episode (the last may be shorter if the interval does not divide it)."""
-        return -(-self.steps_per_episode // self.decision_interval)
-
 
 CONFIG_CLASSES: tuple[type, ...] = (
     VehicleConfig,

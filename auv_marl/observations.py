@@ -179,6 +179,11 @@ class ObservationLayout:
     def __getitem__(self, name: str) -> Slot:
         return self.slots[name]
 
+    @property
+    def scale(self) -> np.ndarray:
+        """(size,) each entry's scale: SI value = entry * scale (a copy)."""
+        return self._scale.copy()
+
     def si(self, obs: np.ndarray) -> np.ndarray:
         """Observations (..., size) in SI units, float64: value = entry * scale."""
         return np.asarray(obs, dtype=float) * self._scale
@@ -300,8 +305,21 @@ class HeadingFrame:
         return action
 
 
-# The per-agent 5-vectors lead the layout, in this order, so they are written as one block.
-_OWN_BLOCK = ("own_velocity", "own_attitude", "measurement_error", "own_drift", "leader_relative")
+# Where _observe writes the fields that have no start argument of their own: their
+# starts in the layout, passed as one int array in this order (the kernel's own names).
+_STARTS = (
+    "own_velocity",
+    "own_attitude",
+    "measurement_error",
+    "own_drift",
+    "leader_relative",
+    "trigger_decay",
+    "shield_correction",
+    "neighbour_prediction",
+    "leader_prediction",
+    "consensus_own_error",
+    "trigger_threshold",
+)
 
 
 @inline_njit
@@ -360,7 +378,8 @@ def _observe(
     leader_z: np.ndarray,
     drift: np.ndarray,
     template: np.ndarray,
-    own_inverse: np.ndarray,
+    inverse: np.ndarray,
+    starts: np.ndarray,
     neighbours: np.ndarray,
     neighbour_inverse: np.ndarray,
     neighbour_start: int,
@@ -399,7 +418,9 @@ def _observe(
             sent at ``last_broadcast_step[b, j]`` (the ideal channel).
         leader_z: (B, 10).  drift: (B, n, 5) f of the delayed states.
         template: (n, size) the constant entries (pinned, neighbour mask), zero elsewhere.
-        own_inverse: (n, 32) 1 / scale of the leading own block (zero leader part if unpinned).
+        inverse: (n, size) 1 / scale per entry of the layout (the ``leader_relative`` part
+            zero for unpinned followers).
+        starts: (len(_STARTS),) where the fields named in ``_STARTS`` start, in that order.
         neighbours: (n, d) in-neighbour per slot (any index for padding, whose inverse is 0).
         neighbour_inverse: (n, d, 10).  neighbour_age: (n, d) dt / T for a real
             in-neighbour, 0 for padding.
@@ -410,17 +431,19 @@ def _observe(
         obstacle_inverse: (11,) 1 / scale per obstacle feature.
         window_active: (B, n).  step_index: (B,).  last_broadcast_step: (B, n).
         correction: (B, n, 3) the shield's last correction, m/s^2 (zeros without one);
-            written times ``correction_inverse`` (1 / u_m) after the window's entries.
-        prediction_start: where ``own_prediction_error`` starts (``neighbour_prediction``,
-            ``leader_prediction`` and ``consensus_own_error`` follow it, in that order).
+            written times ``correction_inverse`` (1 / u_m) into ``shield_correction``.
+        prediction_start: where ``own_prediction_error`` starts.
         prediction_inverse: (5,) 1 / the position scale (the neighbour slots take
-            ``neighbour_inverse``, the leader and own-error slots the own block's
-            ``leader_relative`` and ``measurement_error`` parts of ``own_inverse``).
+            ``neighbour_inverse``, the leader and own-error slots the ``leader_relative``
+            and ``measurement_error`` parts of ``inverse``).
         consensus_count: (n,) sum_j a_ij + c_i, the own state's weight in the sum s_i.
         threshold: (beta_2 / divisor) / its scale: ``trigger_threshold`` (after
             ``consensus_own_error``) is it times exp(-sigma t).
     """
     B, n = z.shape[0], z.shape[1]
+    velocity_at, attitude_at, error_at, drift_at, leader_at = starts[0:5]
+    decay_at, correction_at, neighbour_prediction_at = starts[5:8]
+    leader_prediction_at, own_error_at, threshold_at = starts[8:11]
     d = neighbours.shape[1]
     m = obstacle_features.shape[1]
     take = min(max_observed, m)
@@ -433,17 +456,18 @@ def _observe(
         for i in range(n):
             row = out[b, i]
             row[:] = template[i]
-            inv = own_inverse[i]
+            inv = inverse[i]
             for j in range(DOF):
-                row[j] = z[b, i, DOF + j] * inv[j]  # own velocity
+                row[velocity_at + j] = z[b, i, DOF + j] * inv[velocity_at + j]
             for j in range(2):
-                row[5 + j] = z[b, i, ATTITUDE.start + j] * inv[5 + j]  # own attitude
+                row[attitude_at + j] = z[b, i, ATTITUDE.start + j] * inv[attitude_at + j]
             for j in range(STATE_WIDTH):
-                row[7 + j] = (hat_z[b, i, j] - z[b, i, j]) * inv[7 + j]  # measurement error
+                row[error_at + j] = (hat_z[b, i, j] - z[b, i, j]) * inv[error_at + j]
             for j in range(DOF):
-                row[17 + j] = drift[b, i, j] * inv[17 + j]
+                row[drift_at + j] = drift[b, i, j] * inv[drift_at + j]
             for j in range(STATE_WIDTH):  # leader relative: tx_i - x_0, hat v_i - v_0
-                row[22 + j] = (hat_z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
+                relative = hat_z[b, i, j] - offsets_z[i, j] - leader_z[b, j]
+                row[leader_at + j] = relative * inv[leader_at + j]
             for slot in range(d):
                 nb = neighbours[i, slot]
                 view = heard_z[b, i, nb] if heard else hat_z[b, nb]
@@ -476,26 +500,26 @@ def _observe(
             row[window_start] = 1.0 if window_active[b, i] else 0.0
             row[window_start + 1] = (t % period) / period
             row[window_start + 2] = (step_index[b] - last_broadcast_step[b, i]) * (dt / period)
-            row[window_start + 3] = decay  # trigger_decay follows the window
-            for k in range(3):  # shield_correction follows trigger_decay
-                row[window_start + 4 + k] = correction[b, i, k] * correction_inverse
+            row[decay_at] = decay
+            for k in range(3):
+                row[correction_at + k] = correction[b, i, k] * correction_inverse
             # the constant-velocity predictions hat x + hat v a (a: the broadcast's age, s);
             # the own prediction's error also once per term of s_i (consensus_own_error)
             own_age = (step_index[b] - last_broadcast_step[b, i]) * dt
-            lead = prediction_start + DOF + STATE_WIDTH * d
             count = consensus_count[i]
             for j in range(DOF):
                 predicted = hat_z[b, i, j] + hat_z[b, i, DOF + j] * own_age
                 row[prediction_start + j] = (predicted - z[b, i, j]) * prediction_inverse[j]
-                row[lead + 10 + j] = count * (predicted - z[b, i, j]) * prediction_inverse[j]
+                row[own_error_at + j] = count * (predicted - z[b, i, j]) * prediction_inverse[j]
                 own_rate_error = hat_z[b, i, DOF + j] - z[b, i, DOF + j]
-                row[lead + 15 + j] = count * own_rate_error * inv[12 + j]
+                rate_at = own_error_at + DOF + j  # its scale: measurement_error's rate part
+                row[rate_at] = count * own_rate_error * inv[error_at + DOF + j]
             for slot in range(d):
                 nb = neighbours[i, slot]
                 view = heard_z[b, i, nb] if heard else hat_z[b, nb]
                 sent = heard_step[b, i, nb] if heard else last_broadcast_step[b, nb]
                 age = (step_index[b] - sent) * dt
-                base = prediction_start + DOF + STATE_WIDTH * slot
+                base = neighbour_prediction_at + STATE_WIDTH * slot
                 for j in range(DOF):
                     predicted = view[j] + view[DOF + j] * age - offsets_z[nb, j]
                     relative = (z[b, i, j] - offsets_z[i, j]) - predicted
@@ -503,8 +527,9 @@ def _observe(
                     relative_v = z[b, i, DOF + j] - view[DOF + j]
                     row[base + DOF + j] = relative_v * neighbour_inverse[i, slot, DOF + j]
             for j in range(STATE_WIDTH):  # the true own state against the leader (0 unpinned)
-                row[lead + j] = (z[b, i, j] - offsets_z[i, j] - leader_z[b, j]) * inv[22 + j]
-            row[lead + 20] = threshold * decay  # trigger_threshold
+                relative = z[b, i, j] - offsets_z[i, j] - leader_z[b, j]
+                row[leader_prediction_at + j] = relative * inv[leader_at + j]
+            row[threshold_at] = threshold * decay
 
 
 class ObservationBuilder:
@@ -514,18 +539,10 @@ class ObservationBuilder:
         self.sim = sim
         self.layout = layout
         n = sim.n_agents
-        slots = [layout[name] for name in _OWN_BLOCK]
-        assert [(slot.start, slot.size) for slot in slots] == [
-            (0, 5),
-            (5, 2),
-            (7, 10),
-            (17, 5),
-            (22, 10),
-        ], "the own block must lead the layout in the order _observe writes it"
-        # 1 / scale per entry of the own block; the leader part is zero for unpinned followers.
-        inverse = np.concatenate([np.broadcast_to(1.0 / s.scale, s.shape).ravel() for s in slots])
-        self.own_inverse = np.tile(inverse, (n, 1))
-        self.own_inverse[:, layout["leader_relative"].slice] *= sim.pinning[:, None]
+        self.starts = np.array([layout[name].start for name in _STARTS], dtype=np.int64)
+        # 1 / scale per entry of the layout; the leader part is zero for unpinned followers.
+        self.inverse = np.tile(1.0 / layout.scale, (n, 1))
+        self.inverse[:, layout["leader_relative"].slice] *= sim.pinning[:, None]
         neighbours = sim.graph.neighbours  # (n, d), -1 = padding
         valid = neighbours >= 0
         self.safe_neighbours = np.ascontiguousarray(np.where(valid, neighbours, 0), dtype=np.int64)
@@ -538,21 +555,10 @@ class ObservationBuilder:
         self.obstacle_inverse = 1.0 / layout["obstacles"].scale
         self.mask_start = layout["obstacle_mask"].start
         self.window_start = layout["window"].start
-        assert (
-            layout["trigger_decay"].start == self.window_start + 3
-            and layout["shield_correction"].start == self.window_start + 4
-        ), "trigger_decay and shield_correction must follow the window, as _observe writes them"
         self.age_start = layout["neighbour_age"].start
         self.neighbour_age = np.ascontiguousarray(valid * (sim.dt / sim.config.comms.period))
         self.correction_inverse = 1.0 / float(sim.config.dynamics.u_max)
         self.prediction_start = layout["own_prediction_error"].start
-        after = self.prediction_start + 5 + layout["neighbour_prediction"].size
-        assert (
-            layout["neighbour_prediction"].start == self.prediction_start + 5
-            and layout["leader_prediction"].start == after
-            and layout["consensus_own_error"].start == after + 10
-            and layout["trigger_threshold"].start == after + 20
-        ), "the prediction slots must follow own_prediction_error, as _observe writes them"
         threshold_scale = float(layout["trigger_threshold"].scale[0])
         self.threshold = sim.config.comms.beta2 / sim.threshold_divisor / threshold_scale
         self.consensus_count = np.ascontiguousarray(valid.sum(axis=1) + sim.pinning, dtype=float)
@@ -617,7 +623,8 @@ class ObservationBuilder:
             sim.leader_z,
             sim.drift,
             self.template,
-            self.own_inverse,
+            self.inverse,
+            self.starts,
             self.safe_neighbours,
             self.neighbour_inverse,
             self.neighbour_start,

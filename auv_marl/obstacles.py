@@ -50,7 +50,9 @@ class ObstacleField:
         self.num_envs = num_envs
         m = config.count
         self.centres = np.zeros((num_envs, m, 3))
-        self.drift = np.zeros((num_envs, m, 3))
+        self.constant_velocity = np.zeros((num_envs, m, 3))
+        """The constant part of each obstacle's velocity, (B, m, 3), m/s (the oscillation
+        ``amplitude`` adds the periodic part)."""
         self.amplitude = np.zeros((num_envs, m, 3))
         self.angular_rate = np.ones((num_envs, m))
         self.phase = np.zeros((num_envs, m))
@@ -65,7 +67,7 @@ class ObstacleField:
         field; writes into the arrays from outside are not counted."""
         for k, spec in enumerate(config.obstacles):
             self._set(slice(None), k, spec)
-        self.is_moving = bool(np.any(self.drift) or np.any(self.amplitude))
+        self.is_moving = bool(np.any(self.constant_velocity) or np.any(self.amplitude))
 
     @property
     def count(self) -> int:
@@ -74,7 +76,7 @@ class ObstacleField:
     def _set(self, env: slice | int, k: int, spec: ObstacleSpec) -> None:
         self.version += 1
         self.centres[env, k] = spec.centre
-        self.drift[env, k] = spec.velocity
+        self.constant_velocity[env, k] = spec.velocity
         self.amplitude[env, k] = spec.amplitude
         self.angular_rate[env, k] = 2.0 * np.pi / spec.period
         self.phase[env, k] = spec.phase
@@ -96,7 +98,7 @@ class ObstacleField:
         for env in np.flatnonzero(env_mask).tolist():
             for spec_index, spec in enumerate(random_obstacles(field, trajectory, rngs[env])):
                 self._set(env, first + spec_index, spec)
-        self.is_moving = bool(np.any(self.drift) or np.any(self.amplitude))
+        self.is_moving = bool(np.any(self.constant_velocity) or np.any(self.amplitude))
 
     def state(self, t: np.ndarray) -> ObstacleState:
         """Kinematics at times t (B,), each (B, m, 3)."""
@@ -106,8 +108,9 @@ class ObstacleField:
             return ObstacleState(self.centres, zeros, zeros)
         arg = (self.angular_rate * t + self.phase)[..., None]
         w = self.angular_rate[..., None]
-        positions = self.centres + self.drift * t[..., None] + self.amplitude * np.sin(arg)
-        velocities = self.drift + self.amplitude * w * np.cos(arg)
+        drifted = self.centres + self.constant_velocity * t[..., None]
+        positions = drifted + self.amplitude * np.sin(arg)
+        velocities = self.constant_velocity + self.amplitude * w * np.cos(arg)
         accelerations = -self.amplitude * w * w * np.sin(arg)
         return ObstacleState(positions, velocities, accelerations)
 

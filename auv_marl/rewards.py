@@ -200,7 +200,3 @@ class RewardAccumulator:
             terms[NEIGHBOURS] = terms[TRACKING] @ self._credit.T
             reward += terms[NEIGHBOURS]
         return terms, reward
-
-    def terms(self) -> dict[str, np.ndarray]:
-        """The weighted terms of the decision, name -> (B, n) (all <= 0)."""
-        return dict(zip(TERMS, self.weighted()[0], strict=True))

@@ -54,7 +54,7 @@ def test_the_wheel_has_one_top_level_package(wheel):
     tops = {name.split("/")[0] for name in names if not name.split("/")[0].endswith(".dist-info")}
     assert tops == {"auv_marl"}
     for module in ("baselines/cli.py", "baselines/learned.py", "training/train.py",
-                   "training/configs/ppo.toml", "integrations/rllib.py"):  # fmt: skip
+                   "training/configs/ppo.toml", "integrations/rllib.py", "py.typed"):  # fmt: skip
         assert f"auv_marl/{module}" in names, module
 
 

@@ -78,7 +78,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -405,7 +405,7 @@ def uses_trigger_head(options: ImitationOptions, action_dim: int) -> bool:
 def _mean_action(model: PPO, obs: torch.Tensor) -> torch.Tensor:
     """The policy's mean action (before the action space's clipping), differentiable."""
     policy = model.policy
-    features = policy.extract_features(obs, policy.pi_features_extractor)
+    features = cast(torch.Tensor, policy.extract_features(obs, policy.pi_features_extractor))
     latent_pi = policy.mlp_extractor.forward_actor(features)
     if isinstance(policy, StructuredPolicy):
         return policy.mean(latent_pi)
@@ -600,7 +600,7 @@ def fit_trigger(model: PPO, samples: Samples, options: ImitationOptions) -> dict
             linear.weight[:] = torch.as_tensor(coefficients[:-1].T, dtype=linear.weight.dtype)
             linear.bias[:] = torch.as_tensor(coefficients[-1], dtype=linear.bias.dtype)
     scale = float(options.layout["trigger_threshold"].scale[0])
-    net, column = policy.action_net, trigger_column(policy)
+    net, column = cast(torch.nn.Linear, policy.action_net), trigger_column(policy)
     with torch.no_grad():
         head.log_threshold_weight.fill_(math.log(scale))
         net.weight[5:] = 0.0
@@ -615,7 +615,7 @@ def fit_trigger(model: PPO, samples: Samples, options: ImitationOptions) -> dict
 def _freeze_split(model: PPO) -> None:
     """Zero the gradients of what :func:`fit_linear` solved or left out (Adam then leaves
     those weights where they are)."""
-    net = model.policy.action_net
+    net = cast(torch.nn.Linear, model.policy.action_net)
     x_block, gated, plain = latent_blocks(model.policy)
     if net.weight.grad is not None:
         net.weight.grad[:5, x_block] = 0.0
@@ -673,7 +673,7 @@ def fit(model: PPO, samples: Samples, options: ImitationOptions) -> dict[str, fl
         *policy.action_net.parameters(),
     ]
     if structured:
-        actor += list(policy.mlp_extractor.gate.parameters())
+        actor += list(cast(torch.nn.Module, policy.mlp_extractor.gate).parameters())
     optimiser = torch.optim.Adam(actor, lr=options.learning_rate)
     x, y = torch.as_tensor(samples.observations), torch.as_tensor(samples.labels)
     yaw = torch.as_tensor(samples.yaw)
@@ -690,7 +690,7 @@ def fit(model: PPO, samples: Samples, options: ImitationOptions) -> dict[str, fl
             world = _to_world(_mean_action(model, x[batch]), yaw[batch])
             loss = torch.mean(weights[batch] * box_error(world, y[batch]) ** 2)
             if structured:
-                logit = policy.mlp_extractor.last_gate_logit[:, 0]
+                logit = cast(torch.Tensor, policy.mlp_extractor.last_gate_logit)[:, 0]
                 loss = loss + options.gate_weight * functional.binary_cross_entropy_with_logits(
                     logit, gate_target[batch]
                 )

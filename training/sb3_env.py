@@ -119,7 +119,7 @@ class AUVVecEnv(VecEnv):
     # --------------------------------------------------------------------- step
     def step_async(self, actions: np.ndarray) -> None:
         actions = real_array(actions, "actions").astype(np.float32)
-        expected = (self.num_envs, *self.action_space.shape)
+        expected = (self.num_envs, *(self.action_space.shape or ()))
         if actions.shape != expected:
             raise ActionError(f"actions have shape {actions.shape}: expected {expected}")
         self._actions = actions

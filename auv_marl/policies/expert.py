@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from auv_marl.env import MultiAUVEnv
     from auv_marl.observations import ObservationLayout
 
-__all__ = ["PREDICTIVE_MARGIN", "ExpertPolicy", "rows_from_observations", "rows_from_values"]
+__all__ = ["PREDICTIVE_MARGIN", "ExpertPolicy", "rows_from_values"]
 
 PREDICTIVE_MARGIN = -2.5
 """The broadcast margin of the predictive expert that the reference pipeline imitates and
@@ -107,7 +107,13 @@ def rows_from_values(
     alpha: float,
     hold: HoldModel | None = None,
 ) -> BarrierRows:
-    """:func:`rows_from_observations` from observations already in SI units (``layout.si``)."""
+    """The barrier rows (77) of each agent from its observation in SI units (n, size),
+    ``layout.si(obs)``.
+
+    Positions are relative, so the agent sits at the origin and each obstacle at
+    its observed relative centre; velocities are made absolute with the own velocity.
+    ``hold`` adds the sampled-data condition (:mod:`auv_marl.barrier`).
+    """
     offsets = _offsets(layout)
     rows = empty_rows(values.shape[0], offsets[-1])
     _observed_rows(
@@ -130,22 +136,6 @@ def _offsets(layout: ObservationLayout) -> tuple[int, int, int, int, int]:
         layout["obstacle_mask"].start,
         layout["obstacle_mask"].size,
     )
-
-
-def rows_from_observations(
-    layout: ObservationLayout,
-    obs: np.ndarray,
-    u_max: float,
-    alpha: float,
-    hold: HoldModel | None = None,
-) -> BarrierRows:
-    """The barrier rows (77) of each agent from its observation (n, size).
-
-    Positions are relative, so the agent sits at the origin and each obstacle at
-    its observed relative centre; velocities are made absolute with the own velocity.
-    ``hold`` adds the sampled-data condition (:mod:`auv_marl.barrier`).
-    """
-    return rows_from_values(layout, layout.si(obs), u_max, alpha, hold)
 
 
 @njit

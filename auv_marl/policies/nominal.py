@@ -252,10 +252,6 @@ class NominalIETPolicy:
             float(comms.beta2 / self.threshold_divisor),
         )
 
-    def control(self, obs: np.ndarray) -> np.ndarray:
-        """Unsaturated (27) from stacked observations (..., size) -> (..., 5)."""
-        return self.control_and_trigger(obs)[0]
-
     def control_and_trigger(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(27) and whether the trigger (28) fires, from observations (..., size).
 
