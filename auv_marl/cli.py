@@ -7,6 +7,8 @@
     auv-marl check-stability --scenario NAME   Theorem 1's sufficient conditions
     auv-marl benchmark --suite quick|full      policies x scenarios x seeds (baselines/)
     auv-marl study realism --out DIR           the expert beyond the paper (docs/realism.md)
+    auv-marl study threshold-floor --out DIR   a floor under the trigger's threshold
+                                               (docs/reproduction.md)
 
 argparse (standard library) is enough for a few flat sub-commands.
 """
@@ -143,6 +145,7 @@ def _reproduce(
 
 
 def _study(
+    name: str,
     out: Path,
     seeds: int,
     axes: list[str] | None,
@@ -150,14 +153,27 @@ def _study(
     overwrite: bool,
     command: str,
 ) -> int:
-    from auv_marl import realism
+    from auv_marl import realism, threshold_floor
 
+    if seeds < 1:
+        raise ValueError(f"--seeds {seeds} is invalid: expected an integer >= 1")
+    if name == "threshold-floor":
+        if axes:
+            raise ValueError(f"--axes {axes}: only the realism study has axes")
+        floors = {"study": name, "floors": list(threshold_floor.FLOORS)}
+        with RunFolder(
+            out, command, overwrite=overwrite, seeds=list(range(seeds)), settings=floors
+        ) as folder:
+            rows = threshold_floor.run_study(seeds=seeds, progress=progress)
+            written = threshold_floor.write(rows, out)
+            folder.record(written)
+            print(threshold_floor.markdown(rows))
+        print(f"wrote {len(written)} files to {out}/")
+        return 0
     chosen = tuple(axes) if axes else realism.AXES
     unknown = sorted(set(chosen) - set(realism.AXES))
     if unknown:
         raise ValueError(f"--axes {unknown} are unknown: expected some of {list(realism.AXES)}")
-    if seeds < 1:
-        raise ValueError(f"--seeds {seeds} is invalid: expected an integer >= 1")
     settings = {"study": "realism", "axes": list(chosen)}
     with RunFolder(
         out, command, overwrite=overwrite, seeds=list(range(seeds)), settings=settings
@@ -186,6 +202,11 @@ def _check_stability(scenario: str, gain: list[float] | None) -> int:
         uncovered.append("a current (a disturbance with f(0, 0) != 0, against Assumption 2)")
     if config.dynamics.model == "full":
         uncovered.append("the full vehicle (its residual is not Assumption 2's Lipschitz f)")
+    if config.comms.threshold_floor > 0:
+        uncovered.append(
+            "a threshold floor (epsilon > 0: the theorem's V -> 0 needs the threshold to "
+            "decay; with a floor the error is only kept of order sqrt(epsilon))"
+        )
     if uncovered:
         print("not covered by the theorem, so the conditions above say nothing of it: "
               + "; ".join(uncovered))  # fmt: skip
@@ -234,9 +255,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     study = sub.add_parser(
         "study",
         formatter_class=HelpFormatter,
-        help="a study beyond the paper: realism (acoustic channel, currents, full vehicle)",
+        help="a study beyond the paper: realism (acoustic channel, currents, full vehicle) or "
+        "threshold-floor (the trigger with a floor epsilon)",
     )
-    study.add_argument("name", choices=["realism"], help="the study (docs/realism.md)")
+    study.add_argument(
+        "name",
+        choices=["realism", "threshold-floor"],
+        help="the study (docs/realism.md, docs/reproduction.md)",
+    )
     study.add_argument("--out", type=Path, required=True, help="output folder")
     study.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1 per variant")
     study.add_argument(
@@ -281,7 +307,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         if args.command == "study":
             return _study(
-                args.out, args.seeds, args.axes, not args.no_progress, args.overwrite, command
+                args.name,
+                args.out,
+                args.seeds,
+                args.axes,
+                not args.no_progress,
+                args.overwrite,
+                command,
             )
         if args.command == "check-stability":
             return _check_stability(args.scenario, args.gain)

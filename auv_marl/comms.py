@@ -17,8 +17,9 @@ e_v = hat v_i - v_i(t), and formation offsets delta (zero in the paper)::
     Theta_i = || sum_j a_ij (tx_i - tx_j) + c_i (tx_i - x_0(t)) ||^2
             + || sum_j a_ij (hat v_i - hat v_j) + c_i (hat v_i - v_0(t)) ||^2,
             tx = hat x - delta
-    g_i = ||e_x||^2 + ||e_v||^2 - beta_1 Theta_i - (beta_2 / divisor) exp(-sigma t)
+    g_i = ||e_x||^2 + ||e_v||^2 - beta_1 Theta_i - (beta_2 / divisor) exp(-sigma t) - epsilon
 
+with epsilon = ``CommsConfig.threshold_floor`` (0, the paper's trigger, by default).
 Follower i broadcasts when g_i > 0 inside an active window, and at every window
 start kT (``force_window_start``).
 
@@ -216,7 +217,7 @@ def trigger_terms(
 
     Args:
         beta1: beta_1.
-        threshold: (B,) (beta_2 / divisor) exp(-sigma t).
+        threshold: (B,) (beta_2 / divisor) exp(-sigma t) + epsilon.
         z: (B, n, 10) current states [x, v].
         hat_z: (B, n, 10) latest broadcasts (before this instant's events).
         offsets_z: (n, 10) [delta, 0].

@@ -704,6 +704,14 @@ class CommsConfig:
     """Threshold decay rate sigma of (28), 1/s. Paper: 0.1."""
     threshold_divisor: float | None = None
     """Divisor of beta_2 in (28); None means n (the number of followers, literal reading)."""
+    threshold_floor: float = 0.0
+    """epsilon, added to the threshold of (28): (beta_2 / divisor) exp(-sigma t) + epsilon,
+    (m^2 + (m/s)^2). 0 (the paper's trigger) lets the threshold decay to nothing, so the
+    broadcasts return to nearly every step late in a run; epsilon > 0 is the mixed trigger
+    of the event-triggered literature, which bounds the long-run broadcast rate at the
+    cost of a consensus error of order sqrt(epsilon) (docs/reproduction.md, "A floor under
+    the threshold"). Acts in modes "event" and "learned" (the trigger's); refused in the
+    others."""
     periodic_interval: int = 10
     """Broadcast interval of mode "periodic", physics steps, counted from each window start."""
     force_window_start: bool = True
@@ -731,6 +739,17 @@ class CommsConfig:
         _set_number(self, "sigma", 0.0, RATE_LIMIT, unit="1/s")
         if self.threshold_divisor is not None:
             _set_number(self, "threshold_divisor", 1e-9, 1e9)
+        if _set_number(self, "threshold_floor", 0.0, WEIGHT_LIMIT) > 0 and self.mode not in (
+            "event",
+            "learned",
+        ):
+            _fail(
+                "CommsConfig",
+                "threshold_floor",
+                self.threshold_floor,
+                f'0 with mode = {self.mode!r} (it acts on the trigger (28) of modes "event" '
+                'and "learned" only)',
+            )
         _set_count(self, "periodic_interval", 1, COUNT_LIMIT)
         _set_number(self, "near_obstacle_radius", 0.0, LENGTH_LIMIT, unit="m")
         for name in ("force_window_start", "near_obstacle_braking"):

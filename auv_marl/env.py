@@ -378,6 +378,18 @@ class MultiAUVEnv(ParallelEnv):
         (a probe sees the input that is applied, also inside a decision interval)."""
         self._action_filters.append(action_filter)
 
+    def remove_action_filter(self, action_filter: ActionFilter) -> None:
+        """Stop running ``action_filter`` (one added by :meth:`add_action_filter`).
+
+        Raises:
+            ValueError: a filter that was not added.
+        """
+        for k, added in enumerate(self._action_filters):
+            if added is action_filter:
+                del self._action_filters[k]
+                return
+        raise ValueError(f"action_filter = {action_filter!r} was not added to this env")
+
     # ------------------------------------------------------------------ shield
     @property
     def shield_stage(self) -> Shield | None:

@@ -17,6 +17,7 @@ __all__ = [
     "avoidance_intervals",
     "broadcast_rate",
     "communication_reduction",
+    "consensus_loss",
     "error_at",
     "first_time_below",
     "min_clearance",
@@ -146,3 +147,41 @@ def recovery_time(
     k = int(np.searchsorted(times, end))
     back = np.flatnonzero(error[k:] <= reference[k:] + tolerance)
     return float(times[k + back[0]] - end) if back.size else float("nan")
+
+
+def consensus_loss(
+    times: np.ndarray,
+    error: np.ndarray,
+    start: float,
+    end: float,
+    tolerance: float,
+    reference: np.ndarray | None = None,
+) -> tuple[float, float, float, float]:
+    """How long and how far consensus is lost around an avoidance [start, end].
+
+    The loss is the union of the spells with the team error more than ``tolerance``
+    above ``reference`` (a run without obstacles, same seed and controller, so that the
+    initial consensus transient is not counted; zero if None) that overlap [start, end].
+
+    Args:
+        times: (T,) s.  error, reference: (T,) team consensus errors, m.
+        start, end: the avoidance, s.  tolerance: m, > 0.
+    Returns:
+        (duration s, peak m, first s, last s): the spells' total length (0 if none), the
+        largest error over them (over [start, end] if none), and where they begin and
+        end (nan if none).
+    """
+    if not tolerance > 0:
+        raise ValueError(f"tolerance = {tolerance!r} is invalid: expected > 0 m")
+    above = error > (0.0 if reference is None else reference) + tolerance
+    inside = (times >= start - 1e-9) & (times <= end + 1e-9)
+    # label the spells of consecutive samples above the tolerance
+    starts = np.flatnonzero(above & ~np.concatenate([[False], above[:-1]]))
+    stops = np.flatnonzero(above & ~np.concatenate([above[1:], [False]]))
+    chosen = [(a, b) for a, b in zip(starts, stops, strict=True) if inside[a : b + 1].any()]
+    if not chosen:
+        peak = float(error[inside].max()) if inside.any() else float("nan")
+        return 0.0, peak, float("nan"), float("nan")
+    duration = float(sum(times[b] - times[a] for a, b in chosen))
+    peak = float(max(error[a : b + 1].max() for a, b in chosen))
+    return duration, peak, float(times[chosen[0][0]]), float(times[chosen[-1][1]])

@@ -47,8 +47,9 @@ leader_prediction      10         [x_i - delta_i - x_0(t), v_i - v_0(t)] if pinn
 consensus_own_error    10         (number of in-neighbours + c_i) [hat x_i + hat v_i a_i
                                   - x_i, hat v_i - v_i]: the own prediction error, counted
                                   once per consensus term it enters
-trigger_threshold      1          (beta_2 / divisor) exp(-sigma t), the trigger's (28) own
-                                  threshold (m^2 + (m/s)^2; scaled by p^2)
+trigger_threshold      1          (beta_2 / divisor) exp(-sigma t) + epsilon, the trigger's
+                                  (28) own threshold (m^2 + (m/s)^2; scaled by p^2;
+                                  epsilon: ``CommsConfig.threshold_floor``, 0 by default)
 =====================  =========  ==========================================================
 
 Version 4 (:data:`OBSERVATION_VERSION`) against 3: ``trigger_threshold``. v3's
@@ -407,6 +408,7 @@ def _observe(
     prediction_inverse: np.ndarray,
     consensus_count: np.ndarray,
     threshold: float,
+    threshold_floor: float,
     out: np.ndarray,
 ) -> None:
     """Write every follower's observation (the module's layout) into out (B, n, size).
@@ -437,8 +439,8 @@ def _observe(
             ``neighbour_inverse``, the leader and own-error slots the ``leader_relative``
             and ``measurement_error`` parts of ``inverse``).
         consensus_count: (n,) sum_j a_ij + c_i, the own state's weight in the sum s_i.
-        threshold: (beta_2 / divisor) / its scale: ``trigger_threshold`` (after
-            ``consensus_own_error``) is it times exp(-sigma t).
+        threshold, threshold_floor: (beta_2 / divisor) and epsilon over the
+            ``trigger_threshold`` scale: that entry is threshold exp(-sigma t) + floor.
     """
     B, n = z.shape[0], z.shape[1]
     velocity_at, attitude_at, error_at, drift_at, leader_at = starts[0:5]
@@ -529,7 +531,7 @@ def _observe(
             for j in range(STATE_WIDTH):  # the true own state against the leader (0 unpinned)
                 relative = z[b, i, j] - offsets_z[i, j] - leader_z[b, j]
                 row[leader_prediction_at + j] = relative * inv[leader_at + j]
-            row[threshold_at] = threshold * decay
+            row[threshold_at] = threshold * decay + threshold_floor
 
 
 class ObservationBuilder:
@@ -561,6 +563,7 @@ class ObservationBuilder:
         self.prediction_start = layout["own_prediction_error"].start
         threshold_scale = float(layout["trigger_threshold"].scale[0])
         self.threshold = sim.config.comms.beta2 / sim.threshold_divisor / threshold_scale
+        self.threshold_floor = sim.config.comms.threshold_floor / threshold_scale
         self.consensus_count = np.ascontiguousarray(valid.sum(axis=1) + sim.pinning, dtype=float)
         self.prediction_inverse = 1.0 / layout.position_scale
         self._no_correction = np.zeros((sim.num_envs, n, 3))
@@ -652,6 +655,7 @@ class ObservationBuilder:
             self.prediction_inverse,
             self.consensus_count,
             self.threshold,
+            self.threshold_floor,
             out,
         )
         return out

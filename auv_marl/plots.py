@@ -19,6 +19,7 @@ __all__ = [
     "plot_rates",
     "plot_trajectories_3d",
     "plot_trigger",
+    "plot_trigger_timeline",
     "save_run_figures",
     "trajectories_figure",
 ]
@@ -164,7 +165,8 @@ def save_run_figures(
 
 def plot_trigger(run: Run, beta1: float, path: Path, until: float | None = None) -> Path:
     """Per follower: the measurement error ||e_i||^2 against the trigger's bound
-    beta_1 Theta_i + (beta_2 / n) exp(-sigma t) of (28), with the broadcast instants."""
+    beta_1 Theta_i + (beta_2 / divisor) exp(-sigma t) + epsilon of (28), with the broadcast
+    instants."""
     n = run.states.shape[1]
     last = len(run.times) if until is None else int(np.searchsorted(run.times, until + 1e-9))
     t = run.times[:last]
@@ -174,7 +176,7 @@ def plot_trigger(run: Run, beta1: float, path: Path, until: float | None = None)
         error = run.trigger_error_sq[:last, i]
         bound = beta1 * run.trigger_theta[:last, i] + run.trigger_threshold[:last, i]
         ax.semilogy(t, np.maximum(error, 1e-12), lw=0.7, label="||e||^2 (measurement error)")
-        ax.semilogy(t, bound, "k", lw=1.0, label="beta_1 Theta + beta_2/n exp(-sigma t)")
+        ax.semilogy(t, bound, "k", lw=1.0, label="beta_1 Theta + threshold")
         fired = t[run.triggered[:last, i]]
         ax.plot(
             fired,
@@ -208,5 +210,44 @@ def plot_obstacle_distances(run: Run, path: Path) -> Path:
     axes[0].legend(ncol=n + 1, fontsize=8, loc="upper right")
     axes[0].set_title("Distance to obstacle centres")
     axes[-1].set_xlabel("t (s)")
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_trigger_timeline(timelines: dict[str, Any], dt: float, path: Path) -> Path:
+    """The trigger over time from :func:`auv_marl.reproduction.timeline`'s figures of the
+    nominal and the CBF-QP runs: broadcasts per AUV per second in each bin (all, and the
+    forced window-start samples), and the nominal run's shortest triggered gap per bin
+    beside the paper's lower bound and the physics step."""
+    figure = Figure(figsize=(10, 6.5))
+    top, bottom = figure.subplots(2, 1, sharex=True)
+    for name, style in (("nominal", "tab:blue"), ("cbf", "tab:orange")):
+        bins = timelines[name]["bins"]
+        edges = np.asarray(bins["edges"])
+        label = "nominal (no obstacles)" if name == "nominal" else "CBF-QP (paper's obstacles)"
+        top.stairs(bins["rate"], edges, baseline=None, color=style, lw=1.6, label=f"{label}: all")
+        top.stairs(bins["triggered_rate"], edges, baseline=None, color=style, lw=1.0, ls="--",
+                   label=f"{label}: triggered")  # fmt: skip
+    forced = timelines["nominal"]["bins"]["forced_rate"]
+    top.stairs(forced, edges, baseline=None, color="k", lw=1.0, ls=":",
+               label="forced window-start samples (both)")  # fmt: skip
+    top.set_yscale("log")
+    top.set_ylabel("broadcasts / AUV / s")
+    top.grid(alpha=0.3, which="both")
+    top.legend(fontsize=8)
+    top.set_title("The trigger (28) over the run: beta_2 / n exp(-sigma t) decays by e^-12")
+    nominal = timelines["nominal"]["bins"]
+    gap = np.asarray(nominal["min_triggered_gap"], dtype=float)
+    bound = np.asarray(nominal["min_bound"], dtype=float)
+    bottom.stairs(gap, edges, baseline=None, color="tab:blue", lw=1.6,
+                  label="shortest triggered gap (nominal)")  # fmt: skip
+    bottom.stairs(bound, edges, baseline=None, color="tab:green", lw=1.6,
+                  label="paper's lower bound (smallest in the bin)")  # fmt: skip
+    bottom.axhline(dt, color="tab:red", ls="--", lw=1.0, label=f"physics step h = {dt:g} s")
+    bottom.set_yscale("log")
+    bottom.set_ylabel("inter-event time (s)")
+    bottom.set_xlabel("t (s)")
+    bottom.grid(alpha=0.3, which="both")
+    bottom.legend(fontsize=8)
     figure.tight_layout()
     return _save(figure, path)

@@ -7,10 +7,12 @@ every run):
 2. the CBF-QP controller (the expert: (27) filtered by (75)-(78)), 120 s, the paper's
    five obstacles (scenario ``paper``);
 3. the same expert without obstacles, 120 s: the reference against which the
-   recovery of consensus after each avoidance is judged.
+   recovery of consensus after each avoidance is judged;
+4. the nominal controller over the CBF-QP run's 120 s, no obstacles: the trigger over
+   the whole run (:mod:`auv_marl.trigger_timeline`).
 
-It writes the figures (``nominal/`` and ``cbf/``), ``results.md`` (the table beside the
-paper's numbers) and ``results.json``. :func:`sensitivity` reruns both experiments
+It writes the figures (``nominal/``, ``cbf/`` and ``timeline.png``), ``results.md`` (the
+tables beside the paper's numbers) and ``results.json``. :func:`sensitivity` reruns both experiments
 under other interpretation choices (topology, trigger threshold, residual f,
 saturation before the filter) for ``docs/reproduction.md``.
 """
@@ -33,10 +35,13 @@ import auv_marl
 from auv_marl import jsonio
 from auv_marl.config import EnvConfig, ObstacleConfig, TopologyConfig
 from auv_marl.env import MultiAUVEnv
-from auv_marl.metrics import avoidance_intervals, recovery_time
+from auv_marl.metrics import avoidance_intervals, consensus_loss, recovery_time
 from auv_marl.policies import ExpertPolicy, NominalIETPolicy
+from auv_marl.policies.nominal import PAPER_GAIN
 from auv_marl.rollout import Policy, Run, rollout
 from auv_marl.runs import atomic_write_text
+from auv_marl.topology import build_graph
+from auv_marl.trigger_timeline import BroadcastBins, broadcast_bins, inter_events, reduction
 
 __all__ = [
     "PAPER",
@@ -63,6 +68,11 @@ NEAR = 5.0
 """An avoidance lasts while some AUV is within this many metres of an obstacle's D_s."""
 RECOVERY_TOLERANCE = 0.5
 """Recovered: the team error is back within this many metres of the obstacle-free run's."""
+LOSS_TOLERANCE = 1.0
+"""Consensus is lost while the team error is more than this many metres above the
+obstacle-free run's (the 1 m of ``settling_time_1m``)."""
+BIN_WIDTH = 10.0
+"""Width of the trigger timeline's bins, s."""
 
 
 @dataclass
@@ -75,6 +85,8 @@ class Reproduction:
     nominal_config: EnvConfig
     cbf_config: EnvConfig
     obstacle_positions: np.ndarray
+    nominal_long: Run
+    """The nominal controller over the CBF-QP run's duration, no obstacles."""
 
 
 @contextmanager
@@ -94,6 +106,10 @@ def _progress(total: int, enabled: bool) -> Iterator[Callable[[Policy], Policy]]
 
 def _expert_free(config: EnvConfig) -> EnvConfig:
     return dataclasses.replace(config, obstacles=ObstacleConfig())
+
+
+def _long(nominal: EnvConfig, cbf: EnvConfig) -> EnvConfig:
+    return dataclasses.replace(nominal, max_time=cbf.max_time)
 
 
 def _warm_up(config: EnvConfig, make_policy: Callable[[MultiAUVEnv], Policy], shield: bool) -> None:
@@ -127,7 +143,12 @@ def run_experiments(
     """
     nominal_config = nominal_config or auv_marl.scenarios.make("paper_nominal")
     cbf_config = cbf_config or auv_marl.scenarios.make("paper")
-    total = nominal_config.steps_per_episode + 2 * cbf_config.steps_per_episode
+    long_config = _long(nominal_config, cbf_config)
+    total = (
+        nominal_config.steps_per_episode
+        + 2 * cbf_config.steps_per_episode
+        + long_config.steps_per_episode
+    )
     if progress:  # the first steps compile the kernels: no bar (its ETA would be hours)
         print(
             "compiling the numerical kernels (the first use on a machine takes 10-30 s; "
@@ -144,12 +165,69 @@ def run_experiments(
         cbf = rollout(env, counted(cbf_policy(env)), seed=seed)
         env = auv_marl.parallel_env(config=_expert_free(cbf_config), shield=shield)
         reference = rollout(env, counted(cbf_policy(env)), seed=seed)
-    return Reproduction(nominal, cbf, reference, nominal_config, cbf_config, obstacles)
+        env = auv_marl.parallel_env(config=long_config)
+        nominal_long = rollout(env, counted(NominalIETPolicy(env)), seed=seed)
+    return Reproduction(
+        nominal, cbf, reference, nominal_config, cbf_config, obstacles, nominal_long
+    )
 
 
-def _counts_at(run: Run, t: float) -> list[int]:
+def _counts_at(run: Run, t: float, forced: bool = False) -> list[int]:
+    """Broadcasts (or forced ones) over [0, t], the sample at exactly t included."""
     k = min(int(np.searchsorted(run.times, t - 1e-9)), len(run.times) - 1)
-    return [int(c) for c in run.trigger_counts[k]]
+    return [int(c) for c in (run.forced_counts if forced else run.trigger_counts)[k]]
+
+
+def _counts_before(run: Run, t: float) -> list[int]:
+    """Broadcasts over [0, t)."""
+    return [int(c) for c in run.triggered[run.times < t - 1e-9].sum(axis=0)]
+
+
+def _bins_figures(bins: BroadcastBins) -> dict[str, Any]:
+    span = np.diff(bins.edges)
+    return {
+        "edges": bins.edges.tolist(),
+        "rate": bins.rate.tolist(),
+        "forced_rate": (bins.forced.mean(axis=1) / span).tolist(),
+        "triggered_rate": (bins.triggered.mean(axis=1) / span).tolist(),
+        "forced": bins.forced.tolist(),
+        "triggered": bins.triggered.tolist(),
+        "at_end": (bins.at_end_forced + bins.at_end_triggered).tolist(),
+        "min_gap": bins.min_gap.tolist(),
+        "min_triggered_gap": bins.min_triggered_gap.tolist(),
+        "min_bound": bins.min_bound.tolist(),
+    }
+
+
+def timeline(run: Run, config: EnvConfig, bounded: bool) -> dict[str, Any]:
+    """The trigger over ``run`` (:mod:`auv_marl.trigger_timeline`): 10 s bins, the
+    reductions at 40 s and over the run, and (``bounded``: a run of the nominal (27), to
+    which the paper's bound applies) the inter-event bound and how often it held."""
+    graph = build_graph(config.topology, config.n_agents)
+    events = inter_events(run, graph.laplacian, graph.pinning, PAPER_GAIN, config.comms.beta1)
+    if not bounded:
+        events = dataclasses.replace(events, bound=np.full_like(events.bound, np.nan))
+    bins = broadcast_bins(run, events, BIN_WIDTH)
+    triggered = ~events.forced
+    one_step = triggered & (events.gap <= run.dt + 1e-9)
+    late = (run.times >= run.duration - 40.0 - 1e-9) & (run.times < run.duration - 1e-9)
+    figures: dict[str, Any] = {
+        "bins": _bins_figures(bins),
+        "duration": run.duration,
+        "reduction_40s": reduction(run, min(40.0, run.duration)),
+        "reduction_all": reduction(run),
+        "rate_all": float(run.trigger_counts[-1].mean() / run.duration),
+        "rate_first_40s": float(np.mean(_counts_at(run, min(40.0, run.duration))) / 40.0),
+        "steps_with_a_broadcast_last_40s": int(run.triggered[late].any(axis=1).sum()),
+        "steps_last_40s": int(late.sum()),
+        "first_one_step_gap": float(events.time[one_step].min()) if one_step.any() else None,
+        "triggered_gaps": int(triggered.sum()),
+    }
+    if bounded:
+        held = triggered & ~np.isnan(events.bound)
+        figures["bound_held"] = int((events.gap[held] >= events.bound[held] - 1e-12).sum())
+        figures["bound_checked"] = int(held.sum())
+    return figures
 
 
 def _window_max(run: Run, start: float, end: float) -> float:
@@ -167,11 +245,16 @@ def results(reproduction: Reproduction) -> dict[str, Any]:
     every_step = horizon / dt
     error = cbf.position_errors.max(axis=1)
     free = reference.position_errors.max(axis=1)
+    team_speed = np.linalg.norm(cbf.rates[..., :3], axis=-1).mean(axis=1)  # (T,)
     avoidances = []
     intervals = avoidance_intervals(cbf.times, cbf.obstacle_distances, cbf.safety_distances, NEAR)
     for k, (start, end, obstacles) in enumerate(intervals):
         recovery = recovery_time(cbf.times, error, free, end, RECOVERY_TOLERANCE)
         next_start = intervals[k + 1][0] if k + 1 < len(intervals) else math.inf
+        lost, peak, lost_from, lost_until = consensus_loss(
+            cbf.times, error, start, end, LOSS_TOLERANCE, free
+        )
+        during = (cbf.times >= start - 1e-9) & (cbf.times <= end + 1e-9)
         avoidances.append(
             {
                 "obstacles": [o + 1 for o in obstacles],
@@ -179,6 +262,11 @@ def results(reproduction: Reproduction) -> dict[str, Any]:
                 "end": end,
                 "recovery_time": recovery,
                 "interrupted": bool(math.isnan(recovery) or end + recovery > next_start),
+                "loss_duration": lost,
+                "loss_peak": peak,
+                "loss_start": lost_from,
+                "loss_end": lost_until,
+                "min_team_speed": float(team_speed[during].min()),
             }
         )
     comms = reproduction.nominal_config.comms
@@ -187,7 +275,11 @@ def results(reproduction: Reproduction) -> dict[str, Any]:
     return {
         "horizon": horizon,
         "nominal_counts_40s": nominal_counts,
+        "nominal_counts_before_40s": _counts_before(nominal, horizon),
+        "nominal_forced_40s": _counts_at(nominal, horizon, forced=True),
         "cbf_counts_40s": cbf_counts,
+        "cbf_counts_before_40s": _counts_before(cbf, horizon),
+        "cbf_forced_40s": _counts_at(cbf, horizon, forced=True),
         "cbf_counts_end": [int(c) for c in cbf.trigger_counts[-1]],
         "nominal_reduction": [1.0 - c / every_step for c in nominal_counts],
         "cbf_reduction_40s": [1.0 - c / every_step for c in cbf_counts],
@@ -199,12 +291,17 @@ def results(reproduction: Reproduction) -> dict[str, Any]:
         "nominal_error_after_convergence": _window_max(nominal, convergence_start, horizon),
         "nominal_error_bound": math.sqrt(
             comms.beta2 / divisor * math.exp(-comms.sigma * convergence_start)
+            + comms.threshold_floor
         ),
         "nominal_error_end": float(nominal.position_errors[-1].max()),
         "cbf_error_end": float(error[-1]),
         "reference_error_end": float(free[-1]),
         "nominal_min_inter_event_time": float(nominal.min_inter_event_time.min()),
         "cbf_min_inter_event_time": float(cbf.min_inter_event_time.min()),
+        "timeline": {
+            "nominal": timeline(reproduction.nominal_long, reproduction.nominal_config, True),
+            "cbf": timeline(cbf, reproduction.cbf_config, False),
+        },
     }
 
 
@@ -212,28 +309,59 @@ def _counts(values: list[int]) -> str:
     return " ".join(str(v) for v in values)
 
 
+def _seconds(value: float | None) -> str:
+    return "-" if value is None or math.isnan(value) else f"{value:.2f}"
+
+
 def markdown_table(figures: dict[str, Any]) -> str:
-    """The results table beside the paper's numbers (markdown)."""
+    """The results table beside the paper's numbers, and the trigger over time (markdown)."""
     p = PAPER
     nominal_reduction = float(np.mean(figures["nominal_reduction"]))
+    horizon = figures["horizon"]
+    long, cbf_line = figures["timeline"]["nominal"], figures["timeline"]["cbf"]
+    duration = long["duration"]
     rows = [
         (
-            "trigger counts at 40 s, nominal (AUV 1-5)",
+            f"broadcasts per AUV over [0, {horizon:g}] s, nominal (AUV 1-5)",
             _counts(p["nominal_counts_40s"]),
-            _counts(figures["nominal_counts_40s"]),
+            _counts(figures["nominal_counts_40s"])
+            + f" (over [0, {horizon:g}) s: {_counts(figures['nominal_counts_before_40s'])})",
         ),
         (
-            "trigger counts at 40 s, CBF-QP",
+            "of which forced window-start samples kT",
+            "not stated",
+            _counts(figures["nominal_forced_40s"]),
+        ),
+        (
+            f"broadcasts per AUV over [0, {horizon:g}] s, CBF-QP",
             _counts(p["cbf_counts_40s"]),
-            _counts(figures["cbf_counts_40s"]),
+            _counts(figures["cbf_counts_40s"])
+            + f" (over [0, {horizon:g}) s: {_counts(figures['cbf_counts_before_40s'])})",
         ),
         (
-            "communication reduction vs every-step broadcast, nominal (mean)",
+            f"communication reduction vs every-step broadcast at {horizon:g} s, nominal (mean)",
             f"{100 * p['communication_reduction']:.1f} %",
             f"{100 * nominal_reduction:.1f} %",
         ),
         (
-            "increase of the counts with the QP (at 40 s)",
+            f"the same over {duration:g} s: nominal (no obstacles) / CBF-QP",
+            "not stated",
+            f"{100 * long['reduction_all']:.1f} % / {100 * cbf_line['reduction_all']:.1f} %",
+        ),
+        (
+            f"broadcasts per AUV per s over the first {horizon:g} s / over {duration:g} s: "
+            "nominal; CBF-QP",
+            "not stated",
+            f"{long['rate_first_40s']:.2f} / {long['rate_all']:.2f}; "
+            f"{cbf_line['rate_first_40s']:.2f} / {cbf_line['rate_all']:.2f}",
+        ),
+        (
+            f"physics steps with a broadcast over the last 40 s of {duration:g}, nominal",
+            "not stated",
+            f"{long['steps_with_a_broadcast_last_40s']} of {long['steps_last_40s']}",
+        ),
+        (
+            f"increase of the counts with the QP (at {horizon:g} s)",
             f"+{100 * p['cbf_increase_stated']:.1f} % stated (+"
             f"{100 * p['cbf_increase_from_counts']:.1f} % from its counts)",
             f"{100 * figures['cbf_increase']:+.1f} %",
@@ -245,26 +373,49 @@ def markdown_table(figures: dict[str, Any]) -> str:
             + (" (COLLISION)" if figures["collided"] else ""),
         ),
         (
-            "recovery of consensus after an avoidance",
-            "about 4 s",
+            "recovery after an avoidance (back within 0.5 m of the obstacle-free run)",
+            "about 4 s (undefined)",
             ", ".join(_recovery(a) for a in figures["avoidances"]) or "no avoidance",
         ),
         (
-            "consensus error after convergence, nominal (max over the last 10 s)",
+            f"consensus lost around an avoidance (team error > {LOSS_TOLERANCE:g} m above the "
+            "obstacle-free run's): time, peak error",
             "not stated",
-            f"{figures['nominal_error_after_convergence']:.3f} m "
-            f"(bound {figures['nominal_error_bound']:.2f} m)",
+            ", ".join(_loss(a) for a in figures["avoidances"]) or "no avoidance",
         ),
         (
-            "consensus error at 120 s, CBF-QP (obstacle-free run)",
+            "slowest mean team speed during an avoidance",
+            "not stated",
+            ", ".join(
+                f"obstacle {'+'.join(str(o) for o in a['obstacles'])}: "
+                f"{a['min_team_speed']:.1f} m/s"
+                for a in figures["avoidances"]
+            )
+            or "no avoidance",
+        ),
+        (
+            f"consensus error after convergence, nominal (max over the last 10 s of {horizon:g})",
+            "not stated",
+            f"{figures['nominal_error_after_convergence']:.3f} m "
+            f"(sampling bound {figures['nominal_error_bound']:.2f} m)",
+        ),
+        (
+            f"consensus error at {duration:g} s, CBF-QP (obstacle-free run)",
             "not stated",
             f"{figures['cbf_error_end']:.3f} m ({figures['reference_error_end']:.3f} m)",
         ),
         (
-            "shortest inter-event time, nominal / CBF-QP",
+            f"shortest inter-event time, nominal over {horizon:g} s / CBF-QP over {duration:g} s",
             "> 0 (no Zeno)",
             f"{figures['nominal_min_inter_event_time']:.2f} s / "
             f"{figures['cbf_min_inter_event_time']:.2f} s",
+        ),
+        (
+            f"the paper's inter-event lower bound, nominal over {duration:g} s",
+            "positive (not evaluated)",
+            f"held for {long['bound_held']} of {long['bound_checked']} triggered gaps; it "
+            f"falls to {_seconds(long['bins']['min_bound'][-1])} s in the last bin, and the "
+            f"first one-step gap (0.01 s) is at {_seconds(long['first_one_step_gap'])} s",
         ),
     ]
     lines = ["| quantity | paper | auv-marl |", "| --- | --- | --- |"]
@@ -279,7 +430,51 @@ def markdown_table(figures: dict[str, Any]) -> str:
         f"| {i + 1} | " + " | ".join(f"{d:.3f}" for d in row) + " |"
         for i, row in enumerate(distances)
     ]
+    lines += ["", timeline_table(figures["timeline"])]
+    return "\n".join(lines)
+
+
+def timeline_table(timelines: dict[str, Any]) -> str:
+    """The trigger over time, in bins (markdown): broadcasts per AUV per second, forced +
+    triggered, the shortest gap and (nominal) the paper's bound."""
+    nominal, cbf = timelines["nominal"]["bins"], timelines["cbf"]["bins"]
+    lines = [
+        "Broadcasts per AUV per second in each bin (forced window-start samples + triggered), "
+        "the shortest gap between two broadcasts of an AUV ending in the bin (any kind), and, "
+        "for the nominal controller, the shortest triggered gap beside the smallest lower "
+        "bound of Theorem 1 over those gaps:",
+        "",
+        "| bin (s) | nominal: rate (forced + triggered) | shortest gap (s) | shortest triggered "
+        "gap (s) | paper's bound (s) | CBF-QP: rate (forced + triggered) | shortest gap (s) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    edges = nominal["edges"]
+    for k in range(len(edges) - 1):
+        lines.append(
+            f"| {edges[k]:g}-{edges[k + 1]:g} "
+            f"| {nominal['rate'][k]:.2f} ({nominal['forced_rate'][k]:.2f} + "
+            f"{nominal['triggered_rate'][k]:.2f}) | {_seconds(nominal['min_gap'][k])} "
+            f"| {_seconds(nominal['min_triggered_gap'][k])} "
+            f"| {_bound(nominal['min_bound'][k])} "
+            f"| {cbf['rate'][k]:.2f} ({cbf['forced_rate'][k]:.2f} + "
+            f"{cbf['triggered_rate'][k]:.2f}) | {_seconds(cbf['min_gap'][k])} |"
+        )
     return "\n".join(lines) + "\n"
+
+
+def _bound(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value:.4f}"
+
+
+def _loss(avoidance: dict[str, Any]) -> str:
+    obstacles = "+".join(str(o) for o in avoidance["obstacles"])
+    if avoidance["loss_duration"] == 0:
+        return f"obstacle {obstacles}: not lost (peak {avoidance['loss_peak']:.1f} m)"
+    return (
+        f"obstacle {obstacles}: {avoidance['loss_duration']:.1f} s "
+        f"({avoidance['loss_start']:.1f}-{avoidance['loss_end']:.1f} s), "
+        f"peak {avoidance['loss_peak']:.1f} m"
+    )
 
 
 def _recovery(avoidance: dict[str, Any]) -> str:
@@ -293,7 +488,12 @@ def _recovery(avoidance: dict[str, Any]) -> str:
 
 def write(reproduction: Reproduction, out: Path) -> list[Path]:
     """Figures, results.md and results.json into ``out``."""
-    from auv_marl.plots import plot_obstacle_distances, plot_trigger, save_run_figures
+    from auv_marl.plots import (
+        plot_obstacle_distances,
+        plot_trigger,
+        plot_trigger_timeline,
+        save_run_figures,
+    )
 
     out.mkdir(parents=True, exist_ok=True)
     beta1 = reproduction.nominal_config.comms.beta1
@@ -303,6 +503,9 @@ def write(reproduction: Reproduction, out: Path) -> list[Path]:
     paths.append(plot_trigger(reproduction.cbf, beta1, out / "cbf" / "trigger.png", until=40.0))
     paths.append(plot_obstacle_distances(reproduction.cbf, out / "cbf" / "obstacle_distances.png"))
     figures = results(reproduction)
+    paths.append(
+        plot_trigger_timeline(figures["timeline"], reproduction.cbf.dt, out / "timeline.png")
+    )
     table = out / "results.md"
     atomic_write_text(
         table, "# Reproduction: the paper's numbers beside auv-marl's\n\n" + markdown_table(figures)

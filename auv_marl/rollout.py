@@ -32,10 +32,16 @@ class Run:
         times: (T,) s.
         states, rates: (T, n, 5) followers' x and v (m, rad; m/s, rad/s).
         leader_states, leader_rates: (T, 5).
-        broadcast_states: (T, n, 5) latest broadcasts hat x.
+        broadcast_states, broadcast_rates: (T, n, 5) latest broadcasts hat x, hat v (after
+            the instant's samples).
+        drifts: (T, n, 5) the residual f of each follower at the instant, m/s^2, rad/s^2.
+        formation_offsets: (n, 5) delta_i (zero in the paper).
         actions: (T - 1, n, action_dim) as given to the env (before clipping).
-        triggered: (T, n) broadcast during the step ending at that instant (at reset: t = 0).
-        trigger_counts: (T, n) cumulative broadcasts.
+        triggered: (T, n) broadcast at that instant, sampled at its state (at reset:
+            the window-start sample of t = 0); with a decision interval of k > 1 steps, at
+            one of the k physics instants that end at it.
+        forced: (T, n) of those, the forced window-start samples (kT).
+        trigger_counts, forced_counts: (T, n) cumulative broadcasts, forced ones.
         window_active: (T, n).
         position_errors, velocity_errors: (T, n) to the formation slot, m and m/s.
         obstacle_distances: (T, n, m) to obstacle centres, m.
@@ -57,9 +63,14 @@ class Run:
     leader_states: np.ndarray
     leader_rates: np.ndarray
     broadcast_states: np.ndarray
+    broadcast_rates: np.ndarray
+    drifts: np.ndarray
+    formation_offsets: np.ndarray
     actions: np.ndarray
     triggered: np.ndarray
+    forced: np.ndarray
     trigger_counts: np.ndarray
+    forced_counts: np.ndarray
     window_active: np.ndarray
     position_errors: np.ndarray
     velocity_errors: np.ndarray
@@ -107,8 +118,12 @@ def rollout(
             "leader_states",
             "leader_rates",
             "broadcast_states",
+            "broadcast_rates",
+            "drifts",
             "triggered",
+            "forced",
             "trigger_counts",
+            "forced_counts",
             "window_active",
             "position_errors",
             "velocity_errors",
@@ -124,7 +139,7 @@ def rollout(
     agents = list(env.possible_agents)
     nan = np.full(env.config.n_agents, np.nan)
 
-    def record(triggered: np.ndarray, collisions: np.ndarray) -> None:
+    def record(triggered: np.ndarray, forced: np.ndarray, collisions: np.ndarray) -> None:
         pos_err, vel_err, _ = sim.tracking_errors()
         terms = sim.trigger_terms
         records["times"].append(np.array(sim.time[0]))
@@ -133,8 +148,12 @@ def rollout(
         records["leader_states"].append(sim.leader_x[0].copy())
         records["leader_rates"].append(sim.leader_v[0].copy())
         records["broadcast_states"].append(sim.hat_x[0].copy())
+        records["broadcast_rates"].append(sim.hat_v[0].copy())
+        records["drifts"].append(sim.drift[0].copy())
         records["triggered"].append(triggered)
+        records["forced"].append(forced)
         records["trigger_counts"].append(sim.trigger_counts[0].copy())
+        records["forced_counts"].append(sim.forced_counts[0].copy())
         records["window_active"].append(sim.window_active[0].copy())
         records["position_errors"].append(pos_err[0].copy())
         records["velocity_errors"].append(vel_err[0].copy())
@@ -144,7 +163,8 @@ def rollout(
         records["trigger_threshold"].append(nan if terms is None else terms.threshold[0].copy())
         records["trigger_theta"].append(nan if terms is None else terms.theta[0].copy())
 
-    record(sim.broadcast[0].copy(), sim.collided[0].copy())
+    forced_before = sim.forced_counts[0].copy()
+    record(sim.broadcast[0].copy(), sim.forced_broadcast[0].copy(), sim.collided[0].copy())
     collided = False
     steps = 0
     while env.agents and (max_steps is None or steps < max_steps):
@@ -153,7 +173,9 @@ def rollout(
         obs, rewards, _, _, infos = env.step(actions)
         rewards_log.append(np.array([rewards[a] for a in agents]))
         hits = np.array([bool(infos[a]["collision"]) for a in agents])
-        record(np.array([infos[a]["triggered"] for a in agents]), hits)
+        forced_now = sim.forced_counts[0] > forced_before  # (any of the step's instants)
+        forced_before = sim.forced_counts[0].copy()
+        record(np.array([infos[a]["triggered"] for a in agents]), forced_now, hits)
         collided = collided or bool(hits.any())
         steps += 1
     stacked: dict[str, Any] = {key: np.stack(values) for key, values in records.items()}
@@ -162,6 +184,7 @@ def rollout(
         **stacked,
         actions=np.array(actions_log).reshape(steps, len(agents), env.action_dim),
         safety_distances=sim.obstacles.safety_distances[0].copy(),
+        formation_offsets=sim.offsets.copy(),
         rewards=np.array(rewards_log).reshape(steps, len(agents)),
         collided=collided,
         dt=sim.dt,

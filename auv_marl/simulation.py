@@ -834,9 +834,11 @@ class Simulation:
 
     def _time_rows(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """What depends on time only, at times t (S,): the leader's [x_0, v_0, a_0] (S, 15)
-        and the trigger's threshold beta_2 / divisor e^{-sigma t} (S,) of (28)."""
+        and the trigger's threshold beta_2 / divisor e^{-sigma t} + epsilon (S,) of (28)
+        (epsilon: ``CommsConfig.threshold_floor``)."""
         comms = self.config.comms
         threshold = (comms.beta2 / self.threshold_divisor) * np.exp(-comms.sigma * t)
+        threshold += comms.threshold_floor
         return np.concatenate(self.trajectory.leader_state(t), axis=-1), threshold
 
     def _new_leader_rows(self, ahead: int) -> bool:

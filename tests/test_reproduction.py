@@ -101,8 +101,10 @@ def test_cli_reproduce_writes_the_results(tmp_path):
         timeout=600,
     )
     assert done.returncode == 0, done.stderr
-    assert "| trigger counts at 40 s, nominal" in done.stdout
+    assert "| broadcasts per AUV over [0, 40] s, nominal" in done.stdout
+    assert "| 110-120 |" in done.stdout  # the timeline table
     assert (out / "results.md").exists() and (out / "cbf" / "obstacle_distances.png").exists()
+    assert (out / "timeline.png").exists()
 
 
 def test_cli_check_stability_reports_each_quantity():

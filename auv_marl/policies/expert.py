@@ -150,6 +150,7 @@ def _act(
     decay_index: int,
     beta1: float,
     threshold: float,
+    threshold_floor: float,
     broadcast_margin: float,
     extrapolate: bool,
     own_share: float,
@@ -199,7 +200,7 @@ def _act(
 ) -> bool:
     """One call of :meth:`ExpertPolicy.act`: observations (n, size) to SI ``values``, (27)
     and (28) (``u``, ``fire``; :meth:`NominalIETPolicy.kernel_parameters` from ``gain`` to
-    ``threshold``; in learned mode the broadcast is asked for where the trigger margin
+    ``threshold_floor``; in learned mode the broadcast is asked for where the trigger margin
     exceeds ``broadcast_margin``, or where (28) fires if it is 0; with ``extrapolate``, on
     the predicted rows, :func:`extrapolate_rows` at the offsets ``extrapolation`` with
     ``own_share``), the
@@ -222,7 +223,7 @@ def _act(
         extrapolate_rows(values, e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], own_share)
     nominal_rows(
         values, gain, neighbour, degree, leader, error, decay_index, beta1, threshold,
-        u, fire, margin,
+        threshold_floor, u, fire, margin,
     )  # fmt: skip
     hold = (hold_dt, hold_v_max, hold_drift, hold_reach, hold_neighbours)
     _observed_rows(
@@ -425,7 +426,8 @@ class ExpertPolicy:
         """Of the latest call, what the trigger (28) compared, SI (copies; NaN before the
         first call): the error e_i (n, 10) (with ``extrapolate``, the error of the
         prediction the neighbours make of follower i), the consensus sum s_i (n, 10) whose
-        squared norm is Theta_i, and the threshold (beta_2 / divisor) exp(-sigma t) (n,).
+        squared norm is Theta_i, and the threshold (beta_2 / divisor) exp(-sigma t) +
+        epsilon (n,).
         (28) fires where ||e_i||^2 > beta_1 ||s_i||^2 + threshold (``beta_1`` is
         ``nominal.kernel_parameters()[6]``)."""
         if not self._acted:
@@ -440,7 +442,8 @@ class ExpertPolicy:
         neighbours = values[:, layout["neighbour_relative"].slice].reshape(len(values), -1, 10)
         consensus = neighbours.sum(axis=1) + values[:, layout["leader_relative"].slice]
         decay = values[:, layout["trigger_decay"].start]
-        return error, consensus, self._nominal_parameters[7] * decay
+        scale, floor = self._nominal_parameters[7], self._nominal_parameters[8]
+        return error, consensus, scale * decay + floor
 
     @property
     def nominal_action(self) -> np.ndarray:

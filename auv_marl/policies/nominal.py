@@ -82,6 +82,7 @@ def nominal_rows(
     decay_index: int,
     beta1: float,
     threshold_scale: float,
+    threshold_floor: float,
     u: np.ndarray,
     fire: np.ndarray,
     margin: np.ndarray,
@@ -95,7 +96,8 @@ def nominal_rows(
         values: (R, size) observations times their scales.
         gain: (5,) diag K.  *_start, decay_index: offsets of the layout's slices (the
             last: ``trigger_decay``, exp(-sigma t)).
-        threshold_scale: beta_2 / divisor.
+        threshold_scale: beta_2 / divisor.  threshold_floor: epsilon
+            (``CommsConfig.threshold_floor``).
         u: (R, 5) written, unsaturated control.  fire: (R,) written.
         margin: (R,) written, how far the trigger is from firing, scale-free:
             log ||e||^2 - log(beta_1 Theta + threshold) (> 0 where it fires; -inf without
@@ -115,7 +117,8 @@ def nominal_rows(
             error_sq += row[error_start + k] * row[error_start + k]
         for k in range(DOF):
             u[r, k] = -gain[k] * (s[k] + s[DOF + k])
-        threshold = threshold_scale * row[decay_index]  # beta_2 / divisor exp(-sigma t)
+        # beta_2 / divisor exp(-sigma t) + epsilon
+        threshold = threshold_scale * row[decay_index] + threshold_floor
         fire[r] = error_sq - beta1 * theta - threshold > 0.0
         bound = beta1 * theta + threshold
         if error_sq <= 0.0:
@@ -237,9 +240,11 @@ class NominalIETPolicy:
         self._error_start = layout["measurement_error"].start
         self._decay_index = layout["trigger_decay"].start  # exp(-sigma t)
 
-    def kernel_parameters(self) -> tuple[np.ndarray, int, int, int, int, int, float, float]:
+    def kernel_parameters(
+        self,
+    ) -> tuple[np.ndarray, int, int, int, int, int, float, float, float]:
         """What :func:`nominal_rows` takes after the observations: gain, the layout's
-        offsets, beta_1, beta_2 / divisor (sigma is in the observation's decay)."""
+        offsets, beta_1, beta_2 / divisor (sigma is in the observation's decay), epsilon."""
         comms = self.config.comms
         return (
             self.gain,
@@ -250,6 +255,7 @@ class NominalIETPolicy:
             self._decay_index,
             float(comms.beta1),
             float(comms.beta2 / self.threshold_divisor),
+            float(comms.threshold_floor),
         )
 
     def control_and_trigger(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
