@@ -8,7 +8,7 @@ stored defaults. Variants are made with :func:`dataclasses.replace`, which
 re-runs the validation.
 
 The defaults are the paper's values (Sun & Lin 2025, Table 3) and the project's
-decisions where the paper is silent (README, "Decisions where the paper is silent or garbled").
+decisions where the paper is silent (docs/interpretation.md).
 """
 
 from __future__ import annotations
@@ -693,7 +693,7 @@ class CommsConfig:
     mode: str = "event"
     """"event" (trigger (28)), "periodic" (every k steps in windows), "continuous" or "learned"."""
     period: float = 1.0
-    """Window period T, s (project decision: the paper does not state it)."""
+    """Window period T, s (the paper does not state it: docs/interpretation.md)."""
     window: float = 0.8
     """Active part omega of each period, s; tau < omega <= T. Paper: 0.8."""
     beta1: float = 1e-6

@@ -110,9 +110,9 @@ class PhysicsMonitor:
 
 def _filter_figures(env: Any, policy: Any) -> tuple[float, float]:
     """(intervention rate, fallback count) of a shield wrapper or of the policy's own QP."""
-    statistics = getattr(env, "episode_statistics", None)
-    if statistics is not None:
-        figures = statistics()
+    shielded = isinstance(env, MultiAUVEnv) and env.shield_stage is not None
+    if shielded or (not isinstance(env, MultiAUVEnv) and hasattr(env, "episode_statistics")):
+        figures = env.episode_statistics()  # the env's own shield, or a shield wrapper's
         return float(figures["intervention_rate"]), float(figures["status_counts"]["fallback"])
     counts = getattr(policy, "status_counts", None)
     if counts is None:
@@ -128,7 +128,8 @@ def run_episode(
     seed: int | None = 0,
     options: dict[str, Any] | None = None,
     max_steps: int | None = None,
-    on_step: Callable[[MultiAUVEnv, dict[str, Any] | None], None] | None = None,
+    on_step: Callable[[MultiAUVEnv, dict[str, Any] | None, dict[str, Any] | None], None]
+    | None = None,
     filter_owner: Any = None,
 ) -> dict[str, float]:
     """Reset ``env`` with ``seed`` and run ``policy`` to the episode's end (or for
@@ -137,8 +138,8 @@ def run_episode(
     Args:
         env: a MultiAUVEnv or a wrapper of one (``env.unwrapped``).
         policy: maps the observation dict to the action dict.
-        on_step: called as ``on_step(base_env, infos)`` after the reset (``infos`` None)
-            and after every env step, e.g. to record the trajectory.
+        on_step: called as ``on_step(base_env, rewards, infos)`` after the reset (both
+            None) and after every env step, e.g. to record the trajectory.
         filter_owner: whose QP statistics count as the filter's when ``env`` is not a
             shield wrapper (default ``policy``: the expert's ``status_counts``).
     """
@@ -149,7 +150,7 @@ def run_episode(
     try:
         observations, _ = env.reset(seed=seed, options=options)
         if on_step is not None:
-            on_step(base, None)
+            on_step(base, None, None)
         agents = list(base.possible_agents)
         effort = np.zeros(len(agents))
         total_return = 0.0
@@ -167,7 +168,7 @@ def run_episode(
             collided = collided or any(infos[a]["collision"] for a in agents)
             lost = lost or any(infos[a]["lost_control"] for a in agents)
             if on_step is not None:
-                on_step(base, infos)
+                on_step(base, rewards, infos)
         monitor.observe()  # the final state, after the last physics step
     finally:
         base.remove_action_filter(monitor)

@@ -537,6 +537,10 @@ def _observe(
 class ObservationBuilder:
     """Fills observations for a simulation; the constant parts are computed once."""
 
+    dtype: type = np.float32
+    """The observations' type: the spaces' float32 (``benchmarks/float32_effect.py`` sets
+    float64 on one builder to measure what the rounding changes)."""
+
     def __init__(self, sim: Simulation, layout: ObservationLayout) -> None:
         self.sim = sim
         self.layout = layout
@@ -614,7 +618,7 @@ class ObservationBuilder:
                 <auv_marl.shield.Shield.last_correction>`); None: no shield, zeros.
         """
         sim = self.sim
-        out = np.empty((sim.num_envs, sim.n_agents, self.layout.size), dtype=np.float32)
+        out: np.ndarray = np.empty((sim.num_envs, sim.n_agents, self.layout.size), dtype=self.dtype)
         heard = sim.acoustic
         _observe(
             sim.z,

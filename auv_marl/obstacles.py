@@ -7,7 +7,7 @@ Static obstacles have nu_o = A_o = 0.
 
 An :class:`ObstacleField` holds ``(num_envs, m, ...)`` arrays so that every env
 of a batch can have its own random field. The paper's five obstacles
-(README, "Decisions"): centres given by the columns of
+(docs/interpretation.md, "Model and scenario"): centres given by the columns of
 [314 291 250 105 68; 57 132 198 302 312; 10 22 28 15 18], the third row read as
 the centre's depth z, D_s = 15 m.
 """

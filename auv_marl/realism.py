@@ -18,9 +18,11 @@ five obstacles, Table 2's random starts) over several seeds, one axis at a time:
 - ``dynamics``: model (23); the full REMUS-100 (7)-(22) under the perfect linearisation;
   under the paper's linearisation from the state tau = 0.01, 0.02 and 0.03 s old.
 
-Per run: the mean consensus error over the followers (||p_i - p_0||, m) at the end and
-averaged over the run, the broadcasts per AUV per second, the minimum clearance to the
-obstacles (distance to the centre minus D_s, m, at every physics instant), collisions,
+Per run, through the one episode runner (:func:`auv_marl.episodes.run_episode`, whose
+definitions the benchmark and training share): the team's consensus error (max over the
+followers of ||p_i - delta_i - p_0||, m) at the end and averaged over the physics
+instants, the broadcasts per AUV per second, the minimum clearance to the obstacles
+(distance to the centre minus D_s, m, at every physics instant), collisions,
 a vehicle's loss of control, the episode's length, the translational residual ||f_T||
 (its median and 99th percentile over physics steps and followers, and how often it
 passed the bound the CBF assumes) and the age of the messages the followers hold.
@@ -45,7 +47,7 @@ from matplotlib.figure import Figure
 from tqdm import tqdm
 
 import auv_marl
-from auv_marl import jsonio
+from auv_marl import episodes, jsonio
 from auv_marl.baselines.statistics import mean_interval
 from auv_marl.config import ChannelConfig, CurrentConfig, EnvConfig, VehicleConfig
 from auv_marl.policies import ExpertPolicy
@@ -195,7 +197,7 @@ METRICS = (
     "residual_over_bound",
     "message_age",
 )
-"""Per run: the mean consensus error at the end and over the run (m), broadcasts per AUV
+"""Per run: the team's consensus error at the end and over the run (m), broadcasts per AUV
 per second, the minimum clearance (m), whether it collided or lost control (0/1), the
 episode's length (s), the median and 99th percentile of ||f_T|| (m/s^2), the share of
 physics steps and followers whose ||f_T|| passed the bound the shield and the expert's
@@ -204,35 +206,30 @@ oldest in-neighbour message a follower holds (s, ``infos["message_age"]``)."""
 
 
 def run_episode(config: EnvConfig, seed: int) -> dict[str, float]:
-    """One expert episode of ``config`` from ``seed``, measured at every physics instant."""
+    """One expert episode of ``config`` from ``seed``, measured at every physics instant
+    (:func:`auv_marl.episodes.run_episode`, plus the residual and the message ages)."""
     env = auv_marl.parallel_env(config=config)
-    observations, _ = env.reset(seed=seed)
     expert = ExpertPolicy(env)
     sim = env.simulation
-    errors, residuals, ages = [], [], []
-    clearance = math.inf
-    collided = lost = False
-    while env.agents:
-        observations, _, _, _, infos = env.step(expert(observations))
-        errors.append(float(np.mean([info["position_error"] for info in infos.values()])))
-        ages.append(float(np.mean([info["message_age"] for info in infos.values()])))
-        residuals.append(np.linalg.norm(sim.drift[0, :, :3], axis=-1))
-        if sim.obstacles.count:
-            gaps = sim.obstacle_distances[0] - sim.obstacles.safety_distances[0][None]
-            clearance = min(clearance, float(gaps.min()))
-        collided |= any(info["collision"] for info in infos.values())
-        lost |= any(info["lost_control"] for info in infos.values())
-    duration = float(sim.time[0])
+    residuals: list[np.ndarray] = []
+    ages: list[float] = []
+
+    def observe(base: Any, rewards: Any, infos: dict[str, Any] | None) -> None:
+        if infos is not None:
+            ages.append(float(np.mean([info["message_age"] for info in infos.values()])))
+            residuals.append(np.linalg.norm(sim.drift[0, :, :3], axis=-1))
+
+    figures = episodes.run_episode(env, expert, seed=seed, on_step=observe)
     flat = np.concatenate(residuals)
     bound = config.dynamics.translational_drift_bound
     return {
-        "final_error": errors[-1],
-        "mean_error": float(np.mean(errors)),
-        "broadcast_rate": float(sim.trigger_counts[0].mean() / duration),
-        "min_clearance": clearance,
-        "collided": float(collided),
-        "lost_control": float(lost),
-        "duration": duration,
+        "final_error": figures["final_error_m"],
+        "mean_error": figures["mean_error_m"],
+        "broadcast_rate": figures["broadcasts_per_agent_per_s"],
+        "min_clearance": figures["min_clearance_m"],
+        "collided": figures["collided"],
+        "lost_control": figures["lost_control"],
+        "duration": figures["duration_s"],
         "residual_median": float(np.median(flat)),
         "residual_p99": float(np.percentile(flat, 99)),
         "residual_over_bound": float(np.mean(flat > bound + 1e-9)),

@@ -98,86 +98,85 @@ def rollout(
     max_steps: int | None = None,
     options: dict[str, Any] | None = None,
 ) -> Run:
-    """Run one episode (or ``max_steps`` env steps) of ``policy`` in ``env`` and record it.
+    """Run one episode (or ``max_steps`` env steps) of ``policy`` in ``env`` through
+    :func:`auv_marl.episodes.run_episode` and record it.
 
-    ``run.metrics`` holds: ``duration`` (s), ``trigger_counts`` (per follower),
-    ``communication_reduction`` (per follower, against every-step broadcasting),
-    ``final_position_error`` and ``final_velocity_error`` (team maxima at the end),
-    ``position_error_at`` (team maxima at 5, 10, 20, 40 s and so on within the run),
-    ``settling_time_1m`` (s after which the team error stays below 1 m),
-    ``min_clearance`` (m, d - D_s), ``collided``, ``min_inter_event_time`` (s).
+    ``run.metrics`` holds the runner's figures (:data:`auv_marl.episodes.METRICS`, the
+    same definitions the benchmark and training's evaluation use: clearance and errors
+    at the physics rate) and, from the record: ``duration`` (s), ``trigger_counts`` (per
+    follower), ``communication_reduction`` (per follower, against every-step
+    broadcasting), ``final_position_error`` (= ``final_error_m``) and
+    ``final_velocity_error`` (team maxima at the end), ``position_error_at`` (team
+    maxima at 5, 10, 20, 40 s and so on within the run), ``settling_time_1m`` (s after
+    which the team error stays below 1 m), ``min_clearance`` (= ``min_clearance_m``),
+    ``collided``, ``min_inter_event_time`` (s).
     """
-    sim = env.simulation
-    obs, infos = env.reset(seed=seed, options=options)
-    records: dict[str, list[np.ndarray]] = {
-        key: []
-        for key in (
-            "times",
-            "states",
-            "rates",
-            "leader_states",
-            "leader_rates",
-            "broadcast_states",
-            "broadcast_rates",
-            "drifts",
-            "triggered",
-            "forced",
-            "trigger_counts",
-            "forced_counts",
-            "window_active",
-            "position_errors",
-            "velocity_errors",
-            "obstacle_distances",
-            "collisions",
-            "trigger_error_sq",
-            "trigger_threshold",
-            "trigger_theta",
-        )
-    }
+    from auv_marl.episodes import run_episode
+
+    records: dict[str, list[np.ndarray]] = {key: [] for key in _RECORDED}
     actions_log: list[np.ndarray] = []
     rewards_log: list[np.ndarray] = []
     agents = list(env.possible_agents)
     nan = np.full(env.config.n_agents, np.nan)
+    sim = env.simulation
+    forced_before = np.zeros(env.config.n_agents, dtype=np.int64)
 
-    def record(triggered: np.ndarray, forced: np.ndarray, collisions: np.ndarray) -> None:
+    def record(
+        base: MultiAUVEnv, rewards: dict[str, Any] | None, infos: dict[str, Any] | None
+    ) -> None:
+        nonlocal forced_before
+        if rewards is None or infos is None:  # the reset
+            triggered = sim.broadcast[0].copy()
+            forced = sim.forced_broadcast[0].copy()
+            collisions = sim.collided[0].copy()
+        else:
+            triggered = np.array([infos[a]["triggered"] for a in agents])
+            forced = sim.forced_counts[0] > forced_before  # (any of the step's instants)
+            collisions = np.array([bool(infos[a]["collision"]) for a in agents])
+            rewards_log.append(np.array([rewards[a] for a in agents]))
+        forced_before = sim.forced_counts[0].copy()
         pos_err, vel_err, _ = sim.tracking_errors()
         terms = sim.trigger_terms
-        records["times"].append(np.array(sim.time[0]))
-        records["states"].append(sim.x[0].copy())
-        records["rates"].append(sim.v[0].copy())
-        records["leader_states"].append(sim.leader_x[0].copy())
-        records["leader_rates"].append(sim.leader_v[0].copy())
-        records["broadcast_states"].append(sim.hat_x[0].copy())
-        records["broadcast_rates"].append(sim.hat_v[0].copy())
-        records["drifts"].append(sim.drift[0].copy())
-        records["triggered"].append(triggered)
-        records["forced"].append(forced)
-        records["trigger_counts"].append(sim.trigger_counts[0].copy())
-        records["forced_counts"].append(sim.forced_counts[0].copy())
-        records["window_active"].append(sim.window_active[0].copy())
-        records["position_errors"].append(pos_err[0].copy())
-        records["velocity_errors"].append(vel_err[0].copy())
-        records["obstacle_distances"].append(sim.obstacle_distances[0].copy())
-        records["collisions"].append(collisions)
-        records["trigger_error_sq"].append(nan if terms is None else terms.error_sq[0].copy())
-        records["trigger_threshold"].append(nan if terms is None else terms.threshold[0].copy())
-        records["trigger_theta"].append(nan if terms is None else terms.theta[0].copy())
+        values = {
+            "times": np.array(sim.time[0]),
+            "states": sim.x[0].copy(),
+            "rates": sim.v[0].copy(),
+            "leader_states": sim.leader_x[0].copy(),
+            "leader_rates": sim.leader_v[0].copy(),
+            "broadcast_states": sim.hat_x[0].copy(),
+            "broadcast_rates": sim.hat_v[0].copy(),
+            "drifts": sim.drift[0].copy(),
+            "triggered": triggered,
+            "forced": forced,
+            "trigger_counts": sim.trigger_counts[0].copy(),
+            "forced_counts": sim.forced_counts[0].copy(),
+            "window_active": sim.window_active[0].copy(),
+            "position_errors": pos_err[0].copy(),
+            "velocity_errors": vel_err[0].copy(),
+            "obstacle_distances": sim.obstacle_distances[0].copy(),
+            "collisions": collisions,
+            "trigger_error_sq": nan if terms is None else terms.error_sq[0].copy(),
+            "trigger_threshold": nan if terms is None else terms.threshold[0].copy(),
+            "trigger_theta": nan if terms is None else terms.theta[0].copy(),
+        }
+        for key, value in values.items():
+            records[key].append(value)
 
-    forced_before = sim.forced_counts[0].copy()
-    record(sim.broadcast[0].copy(), sim.forced_broadcast[0].copy(), sim.collided[0].copy())
-    collided = False
-    steps = 0
-    while env.agents and (max_steps is None or steps < max_steps):
-        actions = policy(obs)
+    def logged(observations: dict[str, np.ndarray]) -> dict[str, Any]:
+        actions = policy(observations)
         actions_log.append(np.stack([np.asarray(actions[a], dtype=float) for a in agents]))
-        obs, rewards, _, _, infos = env.step(actions)
-        rewards_log.append(np.array([rewards[a] for a in agents]))
-        hits = np.array([bool(infos[a]["collision"]) for a in agents])
-        forced_now = sim.forced_counts[0] > forced_before  # (any of the step's instants)
-        forced_before = sim.forced_counts[0].copy()
-        record(np.array([infos[a]["triggered"] for a in agents]), forced_now, hits)
-        collided = collided or bool(hits.any())
-        steps += 1
+        return actions
+
+    figures = run_episode(
+        env,
+        logged,
+        seed=seed,
+        options=options,
+        max_steps=max_steps,
+        on_step=record,
+        filter_owner=policy,
+    )
+    steps = int(figures["env_steps"])
     stacked: dict[str, Any] = {key: np.stack(values) for key, values in records.items()}
     gaps = sim.min_inter_event_steps[0]
     run = Run(
@@ -186,16 +185,47 @@ def rollout(
         safety_distances=sim.obstacles.safety_distances[0].copy(),
         formation_offsets=sim.offsets.copy(),
         rewards=np.array(rewards_log).reshape(steps, len(agents)),
-        collided=collided,
+        collided=bool(figures["collided"]),
         dt=sim.dt,
         min_inter_event_time=np.where(gaps == NO_GAP, np.inf, gaps * sim.dt),
     )
-    run.metrics = summarise(run)
+    run.metrics = {
+        **figures,
+        **summarise(run),
+        "min_clearance": figures["min_clearance_m"],
+        "final_position_error": figures["final_error_m"],
+    }
     return run
 
 
+_RECORDED = (
+    "times",
+    "states",
+    "rates",
+    "leader_states",
+    "leader_rates",
+    "broadcast_states",
+    "broadcast_rates",
+    "drifts",
+    "triggered",
+    "forced",
+    "trigger_counts",
+    "forced_counts",
+    "window_active",
+    "position_errors",
+    "velocity_errors",
+    "obstacle_distances",
+    "collisions",
+    "trigger_error_sq",
+    "trigger_threshold",
+    "trigger_theta",
+)
+
+
 def summarise(run: Run) -> dict[str, Any]:
-    """The summary figures of a run (see :func:`rollout`)."""
+    """The summary figures of a recorded run, from its records (sampled at the env steps;
+    :func:`rollout` replaces ``min_clearance`` and ``final_position_error`` by the
+    runner's, sampled at the physics rate)."""
     duration = run.duration
     counts = run.trigger_counts[-1]
     checkpoints = [t for t in (5.0, 10.0, 20.0, 40.0, 60.0, 120.0) if t <= run.times[-1] + 1e-9]

@@ -15,7 +15,7 @@ times of any shape ``S`` and returns arrays of shape ``S + (5,)``.
 
 Kinds:
 - ``helix``: the paper's (57), x = R cos(2 pi t / P), y = R sin(2 pi t / P),
-  z = z_0 + c t (R = 320 m, P = 500 s, c = 0.06 m/s, z_0 = +10 m, README "Decisions").
+  z = z_0 + c t (R = 320 m, P = 500 s, c = 0.06 m/s, z_0 = +10 m, docs/interpretation.md).
 - ``transect``: a straight line at constant speed along ``heading``, climbing at c.
 - ``lawnmower``: a boustrophedon survey: legs of length R joined by half-circle
   turns of diameter ``lane_spacing``, at constant speed (acceleration jumps at the

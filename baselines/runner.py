@@ -7,7 +7,9 @@ which order, or how many processes there were (only ``wall_ms_per_step`` does).
 Workers are started with ``spawn`` (a clean interpreter: no inherited torch or
 numba thread state) and use one BLAS/torch thread each.
 
-Episode figures (:func:`run_episode`), all from the privileged state:
+Episode figures (:func:`run_episode`, through :func:`auv_marl.episodes.run_episode`, whose
+definitions training's evaluation and :func:`auv_marl.rollout.rollout` share), all from
+the privileged state:
 
 ============================  ==========================================================
 success                       no collision and final_error_m <= the case's tolerance
@@ -27,25 +29,23 @@ wall_ms_per_step              wall time of the policy and env.step per env step,
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
 import multiprocessing
 import os
 import signal
-import time
-from collections.abc import Callable, Sequence
+import sys
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
+from auv_marl import episodes
 from auv_marl.baselines import policies
 from auv_marl.baselines.learned import Checkpoint
 from auv_marl.baselines.suites import Case, Suite
 from auv_marl.env import MultiAUVEnv
-from auv_marl.metrics import broadcast_rate, communication_reduction, success
-from auv_marl.rewards import EFFORT
-from auv_marl.simulation import Simulation
+from auv_marl.metrics import success
 from auv_marl.wrappers import CBFShield
 
 __all__ = [
@@ -82,31 +82,6 @@ def cells(suite: Suite, policy_names: Sequence[str]) -> list[Cell]:
     ]
 
 
-class _PhysicsMonitor:
-    """Sees the state before every physics step (an identity action filter): the minimum
-    clearance and the squared consensus errors at the physics rate, whatever the
-    decision interval."""
-
-    def __init__(self, sim: Simulation) -> None:
-        self.sim = sim
-        self.min_clearance = np.inf
-        self.error_sq_sum = 0.0
-        self.samples = 0
-
-    def observe(self) -> None:
-        sim = self.sim
-        errors = sim.tracking_error_array()[0, 0]
-        self.error_sq_sum += float(errors @ errors)
-        self.samples += errors.size
-        if sim.obstacles.count:
-            gap = sim.obstacle_distances[0] - sim.obstacles.safety_distances[0][None, :]
-            self.min_clearance = min(self.min_clearance, float(gap.min()))
-
-    def __call__(self, sim: Simulation, u: np.ndarray) -> np.ndarray:
-        self.observe()
-        return u
-
-
 @functools.lru_cache(maxsize=4)
 def _checkpoint(path: str) -> Checkpoint:
     """One loaded checkpoint per process and path."""
@@ -114,9 +89,9 @@ def _checkpoint(path: str) -> Checkpoint:
 
 
 def run_episode(cell: Cell, checkpoint: str | None = None) -> dict[str, Any]:
-    """Run one cell and return its figures (see the module docstring) with its keys:
-    ``policy``, ``scenario``, ``seed``, ``n_agents``, ``duration_s``, ``env_steps``,
-    ``decision_s``.
+    """Run one cell through :func:`auv_marl.episodes.run_episode` and return its figures
+    (see the module docstring) with its keys: ``policy``, ``scenario``, ``seed``,
+    ``n_agents``, ``duration_s``, ``env_steps``, ``decision_s``.
 
     Raises:
         baselines.policies.UnknownPolicyError, baselines.learned.CheckpointError, ValueError.
@@ -127,64 +102,50 @@ def run_episode(cell: Cell, checkpoint: str | None = None) -> dict[str, Any]:
     base = MultiAUVEnv(config)
     env: Any = CBFShield(base) if entry.shield else base
     policy = entry.make(base, policies.PolicyContext(cell.seed, loaded))
-    monitor = _PhysicsMonitor(base.simulation)
-    base.add_action_filter(monitor)
-    agents = list(base.possible_agents)
-    sim = base.simulation
-
-    observations, _ = env.reset(seed=cell.seed)
-    effort = np.zeros(len(agents))
-    collided = False
-    wall = 0.0
-    steps = 0
-    infos: dict[str, dict[str, Any]] = {}
-    while env.agents:
-        start = time.perf_counter()
-        actions = policy(observations)
-        observations, _, _, _, infos = env.step(actions)
-        wall += time.perf_counter() - start
-        steps += 1
-        effort += base.raw_reward_terms[EFFORT]
-        collided = collided or any(infos[a]["collision"] for a in agents)
-    monitor.observe()  # the final state, after the last physics step
-    duration = float(sim.time[0])
-    counts = np.array([infos[a]["trigger_count"] for a in agents], dtype=float)
-    final_error = max(float(infos[a]["position_error"]) for a in agents)
-
-    intervention, fallbacks = _filter_figures(env, policy, entry.shield)
+    figures = episodes.run_episode(env, policy, seed=cell.seed)
     return {
         "policy": cell.policy,
         "scenario": cell.case.scenario,
         "seed": cell.seed,
-        "n_agents": len(agents),
-        "duration_s": duration,
-        "env_steps": steps,
+        "n_agents": config.n_agents,
         "decision_s": config.decision_time,
-        "success": float(success(collided, final_error, cell.case.tolerance)),
-        "collided": float(collided),
-        "min_clearance_m": monitor.min_clearance,
-        "final_error_m": final_error,
-        "rms_error_m": float(np.sqrt(monitor.error_sq_sum / monitor.samples)),
-        "broadcasts_per_agent_per_s": broadcast_rate(counts, duration),
-        "reduction": float(np.mean(communication_reduction(counts, duration, sim.dt))),
-        "control_effort": float(np.mean(effort) / duration),
-        "intervention_rate": intervention,
-        "fallbacks": fallbacks,
-        "wall_ms_per_step": 1000.0 * wall / steps,
+        **{key: figures[key] for key in ("duration_s", "env_steps")},
+        "success": float(
+            success(bool(figures["collided"]), figures["final_error_m"], cell.case.tolerance)
+        ),
+        **{key: figures[key] for key in ROW_METRICS},
     }
 
 
-def _filter_figures(env: Any, policy: Any, shielded: bool) -> tuple[float, float]:
-    """(intervention rate, fallback count) of the shield or of the policy's own QP filter."""
-    if shielded:
-        statistics = env.episode_statistics()
-        return statistics["intervention_rate"], float(statistics["status_counts"]["fallback"])
-    counts = getattr(policy, "status_counts", None)
-    if counts is None:
-        return float("nan"), float("nan")
-    total = sum(counts.values())
-    rate = 1.0 - counts["passthrough"] / total if total else 0.0
-    return float(rate), float(counts["fallback"])
+ROW_METRICS = (
+    "collided",
+    "min_clearance_m",
+    "final_error_m",
+    "rms_error_m",
+    "broadcasts_per_agent_per_s",
+    "reduction",
+    "control_effort",
+    "intervention_rate",
+    "fallbacks",
+    "wall_ms_per_step",
+)
+"""The runner's metrics a benchmark row keeps (:data:`auv_marl.episodes.METRICS`)."""
+
+
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    """torch's intra-op threads at 1 for the block (restored after), as in every worker:
+    a learned policy's inference is bit for bit the same only at the same thread count."""
+    torch = sys.modules.get("torch")
+    if torch is None:  # no learned policy was loaded: nothing to pin
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def _init_worker(imports: Sequence[str]) -> None:
@@ -295,10 +256,11 @@ def run_suite(
     )
     try:
         if workers == 0 or not tasks:
-            for task in tasks:
-                index, row = _run_indexed(task)
-                results[index] = row
-                _done(bar, row, on_result)
+            with _one_torch_thread():  # as in a worker: the figures do not depend on where
+                for task in tasks:
+                    index, row = _run_indexed(task)
+                    results[index] = row
+                    _done(bar, row, on_result)
         else:
             context = multiprocessing.get_context("spawn")
             # a multiprocessing Pool, not a ProcessPoolExecutor: leaving its block

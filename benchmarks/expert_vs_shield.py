@@ -1,4 +1,4 @@
-"""The saturation question (README, "Decisions"), measured on `paper`: the expert's QP takes
+"""The saturation question (docs/interpretation.md), measured on `paper`: the expert's QP takes
 the unsaturated nominal control; a shield around the nominal policy sees it saturated.
 
     python benchmarks/expert_vs_shield.py [--seed 0]

@@ -310,10 +310,12 @@ def test_cells_are_reproducible_across_processes(tiny_checkpoint):
     assert [(r["policy"], r["seed"]) for r in here] == [(p, s) for p in names for s in (0, 1)]
     for a, b in zip(here, spread, strict=True):
         a.pop("wall_ms_per_step"), b.pop("wall_ms_per_step")
-        assert a == b or all(a[k] == b[k] or (math.isnan(a[k]) and math.isnan(b[k])) for k in a), (
-            a,
-            b,
-        )
+        differ = {
+            k: (a[k], b[k])
+            for k in a
+            if not (a[k] == b[k] or (math.isnan(a[k]) and math.isnan(b[k])))
+        }
+        assert not differ, (a["policy"], a["seed"], differ)
 
 
 def test_quick_suite_with_every_policy_writes_the_tables(tiny_checkpoint, tmp_path, capsys):

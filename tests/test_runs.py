@@ -202,8 +202,8 @@ def test_an_interrupted_reproduce_of_another_seed_never_mixes_with_the_previous_
     manifest = json.loads((out / MANIFEST).read_text())
     assert manifest["status"] == "interrupted" and manifest["seeds"] == [1]
     assert not (out / "results.json").exists() and not (out / "results.md").exists()
-    assert set(manifest["files"]) == {"nominal", "cbf"}  # all that is in the folder
-    assert {p.name for p in out.iterdir()} == {"nominal", "cbf", MANIFEST}
+    assert set(manifest["files"]) == {"nominal", "cbf", "timeline.png"}  # all in the folder
+    assert {p.name for p in out.iterdir()} == {"nominal", "cbf", "timeline.png", MANIFEST}
     with pytest.raises(RunFolderError, match="interrupted"):
         read_manifest(out)
 

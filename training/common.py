@@ -161,6 +161,30 @@ def build_config(
     return dataclasses.replace(config, **changes)
 
 
+def stacked_policy(act: Act, agents: list[str]) -> Callable[[dict[str, Any]], dict[str, Any]]:
+    """An :data:`Act` (stacked observations to stacked actions) as a policy on dicts."""
+
+    def policy(obs: dict[str, Any]) -> dict[str, Any]:
+        actions = act(np.stack([obs[a] for a in agents]))
+        return dict(zip(agents, actions, strict=True))
+
+    return policy
+
+
+EVALUATION_KEYS = {
+    "final_error": "final_error_m",
+    "mean_error": "mean_error_m",
+    "collided": "collided",
+    "broadcasts_per_agent_per_s": "broadcasts_per_agent_per_s",
+    "optional_broadcasts_per_agent_per_s": "optional_broadcasts_per_agent_per_s",
+    "min_clearance": "min_clearance_m",
+    "return": "return",
+}
+"""Training's evaluation keys (its logs and TensorBoard tags) -> the runner's metrics
+(:data:`auv_marl.episodes.METRICS`): the same definitions under the names training has
+always logged."""
+
+
 def evaluate_episodes(
     act: Act,
     config: EnvConfig,
@@ -170,17 +194,20 @@ def evaluate_episodes(
     make_act: Callable[[Any], Act] | None = None,
     progress: str | None = None,
 ) -> list[dict[str, float]]:
-    """Run ``episodes`` episodes (seeds seed, seed + 1, ...) and return their metrics.
+    """Run ``episodes`` episodes (seeds seed, seed + 1, ...) through
+    :func:`auv_marl.episodes.run_episode` and return their metrics.
 
     ``make_act(env)``, if given, builds the policy from the env (as the expert needs);
-    otherwise ``act`` is used. Per episode: ``final_error`` and ``mean_error`` (team max
-    of ||p_i - p_0||, m, at the end and averaged over the steps), ``collided``,
-    ``broadcasts_per_agent_per_s`` and ``optional_broadcasts_per_agent_per_s`` (those that
-    were not forced window-start samples), ``min_clearance`` (m), ``return`` (mean over agents),
-    ``shield_intervention_rate`` and ``shield_fallbacks`` (0 without the shield).
+    otherwise ``act`` is used. Per episode, the runner's figures under
+    :data:`EVALUATION_KEYS` (``final_error`` and ``mean_error``: the team's consensus
+    error at the end and averaged over the physics instants, m; ``min_clearance``: over
+    the physics instants, m; ...), with ``shield_intervention_rate`` and
+    ``shield_fallbacks`` (0 without the shield).
     ``progress``: a label to show a progress bar (one tick per episode) under; None, none.
     """
     from tqdm import tqdm
+
+    from auv_marl.episodes import run_episode
 
     rows = []
     for episode in tqdm(range(episodes), desc=progress, disable=progress is None, unit="ep"):
@@ -189,36 +216,12 @@ def evaluate_episodes(
             env = CBFShield(env)
         policy = make_act(env.unwrapped) if make_act is not None else act
         agents = list(env.unwrapped.possible_agents)
-        obs, infos = env.reset(seed=seed + episode)
-        errors, total, collided, clearance = [], 0.0, False, np.inf
-        while env.agents:
-            actions = policy(np.stack([obs[a] for a in agents]))
-            obs, rewards, _, _, infos = env.step(dict(zip(agents, actions, strict=True)))
-            errors.append(max(infos[a]["position_error"] for a in agents))
-            total += float(np.mean([rewards[a] for a in agents]))
-            collided = collided or any(infos[a]["collision"] for a in agents)
-            sim = env.unwrapped.simulation
-            if sim.obstacles.count:
-                gap = sim.obstacle_distances[0] - sim.obstacles.safety_distances[0]
-                clearance = min(clearance, float(gap.min()))
-        sim = env.unwrapped.simulation
-        duration = float(sim.time[0])
-        counts = sum(infos[a]["trigger_count"] for a in agents)
-        optional = int((sim.trigger_counts[0] - sim.forced_counts[0]).sum())
-        stats = env.episode_statistics() if shield else {}
-        rows.append(
-            {
-                "final_error": errors[-1],
-                "mean_error": float(np.mean(errors)),
-                "collided": float(collided),
-                "broadcasts_per_agent_per_s": counts / len(agents) / duration,
-                "optional_broadcasts_per_agent_per_s": optional / len(agents) / duration,
-                "min_clearance": clearance,
-                "return": total,
-                "shield_intervention_rate": stats.get("intervention_rate", 0.0),
-                "shield_fallbacks": float(stats.get("status_counts", {}).get("fallback", 0)),
-            }
-        )
+
+        figures = run_episode(env, stacked_policy(policy, agents), seed=seed + episode)
+        row = {key: float(figures[source]) for key, source in EVALUATION_KEYS.items()}
+        row["shield_intervention_rate"] = figures["intervention_rate"] if shield else 0.0
+        row["shield_fallbacks"] = figures["fallbacks"] if shield else 0.0
+        rows.append(row)
     return rows
 
 

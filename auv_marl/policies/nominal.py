@@ -6,7 +6,7 @@
 with K = diag(2, 2, 2, 1, 1) (the paper's K = K_c). Every term is a broadcast
 sample (held between events) except the leader's current state, which pinned
 followers receive continuously (Remark 2). The controller is unsaturated; the
-environment clips the action to +/- u_m (README, "Decisions").
+environment clips the action to +/- u_m (docs/interpretation.md, "Model and scenario").
 
 :class:`NominalIETPolicy` acts from each agent's observation alone;
 :func:`iet_consensus_control` computes the same from the privileged stacked
