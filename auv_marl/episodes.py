@@ -53,6 +53,7 @@ from auv_marl.env import MultiAUVEnv
 from auv_marl.metrics import broadcast_rate, communication_reduction
 from auv_marl.rewards import EFFORT
 from auv_marl.simulation import Simulation
+from auv_marl.wrappers import CBFShield
 
 __all__ = ["METRICS", "PhysicsMonitor", "run_episode"]
 
@@ -110,10 +111,14 @@ class PhysicsMonitor:
 
 def _filter_figures(env: Any, policy: Any) -> tuple[float, float]:
     """(intervention rate, fallback count) of a shield wrapper or of the policy's own QP."""
-    shielded = isinstance(env, MultiAUVEnv) and env.shield_stage is not None
-    if shielded or (not isinstance(env, MultiAUVEnv) and hasattr(env, "episode_statistics")):
-        figures = env.episode_statistics()  # the env's own shield, or a shield wrapper's
-        return float(figures["intervention_rate"]), float(figures["status_counts"]["fallback"])
+    layer = env
+    while layer is not None:  # the outermost shield: a CBFShield wrapper or the env's own
+        if isinstance(layer, CBFShield) or (
+            isinstance(layer, MultiAUVEnv) and layer.shield_stage is not None
+        ):
+            figures = layer.episode_statistics()
+            return float(figures["intervention_rate"]), float(figures["status_counts"]["fallback"])
+        layer = None if isinstance(layer, MultiAUVEnv) else getattr(layer, "env", None)
     counts = getattr(policy, "status_counts", None)
     if counts is None:
         return float("nan"), float("nan")

@@ -40,7 +40,6 @@ from auv_marl.policies import ExpertPolicy, NominalIETPolicy
 from auv_marl.policies.nominal import PAPER_GAIN
 from auv_marl.rollout import Policy, Run, rollout
 from auv_marl.runs import atomic_write_text
-from auv_marl.topology import build_graph
 from auv_marl.trigger_timeline import BroadcastBins, broadcast_bins, inter_events, reduction
 
 __all__ = [
@@ -199,14 +198,15 @@ def _bins_figures(bins: BroadcastBins) -> dict[str, Any]:
     }
 
 
-def timeline(run: Run, config: EnvConfig, bounded: bool) -> dict[str, Any]:
+def timeline(
+    run: Run, config: EnvConfig, bounded: bool, gain: tuple[float, ...] = PAPER_GAIN
+) -> dict[str, Any]:
     """The trigger over ``run`` (:mod:`auv_marl.trigger_timeline`): 10 s bins, the
-    reductions at 40 s and over the run, and (``bounded``: a run of the nominal (27), to
-    which the paper's bound applies) the inter-event bound and how often it held."""
-    graph = build_graph(config.topology, config.n_agents)
-    events = inter_events(run, graph.laplacian, graph.pinning, PAPER_GAIN, config.comms.beta1)
-    if not bounded:
-        events = dataclasses.replace(events, bound=np.full_like(events.bound, np.nan))
+    reductions at 40 s and over the run, and (``bounded``: a run of the nominal (27) with
+    the diagonal gain ``gain``, to which the paper's bound applies) the inter-event bound
+    and how often it held (and how often it was above one physics step, so that it could
+    have failed at all)."""
+    events = inter_events(run, config, gain, bounded=bounded)
     bins = broadcast_bins(run, events, BIN_WIDTH)
     triggered = ~events.forced
     one_step = triggered & (events.gap <= run.dt + 1e-9)
@@ -217,7 +217,9 @@ def timeline(run: Run, config: EnvConfig, bounded: bool) -> dict[str, Any]:
         "reduction_40s": reduction(run, min(40.0, run.duration)),
         "reduction_all": reduction(run),
         "rate_all": float(run.trigger_counts[-1].mean() / run.duration),
-        "rate_first_40s": float(np.mean(_counts_at(run, min(40.0, run.duration))) / 40.0),
+        "rate_first_40s": float(
+            np.mean(_counts_at(run, min(40.0, run.duration))) / min(40.0, run.duration)
+        ),
         "steps_with_a_broadcast_last_40s": int(run.triggered[late].any(axis=1).sum()),
         "steps_last_40s": int(late.sum()),
         "first_one_step_gap": float(events.time[one_step].min()) if one_step.any() else None,
@@ -227,6 +229,8 @@ def timeline(run: Run, config: EnvConfig, bounded: bool) -> dict[str, Any]:
         held = triggered & ~np.isnan(events.bound)
         figures["bound_held"] = int((events.gap[held] >= events.bound[held] - 1e-12).sum())
         figures["bound_checked"] = int(held.sum())
+        # a bound below one physics step cannot fail in a sampled run
+        figures["bound_above_a_step"] = int((events.bound[held] > run.dt + 1e-12).sum())
     return figures
 
 
@@ -274,6 +278,7 @@ def results(reproduction: Reproduction) -> dict[str, Any]:
     convergence_start = max(horizon - 10.0, 0.0)
     return {
         "horizon": horizon,
+        "dt": dt,
         "nominal_counts_40s": nominal_counts,
         "nominal_counts_before_40s": _counts_before(nominal, horizon),
         "nominal_forced_40s": _counts_at(nominal, horizon, forced=True),
@@ -397,7 +402,8 @@ def markdown_table(figures: dict[str, Any]) -> str:
             f"consensus error after convergence, nominal (max over the last 10 s of {horizon:g})",
             "not stated",
             f"{figures['nominal_error_after_convergence']:.3f} m "
-            f"(sampling bound {figures['nominal_error_bound']:.2f} m)",
+            f"(sqrt of the threshold at {horizon - 10:g} s: "
+            f"{figures['nominal_error_bound']:.2f} m)",
         ),
         (
             f"consensus error at {duration:g} s, CBF-QP (obstacle-free run)",
@@ -413,9 +419,12 @@ def markdown_table(figures: dict[str, Any]) -> str:
         (
             f"the paper's inter-event lower bound, nominal over {duration:g} s",
             "positive (not evaluated)",
-            f"held for {long['bound_held']} of {long['bound_checked']} triggered gaps; it "
-            f"falls to {_seconds(long['bins']['min_bound'][-1])} s in the last bin, and the "
-            f"first one-step gap (0.01 s) is at {_seconds(long['first_one_step_gap'])} s",
+            f"held for {long['bound_held']} of {long['bound_checked']} triggered gaps (b "
+            f"evaluated on the same run; {long['bound_above_a_step']} of the bounds were "
+            f"above one physics step, so that they could fail); it falls to "
+            f"{_bound(long['bins']['min_bound'][-1])} s in the last bin, and the first "
+            f"one-step gap ({run_dt(figures):g} s) is at "
+            f"{_seconds(long['first_one_step_gap'])} s",
         ),
     ]
     lines = ["| quantity | paper | auv-marl |", "| --- | --- | --- |"]
@@ -460,6 +469,11 @@ def timeline_table(timelines: dict[str, Any]) -> str:
             f"{cbf['triggered_rate'][k]:.2f}) | {_seconds(cbf['min_gap'][k])} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def run_dt(figures: dict[str, Any]) -> float:
+    """The runs' physics step, s."""
+    return float(figures["dt"])
 
 
 def _bound(value: float) -> str:

@@ -10,12 +10,15 @@ reports, as mean and 95 % t-interval over the seeds:
 
 - the long-run broadcast rate (per AUV per second over the last 40 s) and the rate over
   the whole run;
-- the rate ceiling the paper's inter-event bound gives: 1 / (the smallest bound over the
-  last 40 s) + 1 / T (the forced window-start samples), for the nominal run
-  (:mod:`auv_marl.trigger_timeline`);
-- the consensus error: the largest team error over the last 40 s of the nominal run
-  beside the sampling bound sqrt((beta_2 / n) exp(-sigma 80) + epsilon) at their start,
-  and the expert's final error, clearance and collisions.
+- the rate ceiling the paper's inter-event bound gives: (omega / T) / (the smallest
+  bound over the last 40 s) + 1 / T (triggered broadcasts only in the active part of
+  each period, then the forced window-start samples), for the nominal run
+  (:mod:`auv_marl.trigger_timeline`; evaluated on the same run, so a check of
+  consistency, not a prediction; above 80 per second it says nothing);
+- the consensus error: the largest team error over [80, 120) s of the nominal run beside
+  sqrt((beta_2 / n) exp(-sigma 80) + epsilon), the trigger's scale for the measurement
+  error at 80 s (not a bound on the consensus error), and the expert's final error,
+  clearance and collisions.
 """
 
 from __future__ import annotations
@@ -36,7 +39,6 @@ from auv_marl.policies import ExpertPolicy, NominalIETPolicy
 from auv_marl.policies.nominal import PAPER_GAIN
 from auv_marl.rollout import rollout
 from auv_marl.runs import atomic_path, atomic_write_text
-from auv_marl.topology import build_graph
 from auv_marl.trigger_timeline import inter_events
 
 __all__ = ["FLOORS", "LATE", "markdown", "run_seed", "run_study", "write"]
@@ -79,9 +81,8 @@ def run_seed(floor: float, seed: int) -> dict[str, float]:
     expert = rollout(env, ExpertPolicy(env), seed=seed)
     duration = nominal.duration
     start = duration - LATE
-    graph = build_graph(nominal_config.topology, nominal_config.n_agents)
     comms = nominal_config.comms
-    events = inter_events(nominal, graph.laplacian, graph.pinning, PAPER_GAIN, comms.beta1)
+    events = inter_events(nominal, nominal_config, PAPER_GAIN)
     late_events = (events.time >= start - 1e-9) & ~events.forced
     smallest = float(np.nanmin(events.bound[late_events])) if late_events.any() else math.nan
 
@@ -89,12 +90,14 @@ def run_seed(floor: float, seed: int) -> dict[str, float]:
         late = (run.times >= start - 1e-9) & (run.times < duration - 1e-9)
         return float(run.triggered[late].sum(axis=0).mean() / LATE)
 
-    late = nominal.times >= start - 1e-9
+    late = (nominal.times >= start - 1e-9) & (nominal.times < duration - 1e-9)
     divisor = comms.threshold_divisor or nominal_config.n_agents
     return {
         "late_rate": late_rate(nominal),
         "rate": float(nominal.trigger_counts[-1].mean() / duration),
-        "rate_ceiling": 1.0 / smallest + 1.0 / comms.period,
+        # triggered events only inside the active part omega of each period (no obstacle
+        # suppresses an off-window here), each at least the smallest bound apart
+        "rate_ceiling": comms.window / comms.period / smallest + 1.0 / comms.period,
         "late_error": float(nominal.position_errors[late].max()),
         "error_bound": math.sqrt(
             comms.beta2 / divisor * math.exp(-comms.sigma * start) + comms.threshold_floor
@@ -145,7 +148,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         "",
         "| epsilon | broadcasts / AUV / s, last 40 s (nominal) | the bound's ceiling | over "
         "120 s | shortest triggered gap, last 40 s (s) | max team error, last 40 s (m) | "
-        "sampling bound (m) | expert: broadcasts / AUV / s, last 40 s | expert: final "
+        "sqrt(threshold at 80 s) (m) | expert: broadcasts / AUV / s, last 40 s | expert: final "
         "error (m) | expert: min clearance (m) | collided |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
@@ -182,7 +185,7 @@ def _figure(rows: list[dict[str, Any]], path: Path) -> Path:
     left.grid(alpha=0.3, which="both")
     for key, label in (
         ("late_error", "max team error, nominal"),
-        ("error_bound", "sampling bound"),
+        ("error_bound", "sqrt(threshold at 80 s)"),
         ("expert_final_error", "expert's final error"),
     ):
         means = [row[key][0] for row in rows]

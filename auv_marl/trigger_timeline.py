@@ -37,8 +37,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from auv_marl.config import EnvConfig
 from auv_marl.dynamics import DOF
+from auv_marl.policies.nominal import PAPER_GAIN
 from auv_marl.rollout import Run
+from auv_marl.topology import build_graph
 
 __all__ = ["BroadcastBins", "InterEvents", "broadcast_bins", "inter_events", "reduction"]
 
@@ -102,25 +105,56 @@ def _segment_max(values: np.ndarray, starts: np.ndarray, stops: np.ndarray) -> n
     return np.array([values[a:b].max() for a, b in zip(starts, stops, strict=True)])
 
 
+def _check_bounded(config: EnvConfig) -> None:
+    """The bound's argument holds for (23) through the ideal channel in event mode, in
+    still water: refuse what it does not cover (the bound would be wrong, not loose)."""
+    problems = []
+    if config.comms.mode != "event":
+        problems.append(f'CommsConfig.mode = {config.comms.mode!r} (expected "event")')
+    if config.comms.channel.kind != "ideal":
+        problems.append(  # u reads each receiver's own view, not the senders' samples
+            f"ChannelConfig.kind = {config.comms.channel.kind!r} (expected 'ideal')"
+        )
+    if not config.current.is_still:
+        problems.append("a current (x' = v + c: ||c|| is not in b)")
+    if config.dynamics.model != "linearised":
+        problems.append(
+            f"DynamicsConfig.model = {config.dynamics.model!r} (expected 'linearised', (23))"
+        )
+    if problems:
+        raise ValueError(
+            "the inter-event bound of Theorem 1 does not cover this run's configuration: "
+            + "; ".join(problems)
+        )
+
+
 def inter_events(
     run: Run,
-    laplacian: np.ndarray,
-    pinning: np.ndarray,
-    gain: np.ndarray | tuple[float, ...],
-    beta1: float,
+    config: EnvConfig,
+    gain: np.ndarray | tuple[float, ...] = PAPER_GAIN,
+    bounded: bool = True,
 ) -> InterEvents:
     """Every gap between two broadcasts of a follower, and the bound above (module
     docstring) for those that end in a triggered broadcast.
 
     Args:
-        run: a recorded episode (every physics step: ``decision_interval = 1``).
-        laplacian, pinning: (n, n) L and (n,) c_i of the graph.
-        gain: the diagonal of K, (5,).  beta1: beta_1 of (28).
+        run: a recorded episode of ``config`` (every physics step:
+            ``decision_interval = 1``).
+        config: the run's configuration (the graph, beta_1, and the checks below).
+        gain: the diagonal of K of the controller that ran, (5,).
+        bounded: evaluate the bound (False: the gaps only, every bound nan, for a run the
+            bound does not cover, e.g. the CBF-QP's).
 
     Raises:
-        ValueError: a run not recorded at every physics step.
+        ValueError: a run not recorded at every physics step, or a configuration the
+            bound does not cover: another mode than "event", the acoustic channel, a
+            current, the full vehicle model.
     """
     _check_every_step(run)
+    if bounded:
+        _check_bounded(config)
+    graph = build_graph(config.topology, config.n_agents)
+    laplacian, pinning, beta1 = graph.laplacian, graph.pinning, config.comms.beta1
     gain = np.asarray(gain, dtype=float)
     norm_k = float(np.max(np.abs(gain)))
     tx = run.broadcast_states - run.formation_offsets[None]
@@ -130,7 +164,8 @@ def inter_events(
     tracking = run.states - run.formation_offsets[None] - run.leader_states[:, None]
     velocity = run.rates - run.leader_rates[:, None]
     leader_part = np.linalg.norm(tracking, axis=-1) + np.linalg.norm(velocity, axis=-1)
-    held = u1 + np.linalg.norm(run.broadcast_rates, axis=-1)  # constant between own samples
+    # u_i1 (it changes when a neighbour broadcasts) and the own held hat v_i
+    held = u1 + np.linalg.norm(run.broadcast_rates, axis=-1)
     moving = norm_k * pinning[None] * leader_part + np.linalg.norm(run.drifts, axis=-1)
     threshold = beta1 * run.trigger_theta + run.trigger_threshold  # (T, n), nan if not event
     columns: dict[str, list[np.ndarray]] = {k: [] for k in ("agent", "time", "gap", "forced")}
@@ -151,7 +186,7 @@ def inter_events(
         columns["time"].append(run.times[after])
         columns["gap"].append(run.times[after] - run.times[before])
         columns["forced"].append(forced)
-        bounds.append(np.where(forced, np.nan, bound))
+        bounds.append(np.where(forced | (not bounded), np.nan, bound))
     if not bounds:
         empty = np.zeros(0)
         return InterEvents(empty.astype(int), empty, empty, empty.astype(bool), empty)

@@ -108,8 +108,8 @@ def run_episode(cell: Cell, checkpoint: str | None = None) -> dict[str, Any]:
         "scenario": cell.case.scenario,
         "seed": cell.seed,
         "n_agents": config.n_agents,
-        "decision_s": config.decision_time,
         **{key: figures[key] for key in ("duration_s", "env_steps")},
+        "decision_s": config.decision_time,
         "success": float(
             success(bool(figures["collided"]), figures["final_error_m"], cell.case.tolerance)
         ),

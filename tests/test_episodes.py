@@ -79,3 +79,22 @@ def test_the_runner_leaves_no_filter_behind():
     before = len(env._action_filters)
     rollout(env, lambda obs: {a: np.zeros(5, np.float32) for a in obs}, seed=0, max_steps=3)
     assert len(env._action_filters) == before
+
+
+def test_a_plain_wrapper_around_an_unshielded_env_reports_no_filter():
+    """PettingZoo's wrappers forward attribute lookups: the runner looks for a shield by
+    type, not by the wrapper's attributes."""
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+    from auv_marl.episodes import run_episode
+    from auv_marl.wrappers import CBFShield
+
+    config = dataclasses.replace(auv_marl.scenarios.make("paper"), max_time=1.0)
+    zero = lambda obs: {a: np.zeros(5, np.float32) for a in obs}  # noqa: E731
+    plain = run_episode(BaseParallelWrapper(auv_marl.parallel_env(config=config)), zero)
+    assert math.isnan(plain["intervention_rate"]) and math.isnan(plain["fallbacks"])
+    shielded = run_episode(
+        BaseParallelWrapper(CBFShield(auv_marl.parallel_env(config=config))), zero
+    )
+    own = run_episode(auv_marl.parallel_env(config=config, shield=True), zero)
+    assert shielded["intervention_rate"] == own["intervention_rate"] >= 0.0

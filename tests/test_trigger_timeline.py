@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import auv_marl
-from auv_marl.config import CommsConfig, ConfigError
+from auv_marl.config import CommsConfig, ConfigError, TopologyConfig
 from auv_marl.policies import NominalIETPolicy
 from auv_marl.policies.nominal import PAPER_GAIN
 from auv_marl.rollout import Run, rollout
@@ -23,8 +23,7 @@ def _long_nominal(seed: int = 0, floor: float = 0.0, max_time: float = 120.0):
     )
     env = auv_marl.parallel_env(config=config)
     run = rollout(env, NominalIETPolicy(env), seed=seed)
-    sim = env.simulation
-    return run, inter_events(run, sim.laplacian, sim.pinning, PAPER_GAIN, config.comms.beta1)
+    return run, inter_events(run, config, PAPER_GAIN)
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +120,13 @@ def test_the_bound_for_one_small_case_by_hand():
         dt=0.01,
         min_inter_event_time=np.array([0.03]),
     )
-    events = inter_events(run, np.zeros((1, 1)), np.array([1.0]), PAPER_GAIN, beta1=0.5)
+    one_pinned = dataclasses.replace(
+        auv_marl.scenarios.make("paper_nominal"),
+        n_agents=1,
+        topology=TopologyConfig(preset="custom", adjacency=((0.0,),), pinning=(1.0,)),
+        comms=CommsConfig(beta1=0.5),
+    )
+    events = inter_events(run, one_pinned, PAPER_GAIN)
     # a = 1 + ||K|| c = 3; b = ||u_1|| (0, no neighbours) + ||hat v|| (1) + ||K|| c (||x~||
     # + ||v~||) (2 (0.3 + 1) at the last instant) + ||f|| (0.5) = 4.1;
     # threshold = beta_1 Theta + 0.04 = 1.04
@@ -147,7 +152,18 @@ def test_a_run_recorded_every_ten_steps_is_refused():
     env = auv_marl.parallel_env(config=config)
     run = rollout(env, NominalIETPolicy(env), seed=0, max_steps=20)
     with pytest.raises(ValueError, match="decision_interval = 1"):
-        inter_events(run, env.simulation.laplacian, env.simulation.pinning, PAPER_GAIN, 1e-6)
+        inter_events(run, config)
+
+
+@pytest.mark.parametrize("scenario", ["paper_acoustic", "currents", "paper_full_dynamics"])
+def test_the_bound_refuses_what_its_argument_does_not_cover(scenario):
+    config = dataclasses.replace(auv_marl.scenarios.make(scenario), max_time=1.0)
+    env = auv_marl.parallel_env(config=config)
+    run = rollout(env, NominalIETPolicy(env), seed=0)
+    with pytest.raises(ValueError, match="does not cover"):
+        inter_events(run, config)
+    gaps = inter_events(run, config, bounded=False)  # the gaps alone are fine
+    assert gaps.gap.size > 0 and np.isnan(gaps.bound).all()
 
 
 def test_a_floor_of_zero_is_the_paper_trigger_bit_for_bit():
