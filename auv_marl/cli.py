@@ -123,11 +123,18 @@ def _run(
 
 
 def _reproduce(
-    out: Path, seed: int, progress: bool, with_sensitivity: bool, overwrite: bool, command: str
+    out: Path,
+    seed: int,
+    progress: bool,
+    with_sensitivity: bool,
+    overwrite: bool,
+    command: str,
+    with_studies: bool = False,
 ) -> int:
-    from auv_marl import reproduction
+    from auv_marl import reproduction, threshold_floor
 
-    settings = {"sensitivity": with_sensitivity}
+    with_sensitivity = with_sensitivity or with_studies
+    settings = {"sensitivity": with_sensitivity, "all": with_studies}
     with RunFolder(out, command, overwrite=overwrite, seeds=[seed], settings=settings) as folder:
         result = reproduction.run_experiments(seed=seed, progress=progress)
         written = reproduction.write(result, out)
@@ -140,6 +147,16 @@ def _reproduce(
             print(reproduction.sensitivity_table(rows))
             written += [table, data]
             folder.record([table, data])
+        if with_studies:  # every other number of docs/reproduction.md
+            floors = threshold_floor.run_study(progress=progress)
+            (out / "threshold_floor").mkdir(exist_ok=True)
+            files = threshold_floor.write(floors, out / "threshold_floor")
+            print(threshold_floor.markdown(floors))
+            rows32 = reproduction.float32_effect(progress=progress)
+            files.append(atomic_write_text(out / "float32.md", reproduction.float32_table(rows32)))
+            print(reproduction.float32_table(rows32))
+            written += files
+            folder.record(files)
     print(f"wrote {len(written)} files to {out}/")
     return 0
 
@@ -240,6 +257,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="also rerun both experiments under other interpretation choices (about a minute)",
     )
+    reproduce.add_argument(
+        "--all",
+        action="store_true",
+        dest="studies",
+        help="every number of docs/reproduction.md: --sensitivity, the threshold-floor study "
+        "(5 seeds) and the float32 comparison (about 5 minutes)",
+    )
     stability = sub.add_parser(
         "check-stability", formatter_class=HelpFormatter, help="Theorem 1's sufficient conditions"
     )
@@ -303,7 +327,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run("paper_nominal", "nominal", args.seed, args.out, args.overwrite, command)
         if args.command == "reproduce":
             return _reproduce(
-                args.out, args.seed, not args.no_progress, args.sensitivity, args.overwrite, command
+                args.out,
+                args.seed,
+                not args.no_progress,
+                args.sensitivity,
+                args.overwrite,
+                command,
+                args.studies,
             )
         if args.command == "study":
             return _study(

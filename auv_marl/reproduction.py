@@ -40,11 +40,14 @@ from auv_marl.policies import ExpertPolicy, NominalIETPolicy
 from auv_marl.policies.nominal import PAPER_GAIN
 from auv_marl.rollout import Policy, Run, rollout
 from auv_marl.runs import atomic_write_text
+from auv_marl.topology import build_graph
 from auv_marl.trigger_timeline import BroadcastBins, broadcast_bins, inter_events, reduction
 
 __all__ = [
     "PAPER",
     "Reproduction",
+    "float32_effect",
+    "float32_table",
     "markdown_table",
     "results",
     "run_experiments",
@@ -195,6 +198,7 @@ def _bins_figures(bins: BroadcastBins) -> dict[str, Any]:
         "min_gap": bins.min_gap.tolist(),
         "min_triggered_gap": bins.min_triggered_gap.tolist(),
         "min_bound": bins.min_bound.tolist(),
+        "max_b": bins.max_b.tolist(),
     }
 
 
@@ -211,8 +215,10 @@ def timeline(
     triggered = ~events.forced
     one_step = triggered & (events.gap <= run.dt + 1e-9)
     late = (run.times >= run.duration - 40.0 - 1e-9) & (run.times < run.duration - 1e-9)
+    graph = build_graph(config.topology, config.n_agents)
     figures: dict[str, Any] = {
         "bins": _bins_figures(bins),
+        "a": (1.0 + max(abs(k) for k in gain) * graph.pinning).tolist(),  # per AUV, 1/s
         "duration": run.duration,
         "reduction_40s": reduction(run, min(40.0, run.duration)),
         "reduction_all": reduction(run),
@@ -451,11 +457,13 @@ def timeline_table(timelines: dict[str, Any]) -> str:
         "Broadcasts per AUV per second in each bin (forced window-start samples + triggered), "
         "the shortest gap between two broadcasts of an AUV ending in the bin (any kind), and, "
         "for the nominal controller, the shortest triggered gap beside the smallest lower "
-        "bound of Theorem 1 over those gaps:",
+        "bound of Theorem 1 over those gaps and the largest constant b of those bounds (a = "
+        f"1 + ||K|| c_i: {_counts_a(timelines['nominal']['a'])} 1/s for AUV 1-5):",
         "",
         "| bin (s) | nominal: rate (forced + triggered) | shortest gap (s) | shortest triggered "
-        "gap (s) | paper's bound (s) | CBF-QP: rate (forced + triggered) | shortest gap (s) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "gap (s) | paper's bound (s) | its largest b (m/s) | CBF-QP: rate (forced + triggered) "
+        "| shortest gap (s) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     edges = nominal["edges"]
     for k in range(len(edges) - 1):
@@ -464,7 +472,7 @@ def timeline_table(timelines: dict[str, Any]) -> str:
             f"| {nominal['rate'][k]:.2f} ({nominal['forced_rate'][k]:.2f} + "
             f"{nominal['triggered_rate'][k]:.2f}) | {_seconds(nominal['min_gap'][k])} "
             f"| {_seconds(nominal['min_triggered_gap'][k])} "
-            f"| {_bound(nominal['min_bound'][k])} "
+            f"| {_bound(nominal['min_bound'][k])} | {_b(nominal['max_b'][k])} "
             f"| {cbf['rate'][k]:.2f} ({cbf['forced_rate'][k]:.2f} + "
             f"{cbf['triggered_rate'][k]:.2f}) | {_seconds(cbf['min_gap'][k])} |"
         )
@@ -474,6 +482,14 @@ def timeline_table(timelines: dict[str, Any]) -> str:
 def run_dt(figures: dict[str, Any]) -> float:
     """The runs' physics step, s."""
     return float(figures["dt"])
+
+
+def _counts_a(values: list[float]) -> str:
+    return " ".join(f"{v:g}" for v in values)
+
+
+def _b(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value:.1f}"
 
 
 def _bound(value: float) -> str:
@@ -605,5 +621,51 @@ def sensitivity_table(rows: list[dict[str, Any]]) -> str:
             f"| {min(min(r) for r in row['min_distance']):.3f}"
             + (" COLLISION" if row["collided"] else "")
             + f" | {recoveries} | {row['nominal_error_end']:.3f} / {row['cbf_error_end']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def float32_effect(seeds: int = 5, progress: bool = True) -> list[dict[str, Any]]:
+    """The nominal controller on ``paper_nominal`` (40 s) through the env's float32
+    observations and through float64 ones, seeds 0 .. seeds - 1: the broadcasts per AUV at
+    40 s and the team error at the end, per seed. The float64 run swaps one observation
+    builder's output type (the spaces, and so every client, are float32: a measurement,
+    not a mode)."""
+
+    def run(seed: int, dtype: type) -> Run:
+        env = auv_marl.parallel_env(config=auv_marl.scenarios.make("paper_nominal"))
+        env._observer.dtype = dtype  # (private: see the docstring)
+        return rollout(env, NominalIETPolicy(env), seed=seed)
+
+    rows = []
+    for seed in tqdm(range(seeds), desc="float32", unit="seed", disable=not progress):
+        single, double = run(seed, np.float32), run(seed, np.float64)
+        rows.append(
+            {
+                "seed": seed,
+                "counts_float32": [int(c) for c in single.trigger_counts[-1]],
+                "counts_float64": [int(c) for c in double.trigger_counts[-1]],
+                "error_float32": float(single.position_errors[-1].max()),
+                "error_float64": float(double.position_errors[-1].max()),
+            }
+        )
+    return rows
+
+
+def float32_table(rows: list[dict[str, Any]]) -> str:
+    """:func:`float32_effect` as a markdown table."""
+    lines = [
+        "| seed | broadcasts at 40 s, float32 | float64 | largest difference per AUV "
+        "| team error at 40 s, float32 / float64 (m) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for row in rows:
+        difference = max(
+            abs(a - b) for a, b in zip(row["counts_float32"], row["counts_float64"], strict=True)
+        )
+        lines.append(
+            f"| {row['seed']} | {_counts(row['counts_float32'])} "
+            f"| {_counts(row['counts_float64'])} | {difference} "
+            f"| {row['error_float32']:.3f} / {row['error_float64']:.3f} |"
         )
     return "\n".join(lines) + "\n"

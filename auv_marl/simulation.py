@@ -310,7 +310,6 @@ def _instant(
     step_index: np.ndarray,
     from_table: bool,
     leader_z: np.ndarray,
-    leader_a: np.ndarray,
     threshold: np.ndarray,
     obstacle_positions: np.ndarray,
     obstacle_velocities: np.ndarray,
@@ -370,7 +369,7 @@ def _instant(
     follower of a masked env is in collision.
 
     Every env gets the leader's state (rows of the episode's tables when ``from_table``,
-    else ``leader_z``, ``leader_a`` and ``threshold`` as the caller wrote them), the drift
+    else ``leader_z`` and ``threshold`` as the caller wrote them), the drift
     f of its delayed state, its obstacle distances, its window flags (of the phase, or
     near an obstacle or another AUV) and its tracking errors; the masked envs also take
     this instant's collisions, trigger terms (28) (event mode) and broadcasts
@@ -380,7 +379,7 @@ def _instant(
     (:func:`auv_marl.comms.sample`).
 
     Args:
-        leader_z, leader_a, threshold: (B, 10), (B, 5), (B,).
+        leader_z, threshold: (B, 10), (B,).
         drift, distances, nearest, window_active, errors: (B, n, 5), (B, n, m), (B, n),
             (B, n), (3, B, n) written for all envs (``nearest``: min over the obstacles of
             ``distances``, inf without obstacles).
@@ -397,8 +396,6 @@ def _instant(
             row = leader_table[step_index[b] - table_start[0]]
             for k in range(STATE_WIDTH):
                 leader_z[b, k] = row[k]
-            for k in range(DOF):
-                leader_a[b, k] = row[STATE_WIDTH + k]
             threshold[b] = threshold_table[step_index[b] - table_start[0]]
     residual_rows(
         delayed.reshape(B * n, STATE_WIDTH), residual_kind, damping, drag, restoring,
@@ -499,7 +496,6 @@ def _physics_step(
     step_index: np.ndarray,
     from_table: bool,
     leader_z: np.ndarray,
-    leader_a: np.ndarray,
     threshold: np.ndarray,
     obstacle_positions: np.ndarray,
     obstacle_velocities: np.ndarray,
@@ -587,8 +583,8 @@ def _physics_step(
     for b in range(step_index.shape[0]):
         step_index[b] += 1
     any_collision = _instant(
-        z_next, history[read_slot], mask, step_index, from_table, leader_z, leader_a,
-        threshold, obstacle_positions, relative_velocities, drift_next, distances, nearest,
+        z_next, history[read_slot], mask, step_index, from_table, leader_z, threshold,
+        obstacle_positions, relative_velocities, drift_next, distances, nearest,
         window_active, errors, collided, broadcast, forced_broadcast, terms, hat_z,
         trigger_counts, forced_counts, last_broadcast_step, min_inter_event_steps,
         has_broadcast, heard_z, heard_step, flight_z, flight_step, flight_times, flight_status,
@@ -657,7 +653,7 @@ class Simulation:
         step_index: (B,) physics step of each env; time = step_index * h.
         z, x, v: (B, n, 10), (B, n, 5), (B, n, 5) follower states.
         hat_z, hat_x, hat_v: the same for the latest broadcasts.
-        leader_z, leader_x, leader_v, leader_a: (B, 10), (B, 5) x 3: the leader now.
+        leader_z, leader_x, leader_v: (B, 10), (B, 5) x 2: the leader now.
         offsets, offsets_z: (n, 5) formation offsets delta, and [delta, 0] (n, 10).
         window_active: (B, n) actuators on over the next step.
         broadcast: (B, n) broadcasts made during the last physics step (or at reset).
@@ -792,7 +788,6 @@ class Simulation:
         self._sampled = False  # no instant yet (the first reset samples t = 0)
         if self._new_leader_rows(0):  # the leader at t = 0 until then
             self.leader_z[:] = self._leader_table[0, :STATE_WIDTH]
-            self.leader_a[:] = self._leader_table[0, STATE_WIDTH:]
             self._threshold_now[:] = self._threshold_table[0]
 
     # ------------------------------------------------------------- state views
@@ -854,7 +849,6 @@ class Simulation:
         """
         B = self.num_envs
         self.leader_z = np.empty((B, STATE_WIDTH))
-        self.leader_a = np.empty((B, DOF))
         self._threshold_now = np.empty(B)
         # (a Python int: numpy scalar arithmetic costs a step more than the rest of this)
         last = (self.step_index.item(0) if B == 1 else int(self.step_index.max())) + ahead
@@ -872,7 +866,6 @@ class Simulation:
             return True
         row, self._threshold_now[:] = self._time_rows((self.step_index + ahead) * self.dt)
         self.leader_z[:] = row[:, :STATE_WIDTH]
-        self.leader_a[:] = row[:, STATE_WIDTH:]
         return False
 
     # ----------------------------------------------------------------- reset
@@ -1138,7 +1131,6 @@ class Simulation:
             self.step_index,
             from_table,
             self.leader_z,
-            self.leader_a,
             self._threshold_now,
             self._obstacle_positions,
             relative,

@@ -57,6 +57,7 @@ class InterEvents:
             for those: nan).
         bound: the lower bound above for a triggered later broadcast, s (nan if forced,
             or if the run recorded no trigger terms, i.e. not event mode).
+        a, b: the bound's constants for the gap (1/s and m/s; nan where ``bound`` is).
     """
 
     agent: np.ndarray
@@ -64,6 +65,8 @@ class InterEvents:
     gap: np.ndarray
     forced: np.ndarray
     bound: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,7 @@ class BroadcastBins:
         min_gap: (K,) the shortest gap ending in the bin, any kind, s (nan if none).
         min_triggered_gap: (K,) the shortest gap ending in a triggered broadcast, s.
         min_bound: (K,) the smallest bound of those gaps, s (nan if none).
+        max_b: (K,) the largest constant b of those gaps, m/s (nan if none).
     """
 
     edges: np.ndarray
@@ -89,6 +93,7 @@ class BroadcastBins:
     min_gap: np.ndarray
     min_triggered_gap: np.ndarray
     min_bound: np.ndarray
+    max_b: np.ndarray
 
 
 def _check_every_step(run: Run) -> None:
@@ -170,6 +175,7 @@ def inter_events(
     threshold = beta1 * run.trigger_theta + run.trigger_threshold  # (T, n), nan if not event
     columns: dict[str, list[np.ndarray]] = {k: [] for k in ("agent", "time", "gap", "forced")}
     bounds: list[np.ndarray] = []
+    constants: dict[str, list[np.ndarray]] = {"a": [], "b": []}
     for i in range(run.triggered.shape[1]):
         instants = np.flatnonzero(run.triggered[:, i])
         if instants.size < 2:
@@ -186,16 +192,21 @@ def inter_events(
         columns["time"].append(run.times[after])
         columns["gap"].append(run.times[after] - run.times[before])
         columns["forced"].append(forced)
-        bounds.append(np.where(forced | (not bounded), np.nan, bound))
+        unbounded = forced | (not bounded)
+        bounds.append(np.where(unbounded, np.nan, bound))
+        constants["a"].append(np.where(unbounded, np.nan, a))
+        constants["b"].append(np.where(unbounded, np.nan, b))
     if not bounds:
         empty = np.zeros(0)
-        return InterEvents(empty.astype(int), empty, empty, empty.astype(bool), empty)
+        return InterEvents(empty.astype(int), empty, empty, empty.astype(bool), empty, empty, empty)
     return InterEvents(
         np.concatenate(columns["agent"]),
         np.concatenate(columns["time"]),
         np.concatenate(columns["gap"]),
         np.concatenate(columns["forced"]),
         np.concatenate(bounds),
+        np.concatenate(constants["a"]),
+        np.concatenate(constants["b"]),
     )
 
 
@@ -250,6 +261,7 @@ def broadcast_bins(run: Run, events: InterEvents, width: float = 10.0) -> Broadc
         min_gap=_bin_min(gaps, event_index, count),
         min_triggered_gap=_bin_min(triggered_gaps, event_index, count),
         min_bound=_bin_min(np.where(in_body, events.bound, np.nan), event_index, count),
+        max_b=-_bin_min(np.where(in_body, -events.b, np.nan), event_index, count),
     )
 
 

@@ -158,3 +158,12 @@ def test_the_progress_bar_starts_after_the_kernels_compile(capsys):
     err = capsys.readouterr().err
     message = err.index("compiling the numerical kernels")
     assert message < err.index("reproduce:")
+
+
+def test_the_float32_comparison_runs_both_types_on_the_same_start():
+    (row,) = reproduction.float32_effect(seeds=1, progress=False)
+    assert row["counts_float32"] == [92, 89, 87, 98, 97]  # the reproduction's seed 0
+    assert len(row["counts_float64"]) == 5
+    assert abs(row["error_float32"] - row["error_float64"]) < 0.05
+    table = reproduction.float32_table([row])
+    assert table.splitlines()[2].startswith("| 0 | 92 89 87 98 97 |")

@@ -52,7 +52,6 @@ def test_before_the_first_reset_the_leader_is_at_its_start():
     sim = Simulation(auv_marl.scenarios.make("paper"), num_envs=2)
     start = np.concatenate(sim.trajectory.leader_state(np.zeros(1)), axis=-1)[0]
     np.testing.assert_array_equal(sim.leader_z, np.tile(start[:10], (2, 1)))
-    np.testing.assert_array_equal(sim.leader_a, np.tile(start[10:], (2, 1)))
     assert sim.trigger_terms is None  # no instant sampled yet
 
 

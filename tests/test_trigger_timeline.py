@@ -134,6 +134,7 @@ def test_the_bound_for_one_small_case_by_hand():
     expected = math.log(1.0 + a / b * math.sqrt(0.5 * 2.0 + 0.04)) / a
     assert events.gap.tolist() == pytest.approx([0.03])
     assert events.bound[0] == pytest.approx(expected, rel=1e-12)
+    assert events.a[0] == a and events.b[0] == pytest.approx(b, rel=1e-12)
     assert events.agent.tolist() == [0] and not events.forced[0]
 
 
