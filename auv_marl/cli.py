@@ -155,6 +155,12 @@ def _reproduce(
             rows32 = reproduction.float32_effect(progress=progress)
             files.append(atomic_write_text(out / "float32.md", reproduction.float32_table(rows32)))
             print(reproduction.float32_table(rows32))
+            theorem = reproduction.stability(seed=seed, progress=progress)
+            files.append(
+                atomic_write_text(out / "stability.md", reproduction.stability_table(theorem))
+            )
+            files.append(atomic_write_text(out / "stability.json", jsonio.dumps(theorem)))
+            print(reproduction.stability_table(theorem))
             written += files
             folder.record(files)
     print(f"wrote {len(written)} files to {out}/")
@@ -262,7 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         dest="studies",
         help="every number of docs/reproduction.md: --sensitivity, the threshold-floor study "
-        "(5 seeds) and the float32 comparison (about 5 minutes)",
+        "(5 seeds), the float32 comparison and Theorem 1 against simulation (about 5 minutes)",
     )
     stability = sub.add_parser(
         "check-stability", formatter_class=HelpFormatter, help="Theorem 1's sufficient conditions"

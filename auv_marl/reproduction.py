@@ -52,6 +52,8 @@ __all__ = [
     "results",
     "run_experiments",
     "sensitivity",
+    "stability",
+    "stability_table",
     "write",
 ]
 
@@ -667,5 +669,84 @@ def float32_table(rows: list[dict[str, Any]]) -> str:
             f"| {row['seed']} | {_counts(row['counts_float32'])} "
             f"| {_counts(row['counts_float64'])} | {difference} "
             f"| {row['error_float32']:.3f} / {row['error_float64']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def stability(seed: int = 0, progress: bool = True) -> list[dict[str, Any]]:
+    """Theorem 1's conditions (:func:`auv_marl.theory.check_stability`) beside a 40 s
+    nominal run of the same configuration and gain (``paper_nominal``'s start of ``seed``):
+    the paper's configuration, each topology preset, K = 2 I with every follower pinned,
+    and one pinned follower with K = 2 I and no off-window (omega = T)."""
+    from auv_marl.theory import check_stability
+
+    base = auv_marl.scenarios.make("paper_nominal")
+    doubled = (2.0,) * 5
+
+    def topology(preset: str) -> EnvConfig:
+        return dataclasses.replace(base, topology=TopologyConfig(preset=preset))
+
+    single = dataclasses.replace(
+        base,
+        n_agents=1,
+        topology=TopologyConfig(preset="custom", adjacency=((0.0,),), pinning=(1.0,)),
+        comms=dataclasses.replace(base.comms, window=base.comms.period),
+    )
+    cases: list[tuple[str, EnvConfig, tuple[float, ...]]] = [
+        ("paper (mixed_tree, K = diag(2, 2, 2, 1, 1))", base, PAPER_GAIN),
+        *(
+            (f"{p}, paper K", topology(p), PAPER_GAIN)
+            for p in ("all_pinned", "chain", "ring_one_pin")
+        ),
+        ("all_pinned, K = 2 I", topology("all_pinned"), doubled),
+        ("one pinned follower, K = 2 I, omega = T (no off-window)", single, doubled),
+    ]
+    rows = []
+    for label, config, gain in tqdm(cases, desc="stability", unit="case", disable=not progress):
+        report = check_stability(config, gain)
+        env = auv_marl.parallel_env(config=config)
+        run = rollout(env, NominalIETPolicy(env, gain=gain), seed=seed)
+        comms = config.comms
+        divisor = comms.threshold_divisor or config.n_agents
+        q = report.quantities
+        rows.append(
+            {
+                "configuration": label,
+                "lambda_min_S": float(q["lambda_min_S"]),
+                "two_rho": float(2.0 * q["rho"]),
+                "condition_1": bool(report.condition_1),
+                "Delta": float(q["Delta"]),
+                "r": float(q["r"]),
+                "gamma": float(q["gamma"]),
+                "guaranteed": bool(report.condition_2),
+                "error_40s": float(run.position_errors[-1].max()),
+                "threshold_scale_40s": math.sqrt(
+                    comms.beta2 / divisor * math.exp(-comms.sigma * run.duration)
+                    + comms.threshold_floor
+                ),
+            }
+        )
+    return rows
+
+
+def stability_table(rows: list[dict[str, Any]]) -> str:
+    """:func:`stability` as a markdown table."""
+    lines = [
+        "| configuration | lambda_min(S) | 2 rho | (1) | Delta | verdict | simulation: team "
+        "error at 40 s (sqrt of the threshold then) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in rows:
+        if not row["condition_1"]:
+            delta = "-"
+        elif math.isfinite(row["Delta"]):
+            delta = f"{row['Delta']:.3g} (r = {row['r']:.2g}, gamma = {row['gamma']:.3g})"
+        else:
+            delta = "n/a"
+        verdict = "guaranteed" if row["guaranteed"] else "not guaranteed"
+        lines.append(
+            f"| {row['configuration']} | {row['lambda_min_S']:.3f} | {row['two_rho']:.3f} "
+            f"| {'holds' if row['condition_1'] else 'fails'} | {delta} | {verdict} "
+            f"| {row['error_40s']:.3f} m ({row['threshold_scale_40s']:.2f} m) |"
         )
     return "\n".join(lines) + "\n"

@@ -167,3 +167,12 @@ def test_the_float32_comparison_runs_both_types_on_the_same_start():
     assert abs(row["error_float32"] - row["error_float64"]) < 0.05
     table = reproduction.float32_table([row])
     assert table.splitlines()[2].startswith("| 0 | 92 89 87 98 97 |")
+
+
+def test_theorem_1_beside_simulation_says_which_configuration_it_guarantees():
+    rows = reproduction.stability(progress=False)
+    verdicts = {row["configuration"].split(",")[0]: row["guaranteed"] for row in rows}
+    assert verdicts["one pinned follower"] and not verdicts["paper (mixed_tree"]
+    assert not any(row["condition_1"] for row in rows[:4])  # the paper's K: (1) fails
+    assert all(row["error_40s"] < row["threshold_scale_40s"] for row in rows)
+    assert reproduction.stability_table(rows).count("\n") == len(rows) + 2
