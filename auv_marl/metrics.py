@@ -6,7 +6,7 @@ Conventions:
   over followers.
 - Communication reduction compares broadcasts with every-step broadcasting: one
   message per follower per physics step, duration / h messages (the paper's
-  96.5 % at 40 s is 1 - 137 / 4000 for AUV 1).
+  96.5 % at 40 s is 1 - 138.4 / 4000, its mean count).
 """
 
 from __future__ import annotations

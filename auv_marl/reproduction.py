@@ -312,7 +312,11 @@ def results(reproduction: Reproduction) -> dict[str, Any]:
         "nominal_min_inter_event_time": float(nominal.min_inter_event_time.min()),
         "cbf_min_inter_event_time": float(cbf.min_inter_event_time.min()),
         "timeline": {
-            "nominal": timeline(reproduction.nominal_long, reproduction.nominal_config, True),
+            "nominal": timeline(
+                reproduction.nominal_long,
+                _long(reproduction.nominal_config, reproduction.cbf_config),
+                True,
+            ),
             "cbf": timeline(cbf, reproduction.cbf_config, False),
         },
     }
@@ -369,7 +373,8 @@ def markdown_table(figures: dict[str, Any]) -> str:
             f"{cbf_line['rate_first_40s']:.2f} / {cbf_line['rate_all']:.2f}",
         ),
         (
-            f"physics steps with a broadcast over the last 40 s of {duration:g}, nominal",
+            f"physics steps with a broadcast over the last 40 s of {duration:g}, nominal "
+            "(3200 of them inside the active windows)",
             "not stated",
             f"{long['steps_with_a_broadcast_last_40s']} of {long['steps_last_40s']}",
         ),
@@ -414,12 +419,14 @@ def markdown_table(figures: dict[str, Any]) -> str:
             f"{figures['nominal_error_bound']:.2f} m)",
         ),
         (
-            f"consensus error at {duration:g} s, CBF-QP (obstacle-free run)",
+            f"consensus error at {duration:g} s, CBF-QP with the obstacles (its obstacle-free "
+            "reference run)",
             "not stated",
             f"{figures['cbf_error_end']:.3f} m ({figures['reference_error_end']:.3f} m)",
         ),
         (
-            f"shortest inter-event time, nominal over {horizon:g} s / CBF-QP over {duration:g} s",
+            f"shortest gap between two broadcasts of an AUV, any kind, nominal over {horizon:g} s "
+            f"/ CBF-QP over {duration:g} s (the triggered ones per bin: the timeline below)",
             "> 0 (no Zeno)",
             f"{figures['nominal_min_inter_event_time']:.2f} s / "
             f"{figures['cbf_min_inter_event_time']:.2f} s",

@@ -110,6 +110,21 @@ def _segment_max(values: np.ndarray, starts: np.ndarray, stops: np.ndarray) -> n
     return np.array([values[a:b].max() for a, b in zip(starts, stops, strict=True)])
 
 
+def _check_matches(run: Run, config: EnvConfig) -> None:
+    """The config must be the run's: the team size, the physics step and the length (the
+    run does not carry its config; these are what can be checked)."""
+    n = run.triggered.shape[1]
+    if n != config.n_agents or abs(run.dt - config.dynamics.dt) > 1e-12:
+        raise ValueError(
+            f"config (n_agents = {config.n_agents}, dt = {config.dynamics.dt}) is not the "
+            f"run's ({n} followers, dt = {run.dt})"
+        )
+    if run.duration > config.max_time + 1e-9:
+        raise ValueError(
+            f"the run lasts {run.duration} s, past config.max_time = {config.max_time} s"
+        )
+
+
 def _check_bounded(config: EnvConfig) -> None:
     """The bound's argument holds for (23) through the ideal channel in event mode, in
     still water: refuse what it does not cover (the bound would be wrong, not loose)."""
@@ -147,8 +162,9 @@ def inter_events(
             ``decision_interval = 1``).
         config: the run's configuration (the graph, beta_1, and the checks below).
         gain: the diagonal of K of the controller that ran, (5,).
-        bounded: evaluate the bound (False: the gaps only, every bound nan, for a run the
-            bound does not cover, e.g. the CBF-QP's).
+        bounded: evaluate the bound (False: the gaps only, every bound nan). The bound is
+            (27)'s: the caller says whether (27) ran (pass False for the CBF-QP's run or
+            a learned policy's), as the run does not record its policy.
 
     Raises:
         ValueError: a run not recorded at every physics step, or a configuration the
@@ -156,6 +172,10 @@ def inter_events(
             current, the full vehicle model.
     """
     _check_every_step(run)
+    _check_matches(run, config)
+    gain = np.asarray(gain, dtype=float)
+    if gain.shape != (DOF,) or not np.all(np.isfinite(gain)):
+        raise ValueError(f"gain = {gain.tolist()!r} is invalid: expected 5 finite numbers")
     if bounded:
         _check_bounded(config)
     graph = build_graph(config.topology, config.n_agents)

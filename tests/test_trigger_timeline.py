@@ -199,3 +199,15 @@ def test_a_floor_is_refused_where_no_trigger_reads_it():
     with pytest.raises(ConfigError, match="threshold_floor"):
         CommsConfig(threshold_floor=-1.0)
     assert CommsConfig(mode="learned", threshold_floor=1.0).threshold_floor == 1.0
+
+
+def test_a_config_that_is_not_the_run_s_or_a_bad_gain_is_refused(long_run):
+    run, _ = long_run
+    swarm = auv_marl.scenarios.make("swarm_rl")
+    with pytest.raises(ValueError, match="is not the run's"):
+        inter_events(run, swarm)
+    config = dataclasses.replace(auv_marl.scenarios.make("paper_nominal"), max_time=120.0)
+    with pytest.raises(ValueError, match="gain = "):
+        inter_events(run, config, gain=(1.0, 1.0))
+    with pytest.raises(ValueError, match=r"past config\.max_time"):
+        inter_events(run, auv_marl.scenarios.make("paper_nominal"))
