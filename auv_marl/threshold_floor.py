@@ -164,6 +164,23 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _panel(
+    ax: Any,
+    rows: list[dict[str, Any]],
+    floors: list[float],
+    series: tuple[tuple[str, str], ...],
+    ylabel: str,
+) -> None:
+    """One log-log panel: each metric's mean and 95 % half-width against epsilon."""
+    for key, label in series:
+        means = [row[key][0] for row in rows]
+        halves = [0.0 if math.isnan(row[key][1]) else row[key][1] for row in rows]
+        ax.errorbar(floors, means, yerr=halves, marker="o", capsize=3, label=label)
+    ax.set(xscale="log", yscale="log", xlabel="epsilon (0 drawn at 1e-3)", ylabel=ylabel)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+
+
 def _figure(rows: list[dict[str, Any]], path: Path) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -171,30 +188,18 @@ def _figure(rows: list[dict[str, Any]], path: Path) -> Path:
     floors = [max(row["floor"], 1e-3) for row in rows]  # epsilon = 0 drawn at 1e-3
     figure = Figure(figsize=(10, 4))
     left, right = figure.subplots(1, 2)
-    for key, label in (
+    series = (
         ("late_rate", "nominal"),
         ("rate_ceiling", "nominal: the bound's ceiling"),
         ("expert_late_rate", "expert"),
-    ):
-        means = [row[key][0] for row in rows]
-        halves = [0.0 if math.isnan(row[key][1]) else row[key][1] for row in rows]
-        left.errorbar(floors, means, yerr=halves, marker="o", capsize=3, label=label)
-    left.set(xscale="log", yscale="log", xlabel="epsilon (0 drawn at 1e-3)")
-    left.set_ylabel("broadcasts / AUV / s over [80, 120) s")
-    left.legend(fontsize=8)
-    left.grid(alpha=0.3, which="both")
-    for key, label in (
+    )
+    _panel(left, rows, floors, series, "broadcasts / AUV / s over [80, 120) s")
+    series = (
         ("late_error", "max team error, nominal"),
         ("error_bound", "sqrt(threshold at 80 s)"),
         ("expert_final_error", "expert's final error"),
-    ):
-        means = [row[key][0] for row in rows]
-        halves = [0.0 if math.isnan(row[key][1]) else row[key][1] for row in rows]
-        right.errorbar(floors, means, yerr=halves, marker="o", capsize=3, label=label)
-    right.set(xscale="log", yscale="log", xlabel="epsilon (0 drawn at 1e-3)")
-    right.set_ylabel("m")
-    right.legend(fontsize=8)
-    right.grid(alpha=0.3, which="both")
+    )
+    _panel(right, rows, floors, series, "m")
     figure.suptitle("A floor under the trigger's threshold (28)")
     figure.tight_layout()
     FigureCanvasAgg(figure)

@@ -14,19 +14,12 @@ from auv_marl.policies import ExpertPolicy
 from auv_marl.rollout import rollout
 from auv_marl.training.common import EVALUATION_KEYS, evaluate_episodes
 
-SHARED = (
-    "collided",
-    "min_clearance_m",
-    "final_error_m",
-    "mean_error_m",
-    "rms_error_m",
-    "broadcasts_per_agent_per_s",
-    "optional_broadcasts_per_agent_per_s",
-    "reduction",
-    "control_effort",
-    "return",
-    "duration_s",
-    "env_steps",
+# every figure but those that differ by caller: the wall time, and the filter's figures
+# (the training evaluation wraps the policy, so it sees no QP statistics)
+SHARED = tuple(
+    key
+    for key in METRICS
+    if key not in ("wall_ms_per_step", "intervention_rate", "fallbacks", "lost_control")
 )
 
 
