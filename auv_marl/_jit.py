@@ -10,10 +10,18 @@ the numpy-facing functions of each module call them.
 writable place; with none, a temporary folder, else memory, with one warning), so only
 the first import on a machine compiles; ``error_model="numpy"`` makes a division by zero give inf
 or nan (checked by the callers) instead of raising inside the kernel.
+
+numba keeps a kernel's callees inside its cached machine code but checks only the kernel's
+own file for changes (numba issue 1833), so a change to ``solvers/active_set.py`` alone
+would leave the filter's and the shield's cached kernels running the old solver. Every
+cached kernel's stamp therefore also carries a digest of all the package's kernel sources
+(:func:`kernel_digest`): any change to any of them compiles every kernel anew, once.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import tempfile
 import warnings
@@ -24,7 +32,7 @@ from typing import Any, TypeVar, cast
 import numba
 import numba.core.config
 
-__all__ = ["cache_mode", "inline_njit", "njit"]
+__all__ = ["cache_mode", "inline_njit", "kernel_digest", "njit"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -55,15 +63,45 @@ def _temporary_cache() -> str | None:
     return str(folder)
 
 
+def kernel_digest(root: Path | None = None) -> str:
+    """SHA-256 of every module of the package (or of the tree at ``root``) that compiles
+    kernels (those that import this one), in path order: what each cached kernel's stamp
+    carries besides its own file's."""
+    if root is None:
+        return _package_digest()
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        source = path.read_bytes()
+        if path.name == "_jit.py" or b"auv_marl._jit import" in source:
+            digest.update(path.relative_to(root).as_posix().encode() + b"\0" + source)
+    return digest.hexdigest()
+
+
+@functools.cache
+def _package_digest() -> str:
+    return kernel_digest(Path(__file__).resolve().parent)
+
+
+def _stamp_with_package(dispatcher: Any) -> None:
+    """Add :func:`kernel_digest` to the source stamp numba checks before it loads the
+    kernel's cached machine code (its private index file; where a numba version keeps it
+    elsewhere, the kernel keeps numba's own per-file stamp)."""
+    cache_file = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
+    if cache_file is not None and hasattr(cache_file, "_source_stamp"):
+        cache_file._source_stamp = (cache_file._source_stamp, kernel_digest())
+
+
 def _cached(function: F, settings: dict[str, Any]) -> F | None:
-    """``numba.njit(cache=True, ...)(function)``, or None where numba finds no writable
-    cache location ("no locator available")."""
+    """``numba.njit(cache=True, ...)(function)``, its stamp carrying the package's digest,
+    or None where numba finds no writable cache location ("no locator available")."""
     try:
-        return cast(F, numba.njit(cache=True, **settings)(function))
+        dispatcher = numba.njit(cache=True, **settings)(function)
     except RuntimeError as err:
         if "no locator available" not in str(err):
             raise
         return None
+    _stamp_with_package(dispatcher)
+    return cast(F, dispatcher)
 
 
 def _compile(function: F, options: dict[str, Any]) -> F:

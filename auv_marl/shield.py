@@ -64,7 +64,7 @@ from auv_marl.filter import (
     check,
 )
 from auv_marl.simulation import Simulation
-from auv_marl.solvers.active_set import project, workspace
+from auv_marl.solvers.active_set import OPTIMAL, iteration_limit, project, workspace
 
 __all__ = ["Shield", "state_rows"]
 
@@ -268,8 +268,8 @@ def _joint(
                 A[rows + 1, 3 * i + c] = -1.0
                 b[rows + 1] = -lower[first + i, c] if on else 0.0
                 rows += 2
-        status, _ = project(A, b, rows, dim, x0, x, 20 * (rows + dim) + 50, work)
-        if status != 0:
+        status, _ = project(A, b, rows, dim, x0, x, iteration_limit(rows, dim), work)
+        if status != OPTIMAL:
             continue
         ok = True
         for r in range(rows):

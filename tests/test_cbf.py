@@ -11,6 +11,8 @@ from hypothesis import strategies as st
 from auv_marl import cbf
 from auv_marl.cbf import obstacle_rows, safety_filter
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 U_MAX = 10.0
 
 EXAMPLES = int(os.environ.get("HYP_EXAMPLES", "150"))

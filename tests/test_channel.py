@@ -28,6 +28,8 @@ from auv_marl.config import (
 from auv_marl.simulation import Simulation
 from tests.resting import resting
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 C = 1500.0
 H = 0.01
 DELIVERED, LOST, COLLIDED, BLOCKED = (

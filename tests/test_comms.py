@@ -3,11 +3,14 @@
 import dataclasses
 
 import numpy as np
+import pytest
 
 import auv_marl
 from auv_marl.config import CommsConfig, EnvConfig, ObstacleConfig, ObstacleSpec
 from auv_marl.policies import NominalIETPolicy, iet_consensus_control
 from auv_marl.simulation import Simulation
+
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
 
 
 def _g_reference(sim, hat_x, hat_v, t, graph):

@@ -20,6 +20,8 @@ from auv_marl.currents import current_bounds
 from auv_marl.simulation import Simulation
 from tests.resting import resting
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 
 def test_a_uniform_current_carries_a_resting_vehicle_at_its_speed():
     current = CurrentConfig(mean=(0.4, -0.3, 0.05))

@@ -11,6 +11,8 @@ from auv_marl.config import DynamicsConfig, EnvConfig
 from auv_marl.dynamics import DelayBuffer, integrate_held_acceleration, make_residual
 from auv_marl.simulation import Simulation
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 EXAMPLES = int(os.environ.get("HYP_EXAMPLES", "150"))
 """Examples per property test (raise it to search harder)."""
 

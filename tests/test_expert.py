@@ -12,6 +12,8 @@ from auv_marl.config import CommsConfig, ObstacleConfig
 from auv_marl.policies import ExpertPolicy, iet_consensus_control
 from auv_marl.rollout import rollout
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 
 def _privileged_actions(env, qp):
     """The expert's actions computed from the core's state, without observations."""

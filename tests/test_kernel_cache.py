@@ -52,3 +52,46 @@ def test_with_no_writable_place_at_all_the_kernels_compile_in_memory(tmp_path):
     mode, warned, message = _run(tmp_path, "ZipCacheLocator")
     assert mode == "memory" and warned == "1"
     assert "compile in memory on every import" in message
+
+
+def test_every_cached_kernel_is_stamped_with_the_package_s_kernel_sources():
+    """numba checks only a kernel's own file before it loads the kernel's cached machine
+    code, though the callees from other files are compiled into it: each stamp also
+    carries the digest of every kernel module, so a changed callee compiles its callers
+    anew (not their stale copies of it)."""
+    import importlib
+    import pkgutil
+
+    import numba
+
+    import auv_marl
+    from auv_marl import _jit
+
+    stamped = 0
+    for info in pkgutil.iter_modules(auv_marl.__path__, "auv_marl."):
+        module = importlib.import_module(info.name)
+        for value in vars(module).values():
+            if isinstance(value, numba.core.registry.CPUDispatcher) and value._cache is not None:
+                cache_file = getattr(value._cache, "_cache_file", None)
+                if cache_file is not None:  # (numba's null cache in memory mode)
+                    assert cache_file._source_stamp[1] == _jit.kernel_digest()
+                    stamped += 1
+    assert stamped > 20 or _jit.cache_mode() == "memory"
+
+
+def test_the_kernel_digest_follows_every_kernel_source_and_only_those(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from auv_marl import _jit
+
+    package = Path(_jit.__file__).parent
+    tree = tmp_path / "auv_marl"
+    shutil.copytree(package, tree, ignore=shutil.ignore_patterns("__pycache__"))
+    assert _jit.kernel_digest(tree) == _jit.kernel_digest()
+    cli = tree / "cli.py"  # no kernels
+    cli.write_text(cli.read_text() + "\n# a comment\n")
+    assert _jit.kernel_digest(tree) == _jit.kernel_digest()
+    solver = tree / "solvers" / "active_set.py"  # a callee of the filter's and shield's kernels
+    solver.write_text(solver.read_text().replace("_ADD_TOL = 1e-12", "_ADD_TOL = 2e-12"))
+    assert _jit.kernel_digest(tree) != _jit.kernel_digest()

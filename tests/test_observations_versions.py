@@ -18,6 +18,8 @@ from auv_marl.policies import ExpertPolicy
 from auv_marl.policies.nominal import extrapolate_rows, extrapolation_offsets
 from auv_marl.wrappers import CBFShield
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 
 def _silent_env(**overrides):
     """consensus_rl in learned mode (decisions of 10 physics steps of 0.01 s)."""

@@ -17,6 +17,8 @@ from auv_marl.observations import _nearest
 from auv_marl.obstacles import PAPER_OBSTACLES, ObstacleField, random_obstacles
 from auv_marl.trajectories import Trajectory
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 
 def test_paper_obstacles_lie_on_the_leader_path():
     centres = np.array([o.centre for o in PAPER_OBSTACLES])

@@ -14,6 +14,8 @@ from auv_marl.config import CBFConfig, CommsConfig
 from auv_marl.infos import shield_status_name
 from auv_marl.wrappers import CBFShield
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 SEEDS = range(20)
 
 

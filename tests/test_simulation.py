@@ -7,6 +7,8 @@ import auv_marl
 from auv_marl.policies import iet_consensus_control
 from auv_marl.simulation import Simulation
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 
 def _control(sim):
     u = iet_consensus_control(

@@ -17,6 +17,8 @@ from auv_marl.config import CBFConfig
 from auv_marl.filter import FALLBACK, RELAXED, SOLVED, QPFilter
 from auv_marl.solvers import FAILED, QPBatch, UnknownSolverError, make, names, register
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 U_MAX = 10.0
 SCENES = int(os.environ.get("SOLVER_SCENES", "10000"))
 """Random scenes of the fixed-seed sweep (the acceptance asks for at least 10^4)."""

@@ -23,6 +23,8 @@ from auv_marl.policies import NominalIETPolicy
 from auv_marl.simulation import LOST_PITCH, Simulation
 from auv_marl.vehicle import advance_full, mass_matrix, vehicle_parameters
 
+pytestmark = pytest.mark.kernels  # also run bounds-checked (make test-bounds)
+
 REMUS = VehicleConfig()
 
 

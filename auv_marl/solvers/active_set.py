@@ -39,9 +39,20 @@ from auv_marl._jit import njit
 from auv_marl.config import CBFConfig
 from auv_marl.solvers import FAILED, SOLVED, QPBatch
 
-__all__ = ["ActiveSetSolver", "is_compiled", "project", "solve_exact", "workspace"]
+__all__ = [
+    "ActiveSetSolver",
+    "is_compiled",
+    "iteration_limit",
+    "project",
+    "solve_exact",
+    "workspace",
+]
 
-OPTIMAL, INFEASIBLE, ITERATION_LIMIT = range(3)
+Workspace = tuple[np.ndarray, ...]
+"""The scratch arrays of :func:`project` (:func:`workspace`)."""
+OPTIMAL, INFEASIBLE, ITERATION_LIMIT, WORKSPACE_TOO_SMALL, INACCURATE = range(5)
+"""Statuses of :func:`project`; every one but OPTIMAL leaves ``x`` unusable (INACCURATE:
+rounding left an active row violated, on rows too close to dependent to factorise)."""
 NORM_CUTS = 24
 """Tangent cuts of the ball at most (the norm bound), as in the OSQP backend."""
 _ADD_TOL = 1e-12
@@ -49,10 +60,16 @@ _ADD_TOL = 1e-12
 _DEPENDENT = 1e-20
 """A row whose part orthogonal to the active rows has ||z||^2 below this times ||a||^2
 is taken to lie in their span."""
+_REORTHOGONALISE = 1e-8
+"""A row whose orthogonal part has ||z||^2 below this times ||a||^2 is orthogonalised a
+second time (Gram-Schmidt loses the digits the first pass cancels; twice is enough)."""
+_ACCURACY = 1e-9
+"""An OPTIMAL point meets every row, the active ones too, to this times the row's scale
+(1 + |b| + sum |a_k x_k|)."""
 
 
 @njit
-def _limit(rows: int, dim: int) -> int:
+def iteration_limit(rows: int, dim: int) -> int:
     """Iterations allowed: each adds or drops a row, and cycling is the only way to need more
     than a few passes over the rows."""
     return 20 * (rows + dim) + 50
@@ -86,6 +103,45 @@ def _factorise(
 
 
 @njit
+def _reorthogonalise(Q: np.ndarray, count: int, dim: int, w: np.ndarray, z: np.ndarray) -> float:
+    """A second Gram-Schmidt pass of z against Q's ``count`` columns (its coefficients added
+    to w, so that w stays Q^T a); returns the new ||z||^2."""
+    for j in range(count):
+        dot = 0.0
+        for k in range(dim):
+            dot += Q[k, j] * z[k]
+        w[j] += dot
+        for k in range(dim):
+            z[k] -= dot * Q[k, j]
+    zz = 0.0
+    for k in range(dim):
+        zz += z[k] * z[k]
+    return zz
+
+
+@njit
+def _checked(
+    A: np.ndarray, b: np.ndarray, dim: int, x: np.ndarray, active: np.ndarray, count: int
+) -> int:
+    """OPTIMAL if every active row holds at x to its rounding (:data:`_ACCURACY`), else
+    INACCURATE (the inactive rows were checked by the caller); a point that is not finite
+    (from inputs that are not) is INACCURATE too."""
+    for k in range(dim):
+        if not math.isfinite(x[k]):
+            return INACCURATE
+    for j in range(count):
+        row = active[j]
+        residual, scale = -b[row], 1.0 + abs(b[row])
+        for k in range(dim):
+            term = A[row, k] * x[k]
+            residual += term
+            scale += abs(term)
+        if not residual <= _ACCURACY * scale:  # (NaN too)
+            return INACCURATE
+    return OPTIMAL
+
+
+@njit
 def project(
     A: np.ndarray,
     b: np.ndarray,
@@ -94,22 +150,42 @@ def project(
     x0: np.ndarray,
     x: np.ndarray,
     max_iter: int,
-    work: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    work: Workspace,
 ) -> tuple[int, int]:
     """argmin 1/2 ||x - x0||^2 s.t. A[:rows, :dim] x <= b[:rows], by Goldfarb-Idnani.
+
+    At most ``dim`` rows are active at once: a working set that spans the space takes no
+    further row (a row violated there lies in the span of the active ones, whatever the
+    rounding of its orthogonal part says), so the factorisation never outgrows its
+    ``dim`` columns. Arrays smaller than the problem are a status, not a write past
+    their end (numba checks no bounds).
 
     Args:
         A, b: the rows (at least ``rows`` x ``dim``) and right-hand sides.
         x0: (dim,) the point to project.  x: (dim,) written: the solution.
         max_iter: iteration limit.
         work: (Q (dim, dim), R (dim, dim), active (dim,) int, multipliers (dim,),
-            w (dim,), z (dim,), is_active (rows,) bool) scratch arrays.
+            w (dim,), z (dim,), r (dim,), is_active (rows,) bool) scratch arrays
+            (:func:`workspace`).
 
     Returns:
-        (OPTIMAL | INFEASIBLE | ITERATION_LIMIT, number of active rows).
+        (OPTIMAL | INFEASIBLE | ITERATION_LIMIT | WORKSPACE_TOO_SMALL | INACCURATE, number
+        of active rows).
     """
-    Q, R, active, lam, w, z, is_active = work
-    r = np.empty(dim)
+    Q, R, active, lam, w, z, r, is_active = work
+    if (
+        rows < 0
+        or dim < 1
+        or A.shape[0] < rows
+        or A.shape[1] < dim
+        or b.shape[0] < rows
+        or x0.shape[0] < dim
+        or x.shape[0] < dim
+        or is_active.shape[0] < rows
+        or min(Q.shape[0], Q.shape[1], R.shape[0], R.shape[1]) < dim
+        or min(active.shape[0], lam.shape[0], w.shape[0], z.shape[0], r.shape[0]) < dim
+    ):
+        return WORKSPACE_TOO_SMALL, 0
     for k in range(dim):
         x[k] = x0[k]
     for i in range(rows):
@@ -127,7 +203,7 @@ def project(
             if s > _ADD_TOL * (1.0 + abs(b[i])) and s > worst:
                 p, worst = i, s
         if p < 0:
-            return OPTIMAL, count
+            return _checked(A, b, dim, x, active, count), count
         norm_p = 0.0
         for k in range(dim):
             norm_p += A[p, k] * A[p, k]
@@ -148,6 +224,8 @@ def project(
                     value -= Q[k, j] * w[j]
                 z[k] = value
                 zz += value * value
+            if count and zz < _REORTHOGONALISE * norm_p:
+                zz = _reorthogonalise(Q, count, dim, w, z)
             for j in range(count - 1, -1, -1):
                 value = w[j]
                 for i in range(j + 1, count):
@@ -162,7 +240,8 @@ def project(
             violation = -b[p]
             for k in range(dim):
                 violation += A[p, k] * x[k]
-            independent = zz > _DEPENDENT * norm_p
+            # (with count == dim the active rows span the space: p is in their span)
+            independent = count < dim and zz > _DEPENDENT * norm_p
             full = violation / zz if independent else math.inf
             if drop < 0 and not independent:
                 return INFEASIBLE, count
@@ -196,14 +275,13 @@ def project(
 
 
 @njit
-def workspace(
-    dim: int, rows: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def workspace(dim: int, rows: int) -> Workspace:
     """Scratch arrays of :func:`project` for ``dim`` variables and ``rows`` rows."""
     return (
         np.empty((dim, dim)),
         np.empty((dim, dim)),
         np.empty(dim, dtype=np.int64),
+        np.empty(dim),
         np.empty(dim),
         np.empty(dim),
         np.empty(dim),
@@ -263,7 +341,7 @@ def solve_exact(
         rows += 6
         code = FAILED
         for cut in range(cuts + 1):
-            status, _ = project(A, b, rows, 3, u_nom[i], x, _limit(rows, 3), work)
+            status, _ = project(A, b, rows, 3, u_nom[i], x, iteration_limit(rows, 3), work)
             if status != OPTIMAL:
                 break
             radius = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
@@ -333,7 +411,7 @@ def _solve_relaxed(
             b[m + row] = 0.0
             row += 1
         _box_rows(A, b, 2 * m, lower[i], upper[i], dim)
-        status, _ = project(A, b, 2 * m + 6, dim, y0, y, _limit(2 * m + 6, dim), work)
+        status, _ = project(A, b, 2 * m + 6, dim, y0, y, iteration_limit(2 * m + 6, dim), work)
         if status != OPTIMAL:
             codes[i] = FAILED
             continue
