@@ -609,16 +609,22 @@ def input_box(
 def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[str]:
     """Why no filter can keep every AUV out of every D_s under this configuration ([] if none).
 
-    The sampled-data guarantee (docs/safety.md) needs: every obstacle slower than v_max
-    (else it can run an AUV down), and a positive braking b (:func:`sampled_braking`) for
-    the largest acceleration bound and the smallest D_s the configuration admits, and for
-    AUV pairs when AUV-AUV avoidance is on.
+    The sampled-data guarantee (docs/safety.md) needs: inputs that act (not the full
+    vehicle's bare hull), every obstacle slower than v_max (else it can run an AUV down),
+    and a positive braking b (:func:`sampled_braking`) for the largest acceleration bound
+    and the smallest D_s the configuration admits, and for AUV pairs when AUV-AUV avoidance
+    is on.
     """
     cbf = cbf if cbf is not None else config.cbf
     hold = hold_tuple(HoldModel.from_config(config, cbf))
     dynamics = config.dynamics
     u_max, v_max = dynamics.u_max, dynamics.v_max
     problems = []
+    if dynamics.model == "full" and dynamics.vehicle.linearisation == "bare":
+        problems.append(
+            "VehicleConfig.linearisation = 'bare' applies no input (the hull alone, tau = 0), "
+            "so nothing the shield computes acts: expected 'delayed' or 'continuous'"
+        )
     speeds, accelerations, distances = [], [], []
     # seen from the water (the AUVs' rates are through it), an obstacle moves at w - c
     current_speed, current_acceleration = current_bounds(config.current, dynamics.dt)
@@ -651,9 +657,13 @@ def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[
         closing = (2.0 * _SQRT3 * v_max + accel * dynamics.dt) * dynamics.dt
         causes = [f"u_max = {u_max:.3g} m/s^2"]
         if dynamics.translational_drift_bound > 0:
+            source = (
+                "VehicleConfig.residual_bound"
+                if dynamics.model == "full"
+                else f"DynamicsConfig.residual = {dynamics.residual!r} at v_max = {v_max:.3g} m/s"
+            )
             causes.append(
-                f"a drift bound of {dynamics.translational_drift_bound:.3g} m/s^2 "
-                f"(DynamicsConfig.residual = {dynamics.residual!r} at v_max = {v_max:.3g} m/s)"
+                f"a drift bound of {dynamics.translational_drift_bound:.3g} m/s^2 ({source})"
             )
         if u_mo > 0:
             causes.append(f"an obstacle acceleration bound of {u_mo:.3g} m/s^2{water}")
@@ -682,19 +692,34 @@ def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[
     return problems
 
 
-def assumption_warnings(config: EnvConfig) -> list[str]:
-    """What the guarantee assumes but the configuration cannot promise ([] if nothing): the
-    full vehicle's residual has no bound known in advance, so the guarantee holds only
-    while it stays within ``VehicleConfig.residual_bound``."""
+def assumption_warnings(config: EnvConfig, cbf: CBFConfig | None = None) -> list[str]:
+    """What the guarantee assumes but the configuration cannot promise ([] if nothing):
+
+    - the full vehicle's residual has no bound known in advance: the braking b the rows
+      and the exact check assume (:mod:`auv_marl.lookahead`) holds only while it stays
+      within ``VehicleConfig.residual_bound``;
+    - a norm bound: an AUV that two objects corner may find no input in the ball that
+      brakes for both (the box reaches sqrt(3) u_m along its diagonals), so the guarantee
+      is the one-object-at-a-time one, and such steps are the unguarded ones (counted, and
+      ``shield_unguarded`` in the infos).
+    """
+    cbf = cbf if cbf is not None else config.cbf
     dynamics = config.dynamics
-    if dynamics.model != "full" or dynamics.vehicle.linearisation == "continuous":
-        return []
-    return [
-        f"the full vehicle's residual is assumed within VehicleConfig.residual_bound = "
-        f"{dynamics.vehicle.residual_bound:g} m/s^2, which nothing guarantees (under the "
-        f"{dynamics.vehicle.linearisation!r} linearisation on the paper's scenario it is "
-        "passed in most steps: docs/realism.md)"
-    ]
+    notes = []
+    if dynamics.model == "full" and dynamics.vehicle.linearisation == "delayed":
+        notes.append(
+            f"the full vehicle's residual is assumed within VehicleConfig.residual_bound = "
+            f"{dynamics.vehicle.residual_bound:g} m/s^2, which nothing guarantees (the "
+            "'delayed' linearisation exceeds it in most steps of the paper's scenario: "
+            "docs/realism.md)"
+        )
+    if cbf.input_bound == "norm" and config.obstacles.count + config.n_agents > 2:
+        notes.append(
+            "CBFConfig.input_bound = 'norm' keeps AUVs out of one object at a time: an AUV "
+            "cornered by two may find no input in the ball that brakes for both (the box "
+            "reaches sqrt(3) u_max along its diagonals); such steps are counted as unguarded"
+        )
+    return notes
 
 
 def check_guarantee(config: EnvConfig, cbf: CBFConfig | None = None) -> None:
@@ -704,5 +729,12 @@ def check_guarantee(config: EnvConfig, cbf: CBFConfig | None = None) -> None:
         raise ConfigError(
             "the shield cannot guarantee D_s under this configuration: " + "; ".join(problems)
         )
-    for warning in assumption_warnings(config):
+    for warning in assumption_warnings(config, cbf):
+        if warning.startswith("the full vehicle's"):
+            warning += (
+                "; the shield checks each step on the vehicle model and counts a step that "
+                "fails (unguarded_steps, shield_unguarded in the infos)"
+            )
+        else:
+            warning += " (unguarded_steps, shield_unguarded in the infos)"
         warnings.warn(f"the shield's guarantee: {warning}", stacklevel=3)

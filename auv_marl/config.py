@@ -1153,6 +1153,36 @@ class EnvConfig:
                 )
             if len(pinning) != self.n_agents:
                 _fail("TopologyConfig", "pinning", pinning, f"{self.n_agents} values")
+        if self.dynamics.model == "full":
+            self._check_first_step()
+
+    def _check_first_step(self) -> None:
+        """Refuse vehicle coefficients under which the full vehicle's first physics step from
+        the initial states is not finite (:func:`auv_marl.vehicle.first_step_problem`).
+
+        The vehicle's own kernel decides, so the check cannot disagree with the simulation;
+        it is imported here, not at the top, because the vehicle module imports this one.
+        """
+        from auv_marl.trajectories import Trajectory
+        from auv_marl.vehicle import first_step_problem
+
+        init, dynamics = self.initial_state, self.dynamics
+        low, high = np.asarray(init.low, dtype=float), np.asarray(init.high, dtype=float)
+        if init.relative_to_leader:  # (as a reset draws them)
+            leader = np.concatenate(Trajectory(self.trajectory).leader_state(0.0))[:10]
+            low, high = low + leader, high + leader
+        problem = first_step_problem(
+            dynamics.vehicle, dynamics.dt, dynamics.u_max, dynamics.v_max, low, high
+        )
+        if problem is not None:
+            name, value, failed = problem
+            _fail(
+                "VehicleConfig",
+                name,
+                value,
+                f"coefficients under which the full vehicle can be integrated: {failed} "
+                f"(with VehicleConfig.{name} = 0 it is)",
+            )
 
     @property
     def steps_per_episode(self) -> int:

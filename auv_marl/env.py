@@ -137,9 +137,10 @@ class MultiAUVEnv(ParallelEnv):
     the channel's ``messages_delivered``, ``messages_lost``, ``messages_collided``,
     ``broadcasts_blocked`` and ``message_age`` (s), ``time`` (s),
     ``reward_<term>`` for each reward term (0.0 at reset); with the shield also
-    ``shield_active``, ``shield_correction`` (m/s^2) and ``shield_status`` (an integer
-    code). The table, and helpers that give back the reward terms as a dict and the
-    status's name: :mod:`auv_marl.infos`.
+    ``shield_active``, ``shield_correction`` (m/s^2), ``shield_status`` (an integer
+    code) and ``shield_unguarded`` (a step outside the guarantee). The table, and
+    helpers that give back the reward terms as a dict and the status's name:
+    :mod:`auv_marl.infos`.
 
     ## Arguments
     - ``config``: an :class:`~auv_marl.config.EnvConfig` (default: the paper's values).

@@ -38,6 +38,9 @@ shield_active              bool (shielded): a QP or a fallback changed the actio
 shield_correction          float, m/s^2 (shielded): the step's largest ||u_f - u||
 shield_status              int (shielded): the step's most severe filter status, a code
                            of :data:`SHIELD_STATUS_CODES`
+shield_unguarded           bool (shielded): a physics step of the step was outside the
+                           guarantee (a slack-relaxed QP, a fallback, the full vehicle's
+                           failed exact check: docs/safety.md)
 =========================  ==============================================================
 
 Before the infos were flat, ``reward_terms`` was one nested dict and ``shield_status``
@@ -94,7 +97,7 @@ BASE_KEYS = (
 )
 """Every agent's info keys, in order, at reset and at every step."""
 
-SHIELD_KEYS = ("shield_active", "shield_correction", "shield_status")
+SHIELD_KEYS = ("shield_active", "shield_correction", "shield_status", "shield_unguarded")
 """The keys a shielded env adds."""
 
 SHIELD_STATUS_CODES = dict(enumerate(STATUSES))

@@ -63,6 +63,7 @@ from auv_marl.filter import (
     QPFilter,
     check,
 )
+from auv_marl.lookahead import Lookahead
 from auv_marl.simulation import Simulation
 from auv_marl.solvers.active_set import OPTIMAL, iteration_limit, project, workspace
 
@@ -140,10 +141,16 @@ def _state_rows(
                 slot += 1
 
 
-def state_rows(sim: Simulation, cbf: CBFConfig, hold: HoldModel | None = None) -> BarrierRows:
+def state_rows(
+    sim: Simulation,
+    cbf: CBFConfig,
+    hold: HoldModel | None = None,
+    drift: np.ndarray | None = None,
+) -> BarrierRows:
     """Every barrier row of every agent of ``sim`` from the privileged state, (B * n, K):
     all obstacles, and the other AUVs when ``agent_collision_distance > 0`` (none for an
-    agent whose actuators are off over the coming step: see :func:`_state_rows`)."""
+    agent whose actuators are off over the coming step: see :func:`_state_rows`), with the
+    drift ``drift`` (B, n, 5) (default the simulation's, ``sim.drift``)."""
     config = sim.config
     B, n = sim.num_envs, sim.n_agents
     distance = config.agent_collision_distance if n > 1 else 0.0
@@ -151,7 +158,7 @@ def state_rows(sim: Simulation, cbf: CBFConfig, hold: HoldModel | None = None) -
     rows = empty_rows(B * n, K)
     _state_rows(
         sim.z,
-        sim.drift,
+        sim.drift if drift is None else drift,
         sim.window_active,
         sim.obstacle_positions,
         sim.obstacle_water_velocities,  # (the AUVs' rates are through the water)
@@ -179,6 +186,7 @@ def _joint(
     g: np.ndarray,
     valid: np.ndarray,
     inside: np.ndarray,
+    direction: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
     active: np.ndarray,
@@ -193,11 +201,14 @@ def _joint(
     and each AUV's box. Where it is solved (and checked to ``tolerance``), the env's
     inputs are written to ``u`` (B * n, 3) and ``solved`` (B,) is set.
 
-    Rows are (B * n, K): obstacles in slots 0 .. m - 1, then the other AUVs in index order.
-    An env with an AUV inside a barrier is left alone (its fallback pushes out). An AUV
-    whose actuators are off (``active`` (B * n,) False) has its input fixed at zero (none
-    acts) and no half-row of its own; its pairs' whole rows are then the other AUV's half
-    doubled (the bracket) plus the drift difference (``drift`` (B * n, 3) f_T).
+    Rows are (B * n, K): obstacles in slots 0 .. m - 1, then the other AUVs in index order;
+    each half keeps its own row on its own input (the two are opposite unit rows for model
+    (23); the full vehicle's control-affine form turns each by its own Jacobian), and
+    ``direction`` holds each row's unit normal n. An env with an AUV inside a barrier is
+    left alone (its fallback pushes out). An AUV whose actuators are off (``active``
+    (B * n,) False) has its input fixed at zero (none acts) and no half-row of its own; its
+    pairs' whole rows are then the other AUV's half doubled (the bracket) plus the drift
+    difference n.(f_i - f_j) (``drift`` (B * n, 3) f_T, the drift each half was posed with).
     """
     dim = 3 * n
     pairs = n * (n - 1) // 2
@@ -239,25 +250,26 @@ def _joint(
                 whole = g[p, slot_i] + g[q, slot_j]
                 if not math.isfinite(whole):
                     # one AUV is off: g_half = bracket / 2 + n.f_own, so the whole row is
-                    # 2 (g_half - n.f_own) + n.(f_p - f_q), n = -G[p, slot_i]
+                    # 2 (g_half - n.f_own) + n.(f_p - f_q), n = n_pq (q's normal is -n)
                     normal_drift = 0.0
                     for c in range(3):
-                        normal_drift -= G[p, slot_i, c] * (drift[p, c] - drift[q, c])
+                        normal_drift += direction[p, slot_i, c] * (drift[p, c] - drift[q, c])
                     if math.isfinite(g[p, slot_i]):
                         own = 0.0
                         for c in range(3):
-                            own -= G[p, slot_i, c] * drift[p, c]
+                            own += direction[p, slot_i, c] * drift[p, c]
                         whole = 2.0 * (g[p, slot_i] - own) + normal_drift
                     elif math.isfinite(g[q, slot_j]):
                         own = 0.0
                         for c in range(3):
-                            own -= G[q, slot_j, c] * drift[q, c]
+                            own += direction[q, slot_j, c] * drift[q, c]
                         whole = 2.0 * (g[q, slot_j] - own) + normal_drift
                     else:
                         continue
+                q_half = math.isfinite(g[q, slot_j])  # (else q is off: its input is zero)
                 for c in range(3):
                     A[rows, 3 * i + c] = G[p, slot_i, c]
-                    A[rows, 3 * j + c] = -G[p, slot_i, c]
+                    A[rows, 3 * j + c] = G[q, slot_j, c] if q_half else -G[p, slot_i, c]
                 b[rows] = whole
                 rows += 1
         for i in range(n):
@@ -316,9 +328,13 @@ def _record(
     episode_correction: np.ndarray,
     episode_clipped: np.ndarray,
     episode_unguarded: np.ndarray,
+    unchecked: np.ndarray,
+    step_unguarded: np.ndarray,
 ) -> None:
     """The figures of one physics step. ``episode_clipped`` counts the pass-through inputs
-    that were still moved: clipped to the velocity bound's box of the sampled-data condition."""
+    that were still moved: clipped to the velocity bound's box of the sampled-data
+    condition; an agent-step is unguarded where its input misses the sampled-data condition
+    (or is a fallback), or where the full vehicle's exact check failed (``unchecked``)."""
     n = step_status.shape[1]
     for p in range(status.shape[0]):
         b, i = p // n, p % n
@@ -328,8 +344,9 @@ def _record(
         episode_clipped[b, i] += clipped
         episode_counts[b, i, status[p]] += 1
         episode_correction[b, i] += correction[p]
-        if safety_violation[p] > tolerance or status[p] == FALLBACK:
+        if safety_violation[p] > tolerance or status[p] == FALLBACK or unchecked[p]:
             episode_unguarded[b, i] += 1
+            step_unguarded[b, i] = True
 
 
 class Shield:
@@ -360,6 +377,9 @@ class Shield:
         self.num_envs, self.n_agents = B, n
         self.step_status = np.zeros((B, n), dtype=np.int64)
         self.step_correction = np.zeros((B, n))
+        self.step_unguarded = np.zeros((B, n), dtype=bool)
+        """(B, n) whether a physics step of the current env step was unguarded for the agent
+        (``shield_unguarded`` in the infos; see ``episode_unguarded``)."""
         self.last_correction = np.zeros((B, n, 3))
         """(B, n, 3) u_shielded - u of the translational input at the latest physics step,
         m/s^2 (what observation v2's ``shield_correction`` shows); zero after a reset."""
@@ -376,11 +396,15 @@ class Shield:
         self._pairs = config.agent_collision_distance > 0 and n > 1
         self.rescued = 0
         """Env-steps where one QP over an env's AUVs resolved what the split rows could not."""
+        self.lookahead = Lookahead(config, B, self.cbf) if dynamics.model == "full" else None
+        """The full vehicle's one-step lookahead (:mod:`auv_marl.lookahead`), or None."""
+        self._checked = np.zeros(B * n, dtype=np.bool_)  # (no exact check failed: model (23))
 
     def start_step(self) -> None:
-        """Zero the per-env-step status and correction (call before each env step)."""
+        """Zero the per-env-step figures (call before each env step)."""
         self.step_status[:] = 0
         self.step_correction[:] = 0.0
+        self.step_unguarded[:] = False
 
     def reset_envs(self, mask: np.ndarray | None = None, sim: Simulation | None = None) -> None:
         """Zero every figure of the envs in ``mask`` (B,) (all by default): new episodes.
@@ -397,6 +421,7 @@ class Shield:
         self.episode_clipped[envs] = 0
         self.step_status[envs] = 0
         self.step_correction[envs] = 0.0
+        self.step_unguarded[envs] = False
         self.last_correction[envs] = 0.0
         if sim is None:
             return
@@ -432,22 +457,28 @@ class Shield:
     def __call__(self, sim: Simulation, u: np.ndarray) -> np.ndarray:
         """The input to apply, (B, n, 5): u with its translational part filtered."""
         B, n = self.num_envs, self.n_agents
-        rows = state_rows(sim, self.cbf, self.hold)
+        # the full vehicle: the rows are posed with the drift the coming step realises
+        drift = sim.drift if self.lookahead is None else self.lookahead.start(sim, u)
+        rows = state_rows(sim, self.cbf, self.hold, drift)
+        dynamics = self.config.dynamics
         if self.hold is None:
-            lower = upper = None
+            lower = np.full((B * n, 3), -dynamics.u_max)
+            upper = np.full((B * n, 3), dynamics.u_max)
         else:
-            dynamics = self.config.dynamics
             lower, upper = input_box(
                 sim.v[..., POSITION].reshape(-1, 3),
-                sim.drift[..., POSITION].reshape(-1, 3),
+                drift[..., POSITION].reshape(-1, 3),
                 dynamics.u_max,
                 dynamics.v_max,
                 dynamics.dt,
             )
         u_nom = np.ascontiguousarray(u[..., POSITION].reshape(B * n, 3))
-        result = self.filter.filter(u_nom, rows, lower, upper)
-        if self._pairs:
-            self._rescue(sim, u_nom, rows, lower, upper, result)
+        translational = drift[..., POSITION].reshape(B * n, 3)
+        if self.lookahead is None:
+            result = self._solve(sim, u_nom, rows, lower, upper, translational)
+            unchecked = self._checked
+        else:
+            result, unchecked = self.lookahead.solve(sim, u_nom, rows, lower, upper, self._solve)
         self.last_result = result
         _record(
             result.status,
@@ -460,20 +491,40 @@ class Shield:
             self.episode_correction,
             self.episode_clipped,
             self.episode_unguarded,
+            unchecked,
+            self.step_unguarded,
         )
         filtered = np.array(u, dtype=float)
         filtered[..., POSITION] = result.u.reshape(B, n, 3)
         np.subtract(filtered[..., POSITION], u[..., POSITION], out=self.last_correction)
         return filtered
 
+    def _solve(
+        self,
+        sim: Simulation,
+        u_nom: np.ndarray,
+        rows: BarrierRows,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        drift: np.ndarray,
+    ) -> FilterResult:
+        """The QP of every problem on ``rows`` (the filter, then, with AUV-AUV rows, the
+        joint QP where the split rows failed); ``drift`` (B * n, 3) is the translational
+        drift the rows were posed with."""
+        result = self.filter.filter(u_nom, rows, lower, upper)
+        if self._pairs:
+            self._rescue(sim, u_nom, rows, lower, upper, result, drift)
+        return result
+
     def _rescue(
         self,
         sim: Simulation,
         u_nom: np.ndarray,
         rows: BarrierRows,
-        lower: np.ndarray | None,
-        upper: np.ndarray | None,
+        lower: np.ndarray,
+        upper: np.ndarray,
         result: FilterResult,
+        drift: np.ndarray,
     ) -> None:
         """AUV-AUV conflicts: where an env's split rows left an AUV without a solution
         (relaxed beyond the guarantee, or a fallback), one QP over the env's AUVs
@@ -485,18 +536,15 @@ class Shield:
         rescue = lost.reshape(B, n).any(axis=1)
         if not rescue.any():
             return
-        if lower is None or upper is None:
-            u_max = self.config.dynamics.u_max
-            lower, upper = np.full((B * n, 3), -u_max), np.full((B * n, 3), u_max)
         m = self.config.obstacles.count
         u = result.u.copy()
         active = sim.window_active.reshape(B * n)
-        drift = np.ascontiguousarray(sim.drift[..., POSITION].reshape(B * n, 3))
+        drift = np.ascontiguousarray(drift)
         for rhs, status in ((rows.g, SOLVED), (rows.g_safe, RELAXED)):
             solved = np.zeros(B, dtype=np.bool_)
             _joint(
-                rescue, n, m, u_nom, rows.G, rhs, rows.valid, rows.inside, lower, upper,
-                active, drift, tol, u, solved,
+                rescue, n, m, u_nom, rows.G, rhs, rows.valid, rows.inside, rows.direction,
+                lower, upper, active, drift, tol, u, solved,
             )  # fmt: skip
             if solved.any():
                 agents = np.repeat(solved, n)
@@ -519,16 +567,20 @@ class Shield:
         at some physics step of this env step), ``shield_correction`` (the largest
         ||u_filtered - u|| of this env step, m/s^2: a pass-through input may still have been
         clipped to the velocity bound's box), ``shield_status`` (the most severe, an
-        integer code: :data:`auv_marl.infos.SHIELD_STATUS_CODES`)."""
+        integer code: :data:`auv_marl.infos.SHIELD_STATUS_CODES`), ``shield_unguarded``
+        (a physics step of this env step was unguarded: its input missed the sampled-data
+        condition, was a fallback, or failed the full vehicle's exact check)."""
         status = self.step_status[env].tolist()
         correction = self.step_correction[env].tolist()
+        unguarded = self.step_unguarded[env].tolist()
         return [
             {
                 "shield_active": code != 0,
                 "shield_correction": value,
                 "shield_status": code,  # auv_marl.infos.SHIELD_STATUS_CODES names it
+                "shield_unguarded": lost,
             }
-            for code, value in zip(status, correction, strict=False)  # n each
+            for code, value, lost in zip(status, correction, unguarded, strict=False)  # n each
         ]
 
     def statistics(self, env: int, agents: list[str]) -> dict[str, Any]:

@@ -492,6 +492,7 @@ def _physics_step(
     current_model: np.ndarray,
     water_velocities: np.ndarray,
     vehicle: np.ndarray,
+    lost_control: np.ndarray,
     mask: np.ndarray,
     step_index: np.ndarray,
     from_table: bool,
@@ -559,18 +560,38 @@ def _physics_step(
     obstacles' velocities in the water, ``water_velocities`` (B, m, 3), written), the step
     counters, and the new instant (:func:`_instant`, delayed state ``history[read_slot]``,
     the obstacles' velocities relative to the water). True if a follower is in collision
-    at the new instant."""
+    at the new instant.
+
+    The full vehicle's loss of control (``lost_control`` (B, n), updated): a pitch that
+    reaches LOST_PITCH, or a state that is no longer finite. An env where a vehicle has
+    lost control is frozen from then on, until its reset: its followers keep their state
+    (the last finite one: a step that blows a state up is not taken), nothing is applied,
+    no drift acts, they take no broadcast, no collision and no window (``window_active``
+    False); its time, leader and obstacles go on. So no kernel reads a blown-up state."""
+    B, n = z.shape[0], z.shape[1]
     full = vehicle.shape[0] > 0
-    realised = np.empty((z.shape[0] if full else 0, z.shape[1], DOF))
+    realised = np.empty((B if full else 0, n, DOF))
+    frozen = np.zeros(B if full else 0, dtype=np.bool_)
+    instant_mask = mask
     if full:  # (history[write_slot] still holds the delayed state of this instant)
-        advance_full(z, history[write_slot], u, actuators_on, dt, vehicle, applied, z_next,
-                     realised)  # fmt: skip
+        for b in range(B):
+            for i in range(n):
+                frozen[b] |= lost_control[b, i]
+        advance_full(z, history[write_slot], u, actuators_on, dt, vehicle, frozen, applied,
+                     z_next, realised)  # fmt: skip
+        instant_mask = mask.copy()
+        for b in range(B):
+            if not frozen[b]:
+                frozen[b] = _lose_control(z, z_next, realised, applied, lost_control, b)
+            instant_mask[b] &= not frozen[b]
     else:
         advance_controlled(z, drift, u, actuators_on, dt, v_max, applied, z_next)
     relative_velocities = obstacle_velocities
     if current_model[0] != 0.0:  # the water carries every AUV: c held over the step
-        for b in range(z.shape[0]):
-            for i in range(z.shape[1]):
+        for b in range(B):
+            if full and frozen[b]:
+                continue
+            for i in range(n):
                 for k in range(POSITION.start, POSITION.stop):
                     z_next[b, i, k] += current[b, k] * dt
         step_current(current_model, current_keys, step_index, current)
@@ -583,7 +604,7 @@ def _physics_step(
     for b in range(step_index.shape[0]):
         step_index[b] += 1
     any_collision = _instant(
-        z_next, history[read_slot], mask, step_index, from_table, leader_z, threshold,
+        z_next, history[read_slot], instant_mask, step_index, from_table, leader_z, threshold,
         obstacle_positions, relative_velocities, drift_next, distances, nearest,
         window_active, errors, collided, broadcast, forced_broadcast, terms, hat_z,
         trigger_counts, forced_counts, last_broadcast_step, min_inter_event_steps,
@@ -596,7 +617,41 @@ def _physics_step(
     )  # fmt: skip
     if full:  # the full model's drift: the residual its last step realised
         drift_next[:] = realised
+        for b in range(B):
+            if frozen[b]:
+                for i in range(n):
+                    window_active[b, i] = broadcast[b, i] = forced_broadcast[b, i] = False
     return any_collision
+
+
+@njit
+def _lose_control(
+    z: np.ndarray,
+    z_next: np.ndarray,
+    realised: np.ndarray,
+    applied: np.ndarray,
+    lost_control: np.ndarray,
+    b: int,
+) -> bool:
+    """Env b's losses of control over the step from ``z`` to ``z_next`` (each follower
+    whose pitch reached LOST_PITCH or whose state is not finite is marked in
+    ``lost_control``); where a state is not finite, the env keeps ``z`` (the step is not
+    taken: nothing applied, no residual) and True is returned (frozen at once)."""
+    blown_up = False
+    for i in range(z.shape[1]):
+        finite = True
+        for k in range(STATE_WIDTH):
+            finite &= math.isfinite(z_next[b, i, k])
+        if not finite or abs(z_next[b, i, PITCH_INDEX]) >= LOST_PITCH:
+            lost_control[b, i] = True
+        blown_up |= not finite
+    if blown_up:
+        for i in range(z.shape[1]):
+            for k in range(STATE_WIDTH):
+                z_next[b, i, k] = z[b, i, k]
+            for k in range(DOF):
+                realised[b, i, k] = applied[b, i, k] = 0.0
+    return blown_up
 
 
 def _check_spacing(config: EnvConfig, pair_budget: int = 4 * 10**7) -> None:
@@ -672,7 +727,8 @@ class Simulation:
         any_collision: whether ``collided`` holds anywhere (see the property).
         lost_control: (B, n) a full-model vehicle whose pitch reached LOST_PITCH (85 deg)
             or whose state is not finite (always False with model (23)); the faces end
-            its episode.
+            its episode, and the core freezes its env until the reset (see
+            :func:`_physics_step`: the followers keep their last finite state).
         applied_u: (B, n, 5) the control applied over the last step (zero off-window).
         trigger_terms: the parts of g_i (28) at the current instant (event mode), or None.
     """
@@ -992,6 +1048,7 @@ class Simulation:
             raise ValueError(f"u has shape {u.shape}: expected {self.applied_u.shape} (B, n, 5)")
         requested = None
         if self._mode == LEARNED and broadcast_request is not None:
+            # (False in an env frozen by a loss of control)
             requested = broadcast_request & self.window_active
             self._deliver(requested)
         applied: np.ndarray = np.empty(u.shape)
@@ -1000,6 +1057,7 @@ class Simulation:
         write_slot, read_slot = self.buffer.advance()
         current = self.current.copy() if self._has_current else self.current
         water = np.empty_like(self._obstacle_positions) if self._has_current else self._still
+        lost = self.lost_control.copy() if self._full else self.lost_control  # (never written)
         self.z = z_next
         self._sampled = True
         self._any_collision = _physics_step(
@@ -1019,20 +1077,16 @@ class Simulation:
             self._current_model,
             water,
             self._vehicle,
+            lost,
             *self._instant_arguments(self._every_env, 1),
         )
         self.current = current
         if self._has_current:
             self._water_velocities = water
         self.applied_u = applied
-        if self._full:  # (the Euler angles' singularity, or a state that blew up; it stays
-            # lost until the reset)
-            self.lost_control = (
-                self.lost_control
-                | ~np.isfinite(z_next).all(axis=-1)
-                | (np.abs(z_next[..., PITCH_INDEX]) >= LOST_PITCH)
-            )
-            self.any_lost_control = bool(self.lost_control.any())
+        if self._full:  # (it stays lost, and its env frozen, until the reset)
+            self.lost_control = lost
+            self.any_lost_control = bool(lost.any())
         if requested is not None:
             self.broadcast |= requested
             self.forced_broadcast &= ~requested  # a requested broadcast is optional
@@ -1201,6 +1255,49 @@ class Simulation:
         """Whether a follower is in collision at the current instant: of any env after a
         step or a full reset; of the reset envs only after a partial reset."""
         return self._any_collision
+
+    # ------------------------------------------------------------- lookahead
+    def predict(self, u: np.ndarray, agents: np.ndarray) -> np.ndarray:
+        """The states (P, 10) the next physics step gives the followers ``agents`` (P,) (flat
+        indices b * n + i) under inputs ``u`` (P, 5), without taking the step: what
+        :meth:`step` computes for them, bit for bit (the full vehicle's kernel from the same
+        state, delayed state and actuator flags; positions carried by the current). For the
+        shield's lookahead (:mod:`auv_marl.lookahead`); the full model only (model (23)'s
+        step is what the shield's rows already assume)."""
+        if not self._full:
+            raise ValueError("Simulation.predict is for DynamicsConfig.model = 'full'")
+        agents = np.asarray(agents, dtype=np.int64)
+        P = len(agents)
+        flat = (self.num_envs * self.n_agents, STATE_WIDTH)
+        z = self.z.reshape(flat)[agents][None]
+        delayed = self.buffer.delayed().reshape(flat)[agents][None]
+        on = self.window_active.reshape(-1)[agents][None]
+        frozen = np.array([False])
+        applied, out, residual = (
+            np.empty((1, P, DOF)),
+            np.empty((1, P, STATE_WIDTH)),
+            np.empty((1, P, DOF)),
+        )
+        inputs = np.ascontiguousarray(u, dtype=float)[None]
+        advance_full(z, delayed, inputs, on, self.dt, self._vehicle, frozen, applied, out,
+                     residual)  # fmt: skip
+        if self._has_current:  # (as the step's kernel: c held over the step)
+            out[0, :, POSITION] += self.current[agents // self.n_agents] * self.dt
+        return out[0]
+
+    def next_objects(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What the next physics instant holds for the lookahead: the obstacles' positions
+        and velocities over ground (B, m, 3) and the current (B, 3), as :meth:`step` will
+        compute them, without taking the step."""
+        if self.obstacles.is_moving:
+            state = self.obstacles.state((self.step_index + 1) * self.dt)
+            positions, velocities = state.positions, state.velocities
+        else:
+            positions, velocities = self.obstacles.centres, self._still
+        current = self.current.copy()
+        if self._has_current:
+            step_current(self._current_model, self._current_keys, self.step_index, current)
+        return positions, velocities, current
 
     # -------------------------------------------------------------- readouts
     def tracking_errors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -35,7 +35,9 @@ whichever the model.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +45,7 @@ from auv_marl._jit import inline_njit, njit
 from auv_marl.config import VehicleConfig
 from auv_marl.dynamics import DOF
 
-__all__ = ["VEHICLE_PARAMETERS", "advance_full", "vehicle_parameters"]
+__all__ = ["VEHICLE_PARAMETERS", "advance_full", "first_step_problem", "vehicle_parameters"]
 
 # indices into the parameter array of vehicle_parameters()
 _MASS = 0
@@ -244,6 +246,7 @@ def advance_full(
     active: np.ndarray,
     dt: float,
     p: np.ndarray,
+    frozen: np.ndarray,
     applied: np.ndarray,
     out: np.ndarray,
     residual: np.ndarray,
@@ -256,6 +259,8 @@ def advance_full(
         z: (B, n, 10) states [eta, J(eta) nu].  delayed: (B, n, 10) the states tau_d ago.
         u: (B, n, 5) commanded eta''.  active: (B, n) actuators on.
         p: the vehicle (:func:`vehicle_parameters`).
+        frozen: (B,) envs not advanced (a vehicle lost control there): ``out`` is ``z``,
+            nothing applied, no residual.
         applied: (B, n, 5) written: h(t) u.  out: (B, n, 10) written: the next states.
         residual: (B, n, 5) written: f = (eta'(t + h) - eta'(t)) / h - h(t) u, m/s^2 and
             rad/s^2, the mean of eta'' - u over the step (the linearisation's residual).
@@ -268,6 +273,13 @@ def advance_full(
     k_eta, k_nu = np.empty((4, DOF)), np.empty((4, DOF))
     delayed_eta, delayed_nu = np.empty(DOF), np.empty(DOF)
     for b in range(z.shape[0]):
+        if frozen[b]:
+            for i in range(z.shape[1]):
+                for k in range(DOF):
+                    applied[b, i, k] = residual[b, i, k] = 0.0
+                for k in range(2 * DOF):
+                    out[b, i, k] = z[b, i, k]
+            continue
         for i in range(z.shape[1]):
             on = active[b, i]
             for k in range(DOF):
@@ -301,3 +313,70 @@ def advance_full(
                 out[b, i, k] = eta[k]
                 out[b, i, DOF + k] = rates[k]
                 residual[b, i, k] = (rates[k] - z[b, i, DOF + k]) / dt - applied[b, i, k]
+
+
+_COEFFICIENTS = ("restoring", "added_mass", "quadratic_drag", "cross_terms")
+"""The VehicleConfig fields :func:`first_step_problem` may blame, in the config's order."""
+
+
+def _first_steps_finite(
+    vehicle: VehicleConfig, dt: float, u_max: float, starts: np.ndarray
+) -> np.ndarray | None:
+    """None if the first physics step from every start (S, 10) under u = 0 and u = +/- u_max
+    is finite, else the first start from which it is not."""
+    p = vehicle_parameters(vehicle)
+    S = len(starts)
+    z = np.ascontiguousarray(starts, dtype=float)[:, None, :]
+    on = np.ones((S, 1), dtype=np.bool_)
+    frozen = np.zeros(S, dtype=np.bool_)
+    applied, out, residual = np.empty((S, 1, DOF)), np.empty((S, 1, 2 * DOF)), np.empty((S, 1, DOF))
+    for sign in (0.0, 1.0, -1.0):
+        u = np.full((S, 1, DOF), sign * u_max)
+        advance_full(z, z, u, on, dt, p, frozen, applied, out, residual)
+        bad = ~np.isfinite(out).all(axis=(1, 2))
+        if bad.any():
+            return starts[int(np.argmax(bad))]
+    return None
+
+
+def first_step_problem(
+    vehicle: VehicleConfig, dt: float, u_max: float, v_max: float, low: np.ndarray, high: np.ndarray
+) -> tuple[str, float, str] | None:
+    """Whether the full vehicle's first physics step leaves some start in the box [low, high]
+    (10,) with a state that is not finite: (the VehicleConfig field to blame, its value, what
+    failed), or None.
+
+    Tried: every corner of the attitude and the rates (theta, psi and the five rates, 128,
+    clipped at v_max as a reset clips them) and the centre, each under u = 0 and u = +/- u_max
+    on every component, from a constant history (a reset's). The field blamed is the
+    coefficient, largest first, whose removal (set to 0) makes every such step finite; the
+    vehicle's mass when none does.
+    """
+    low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+    varied = (3, 4, 5, 6, 7, 8, 9)
+    corners = np.array(np.meshgrid(*[(0.0, 1.0)] * len(varied), indexing="ij")).reshape(7, -1).T
+    starts = np.repeat(0.5 * (low + high)[None], len(corners) + 1, axis=0)
+    starts[1:, varied] = low[list(varied)] + corners * (high - low)[list(varied)]
+    np.clip(starts[:, DOF:], -v_max, v_max, out=starts[:, DOF:])
+    start = _first_steps_finite(vehicle, dt, u_max, starts)
+    if start is None:
+        return None
+    failed = (
+        f"the first physics step (dt = {dt:g} s, u in 0, +/-{u_max:g}) from the initial state "
+        f"{np.round(start, 4).tolist()} is not finite"
+    )
+    candidates = []
+    for name in _COEFFICIENTS:
+        values = np.atleast_1d(np.asarray(getattr(vehicle, name), dtype=float))
+        candidates += [(abs(v), name, k, values) for k, v in enumerate(values.tolist()) if v]
+    for _, name, k, values in sorted(candidates, key=lambda c: -c[0]):
+        trial = values.copy()
+        trial[k] = 0.0
+        changed: Any = float(trial[0]) if name == "restoring" else tuple(trial.tolist())
+        try:
+            candidate = dataclasses.replace(vehicle, **{name: changed})
+        except ValueError:  # (the change made the mass matrix invalid)
+            continue
+        if _first_steps_finite(candidate, dt, u_max, starts) is None:
+            return (name if name == "restoring" else f"{name}[{k}]"), float(values[k]), failed
+    return "mass", vehicle.mass, failed

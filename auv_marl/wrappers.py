@@ -17,6 +17,8 @@ It adds to ``infos[agent]``, at reset and every step:
 - ``shield_status``: the most severe status of this step, an integer code:
   0 passthrough < 1 solved < 2 relaxed < 3 fallback
   (:data:`auv_marl.infos.SHIELD_STATUS_CODES`; :func:`auv_marl.infos.shield_status_name`);
+- ``shield_unguarded``: a physics step of this step was outside the guarantee (a
+  slack-relaxed QP, a fallback, the full vehicle's failed exact check: docs/safety.md);
 and keeps per-episode statistics (:meth:`CBFShield.episode_statistics`).
 """
 

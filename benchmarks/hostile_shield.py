@@ -1,6 +1,7 @@
 """Hostile policies under the CBF shield: is any AUV ever closer than D_s at a physics instant?
 
     python benchmarks/hostile_shield.py [--seeds 4] [--max-time 40] [--quick]
+    python benchmarks/hostile_shield.py --full [--seeds 4]     # the full 5-DOF vehicle
 
 Drives the simulation core with the shield stage (the code both faces run) under
 four hostile policies, and records, at every physics instant, the least clearance
@@ -16,6 +17,13 @@ AUV-AUV avoidance off and on (3 m), and ``head_on`` (obstacles driven at the tea
 at 90 % of v_max, the fastest the configuration admits). A configuration the shield
 refuses (no filter can guarantee D_s) is counted as refused, with the reason.
 ``--quick`` runs a small subset (the test suite runs it).
+
+``--full`` sweeps the full 5-DOF vehicle instead (``DynamicsConfig.model = "full"``, the
+delayed linearisation): ``paper_full_dynamics`` and ``obstacles_rl`` with the full model,
+the same bounds, policies and AUV-AUV rows. The clearance is taken up to the instant a
+vehicle of the env loses control (the env is frozen then); it is also given up to the
+env's first unguarded step (a failed exact check of the shield's lookahead, a relaxed QP,
+a fallback): the part of the episode the guarantee covers.
 """
 
 from __future__ import annotations
@@ -119,30 +127,50 @@ def _policy(kind: str, rng: np.random.Generator) -> Callable[[Simulation, int], 
 
 
 def run(config: EnvConfig, kind: str, seeds: list[int]) -> dict[str, Any]:
-    """One configuration and policy over ``seeds`` (a batch): least clearance, statuses."""
+    """One configuration and policy over ``seeds`` (a batch): least clearance (up to a loss
+    of control, and up to the first unguarded step), statuses."""
     sim = Simulation(config, len(seeds))
     shield = Shield(config, len(seeds))  # raises ConfigError if refused
     sim.reset([np.random.default_rng(seed) for seed in seeds])
     unbrakeable = shield.unbrakeable_pairs(sim) > 0  # (B,): no guarantee for these episodes
     act = _policy(kind, np.random.default_rng(seeds[0] + 7919))
     worst = _nearest(sim)[1].min(axis=1)
+    guarded = worst.copy()  # up to the env's first unguarded step
+    in_control = np.ones(len(seeds), dtype=bool)
     for step in range(config.steps_per_episode):
         applied = shield(sim, act(sim, step))
+        covered = shield.episode_unguarded.sum(axis=1) == 0
         sim.step(applied)
-        np.minimum(worst, _nearest(sim)[1].min(axis=1), out=worst)
+        in_control &= ~sim.lost_control.any(axis=1)
+        if not in_control.any():
+            break
+        clearance = _nearest(sim)[1].min(axis=1)
+        np.minimum(worst, np.where(in_control, clearance, np.inf), out=worst)
+        np.minimum(guarded, np.where(in_control & covered, clearance, np.inf), out=guarded)
     counts = shield.episode_counts.sum(axis=(0, 1))
+    look = shield.lookahead
     return {
         "min_clearance": float(worst[~unbrakeable].min(initial=np.inf)),
+        "min_clearance_guarded": float(guarded[~unbrakeable].min(initial=np.inf)),
         "min_clearance_unbrakeable": float(worst[unbrakeable].min(initial=np.inf)),
         "relaxed": int(counts[2]),
         "fallback": int(counts[3]),
         "unguarded": int(shield.episode_unguarded.sum()),
         "unbrakeable_starts": int(unbrakeable.sum()),
+        "lost_control": int((~in_control).sum()),
+        "relinearised": look.relinearised if look is not None else 0,
     }
 
 
-def cases(quick: bool, max_time: float) -> Iterator[tuple[str, EnvConfig]]:
-    """(label, configuration) of the sweep."""
+FULL_VEHICLE = ("paper_full_dynamics", "obstacles_rl")
+"""The scenarios of the ``--full`` sweep (each with the full vehicle)."""
+
+
+def cases(quick: bool, max_time: float, full: bool = False) -> Iterator[tuple[str, EnvConfig]]:
+    """(label, configuration) of the sweep (``full``: of the full vehicle's)."""
+    if full:
+        yield from _full_vehicle_cases(quick, max_time)
+        return
     scenarios = (
         ["paper", "obstacles_rl", "moving_obstacles"] if quick else auv_marl.scenarios.names()
     )
@@ -167,11 +195,35 @@ def cases(quick: bool, max_time: float) -> Iterator[tuple[str, EnvConfig]]:
         yield label, config
 
 
-def sweep(quick: bool, seeds: int, max_time: float, log: Callable[[str], None] = print) -> dict:
+def _full_vehicle_cases(quick: bool, max_time: float) -> Iterator[tuple[str, EnvConfig]]:
+    u_maxes = (10.0, 200.0) if quick else U_MAX
+    v_maxes = (20.0,) if quick else V_MAX
+    for name, u_max, v_max, agents in itertools.product(FULL_VEHICLE, u_maxes, v_maxes, (0.0, 3.0)):
+        base = auv_marl.scenarios.make(name)
+        dynamics = dataclasses.replace(
+            base.dynamics, model="full", residual="zero", u_max=u_max, v_max=v_max
+        )
+        config = dataclasses.replace(
+            base,
+            max_time=min(base.max_time, max_time),
+            dynamics=dynamics,
+            agent_collision_distance=agents,
+            terminate_on_collision=False,
+        )
+        yield f"{name} (full) u_max={u_max:g} v_max={v_max:g} agents={agents:g}", config
+
+
+def sweep(
+    quick: bool,
+    seeds: int,
+    max_time: float,
+    log: Callable[[str], None] = print,
+    full: bool = False,
+) -> dict:
     """Every case x policy; returns totals and the rows."""
     rows, refused = [], []
     episodes = 0
-    for label, config in cases(quick, max_time):
+    for label, config in cases(quick, max_time, full):
         try:
             Shield(config, 1)
             Simulation(config, 1).reset([np.random.default_rng(0)])
@@ -188,9 +240,12 @@ def sweep(quick: bool, seeds: int, max_time: float, log: Callable[[str], None] =
             flag = "  BELOW D_s - 1e-3" if row["min_clearance"] < -TOLERANCE else ""
             if row["unbrakeable_starts"]:
                 flag += f"  ({row['unbrakeable_starts']} episodes start unbrakeable: no guarantee)"
+            if row["lost_control"]:
+                flag += f"  ({row['lost_control']} lost control)"
             log(
-                f"{label} {kind:<9}: min clearance {row['min_clearance']:9.4f} m, relaxed "
-                f"{row['relaxed']}, fallback {row['fallback']}, unguarded {row['unguarded']}{flag}"
+                f"{label} {kind:<9}: min clearance {row['min_clearance']:9.4f} m (guarded "
+                f"{row['min_clearance_guarded']:9.4f} m), relaxed {row['relaxed']}, fallback "
+                f"{row['fallback']}, unguarded {row['unguarded']}{flag}"
             )
     breaches = [row for row in rows if row["min_clearance"] < -TOLERANCE]
     return {
@@ -206,20 +261,24 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=4, help="episodes per case and policy")
     parser.add_argument("--max-time", type=float, default=40.0, help="episode length cap, s")
     parser.add_argument("--quick", action="store_true", help="the small subset of the tests")
+    parser.add_argument("--full", action="store_true", help="the full 5-DOF vehicle's sweep")
     args = parser.parse_args()
-    result = sweep(args.quick, args.seeds, args.max_time)
+    result = sweep(args.quick, args.seeds, args.max_time, full=args.full)
     rows = result["rows"]
     least = min(row["min_clearance"] for row in rows)
+    guarded = min(row["min_clearance_guarded"] for row in rows)
     starts = sum(row["unbrakeable_starts"] for row in rows)
     least_there = min(row["min_clearance_unbrakeable"] for row in rows)
     print(
         f"\n{result['episodes']} shielded episodes in {len(rows)} case x policy batches, "
         f"{len(result['refused'])} configurations refused, {starts} episodes started "
         f"unbrakeable (no guarantee; least clearance there {least_there:.4f} m); in the "
-        f"others least clearance {least:.4f} m, "
-        f"{len(result['breaches'])} batches below D_s - {TOLERANCE:g} m; relaxed QPs "
-        f"{sum(r['relaxed'] for r in rows)}, fallbacks {sum(r['fallback'] for r in rows)}, "
-        f"unguarded agent-steps {sum(r['unguarded'] for r in rows)}"
+        f"others least clearance {least:.4f} m (up to the first unguarded step "
+        f"{guarded:.4f} m), {len(result['breaches'])} batches below D_s - {TOLERANCE:g} m; "
+        f"relaxed QPs {sum(r['relaxed'] for r in rows)}, fallbacks "
+        f"{sum(r['fallback'] for r in rows)}, unguarded agent-steps "
+        f"{sum(r['unguarded'] for r in rows)}, episodes that lost control "
+        f"{sum(r['lost_control'] for r in rows)}"
     )
 
 

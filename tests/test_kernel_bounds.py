@@ -139,7 +139,8 @@ def _joint_problem(rng: np.random.Generator, n: int, m: int, geometry: str):
     u_nom = rng.uniform(-u_max, u_max, size=(n, 3))
     active = rng.random(n) < 0.8
     drift = rng.normal(scale=2.0, size=(n, 3))
-    return u_nom, G, g, valid, np.zeros((n, K), dtype=bool), lower, upper, active, drift
+    inside = np.zeros((n, K), dtype=bool)
+    return u_nom, G, g, valid, inside, -G, lower, upper, active, drift
 
 
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -154,12 +155,13 @@ def test_the_joint_qp_ends_in_a_status_on_degenerate_geometry(seed, n, m, geomet
     pair's whole row, the boxes) never fails: it solves an env or leaves it, and what it
     writes meets every row to the tolerance and every box."""
     rng = np.random.default_rng(seed)
-    u_nom, G, g, valid, inside, lower, upper, active, drift = _joint_problem(rng, n, m, geometry)
+    problem = _joint_problem(rng, n, m, geometry)
+    u_nom, G, g, valid, inside, direction, lower, upper, active, drift = problem
     u = np.full((n, 3), 123.0)
     solved = np.zeros(1, dtype=np.bool_)
     tolerance = 1e-6
-    _joint(np.ones(1, dtype=np.bool_), n, m, u_nom, G, g, valid, inside, lower, upper,
-           active, drift, tolerance, u, solved)  # fmt: skip
+    _joint(np.ones(1, dtype=np.bool_), n, m, u_nom, G, g, valid, inside, direction, lower,
+           upper, active, drift, tolerance, u, solved)  # fmt: skip
     if not solved[0]:
         assert np.all(u == 123.0)  # nothing written
         return

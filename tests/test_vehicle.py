@@ -20,6 +20,7 @@ from auv_marl.config import (
     VehicleConfig,
 )
 from auv_marl.policies import NominalIETPolicy
+from auv_marl.shield import Shield
 from auv_marl.simulation import LOST_PITCH, Simulation
 from auv_marl.vehicle import advance_full, mass_matrix, vehicle_parameters
 
@@ -92,7 +93,8 @@ BARE = VehicleConfig(linearisation="bare")
 def _kernel_step(z, delayed, u, on=True, vehicle=REMUS):
     out, applied, residual = np.empty((1, 1, 10)), np.empty((1, 1, 5)), np.empty((1, 1, 5))
     advance_full(z[None, None], delayed[None, None], u[None, None], np.array([[on]]), 0.01,
-                 vehicle_parameters(vehicle), applied, out, residual)  # fmt: skip
+                 vehicle_parameters(vehicle), np.zeros(1, dtype=bool), applied, out,
+                 residual)  # fmt: skip
     return out[0, 0], residual[0, 0]
 
 
@@ -183,6 +185,37 @@ def test_a_vehicle_that_pitches_over_loses_control_and_ends_the_episode():
     assert ended
     assert all(np.isfinite(o).all() for o in observations.values())
     assert np.abs(env.simulation.x[0, :, 3]).max() >= LOST_PITCH
+
+
+def test_an_env_whose_vehicle_lost_control_is_frozen_until_its_reset():
+    """A state that blows up within a step (a follower sliding sideways at 10 km/s: RK4 at
+    its substep cap diverges) is not taken: the env keeps its last finite state, and no
+    kernel advances it (nothing applied, no broadcast, no window) until its reset; its
+    time goes on, and the other env of the batch is not touched."""
+    config = EnvConfig(max_time=5.0, dynamics=DynamicsConfig(model="full", v_max=1e4))
+    sim = Simulation(config, 2)
+    rngs = [np.random.default_rng(b) for b in range(2)]
+    sim.reset(rngs)
+    start = sim.z.copy()
+    start[0, 2, 4], start[0, 2, 5:8] = 0.0, (0.0, 1e4, 0.0)
+    sim.reset(rngs, initial_state=start)
+    shield = Shield(config, 2)
+    frozen, other = sim.z[0].copy(), sim.z[1].copy()
+    for _ in range(30):
+        sim.step(shield(sim, np.full((2, 5, 5), 5.0)))
+        assert np.isfinite(sim.z).all() and np.isfinite(sim.drift).all()
+        np.testing.assert_array_equal(sim.z[0], frozen)
+        assert sim.lost_control[0].tolist() == [False, False, True, False, False]
+        assert not sim.lost_control[1].any()
+        assert not sim.window_active[0].any() and not sim.broadcast[0].any()
+        np.testing.assert_array_equal(sim.applied_u[0], 0.0)
+    assert sim.step_index.tolist() == [30, 30]
+    assert np.abs(sim.z[1] - other).max() > 0.1  # the other env moved on
+    sim.reset(rngs, env_mask=np.array([True, False]))
+    assert not sim.lost_control.any()
+    before = sim.z[0].copy()
+    sim.step(np.zeros((2, 5, 5)))
+    assert np.abs(sim.z[0] - before).max() > 0.0
 
 
 @pytest.mark.parametrize(

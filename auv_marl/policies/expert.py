@@ -338,7 +338,7 @@ class ExpertPolicy:
                 "ExpertPolicy: no filter can guarantee D_s here (" + "; ".join(problems) + ")",
                 stacklevel=2,
             )
-        for warning in assumption_warnings(env.config) if self.cbf.sampled_data else []:
+        for warning in assumption_warnings(env.config, self.cbf) if self.cbf.sampled_data else []:
             warnings.warn(f"ExpertPolicy: {warning}", stacklevel=2)
         self._acted = False
         self._counts = np.zeros(len(STATUSES), dtype=np.int64)
