@@ -50,6 +50,7 @@ __all__ = [
     "TopologyConfig",
     "TrajectoryConfig",
     "VehicleConfig",
+    "config_from_repr",
     "replace_fields",
 ]
 
@@ -1212,3 +1213,54 @@ CONFIG_CLASSES: tuple[type, ...] = (
     EnvConfig,
 )
 """Every config class, the parts before the whole (for tools that walk every field)."""
+
+
+def config_from_repr(text: str) -> Any:
+    """The config a ``repr`` of one gives back (``repr(EnvConfig(...))``, as train.py stores
+    it in a checkpoint's config.json), validated like any config; fields added since it was
+    written take their defaults.
+
+    Only what a config's repr holds is read: calls of the classes of
+    :data:`CONFIG_CLASSES` with keyword arguments, tuples, numbers (``inf`` and ``nan``
+    too), strings, booleans and None; nothing is evaluated.
+
+    Raises:
+        ConfigError: text that is not such a repr, naming what is not; or a field out of
+            its range (the config's own error).
+    """
+    import ast
+
+    classes = {kind.__name__: kind for kind in CONFIG_CLASSES}
+    names = {"inf": math.inf, "nan": math.nan, "True": True, "False": False, "None": None}
+
+    def value(node: ast.AST) -> Any:
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, type(None))):
+            return node.value
+        if isinstance(node, ast.Tuple):
+            return tuple(value(element) for element in node.elts)
+        if isinstance(node, ast.Name) and node.id in names:
+            return names[node.id]
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+            number = value(node.operand)
+            if isinstance(number, (int, float)) and not isinstance(number, bool):
+                return -number if isinstance(node.op, ast.USub) else number
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Name)
+            and node.func.id in classes
+            and not node.args
+            and all(keyword.arg is not None for keyword in node.keywords)
+        ):
+            kind = classes[node.func.id]
+            fields = {f.name for f in dataclasses.fields(kind)}
+            unknown = [k.arg for k in node.keywords if k.arg not in fields]
+            if unknown:
+                raise ConfigError(f"{kind.__name__} has no field {unknown[0]!r}")
+            return kind(**{str(k.arg): value(k.value) for k in node.keywords})
+        raise ConfigError(f"not part of a config's repr: {ast.unparse(node)[:80]!r}")
+
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as err:
+        raise ConfigError(f"not a config's repr ({err.msg})") from None
+    return value(tree.body)

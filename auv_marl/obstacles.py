@@ -20,7 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auv_marl.config import ConfigError, ObstacleConfig, ObstacleSpec, RandomObstacleFieldConfig
+from auv_marl.config import (
+    LENGTH_LIMIT,
+    ConfigError,
+    ObstacleConfig,
+    ObstacleSpec,
+    RandomObstacleFieldConfig,
+)
 from auv_marl.trajectories import Trajectory
 
 __all__ = ["PAPER_OBSTACLES", "ObstacleField", "ObstacleState", "check_placeable"]
@@ -193,6 +199,42 @@ def random_obstacles(
     return specs
 
 
+SPREAD_SIGMAS = 8.0
+"""How many lateral spreads around the leader's path an obstacle's centre is taken to reach
+(a normal draw beyond 8 standard deviations has a chance of about 1e-15)."""
+
+
+def _check_in_range(field: RandomObstacleFieldConfig, trajectory: Trajectory) -> None:
+    """Refuse a path that takes the field's obstacles beyond the range of a centre."""
+    times = np.linspace(*field.time_range, 4001)
+    path = trajectory.translational(times)[0]
+    reach = np.abs(path).max(axis=0) + SPREAD_SIGMAS * field.lateral_spread
+    if np.all(reach <= LENGTH_LIMIT):
+        return
+    axis = int(np.argmax(reach - LENGTH_LIMIT))
+    cfg = trajectory.config
+    # the field that moves the path along that axis the most
+    origin = abs(cfg.origin[axis])
+    moves = {"origin": origin}
+    if axis == 2:
+        moves["depth_offset"] = abs(cfg.depth_offset)
+        moves["climb_rate"] = abs(cfg.climb_rate) * float(np.abs(times).max())
+    else:
+        moves["radius"] = abs(cfg.radius) if cfg.kind != "transect" else 0.0
+        moves["speed"] = abs(cfg.speed) * float(np.abs(times).max()) if cfg.kind != "helix" else 0.0
+    name = max(moves, key=lambda key: moves[key])
+    value = getattr(cfg, name)
+    limit = LENGTH_LIMIT - SPREAD_SIGMAS * field.lateral_spread
+    raise ConfigError(
+        f"TrajectoryConfig.{name} = {value!r} is invalid with a random obstacle field: the "
+        f"leader's path within RandomObstacleFieldConfig.time_range = {field.time_range} s "
+        f"reaches {'xyz'[axis]} = {path[:, axis][np.argmax(np.abs(path[:, axis]))]:.6g} m, so "
+        f"obstacles drawn around it (lateral_spread = {field.lateral_spread:g} m) would fall "
+        f"outside ObstacleSpec.centre's range of +/- {LENGTH_LIMIT:g} m; expected a path "
+        f"within +/- {limit:.6g} m there"
+    )
+
+
 def check_placeable(
     field: RandomObstacleFieldConfig, trajectory: Trajectory, draws: int = 2000
 ) -> None:
@@ -204,10 +246,16 @@ def check_placeable(
     the chance that a reset gives up on one of the ``count`` obstacles
     (:func:`reset_failure`).
 
+    Also refuses a path whose points within ``time_range`` come so near the bound of an
+    obstacle's centre (``ObstacleSpec.centre`` within +/- 1e6 m) that obstacles drawn
+    around it (``SPREAD_SIGMAS`` lateral spreads) would fall outside it (:func:`_check_in_range`).
+
     Raises:
         ConfigError: that chance is above :data:`MOST_RESET_FAILURES`, naming
-            ``start_clearance``, the share and the chance.
+            ``start_clearance``, the share and the chance; or the path leaves the range,
+            naming the trajectory's field that takes it there.
     """
+    _check_in_range(field, trajectory)
     rng = np.random.default_rng(0)
     start = trajectory.translational(np.zeros(1))[0][0]
     anchors = trajectory.translational(rng.uniform(*field.time_range, size=draws))[0]

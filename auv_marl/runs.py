@@ -246,7 +246,11 @@ class RunFolder:
         manifest.unlink()
 
     def _write_manifest(self) -> None:
-        self.manifest["files"] = sorted(set(self.written))
+        # (only what exists: a file recorded before it is written, such as the benchmark's
+        # cells.jsonl, is not there when the run stops before writing it)
+        self.manifest["files"] = sorted(
+            name for name in set(self.written) if (self.path / name).exists()
+        )
         atomic_write_text(self.path / MANIFEST, jsonio.dumps(self.manifest, indent=1) + "\n")
 
     def record(self, paths: Sequence[str | Path]) -> None:

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from auv_marl import jsonio
-from auv_marl.config import EnvConfig
+from auv_marl.config import EnvConfig, config_from_repr
 from auv_marl.env import MultiAUVEnv
 from auv_marl.observations import FRAMES, OBSERVATION_VERSION, HeadingFrame
 from auv_marl.runs import RunFolderError, read_manifest
@@ -72,6 +72,20 @@ def load_sb3(algorithm: Any, path: str | Path, **kwargs: Any) -> Any:
     if module is not None and name.isidentifier() and "policy_class" not in custom:
         custom["policy_class"] = getattr(importlib.import_module(module), name)
     return algorithm.load(path, custom_objects=custom or None, **kwargs)
+
+
+def _release(version: Any) -> tuple[int, ...] | None:
+    """A version string's leading release numbers ("2.9.2" -> (2, 9, 2)), or None."""
+    import re
+
+    match = (
+        re.match(r"^(\d+)(?:\.(\d+))?(?:\.(\d+))?", str(version))
+        if isinstance(version, str)
+        else None
+    )
+    if match is None:
+        return None
+    return tuple(int(part) for part in match.groups() if part is not None)
 
 
 def _scenario_names() -> list[str]:
@@ -185,7 +199,72 @@ class Checkpoint:
                 import auv_marl
 
                 self.decision_interval = auv_marl.scenarios.make(scenario).decision_interval
+        if scenario is not None and data.get("env_config") is not None:
+            self._check_scenario(config, str(scenario), data["env_config"])
+        if self.library == "sb3":
+            self._check_sb3_version(config, data.get("versions"))
         self._model: Any = None
+
+    def _check_scenario(self, config: Path, scenario: str, stored: Any) -> None:
+        """The stored env config (what the model was trained on) must be ``scenario``'s at
+        the checkpoint's mode and decision rate (its reward settings may differ: they do
+        not change what the model sees or does)."""
+        import auv_marl
+
+        try:
+            trained = config_from_repr(str(stored))
+        except ValueError as err:
+            raise CheckpointError(f"{config}: env_config is unreadable ({err})") from None
+        if not isinstance(trained, EnvConfig):
+            raise CheckpointError(f"{config}: env_config is a {type(trained).__name__}")
+        expected = self.configure(auv_marl.scenarios.make(scenario))
+        differs = [
+            f.name
+            for f in dataclasses.fields(EnvConfig)
+            if f.name != "reward" and getattr(trained, f.name) != getattr(expected, f.name)
+        ]
+        if differs:
+            raise CheckpointError(
+                f"{config}: options.scenario = {scenario!r} does not match env_config, the "
+                f"config the model was trained on (they differ in {', '.join(differs)}): "
+                "expected the scenario it was trained on"
+            )
+
+    def _check_sb3_version(self, config: Path, versions: Any) -> None:
+        """The Stable-Baselines3 that saved the model (the zip's own record, and
+        config.json's ``versions`` where train.py wrote them) must agree, and be of the
+        installed SB3's major version and not newer than it."""
+        import zipfile
+
+        recorded: dict[str, str] = {}
+        if versions is not None:
+            if not isinstance(versions, dict):
+                raise CheckpointError(f"{config}: versions = {versions!r}, expected an object")
+            if "stable_baselines3" in versions:
+                recorded[f"{config}: versions.stable_baselines3"] = versions["stable_baselines3"]
+        try:
+            with zipfile.ZipFile(self.path) as archive:
+                saved = archive.read("_stable_baselines3_version").decode().strip()
+            recorded[f"checkpoint = {str(self.path)!r}: saved by stable-baselines3"] = saved
+        except (OSError, KeyError, UnicodeDecodeError, zipfile.BadZipFile):
+            pass  # (not a readable SB3 zip: loading it says why)
+        try:
+            from stable_baselines3 import __version__ as installed
+        except ImportError:  # pragma: no cover - the train extra is missing (model says so)
+            return
+        current = _release(installed) or (0,)
+        for where, version in recorded.items():
+            parts = _release(version)
+            if parts is None or parts[0] != current[0] or parts > current:
+                raise CheckpointError(
+                    f"{where} = {version!r}, expected a release of stable-baselines3 "
+                    f"{current[0]}.x up to the installed {installed}"
+                )
+        if len(set(recorded.values())) > 1:
+            raise CheckpointError(
+                f"{config}: versions.stable_baselines3 = {versions['stable_baselines3']!r}, "
+                f"but the model was saved by stable-baselines3 {saved}: not this model's config"
+            )
 
     def configure(self, config: EnvConfig) -> EnvConfig:
         """A scenario's config run at this checkpoint's communication mode and decision rate."""

@@ -2,7 +2,8 @@
 is wrong, in training/evaluate.py and in the benchmark, before anything runs (before the
 benchmark makes its --out): a damaged zip, wrong files inside, a config.json that is not
 an object, missing or wrongly typed options, an unknown scenario, mode, algorithm or
-frame, a bad decision interval, another observation layout."""
+frame, a bad decision interval, another observation layout, a scenario that is not the
+one its env config was trained on, a model of another Stable-Baselines3."""
 
 import io
 import json
@@ -53,6 +54,10 @@ ZIP_KINDS = {
     "not a zip": (lambda data: b"hello", "SB3 cannot load it"),
     "no data inside": (_rezip(drop="data"), "SB3 cannot load it"),
     "no weights inside": (_rezip(drop="policy.pth"), "SB3 cannot load it"),
+    "saved by an old SB3": (
+        _rezip(replace={"_stable_baselines3_version": b"0.1.0"}),
+        "saved by stable-baselines3 = '0.1.0', expected a release of stable-baselines3 2.x",
+    ),
     "data not json": (_rezip(replace={"data": b"{oops"}), "SB3 cannot load it"),
     "garbage weights": (_rezip(replace={"policy.pth": b"garbage"}), "SB3 cannot load it"),
 }
@@ -75,6 +80,20 @@ CONFIG_KINDS = {
     "unknown frame": (_options(frame="polar"), "frame = 'polar'"),
     "shield a string": (_options(shield="yes"), "shield = 'yes', expected true or false"),
     "old layout": (lambda c: {**c, "observation_version": 1}, "observation layout v1"),
+    "another scenario": (
+        _options(scenario="obstacles_rl"),
+        "options.scenario = 'obstacles_rl' does not match env_config",
+    ),
+    "env_config edited": (lambda c: {**c, "env_config": "EnvConfig(n_agents=-1)"}, "n_agents"),
+    "env_config code": (lambda c: {**c, "env_config": "__import__('os')"}, "not part of a"),
+    "an old SB3 recorded": (
+        lambda c: {**c, "versions": {**c["versions"], "stable_baselines3": "0.1.0"}},
+        "versions.stable_baselines3 = '0.1.0', expected a release of stable-baselines3 2.x",
+    ),
+    "another SB3 recorded": (
+        lambda c: {**c, "versions": {**c["versions"], "stable_baselines3": "2.0.0"}},
+        "but the model was saved by stable-baselines3",
+    ),
     "version a string": (lambda c: {**c, "observation_version": "4"}, "expected an integer"),
 }
 

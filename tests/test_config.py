@@ -264,3 +264,51 @@ def test_a_config_that_can_never_reset_is_refused_when_the_env_is_built():
         scenarios.make("dense_swarm", agent_collision_distance=2.0, initial_state=wide)
     )
     env.reset(seed=0)
+
+
+@pytest.mark.parametrize(
+    "trajectory, times, field",
+    [
+        ({"depth_offset": 1e6}, (10.0, 55.0), r"TrajectoryConfig\.depth_offset = 1000000\.0"),
+        ({"origin": (999_700.0, 0.0, 0.0)}, (10.0, 55.0), r"TrajectoryConfig\.origin = \(9997"),
+        ({"kind": "transect", "speed": 1e4}, (10.0, 150.0), r"TrajectoryConfig\.speed = 1000"),
+    ],
+)
+def test_a_path_that_takes_a_random_field_beyond_a_centre_s_range_is_refused_when_built(
+    trajectory, times, field
+):
+    """Obstacles drawn around the leader's path must be valid obstacles: a path beyond the
+    range of a centre is refused when the env is built, naming the trajectory's field (it
+    used to be refused at the first reset, naming the obstacle's derived centre)."""
+    import auv_marl
+    from auv_marl import scenarios
+
+    base = scenarios.make("random_field")
+    field_config = dataclasses.replace(base.obstacles.random_field, time_range=times)
+    config = dataclasses.replace(
+        base,
+        trajectory=dataclasses.replace(base.trajectory, **trajectory),
+        obstacles=dataclasses.replace(base.obstacles, random_field=field_config),
+    )
+    with pytest.raises(ConfigError, match=field + r".* is invalid with a random obstacle field"):
+        auv_marl.MultiAUVEnv(config)
+    near = dataclasses.replace(base.trajectory, depth_offset=9e5)  # in range: taken
+    auv_marl.MultiAUVEnv(dataclasses.replace(base, trajectory=near)).reset(seed=0)
+
+
+@pytest.mark.parametrize("name", ["paper", "obstacles_rl", "paper_full_dynamics", "currents"])
+def test_a_config_s_repr_gives_the_config_back(name):
+    from auv_marl import scenarios
+    from auv_marl.config import config_from_repr
+
+    config = scenarios.make(name)
+    assert config_from_repr(repr(config)) == config
+    older = repr(config).replace(", threshold_floor=0.0", "")  # a field added since: defaulted
+    assert config_from_repr(older) == config
+    with pytest.raises(ConfigError, match=r"EnvConfig\.n_agents = 0 is invalid"):
+        config_from_repr(
+            repr(dataclasses.replace(config, n_agents=5)).replace("n_agents=5", "n_agents=0")
+        )
+    for text in ("__import__('os').system('true')", "EnvConfig(*x)", "print(1)", "EnvConfig(x=1)"):
+        with pytest.raises(ConfigError):
+            config_from_repr(text)

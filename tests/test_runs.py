@@ -251,3 +251,22 @@ def test_a_relative_out_lists_the_files_relative_to_the_folder(tmp_path, monkeyp
     assert (tmp_path / "rel" / "rel" / "metrics.json").read_text() == "mine"
     with pytest.raises(RunFolderError, match="not inside the run folder"):
         RunFolder(tmp_path / "other", "test").start().record([tmp_path / "rel" / "rates.png"])
+
+
+def test_a_benchmark_stopped_before_its_first_cell_lists_only_files_that_exist(
+    tmp_path, monkeypatch, capsys
+):
+    """The benchmark notes cells.jsonl before any cell runs; interrupted before the first,
+    its manifest lists nothing that is not there (a reader or --overwrite trusts it)."""
+    from auv_marl.baselines import runner
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "run_suite", interrupted)
+    out = tmp_path / "bench"
+    assert cli_main([*BENCH, "--out", str(out)]) == 130
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["status"] == "interrupted"
+    assert "cells.jsonl" not in manifest["files"]
+    assert all((out / name).exists() for name in manifest["files"])

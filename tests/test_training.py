@@ -352,10 +352,25 @@ def test_a_training_run_folder_is_refused_when_not_empty_and_an_interrupted_one_
 
     monkeypatch.setattr(PPO, "learn", interrupted)
     assert train_script.main([*argv, "--overwrite"]) == 130
-    assert "train.py: interrupted" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "train.py: interrupted" in err
+    # (interrupted before its first checkpoint: none is named)
+    assert "it saved no checkpoint yet" in err and "checkpoints/" not in err
     assert jsonio.loads((out / "manifest.json").read_text())["status"] == "interrupted"
     assert not (out / "model.zip").exists() and not (out / "config.json").exists()
     (out / "config.json").write_text((out / "checkpoints" / "config.json").read_text())
     (out / "model.zip").write_bytes(b"as if left by hand")
     with pytest.raises(CheckpointError, match="its run is interrupted"):
         Checkpoint(out / "model.zip")
+
+
+def test_the_interrupt_note_names_the_latest_checkpoint(tmp_path):
+    from auv_marl.training.train import TrainOptions, interrupted_note
+
+    options = TrainOptions(out=str(tmp_path))
+    assert "it saved no checkpoint yet" in interrupted_note(options)
+    (tmp_path / "checkpoints").mkdir()
+    for steps in (2000, 10000, 4000):
+        (tmp_path / "checkpoints" / f"model_{steps}_steps.zip").write_bytes(b"")
+    note = interrupted_note(options)
+    assert note.endswith(f"{tmp_path / 'checkpoints' / 'model_10000_steps.zip'} (--resume it)")

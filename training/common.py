@@ -24,6 +24,7 @@ __all__ = [
     "check_integers",
     "evaluate_episodes",
     "framed",
+    "library_versions",
     "summarise_episodes",
 ]
 
@@ -31,6 +32,19 @@ COMM_MODES = ("event", "learned")
 
 Act = Callable[[np.ndarray], np.ndarray]
 """Stacked observations of all agents (n, size) -> their actions (n, action_dim)."""
+
+
+def library_versions() -> dict[str, str]:
+    """The versions a model is trained with, for its config.json (``versions``): the
+    benchmark's loader refuses a model of another Stable-Baselines3 major version."""
+    import stable_baselines3
+    import torch
+
+    return {
+        "auv_marl": auv_marl.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+    }
 
 
 def add_env_arguments(parser: argparse.ArgumentParser, defaults: Any) -> None:

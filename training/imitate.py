@@ -117,6 +117,7 @@ from auv_marl.training.common import (
     check_number,
     evaluate_episodes,
     framed,
+    library_versions,
     summarise_episodes,
 )
 from auv_marl.training.sb3_env import AUVVecEnv
@@ -788,6 +789,7 @@ def _imitate(options: ImitationOptions, out: Path) -> Path:
                 "observation_version": OBSERVATION_VERSION,
                 "observation_slot_order": options.env_config.obstacles.slot_order,
                 "env_config": repr(options.env_config),
+                "versions": library_versions(),
             }
         ),
     )

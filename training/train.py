@@ -62,6 +62,7 @@ from auv_marl.training.common import (
     check_integers,
     evaluate_episodes,
     framed,
+    library_versions,
     summarise_episodes,
 )
 from auv_marl.training.sb3_env import AUVVecEnv
@@ -474,6 +475,7 @@ def _train(options: TrainOptions, out: Path) -> Path:
         "observation_version": OBSERVATION_VERSION,
         "observation_slot_order": config.obstacles.slot_order,
         "env_config": repr(config),
+        "versions": library_versions(),
     }
     start_model = options.init if options.init is not None else options.resume
     init_config = None if start_model is None else Path(start_model).parent / "config.json"
@@ -618,6 +620,24 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
     return TrainOptions(**{k.replace("-", "_"): v for k, v in vars(args).items()})
 
 
+def interrupted_note(options: TrainOptions) -> str:
+    """What an interrupted run left: its manifest, and its latest checkpoint or none yet."""
+    out = Path(options.out)
+    note = f"{out / 'manifest.json'} says so" if (out / "manifest.json").is_file() else ""
+    saved = sorted(
+        (out / "checkpoints").glob("model_*_steps.zip"),
+        key=lambda path: int(path.stem.split("_")[1]),
+    )
+    if saved:
+        where = f"its latest checkpoint is {saved[-1]} (--resume it)"
+    else:
+        where = (
+            f"it saved no checkpoint yet (one every --checkpoint-freq = "
+            f"{options.checkpoint_freq} agent-steps)"
+        )
+    return f"{note}, and {where}" if note else where
+
+
 def main(argv: list[str] | None = None) -> int:
     interrupt_on_signals()  # SIGTERM too: the manifest says interrupted
     try:
@@ -631,11 +651,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"train.py: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(
-            f"train.py: interrupted; {options.out}/manifest.json says so, and the "
-            "checkpoints so far are in its checkpoints/",
-            file=sys.stderr,
-        )
+        print(f"train.py: interrupted; {interrupted_note(options)}", file=sys.stderr)
         return 130
     print(f"saved {path} and {path.parent / 'config.json'}")
     return 0
