@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import math
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -126,12 +127,61 @@ def _policy(kind: str, rng: np.random.Generator) -> Callable[[Simulation, int], 
     return act
 
 
-def run(config: EnvConfig, kind: str, seeds: list[int]) -> dict[str, Any]:
-    """One configuration and policy over ``seeds`` (a batch): least clearance (up to a loss
-    of control, and up to the first unguarded step), statuses."""
+@dataclasses.dataclass(frozen=True)
+class Approach:
+    """Hand-placed starts: each AUV ``clearance`` m outside the D_s of an obstacle of its
+    own (AUV i at obstacle i mod m, in a random direction from it), heading at its centre
+    at ``speed`` m/s, its attitude along the motion (a surge) or, ``across``, turned 90
+    degrees from it (a sway: the full vehicle's delayed linearisation misjudges its drag)."""
+
+    clearance: float
+    speed: float
+    across: bool
+
+    def __str__(self) -> str:
+        motion = "sideways" if self.across else "ahead"
+        return f"approach {self.clearance:g} m at {self.speed:g} m/s {motion}"
+
+    def states(self, sim: Simulation, rng: np.random.Generator) -> np.ndarray:
+        """(B, n, 10) initial states [eta, rates] around the obstacles of ``sim`` (reset)."""
+        B, n = sim.num_envs, sim.n_agents
+        centres, distances = sim.obstacle_positions, sim.obstacles.safety_distances
+        gap = max(sim.config.agent_collision_distance, 1.0) + 1.0
+        z = np.zeros((B, n, 10))
+        for b in range(B):
+            for i in range(n):
+                k = i % centres.shape[1]
+                for _ in range(1000):
+                    out = rng.normal(size=3)
+                    out /= np.linalg.norm(out)
+                    p = centres[b, k] + out * (distances[b, k] + self.clearance)
+                    clear = np.linalg.norm(centres[b] - p, axis=-1) - distances[b]
+                    apart = np.linalg.norm(z[b, :i, :3] - p, axis=-1)
+                    if clear.min() >= self.clearance - 1e-9 and (apart >= gap).all():
+                        break
+                velocity = -out * self.speed
+                z[b, i, :3], z[b, i, 5:8] = p, velocity
+                heading = math.atan2(velocity[1], velocity[0])
+                if self.across:
+                    z[b, i, 4] = heading + math.pi / 2
+                else:  # the body's x axis along the motion (world z rate = -sin(theta) u)
+                    z[b, i, 3] = -math.asin(max(-1.0, min(1.0, velocity[2] / self.speed)))
+                    z[b, i, 4] = heading
+        return z
+
+
+def run(
+    config: EnvConfig, kind: str, seeds: list[int], start: Approach | None = None
+) -> dict[str, Any]:
+    """One configuration and policy over ``seeds`` (a batch), from the scenario's starts or
+    ``start``'s: least clearance (up to a loss of control, and up to the first unguarded
+    step), statuses."""
     sim = Simulation(config, len(seeds))
     shield = Shield(config, len(seeds))  # raises ConfigError if refused
     sim.reset([np.random.default_rng(seed) for seed in seeds])
+    if start is not None:  # (the same draws again: the same obstacle field)
+        placed = start.states(sim, np.random.default_rng(seeds[0] + 104729))
+        sim.reset([np.random.default_rng(seed) for seed in seeds], initial_state=placed)
     unbrakeable = shield.unbrakeable_pairs(sim) > 0  # (B,): no guarantee for these episodes
     act = _policy(kind, np.random.default_rng(seeds[0] + 7919))
     worst = _nearest(sim)[1].min(axis=1)
@@ -150,6 +200,8 @@ def run(config: EnvConfig, kind: str, seeds: list[int]) -> dict[str, Any]:
     counts = shield.episode_counts.sum(axis=(0, 1))
     look = shield.lookahead
     return {
+        "episodes": len(seeds),
+        "breaching_episodes": int((worst[~unbrakeable] < -TOLERANCE).sum()),
         "min_clearance": float(worst[~unbrakeable].min(initial=np.inf)),
         "min_clearance_guarded": float(guarded[~unbrakeable].min(initial=np.inf)),
         "min_clearance_unbrakeable": float(worst[unbrakeable].min(initial=np.inf)),
@@ -166,8 +218,18 @@ FULL_VEHICLE = ("paper_full_dynamics", "obstacles_rl")
 """The scenarios of the ``--full`` sweep (each with the full vehicle)."""
 
 
-def cases(quick: bool, max_time: float, full: bool = False) -> Iterator[tuple[str, EnvConfig]]:
-    """(label, configuration) of the sweep (``full``: of the full vehicle's)."""
+Case = tuple[str, EnvConfig, Approach | None]
+"""A case of the sweep: its label, its configuration, its starts (None: the scenario's)."""
+APPROACHES = tuple(
+    Approach(clearance, speed, across)
+    for clearance, speed in ((2.0, 2.0), (5.0, 4.0), (10.0, 8.0))
+    for across in (False, True)
+)
+"""The full vehicle's hand-placed starts (each brakeable at u_max 10 m/s^2)."""
+
+
+def cases(quick: bool, max_time: float, full: bool = False) -> Iterator[Case]:
+    """The cases of the sweep (``full``: of the full vehicle's)."""
     if full:
         yield from _full_vehicle_cases(quick, max_time)
         return
@@ -192,13 +254,20 @@ def cases(quick: bool, max_time: float, full: bool = False) -> Iterator[tuple[st
             terminate_on_collision=False,
         )
         label = f"{name} u_max={u_max:g} v_max={v_max:g} agents={agents:g}"
-        yield label, config
+        yield label, config, None
 
 
-def _full_vehicle_cases(quick: bool, max_time: float) -> Iterator[tuple[str, EnvConfig]]:
+def _full_vehicle_cases(quick: bool, max_time: float) -> Iterator[Case]:
+    """The scenarios' starts at every bound, then the approach starts at v_max 20 m/s."""
     u_maxes = (10.0, 200.0) if quick else U_MAX
     v_maxes = (20.0,) if quick else V_MAX
-    for name, u_max, v_max, agents in itertools.product(FULL_VEHICLE, u_maxes, v_maxes, (0.0, 3.0)):
+    starts: list[Approach | None] = [None]
+    for name, u_max, v_max, agents, start in itertools.chain(
+        itertools.product(FULL_VEHICLE, u_maxes, v_maxes, (0.0, 3.0), starts),
+        itertools.product(
+            FULL_VEHICLE, u_maxes, (20.0,), (0.0, 3.0), APPROACHES[: 2 if quick else None]
+        ),
+    ):
         base = auv_marl.scenarios.make(name)
         dynamics = dataclasses.replace(
             base.dynamics, model="full", residual="zero", u_max=u_max, v_max=v_max
@@ -210,7 +279,8 @@ def _full_vehicle_cases(quick: bool, max_time: float) -> Iterator[tuple[str, Env
             agent_collision_distance=agents,
             terminate_on_collision=False,
         )
-        yield f"{name} (full) u_max={u_max:g} v_max={v_max:g} agents={agents:g}", config
+        label = f"{name} (full) u_max={u_max:g} v_max={v_max:g} agents={agents:g}"
+        yield label + ("" if start is None else f" {start}"), config, start
 
 
 def sweep(
@@ -223,7 +293,7 @@ def sweep(
     """Every case x policy; returns totals and the rows."""
     rows, refused = [], []
     episodes = 0
-    for label, config in cases(quick, max_time, full):
+    for label, config, starts in cases(quick, max_time, full):
         try:
             Shield(config, 1)
             Simulation(config, 1).reset([np.random.default_rng(0)])
@@ -232,10 +302,15 @@ def sweep(
             log(f"{label}: refused ({err})")
             continue
         for kind in POLICIES:
-            start = time.perf_counter()
-            row = run(config, kind, list(range(seeds)))
+            began = time.perf_counter()
+            row = run(config, kind, list(range(seeds)), starts)
             episodes += seeds
-            row.update(case=label, policy=kind, seconds=time.perf_counter() - start)
+            row.update(
+                case=label,
+                policy=kind,
+                approach=starts is not None,
+                seconds=time.perf_counter() - began,
+            )
             rows.append(row)
             flag = "  BELOW D_s - 1e-3" if row["min_clearance"] < -TOLERANCE else ""
             if row["unbrakeable_starts"]:
@@ -264,18 +339,29 @@ def main() -> None:
     parser.add_argument("--full", action="store_true", help="the full 5-DOF vehicle's sweep")
     args = parser.parse_args()
     result = sweep(args.quick, args.seeds, args.max_time, full=args.full)
-    rows = result["rows"]
+    print(
+        f"\n{result['episodes']} shielded episodes in {len(result['rows'])} case x policy "
+        f"batches, {len(result['refused'])} configurations refused"
+    )
+    for approach in (False, True):
+        rows = [row for row in result["rows"] if row["approach"] == approach]
+        if rows:
+            print(summary(rows, "approach starts" if approach else "the scenarios' starts"))
+
+
+def summary(rows: list[dict[str, Any]], what: str) -> str:
+    """One line of totals over ``rows`` (batches of :func:`run`)."""
+    starts = sum(row["unbrakeable_starts"] for row in rows)
+    episodes = sum(row["episodes"] for row in rows)
     least = min(row["min_clearance"] for row in rows)
     guarded = min(row["min_clearance_guarded"] for row in rows)
-    starts = sum(row["unbrakeable_starts"] for row in rows)
     least_there = min(row["min_clearance_unbrakeable"] for row in rows)
-    print(
-        f"\n{result['episodes']} shielded episodes in {len(rows)} case x policy batches, "
-        f"{len(result['refused'])} configurations refused, {starts} episodes started "
-        f"unbrakeable (no guarantee; least clearance there {least_there:.4f} m); in the "
-        f"others least clearance {least:.4f} m (up to the first unguarded step "
-        f"{guarded:.4f} m), {len(result['breaches'])} batches below D_s - {TOLERANCE:g} m; "
-        f"relaxed QPs {sum(r['relaxed'] for r in rows)}, fallbacks "
+    below = sum(row["breaching_episodes"] for row in rows)
+    return (
+        f"{what}: {episodes} episodes, {starts} started unbrakeable (no guarantee; least "
+        f"clearance there {least_there:.4f} m); in the others least clearance {least:.4f} m "
+        f"(up to the first unguarded step {guarded:.4f} m), {below} episodes below "
+        f"D_s - {TOLERANCE:g} m; relaxed QPs {sum(r['relaxed'] for r in rows)}, fallbacks "
         f"{sum(r['fallback'] for r in rows)}, unguarded agent-steps "
         f"{sum(r['unguarded'] for r in rows)}, episodes that lost control "
         f"{sum(r['lost_control'] for r in rows)}"

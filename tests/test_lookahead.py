@@ -256,12 +256,17 @@ def test_the_norm_bound_warns_and_reports_each_cornered_step_in_the_infos():
 def test_the_full_vehicle_s_hostile_sweep_quick():
     """benchmarks/hostile_shield.py --full --quick: paper_full_dynamics and obstacles_rl
     with the full vehicle, u_max 10 and 200, AUV-AUV rows off and on, four hostile
-    policies: no crash, no physics instant below D_s - 1 mm before a loss of control."""
+    policies: no crash; from the scenarios' starts no physics instant below D_s - 1 mm
+    before a loss of control; from hand-placed approaches (sideways too, where the
+    delayed linearisation cannot brake the vehicle) none before the first unguarded step."""
     from benchmarks.hostile_shield import TOLERANCE, sweep
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # (the full vehicle's residual-bound warning)
         result = sweep(quick=True, seeds=2, max_time=6.0, log=lambda line: None, full=True)
-    assert result["episodes"] >= 60
-    assert min(row["min_clearance"] for row in result["rows"]) >= -TOLERANCE
+    scenario = [row for row in result["rows"] if not row["approach"]]
+    approach = [row for row in result["rows"] if row["approach"]]
+    assert sum(row["episodes"] for row in scenario) >= 60 and len(approach) >= 60
+    assert min(row["min_clearance"] for row in scenario) >= -TOLERANCE
+    assert min(row["min_clearance_guarded"] for row in approach) >= -TOLERANCE
     assert sum(row["lost_control"] for row in result["rows"]) > 0  # (the envs were frozen)
