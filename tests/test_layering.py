@@ -21,6 +21,7 @@ PHYSICS = [
     "simulation",
     "solvers",
     "filter",
+    "lookahead",
     "shield",
 ]
 FORBIDDEN = ("gymnasium", "pettingzoo", "stable_baselines3", "torch")
