@@ -12,7 +12,8 @@ to every obstacle (d - D_s) and, with AUV-AUV avoidance on, to every other AUV:
 - ``bang_bang``: each component at +1 or -1, flipped at random decisions (held 10 steps);
 - ``random``: random extreme actions (held 10 steps).
 
-Over every scenario, u_max in {10, 50, 200, 1000} m/s^2, v_max in {2, 20, 60} m/s,
+Over every scenario of model (23) (the full vehicle's is ``--full``), u_max in
+{10, 50, 200, 1000} m/s^2, v_max in {2, 20, 60} m/s,
 AUV-AUV avoidance off and on (3 m), and ``head_on`` (obstacles driven at the team
 at 90 % of v_max, the fastest the configuration admits). A configuration the shield
 refuses (no filter can guarantee D_s) is counted as refused, with the reason.
@@ -20,10 +21,12 @@ refuses (no filter can guarantee D_s) is counted as refused, with the reason.
 
 ``--full`` sweeps the full 5-DOF vehicle instead (``DynamicsConfig.model = "full"``, the
 delayed linearisation): ``paper_full_dynamics`` and ``obstacles_rl`` with the full model,
-the same bounds, policies and AUV-AUV rows. The clearance is taken up to the instant a
-vehicle of the env loses control (the env is frozen then); it is also given up to the
-env's first unguarded step (a failed exact check of the shield's lookahead, a relaxed QP,
-a fallback): the part of the episode the guarantee covers.
+the same bounds, policies and AUV-AUV rows, from the scenarios' starts and (at v_max 20)
+from hand-placed approaches (:data:`APPROACHES`: each AUV 2-10 m outside an obstacle's
+D_s, heading at it at 2-8 m/s, moving ahead or sideways). The clearance is taken up to
+the instant a vehicle of the env loses control (the env is frozen then); it is also given
+up to the env's first unguarded step (a failed exact check of the shield's lookahead, a
+relaxed QP, a fallback): the part of the episode the guarantee covers.
 """
 
 from __future__ import annotations
@@ -246,6 +249,8 @@ def cases(quick: bool, max_time: float, full: bool = False) -> Iterator[Case]:
         base = _head_on(v_max) if name == "head_on" else auv_marl.scenarios.make(name)
         if not base.obstacles.count and not agents:
             continue  # nothing to avoid
+        if base.dynamics.model == "full":
+            continue  # (the full vehicle's own sweep, --full)
         config = dataclasses.replace(
             base,
             max_time=min(base.max_time, max_time),
@@ -309,6 +314,7 @@ def sweep(
                 case=label,
                 policy=kind,
                 approach=starts is not None,
+                pairs=config.agent_collision_distance > 0,
                 seconds=time.perf_counter() - began,
             )
             rows.append(row)
@@ -343,10 +349,12 @@ def main() -> None:
         f"\n{result['episodes']} shielded episodes in {len(result['rows'])} case x policy "
         f"batches, {len(result['refused'])} configurations refused"
     )
-    for approach in (False, True):
-        rows = [row for row in result["rows"] if row["approach"] == approach]
+    for approach, pairs in itertools.product((False, True), (False, True)):
+        rows = [r for r in result["rows"] if r["approach"] == approach and r["pairs"] == pairs]
         if rows:
-            print(summary(rows, "approach starts" if approach else "the scenarios' starts"))
+            starts = "approach starts" if approach else "the scenarios' starts"
+            rows_of = "AUV-AUV avoidance on" if pairs else "obstacles only"
+            print(summary(rows, f"{rows_of}, {starts}"))
 
 
 def summary(rows: list[dict[str, Any]], what: str) -> str:
