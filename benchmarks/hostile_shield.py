@@ -2,6 +2,7 @@
 
     python benchmarks/hostile_shield.py [--seeds 4] [--max-time 40] [--quick]
     python benchmarks/hostile_shield.py --full [--seeds 4]     # the full 5-DOF vehicle
+    python benchmarks/hostile_shield.py --input-bound norm    # the norm bound's shield
 
 Drives the simulation core with the shield stage (the code both faces run) under
 four hostile policies, and records, at every physics instant, the least clearance
@@ -294,11 +295,15 @@ def sweep(
     max_time: float,
     log: Callable[[str], None] = print,
     full: bool = False,
+    input_bound: str = "box",
 ) -> dict:
-    """Every case x policy; returns totals and the rows."""
+    """Every case x policy (with the shield's ``input_bound``); returns totals and the rows."""
     rows, refused = [], []
     episodes = 0
     for label, config, starts in cases(quick, max_time, full):
+        config = dataclasses.replace(
+            config, cbf=dataclasses.replace(config.cbf, input_bound=input_bound)
+        )
         try:
             Shield(config, 1)
             Simulation(config, 1).reset([np.random.default_rng(0)])
@@ -343,8 +348,13 @@ def main() -> None:
     parser.add_argument("--max-time", type=float, default=40.0, help="episode length cap, s")
     parser.add_argument("--quick", action="store_true", help="the small subset of the tests")
     parser.add_argument("--full", action="store_true", help="the full 5-DOF vehicle's sweep")
+    parser.add_argument(
+        "--input-bound", choices=("box", "norm"), default="box", help="CBFConfig.input_bound"
+    )
     args = parser.parse_args()
-    result = sweep(args.quick, args.seeds, args.max_time, full=args.full)
+    result = sweep(
+        args.quick, args.seeds, args.max_time, full=args.full, input_bound=args.input_bound
+    )
     print(
         f"\n{result['episodes']} shielded episodes in {len(result['rows'])} case x policy "
         f"batches, {len(result['refused'])} configurations refused"
