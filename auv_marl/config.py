@@ -350,8 +350,11 @@ class VehicleConfig:
     linearisation: the closed loop is (23) with f = 0); "bare": none, tau = 0 (the hull
     alone, whatever the controller asks: for studies of the hydrodynamics)."""
     residual_bound: float = 2.0
-    """The bound on the translational residual ||f_T|| the shield and the off-window rule
-    assume, m/s^2 (no analytic bound exists; docs/realism.md gives the measured one)."""
+    """The bound on the translational residual ||f_T|| the shield's braking and the
+    off-window rule assume in the steps to come, m/s^2 (no analytic bound exists;
+    docs/realism.md gives the measured one). The shield poses each step on the drift the
+    vehicle model predicts for it and counts a step the vehicle cannot be braked in
+    (docs/safety.md, "The full vehicle"); a larger bound brakes earlier."""
 
     def __post_init__(self) -> None:
         _set_number(self, "mass", 1e-3, 1e9, low_open=False, unit="kg")

@@ -26,6 +26,9 @@ margins) are refused at construction with a :class:`~auv_marl.config.ConfigError
 kept (the input missed the sampled-data condition: a slack-relaxed QP, a fallback) is
 counted (``unguarded_steps``). AUV-AUV conflicts that the split pair rows cannot meet
 (an AUV squeezed between others) go to one QP over all the env's AUVs (:func:`_joint`).
+On the full vehicle the rows are posed on the drift the coming step realises and on the
+vehicle's control-affine form, and every step is checked on the vehicle model
+(:mod:`auv_marl.lookahead`); a step that fails the check is counted too.
 
 Per env and agent it keeps the most severe status and the largest correction of the
 current env step (``start_step`` zeroes them), and the episode's status counts and

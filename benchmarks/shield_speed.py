@@ -13,6 +13,8 @@ filter's cost per agent, the expert's full `paper` run, and the QP backends side
    default backend (active set) and with OSQP solving every QP.
 4. One batched call on 10^4 random QP scenes (tests/test_solvers.py's): microseconds
    per QP of the active-set backend, and of OSQP, on the same problems.
+5. The full vehicle: 1. on ``obstacles_rl`` with ``DynamicsConfig(model="full")`` at
+   B = 64, where the shield's lookahead predicts every step (docs/safety.md).
 
 One core: every figure comes from this process alone (numba and BLAS single-threaded).
 """
@@ -44,9 +46,13 @@ DECISIONS = 30
 """Decisions (0.1 s each) per timed run of the batched face."""
 
 
-def vector_rate(num_envs: int, shield: bool, seed: int) -> tuple[float, float]:
-    """(physics agent-steps per second, seconds in the shield stage per agent-step)."""
+def vector_rate(num_envs: int, shield: bool, seed: int, full: bool = False) -> tuple[float, float]:
+    """(physics agent-steps per second, seconds in the shield stage per agent-step) of
+    ``obstacles_rl`` (``full``: with the full vehicle)."""
     config = auv_marl.scenarios.make("obstacles_rl")
+    if full:
+        dynamics = dataclasses.replace(config.dynamics, model="full", residual="zero")
+        config = dataclasses.replace(config, dynamics=dynamics)
     vector = VectorAUVEnv(config, num_envs, shield=shield)
     vector.reset(list(range(seed, seed + num_envs)))
     rng = np.random.default_rng(seed)
@@ -120,6 +126,7 @@ def main() -> None:
         f"Python {platform.python_version()}, numpy {np.__version__}; {args.rounds} rounds"
     )
     vector_rate(8, True, args.seed)  # compile
+    vector_rate(8, True, args.seed, full=True)
     plain, shielded, cost = [], [], []
     for _ in range(args.rounds):
         plain.append(vector_rate(256, False, args.seed)[0])
@@ -141,6 +148,19 @@ def main() -> None:
             f"paper, 120 s, ExpertPolicy, solver={solver:<5}: real-time factor "
             f"{np.median(factors):.1f}x (rounds: {' '.join(f'{f:.1f}x' for f in factors)})"
         )
+    plain, shielded, cost = [], [], []
+    for _ in range(args.rounds):
+        plain.append(vector_rate(64, False, args.seed, full=True)[0])
+        rate, stage = vector_rate(64, True, args.seed, full=True)
+        shielded.append(rate)
+        cost.append(stage)
+    ratios = [s / p for s, p in zip(shielded, plain, strict=True)]
+    print(
+        f"VectorAUVEnv obstacles_rl, full vehicle, B=64, physics agent-steps/s: unshielded "
+        f"{np.median(plain) / 1e3:.1f} k, shielded {np.median(shielded) / 1e3:.1f} k, ratio "
+        f"{np.median(ratios):.0%}; shield stage {np.median(cost) * 1e6:.2f} us per agent "
+        f"per physics step (rounds: {' '.join(f'{r:.0%}' for r in ratios)})"
+    )
     rates = qp_rates()
     print(
         "10^4 random QP scenes, us per QP given to the solver: "
