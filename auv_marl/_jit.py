@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import re
 import tempfile
 import warnings
 from collections.abc import Callable
@@ -64,17 +65,46 @@ def _temporary_cache() -> str | None:
 
 
 def kernel_digest(root: Path | None = None) -> str:
-    """SHA-256 of every module of the package (or of the tree at ``root``) that compiles
-    kernels (those that import this one), in path order: what each cached kernel's stamp
-    carries besides its own file's."""
+    """SHA-256 of the package's kernel sources (or of the tree at ``root``), in path order:
+    every module that compiles kernels (it imports this one) and every module of the package
+    those import, and so on (their constants are compiled into the kernels too): what each
+    cached kernel's stamp carries besides its own file's."""
     if root is None:
         return _package_digest()
+    sources = {path: path.read_bytes() for path in root.rglob("*.py")}
+    todo = [path for path, source in sources.items() if _JIT_IMPORT.search(source)]
+    todo.append(root / "_jit.py")
+    kept: set[Path] = set()
+    while todo:
+        path = todo.pop()
+        if path in kept or path not in sources:
+            continue
+        kept.add(path)
+        source = sources[path]
+        imported = [(m.group(1), m.group(2)) for m in _FROM_IMPORT.finditer(source)]
+        imported += [(m.group(1), b"") for m in _IMPORT.finditer(source)]
+        for module, names in imported:
+            base = root.joinpath(*module.decode().split(".")[1:])
+            # the module itself, or, for names that are its submodules, those alone
+            # (from auv_marl import solvers: the package's solvers, not its __init__)
+            own = [base.with_suffix(".py"), base / "__init__.py"]
+            words = [word.decode() for word in re.findall(rb"\w+", names) if word != b"as"]
+            subs = [base / f"{word}.py" for word in words] + [
+                base / word / "__init__.py" for word in words
+            ]
+            found = [path for path in subs if path in sources]
+            todo += found if found and len(found) == len(words) else own + found
     digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        source = path.read_bytes()
-        if path.name == "_jit.py" or b"auv_marl._jit import" in source:
-            digest.update(path.relative_to(root).as_posix().encode() + b"\0" + source)
+    for path in sorted(kept):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + sources[path])
     return digest.hexdigest()
+
+
+_JIT_IMPORT = re.compile(rb"^[ \t]*(?:from auv_marl\._jit import|import auv_marl\._jit)", re.M)
+_FROM_IMPORT = re.compile(
+    rb"^[ \t]*from[ \t]+(auv_marl[\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n]*)", re.M
+)
+_IMPORT = re.compile(rb"^[ \t]*import[ \t]+(auv_marl[\w.]*)", re.M)
 
 
 @functools.cache

@@ -532,21 +532,22 @@ def braking_table(
     speed_bounds: np.ndarray,
     safety_distances: np.ndarray,
     pair: float,
+    cbf: CBFConfig | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(braking b, coasting push) for objects of these bounds, each of their shape.
 
     What the core's off-window rule (:class:`~auv_marl.simulation.Simulation`) assumes of
     the shield: after coasting, braking at b (:func:`sampled_braking`, with the hold of
-    ``config.cbf``) must still stop an approach, which the coast itself pushes by up to
-    push = pair * drift bound + u_mo. Where b <= 0 (no guarantee is possible, the shield
-    refuses the configuration) b falls back to pair * u_m.
+    ``cbf``, default ``config.cbf``) must still stop an approach, which the coast itself
+    pushes by up to push = pair * drift bound + u_mo. Where b <= 0 (no guarantee is
+    possible, the shield refuses the configuration) b falls back to pair * u_m.
 
     Args:
         acceleration_bounds, speed_bounds, safety_distances: u_mo, v_mo and D_s of each
             object (any shape).
         pair: 1 for obstacles, 2 for AUV pairs.
     """
-    hold = hold_tuple(HoldModel.from_config(config))
+    hold = hold_tuple(HoldModel.from_config(config, cbf))
     u_max = config.dynamics.u_max
     bounds = np.asarray(acceleration_bounds, dtype=float)
     distances = np.broadcast_to(np.asarray(safety_distances, dtype=float), bounds.shape)
@@ -692,19 +693,23 @@ def guarantee_problems(config: EnvConfig, cbf: CBFConfig | None = None) -> list[
     return problems
 
 
-def assumption_warnings(config: EnvConfig, cbf: CBFConfig | None = None) -> list[str]:
+def assumption_warnings(
+    config: EnvConfig, cbf: CBFConfig | None = None, shield: bool = False
+) -> list[str]:
     """What the guarantee assumes but the configuration cannot promise ([] if nothing):
 
     - the full vehicle's residual has no bound known in advance: the braking b the rows
-      and the exact check assume (:mod:`auv_marl.lookahead`) holds only while it stays
-      within ``VehicleConfig.residual_bound``;
-    - a norm bound: an AUV that two objects corner may find no input in the ball that
-      brakes for both (the box reaches sqrt(3) u_m along its diagonals), so the guarantee
-      is the one-object-at-a-time one, and such steps are the unguarded ones (counted, and
-      ``shield_unguarded`` in the infos).
+      (and the shield's exact check, :mod:`auv_marl.lookahead`) assume holds only while it
+      stays within ``VehicleConfig.residual_bound``;
+    - a norm bound where two objects can corner an AUV: it may find no input in the ball
+      that brakes for both (the box reaches sqrt(3) u_m along its diagonals), so the
+      guarantee is the one-object-at-a-time one, and such steps are the unguarded ones.
+
+    ``shield``: say what the shield does about them (it counts and flags those steps).
     """
     cbf = cbf if cbf is not None else config.cbf
     dynamics = config.dynamics
+    reported = " (unguarded_steps, shield_unguarded in the infos)" if shield else ""
     notes = []
     if dynamics.model == "full" and dynamics.vehicle.linearisation == "delayed":
         notes.append(
@@ -712,12 +717,21 @@ def assumption_warnings(config: EnvConfig, cbf: CBFConfig | None = None) -> list
             f"{dynamics.vehicle.residual_bound:g} m/s^2, which nothing guarantees (the "
             "'delayed' linearisation exceeds it in most steps of the paper's scenario: "
             "docs/realism.md)"
+            + (
+                "; the shield checks each step on the vehicle model and counts a step that "
+                f"fails{reported}"
+                if shield
+                else ""
+            )
         )
-    if cbf.input_bound == "norm" and config.obstacles.count + config.n_agents > 2:
+    pairs = config.agent_collision_distance > 0 and config.n_agents > 1
+    objects = config.obstacles.count + (config.n_agents - 1 if pairs else 0)
+    if cbf.input_bound == "norm" and objects >= 2:
         notes.append(
             "CBFConfig.input_bound = 'norm' keeps AUVs out of one object at a time: an AUV "
             "cornered by two may find no input in the ball that brakes for both (the box "
-            "reaches sqrt(3) u_max along its diagonals); such steps are counted as unguarded"
+            "reaches sqrt(3) u_max along its diagonals); such steps are counted as "
+            f"unguarded{reported}"
         )
     return notes
 
@@ -729,12 +743,5 @@ def check_guarantee(config: EnvConfig, cbf: CBFConfig | None = None) -> None:
         raise ConfigError(
             "the shield cannot guarantee D_s under this configuration: " + "; ".join(problems)
         )
-    for warning in assumption_warnings(config, cbf):
-        if warning.startswith("the full vehicle's"):
-            warning += (
-                "; the shield checks each step on the vehicle model and counts a step that "
-                "fails (unguarded_steps, shield_unguarded in the infos)"
-            )
-        else:
-            warning += " (unguarded_steps, shield_unguarded in the infos)"
+    for warning in assumption_warnings(config, cbf, shield=True):
         warnings.warn(f"the shield's guarantee: {warning}", stacklevel=3)

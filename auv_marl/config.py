@@ -1180,12 +1180,13 @@ class EnvConfig:
         )
         if problem is not None:
             name, value, failed = problem
+            alone = "[" in name or name == "restoring"  # (one coefficient is the cause)
             _fail(
                 "VehicleConfig",
                 name,
                 value,
-                f"coefficients under which the full vehicle can be integrated: {failed} "
-                f"(with VehicleConfig.{name} = 0 it is)",
+                f"coefficients under which the full vehicle can be integrated: {failed}"
+                + (f" (with VehicleConfig.{name} = 0 it is)" if alone else ""),
             )
 
     @property
@@ -1259,6 +1260,10 @@ def config_from_repr(text: str) -> Any:
             unknown = [k.arg for k in node.keywords if k.arg not in fields]
             if unknown:
                 raise ConfigError(f"{kind.__name__} has no field {unknown[0]!r}")
+            given = [k.arg for k in node.keywords]
+            if len(set(given)) < len(given):
+                twice = next(name for name in given if given.count(name) > 1)
+                raise ConfigError(f"{kind.__name__} is given {twice!r} twice")
             return kind(**{str(k.arg): value(k.value) for k in node.keywords})
         raise ConfigError(f"not part of a config's repr: {ast.unparse(node)[:80]!r}")
 

@@ -13,15 +13,17 @@ the step's own kernel, bit for bit) at every physics step:
    step realises under the bounded nominal input u0, so f = a(u0) - u0 (the rows are
    posed with it instead of the last step's residual);
 2. **the control-affine form** for every AUV with a barrier row: the Jacobian J of a(u)
-   by finite differences, a(u) ~ a(u0) + J (u - u0); each row -n.u <= g becomes
-   -n.J u <= g + n.(I - J) u0 (:func:`affine_rows`);
+   by finite differences, a(u) ~ a(u0) + J (u - u0); each row -n.u <= g (posed with the
+   drift f) becomes -n.J u <= g + n.(a(u0) - J u0 - f), at u0: g + n.(I - J) u0
+   (:func:`affine_rows`);
 3. **the exact check** of the input the QP chose: every AUV's next instant and every
    object's, predicted exactly, must be brakeable, c+ >= 0 and s+ <= sqrt(2 b c+) with the
    braking b the rows assume (:func:`brakeable_margins`); where it is not, the form is taken
-   again at the chosen input and the QP solved again (up to :data:`LINEARISATIONS` times),
-   then the largest push out along the most critical normal is tried. A step where no
-   candidate keeps the next instant brakeable is unguarded (counted), and the candidate
-   with the best margin is applied.
+   again at the chosen input (the rows posed on a(u1) + J1 (u - u1)) and the QP solved
+   again (up to :data:`FORMS` forms), then the largest push along J^T n of the most
+   critical row is tried. A step where no candidate keeps the next instant brakeable (a
+   prediction that is not finite among them) is unguarded (counted), and the candidate
+   with the best margin is applied; a checked step is guarded, whatever its QP's status.
 
 So, up to the instant a vehicle loses control, every physics instant the shield reaches
 through a checked step is outside every D_s (c+ >= 0 is checked on the exact prediction);
@@ -37,24 +39,27 @@ from collections.abc import Callable
 import numpy as np
 
 from auv_marl._jit import njit
-from auv_marl.barrier import BarrierRows
+from auv_marl.barrier import BarrierRows, braking_table
 from auv_marl.config import CBFConfig, EnvConfig
 from auv_marl.dynamics import DOF, POSITION, RATES
 from auv_marl.filter import FALLBACK, FilterResult, _push_out, check
 from auv_marl.simulation import Simulation
 
 __all__ = [
-    "LINEARISATIONS",
+    "FORMS",
     "Lookahead",
     "affine_response",
     "affine_rows",
     "brakeable_margins",
-    "next_states",
 ]
 
-LINEARISATIONS = 3
+FORMS = 3
 """The most control-affine forms taken per physics step (at the nominal input, then at
 each input the QP chose that failed the exact check)."""
+UNCHECKED, CHECKED, FAILED = -1, 0, 1
+"""The verdicts :meth:`Lookahead.solve` gives each problem: not checked (its actuators
+are off, or its env is frozen: the rows' own rule applies), its next instant checked
+brakeable, or not."""
 PROBE = 1e-4
 """The finite-difference step of the Jacobian, a fraction of u_max."""
 CLEARANCE_TOL = 1e-9
@@ -90,7 +95,7 @@ def affine_response(
 def affine_rows(
     agents: np.ndarray,
     J: np.ndarray,
-    u0: np.ndarray,
+    shift: np.ndarray,
     u_max: float,
     G0: np.ndarray,
     g0: np.ndarray,
@@ -101,20 +106,15 @@ def affine_rows(
     g_safe: np.ndarray,
     valid: np.ndarray,
 ) -> None:
-    """The rows of the problems ``agents`` (P,) posed on the control-affine form at u0:
-    from the rows (G0, g0, g_safe0) computed with the drift a(u0) - u0, every usable
-    row (finite g0) becomes G = G0 J, g = g0 + n.(I - J) u0 (g_safe likewise; n =
-    ``direction``, the unit outward normal), and takes part where it can bind in the box,
-    g < u_max ||G||_1 (as :func:`auv_marl.barrier.barrier_row` decides for unit rows);
-    written into (G, g, g_safe, valid), which hold the other problems' rows unchanged."""
+    """The rows of the problems ``agents`` (P,) posed on a control-affine form a(u) ~ J u +
+    f_J: from the rows (G0, g0, g_safe0) posed with a drift f0 (a(u) = u + f0), every
+    usable row (finite g0) becomes G = G0 J, g = g0 + n.shift (g_safe likewise), with
+    ``shift`` (P, 3) = f_J - f0 and n = ``direction`` the row's unit outward normal; it
+    takes part where it can bind in the box, g < u_max ||G||_1 (as
+    :func:`auv_marl.barrier.barrier_row` decides for unit rows). Written into (G, g, g_safe,
+    valid), which hold the other problems' rows unchanged."""
     for q in range(agents.shape[0]):
         p = agents[q]
-        shift = np.empty(3)
-        for c in range(3):
-            value = u0[p, c]
-            for k in range(3):
-                value -= J[q, c, k] * u0[p, k]
-            shift[c] = value  # (I - J) u0
         for k in range(g0.shape[1]):
             if not math.isfinite(g0[p, k]):
                 continue
@@ -127,21 +127,10 @@ def affine_rows(
                 reach += abs(entry)
             delta = 0.0
             for c in range(3):
-                delta += direction[p, k, c] * shift[c]
+                delta += direction[p, k, c] * shift[q, c]
             g[p, k] = g0[p, k] + delta
             g_safe[p, k] = g_safe0[p, k] + delta
             valid[p, k] = g[p, k] < u_max * reach
-
-
-def next_states(sim: Simulation, u: np.ndarray) -> np.ndarray:
-    """Every follower's next instant (B * n, 10) under the inputs u (B * n, 5), exactly as
-    the step will give it (an env frozen by a loss of control keeps its state)."""
-    z = sim.z.reshape(-1, 2 * DOF).copy()
-    moving = np.repeat(~sim.lost_control.any(axis=1), sim.n_agents)
-    agents = np.flatnonzero(moving)
-    if len(agents):
-        z[agents] = sim.predict(u[agents], agents)
-    return z
 
 
 @njit
@@ -232,9 +221,16 @@ box and drift (B * n, 3): what :meth:`Lookahead.solve` calls on each control-aff
 class Lookahead:
     """The full vehicle's lookahead for a shield of ``num_envs`` envs (see the module
     docstring): :meth:`start` predicts the drift the rows are posed with, :meth:`solve` poses
-    them on the control-affine form, solves, checks exactly and corrects."""
+    them on the control-affine form, solves, checks exactly and corrects.
+
+    Args:
+        config: the environment's configuration.  num_envs: B.
+        cbf: the shield's filter settings (its input bound, and the hold of the braking b
+            the rows and the exact check assume).
+    """
 
     def __init__(self, config: EnvConfig, num_envs: int, cbf: CBFConfig) -> None:
+        self.config, self.cbf = config, cbf
         self.u_max = float(config.dynamics.u_max)
         self.norm = self.u_max if cbf.input_bound == "norm" else math.inf
         self.tolerance = float(cbf.tolerance)
@@ -243,31 +239,45 @@ class Lookahead:
         self._inputs = np.zeros((size, DOF))  # the inputs of the latest predictions
         self._predicted = np.zeros((size, 2 * DOF))  # ... and the states they gave
         self._accelerations = np.zeros((size, 3))  # a(u0) of the current step
+        self._base_drift = np.zeros((size, 3))  # the drift the rows were posed with
+        self._jacobians = np.zeros((size, 3, 3))  # each problem's latest form (I: none)
+        self._blown = np.zeros(size, dtype=bool)  # a prediction that is not finite
+        self._braking: tuple[int, np.ndarray, float] | None = None
         self.relinearised = 0
-        """Agent-steps where the form was taken again at the QP's input (it failed the check)."""
+        """Agent-steps whose rows were posed on the form again, at the QP's input (it
+        failed the check), since construction."""
         self.pushed = 0
-        """Agent-steps where the push out replaced the QP's input (the QP's failed the check)."""
+        """Agent-steps where the push out replaced the QP's input (the QP's failed the
+        check, the push's next instant had the better margin), since construction."""
 
     def start(self, sim: Simulation, u: np.ndarray) -> np.ndarray:
         """The drift (B, n, 5) the rows of this physics step are posed with: a(u0) - u0 for
         each follower that moves, u0 the commanded input within +/- u_max (its attitude
-        part as commanded), the last step's residual elsewhere."""
+        part as commanded), the last step's residual elsewhere (a frozen env, or a
+        follower whose prediction is not finite: its check fails)."""
         B, n = sim.num_envs, sim.n_agents
         inputs = np.array(u, dtype=float).reshape(B * n, DOF)
         np.clip(inputs[:, POSITION], -self.u_max, self.u_max, out=inputs[:, POSITION])
         moving = np.flatnonzero(np.repeat(~sim.lost_control.any(axis=1), n))
+        states = sim.z.reshape(B * n, 2 * DOF)
         self._inputs[:] = inputs
-        self._predicted[:] = sim.z.reshape(B * n, 2 * DOF)
+        self._predicted[:] = states
+        self._jacobians[:] = np.eye(3)
+        self._blown[:] = False
         drift = np.array(sim.drift, dtype=float).reshape(B * n, DOF)
-        self._accelerations[:] = 0.0
+        self._accelerations[:] = drift[:, :3]
         if len(moving):
-            self._predicted[moving] = sim.predict(inputs[moving], moving)
-            rates = sim.z.reshape(B * n, 2 * DOF)[moving][:, DOF : DOF + 3]
-            a = (self._predicted[moving, DOF : DOF + 3] - rates) / sim.dt
+            predicted = sim.predict(inputs[moving], moving)
+            finite = np.isfinite(predicted).all(axis=1)
+            self._blown[moving[~finite]] = True
+            moving, predicted = moving[finite], predicted[finite]
+            self._predicted[moving] = predicted
+            a = (predicted[:, DOF : DOF + 3] - states[moving, DOF : DOF + 3]) / sim.dt
             self._accelerations[moving] = a
             on = sim.window_active.reshape(-1)[moving]
             # (an AUV whose actuators are off drifts by all of a: its input does not act)
             drift[moving, :3] = a - np.where(on[:, None], inputs[moving, :3], 0.0)
+        self._base_drift[:] = drift[:, :3]
         return drift.reshape(B, n, DOF)
 
     def solve(
@@ -279,31 +289,34 @@ class Lookahead:
         upper: np.ndarray,
         solve: Solve,
     ) -> tuple[FilterResult, np.ndarray]:
-        """The inputs of this physics step (the filter's result, problem b * n + i) and the
-        problems whose next instant is not brakeable whatever was tried (B * n,) bool."""
+        """The inputs of this physics step (the filter's result, problem b * n + i) and each
+        problem's verdict (B * n,): UNCHECKED, CHECKED or FAILED (no candidate tried kept
+        its next instant brakeable)."""
         n = sim.n_agents
         on = sim.window_active.reshape(-1) & np.repeat(~sim.lost_control.any(axis=1), n)
         affine = BarrierRows(*(np.array(array) for array in rows))
-        u0 = self._inputs[:, :3].copy()
-        drift = self._accelerations.copy()
-        drift[on] -= u0[on]
+        drift = self._base_drift.copy()
         # (the rows that can bind somewhere in the box, judged on unit rows; an AUV left out
         # whose next instant fails the check is posed on the form then)
-        near = on & rows.valid.any(axis=1)
-        self._pose(sim, rows, affine, np.flatnonzero(near), u0, drift)
+        near = on & rows.valid.any(axis=1) & ~self._blown
+        self._pose(sim, rows, affine, np.flatnonzero(near), self._inputs[:, :3].copy(), drift)
         result = solve(sim, u_nom, affine, lower, upper, drift)
-        objects = sim.next_objects()
-        for attempt in range(LINEARISATIONS):
+        objects = self._objects(sim)
+        posed_again = np.zeros(len(on), dtype=bool)
+        for attempt in range(FORMS):
             failed = on & (self._margins(sim, objects, result.u) < -SPEED_TOL)
-            if not failed.any() or attempt == LINEARISATIONS - 1:
+            if not failed.any() or attempt == FORMS - 1:
                 break
-            agents = np.flatnonzero(failed)
-            self.relinearised += len(agents)
+            agents = np.flatnonzero(failed & ~self._blown)
+            posed_again[agents] = True
             self._pose(sim, rows, affine, agents, result.u, drift)
             result = solve(sim, u_nom, affine, lower, upper, drift)
+        self.relinearised += int(posed_again.sum())
         if failed.any():
             failed = self._push_out(sim, objects, u_nom, affine, lower, upper, result, failed)
-        return result, failed
+        verdict = np.full(len(on), UNCHECKED, dtype=np.int64)
+        verdict[on] = np.where(failed[on], FAILED, CHECKED)
+        return result, verdict
 
     def _pose(
         self,
@@ -315,39 +328,63 @@ class Lookahead:
         drift: np.ndarray,
     ) -> None:
         """Pose the rows of ``agents`` on the control-affine form at the inputs ``at``
-        (B * n, 3) (into ``affine``, from ``rows``), and their drift a - J at."""
+        (B * n, 3) (into ``affine``, from ``rows``, which were posed with the drift of
+        :meth:`start`), and set their drift to the form's, a(at) - J at."""
         if not len(agents):
             return
         inputs = self._inputs.copy()
         inputs[:, :3] = at
         a, J = affine_response(sim, inputs, agents, self.u_max)
-        affine_rows(agents, J, at, self.u_max, rows.G, rows.g, rows.g_safe, rows.direction,
-                    affine.G, affine.g, affine.g_safe, affine.valid)  # fmt: skip
-        drift[agents] = a - np.einsum("pck,pk->pc", J, at[agents])
+        form = a - np.einsum("pck,pk->pc", J, at[agents])
+        affine_rows(agents, J, form - self._base_drift[agents], self.u_max, rows.G, rows.g,
+                    rows.g_safe, rows.direction, affine.G, affine.g, affine.g_safe,
+                    affine.valid)  # fmt: skip
+        drift[agents] = form
+        self._jacobians[agents] = J
 
     def _next(self, sim: Simulation, u: np.ndarray) -> np.ndarray:
         """Every follower's next state (B * n, 10) under the translational inputs u (B * n, 3)
-        (the commanded attitude inputs), predicting only where an input changed."""
+        (the commanded attitude inputs), predicting only where an input changed; a
+        prediction that is not finite is kept as the current state and marked."""
         inputs = self._inputs.copy()
         inputs[:, :3] = u
-        moving = np.repeat(~sim.lost_control.any(axis=1), sim.n_agents)
-        changed = np.flatnonzero(moving & (inputs != self._inputs).any(axis=1))
+        changed = np.flatnonzero((inputs != self._inputs).any(axis=1))
         if len(changed):
-            self._predicted[changed] = sim.predict(inputs[changed], changed)
+            predicted = sim.predict(inputs[changed], changed)
+            finite = np.isfinite(predicted).all(axis=1)
+            self._blown[changed] = ~finite
+            kept = changed[finite]
+            self._predicted[kept] = predicted[finite]
+            self._predicted[changed[~finite]] = sim.z.reshape(-1, 2 * DOF)[changed[~finite]]
             self._inputs[changed] = inputs[changed]
         return self._predicted
+
+    def _objects(self, sim: Simulation) -> tuple[np.ndarray, ...]:
+        """What the next instant holds (:meth:`Simulation.next_objects`), and the braking b
+        of each obstacle (B, m) and of an AUV pair with the shield's hold, as the rows
+        have it (computed again when a reset draws the obstacles anew)."""
+        key = sim.obstacles.version
+        if self._braking is None or self._braking[0] != key:
+            braking, _ = braking_table(self.config, sim.obstacle_acceleration_bounds,
+                                       sim.obstacle_speed_bounds, sim.obstacles.safety_distances,
+                                       1.0, self.cbf)  # fmt: skip
+            pair, _ = braking_table(self.config, np.zeros(1), np.zeros(1),
+                                    np.array([self.agent_distance]), 2.0, self.cbf)  # fmt: skip
+            self._braking = (key, braking, float(pair[0]))
+        positions, velocities, current = sim.next_objects()
+        return positions, velocities, current, self._braking[1], np.array([self._braking[2]])
 
     def _margins(
         self, sim: Simulation, objects: tuple[np.ndarray, ...], u: np.ndarray
     ) -> np.ndarray:
-        """:func:`brakeable_margins` of the next instant (``objects``: what
-        :meth:`Simulation.next_objects` gives) under the inputs u (B * n, 3)."""
-        positions, velocities, current = objects
+        """:func:`brakeable_margins` of the next instant (``objects``: :meth:`_objects`)
+        under the inputs u (B * n, 3); -inf where the prediction is not finite."""
+        positions, velocities, current, braking, pair = objects
         margins = np.empty(sim.num_envs * sim.n_agents)
         brakeable_margins(self._next(sim, u), current, positions, velocities,
-                          sim.obstacles.safety_distances, sim.off_window_braking,
-                          self.agent_distance, sim.pair_braking, sim.n_agents,
-                          margins)  # fmt: skip
+                          sim.obstacles.safety_distances, braking, self.agent_distance,
+                          float(pair[0]), sim.n_agents, margins)  # fmt: skip
+        margins[self._blown] = -math.inf
         return margins
 
     def _push_out(
@@ -361,16 +398,20 @@ class Lookahead:
         result: FilterResult,
         failed: np.ndarray,
     ) -> np.ndarray:
-        """Where the QP's input failed the check, the largest push out along the most
-        critical normal (the filter's fallback) if its next instant has the better margin;
-        returns where the check still fails."""
+        """Where the QP's input failed the check, the largest push that raises the realised
+        outward acceleration most, along J^T n of the most critical row (the filter's
+        fallback on the form), if its next instant has the better margin; returns where the
+        check still fails."""
         chosen = result.u.copy()
         before = self._margins(sim, objects, chosen)
         within = np.zeros(len(failed), dtype=np.bool_)
         np.any(rows.inside, axis=1, out=within)
+        # the push along J^T n: n.(J u) grows fastest along it
+        toward = np.einsum("pjc,pkj->pkc", self._jacobians, rows.direction)
         push = chosen.copy()
         _push_out(failed, within, rows.G, rows.g, rows.valid, rows.inside, rows.clearance,
-                  rows.direction, chosen, lower, upper, self.norm, push)  # fmt: skip
+                  np.ascontiguousarray(toward), chosen, lower, upper, self.norm,
+                  push)  # fmt: skip
         after = self._margins(sim, objects, push)
         better = failed & (after > before)
         if better.any():

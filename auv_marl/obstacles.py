@@ -14,6 +14,7 @@ the centre's depth z, D_s = 15 m.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from auv_marl.config import (
     ObstacleConfig,
     ObstacleSpec,
     RandomObstacleFieldConfig,
+    TrajectoryConfig,
 )
 from auv_marl.trajectories import Trajectory
 
@@ -205,33 +207,40 @@ SPREAD_SIGMAS = 8.0
 
 
 def _check_in_range(field: RandomObstacleFieldConfig, trajectory: Trajectory) -> None:
-    """Refuse a path that takes the field's obstacles beyond the range of a centre."""
+    """Refuse a field whose obstacles would be drawn beyond the range of a centre, naming
+    the lateral spread when it is the larger part of the reach, else the trajectory's
+    field whose default would bring the path back the most."""
     times = np.linspace(*field.time_range, 4001)
-    path = trajectory.translational(times)[0]
-    reach = np.abs(path).max(axis=0) + SPREAD_SIGMAS * field.lateral_spread
-    if np.all(reach <= LENGTH_LIMIT):
+    spread = SPREAD_SIGMAS * field.lateral_spread
+
+    def extent(config: TrajectoryConfig) -> float:
+        return float(np.abs(Trajectory(config).translational(times)[0]).max())
+
+    reach = extent(trajectory.config)
+    if reach + spread <= LENGTH_LIMIT:
         return
-    axis = int(np.argmax(reach - LENGTH_LIMIT))
+    valid = f"ObstacleSpec.centre's range of +/- {LENGTH_LIMIT:g} m"
+    if spread >= reach:
+        raise ConfigError(
+            f"RandomObstacleFieldConfig.lateral_spread = {field.lateral_spread!r} is invalid: "
+            f"obstacles drawn {SPREAD_SIGMAS:g} spreads around the leader's path (within "
+            f"{reach:.6g} m of the origin over time_range = {field.time_range} s) would fall "
+            f"outside {valid}; expected at most {(LENGTH_LIMIT - reach) / SPREAD_SIGMAS:.6g} m"
+        )
     cfg = trajectory.config
-    # the field that moves the path along that axis the most
-    origin = abs(cfg.origin[axis])
-    moves = {"origin": origin}
-    if axis == 2:
-        moves["depth_offset"] = abs(cfg.depth_offset)
-        moves["climb_rate"] = abs(cfg.climb_rate) * float(np.abs(times).max())
-    else:
-        moves["radius"] = abs(cfg.radius) if cfg.kind != "transect" else 0.0
-        moves["speed"] = abs(cfg.speed) * float(np.abs(times).max()) if cfg.kind != "helix" else 0.0
-    name = max(moves, key=lambda key: moves[key])
-    value = getattr(cfg, name)
-    limit = LENGTH_LIMIT - SPREAD_SIGMAS * field.lateral_spread
+    defaults = TrajectoryConfig()
+    reduced = {}
+    for f in dataclasses.fields(TrajectoryConfig):
+        if f.name != "kind" and getattr(cfg, f.name) != getattr(defaults, f.name):
+            changed = dataclasses.replace(cfg, **{f.name: getattr(defaults, f.name)})
+            reduced[f.name] = reach - extent(changed)
+    name = max(reduced, key=lambda key: reduced[key]) if reduced else "kind"
     raise ConfigError(
-        f"TrajectoryConfig.{name} = {value!r} is invalid with a random obstacle field: the "
-        f"leader's path within RandomObstacleFieldConfig.time_range = {field.time_range} s "
-        f"reaches {'xyz'[axis]} = {path[:, axis][np.argmax(np.abs(path[:, axis]))]:.6g} m, so "
-        f"obstacles drawn around it (lateral_spread = {field.lateral_spread:g} m) would fall "
-        f"outside ObstacleSpec.centre's range of +/- {LENGTH_LIMIT:g} m; expected a path "
-        f"within +/- {limit:.6g} m there"
+        f"TrajectoryConfig.{name} = {getattr(cfg, name)!r} is invalid with a random obstacle "
+        f"field: the leader's path within RandomObstacleFieldConfig.time_range = "
+        f"{field.time_range} s comes {reach:.6g} m from the origin, so obstacles drawn around "
+        f"it (lateral_spread = {field.lateral_spread:g} m) would fall outside {valid}; "
+        f"expected a path within +/- {LENGTH_LIMIT - spread:.6g} m there"
     )
 
 

@@ -66,7 +66,8 @@ from auv_marl.filter import (
     QPFilter,
     check,
 )
-from auv_marl.lookahead import Lookahead
+from auv_marl.lookahead import FAILED as FAILED_CHECK
+from auv_marl.lookahead import UNCHECKED, Lookahead
 from auv_marl.simulation import Simulation
 from auv_marl.solvers.active_set import OPTIMAL, iteration_limit, project, workspace
 
@@ -331,13 +332,15 @@ def _record(
     episode_correction: np.ndarray,
     episode_clipped: np.ndarray,
     episode_unguarded: np.ndarray,
-    unchecked: np.ndarray,
+    verdicts: np.ndarray,
     step_unguarded: np.ndarray,
 ) -> None:
     """The figures of one physics step. ``episode_clipped`` counts the pass-through inputs
     that were still moved: clipped to the velocity bound's box of the sampled-data
-    condition; an agent-step is unguarded where its input misses the sampled-data condition
-    (or is a fallback), or where the full vehicle's exact check failed (``unchecked``)."""
+    condition. An agent-step is unguarded where the full vehicle's exact check failed
+    (``verdicts`` (P,), :mod:`auv_marl.lookahead`'s), and, where nothing was checked
+    (UNCHECKED: model (23), whose rows are exact), where its input misses the
+    sampled-data condition or is a fallback."""
     n = step_status.shape[1]
     for p in range(status.shape[0]):
         b, i = p // n, p % n
@@ -347,7 +350,8 @@ def _record(
         episode_clipped[b, i] += clipped
         episode_counts[b, i, status[p]] += 1
         episode_correction[b, i] += correction[p]
-        if safety_violation[p] > tolerance or status[p] == FALLBACK or unchecked[p]:
+        missed = safety_violation[p] > tolerance or status[p] == FALLBACK
+        if verdicts[p] == FAILED_CHECK or (verdicts[p] == UNCHECKED and missed):
             episode_unguarded[b, i] += 1
             step_unguarded[b, i] = True
 
@@ -401,7 +405,7 @@ class Shield:
         """Env-steps where one QP over an env's AUVs resolved what the split rows could not."""
         self.lookahead = Lookahead(config, B, self.cbf) if dynamics.model == "full" else None
         """The full vehicle's one-step lookahead (:mod:`auv_marl.lookahead`), or None."""
-        self._checked = np.zeros(B * n, dtype=np.bool_)  # (no exact check failed: model (23))
+        self._unchecked = np.full(B * n, UNCHECKED, dtype=np.int64)  # (model (23)'s verdicts)
 
     def start_step(self) -> None:
         """Zero the per-env-step figures (call before each env step)."""
@@ -479,9 +483,9 @@ class Shield:
         translational = drift[..., POSITION].reshape(B * n, 3)
         if self.lookahead is None:
             result = self._solve(sim, u_nom, rows, lower, upper, translational)
-            unchecked = self._checked
+            verdicts = self._unchecked
         else:
-            result, unchecked = self.lookahead.solve(sim, u_nom, rows, lower, upper, self._solve)
+            result, verdicts = self.lookahead.solve(sim, u_nom, rows, lower, upper, self._solve)
         self.last_result = result
         _record(
             result.status,
@@ -494,7 +498,7 @@ class Shield:
             self.episode_correction,
             self.episode_clipped,
             self.episode_unguarded,
-            unchecked,
+            verdicts,
             self.step_unguarded,
         )
         filtered = np.array(u, dtype=float)

@@ -567,7 +567,8 @@ def _physics_step(
     lost control is frozen from then on, until its reset: its followers keep their state
     (the last finite one: a step that blows a state up is not taken), nothing is applied,
     no drift acts, they take no broadcast, no collision and no window (``window_active``
-    False); its time, leader and obstacles go on. So no kernel reads a blown-up state."""
+    False from the instant of the loss, so no shield filters it); its time, leader and
+    obstacles go on. So no kernel reads a blown-up state."""
     B, n = z.shape[0], z.shape[1]
     full = vehicle.shape[0] > 0
     realised = np.empty((B if full else 0, n, DOF))
@@ -618,9 +619,14 @@ def _physics_step(
     if full:  # the full model's drift: the residual its last step realised
         drift_next[:] = realised
         for b in range(B):
-            if frozen[b]:
-                for i in range(n):
-                    window_active[b, i] = broadcast[b, i] = forced_broadcast[b, i] = False
+            lost = False
+            for i in range(n):
+                lost |= lost_control[b, i]
+            for i in range(n):
+                if frozen[b]:  # (not advanced: nothing was broadcast at this instant)
+                    broadcast[b, i] = forced_broadcast[b, i] = False
+                if lost:  # (frozen from the next step on: no actuators over it)
+                    window_active[b, i] = False
     return any_collision
 
 
@@ -1261,28 +1267,47 @@ class Simulation:
         """The states (P, 10) the next physics step gives the followers ``agents`` (P,) (flat
         indices b * n + i) under inputs ``u`` (P, 5), without taking the step: what
         :meth:`step` computes for them, bit for bit (the full vehicle's kernel from the same
-        state, delayed state and actuator flags; positions carried by the current). For the
-        shield's lookahead (:mod:`auv_marl.lookahead`); the full model only (model (23)'s
-        step is what the shield's rows already assume)."""
+        state, delayed state and actuator flags; positions carried by the current; a frozen
+        env's followers keep their state). For the shield's lookahead
+        (:mod:`auv_marl.lookahead`); the full model only (model (23)'s step is what the
+        shield's rows already assume).
+
+        Raises:
+            ValueError: model (23); ``agents`` not flat indices in [0, B n); ``u`` not
+                (P, 5).
+        """
         if not self._full:
             raise ValueError("Simulation.predict is for DynamicsConfig.model = 'full'")
-        agents = np.asarray(agents, dtype=np.int64)
+        size = self.num_envs * self.n_agents
+        agents = np.asarray(agents)
+        if (
+            agents.ndim != 1
+            or agents.dtype.kind not in "iu"
+            or (len(agents) and (agents.min() < 0 or agents.max() >= size))
+        ):
+            raise ValueError(
+                f"agents = {agents!r} is invalid: expected a 1-D array of flat indices "
+                f"b * n + i in [0, {size})"
+            )
+        agents = agents.astype(np.int64)
         P = len(agents)
-        flat = (self.num_envs * self.n_agents, STATE_WIDTH)
+        inputs = np.ascontiguousarray(u, dtype=float)
+        if inputs.shape != (P, DOF):  # (the kernel cannot tell)
+            raise ValueError(
+                f"u has shape {inputs.shape}: expected ({P}, {DOF}), one input an agent"
+            )
+        flat = (size, STATE_WIDTH)
         z = self.z.reshape(flat)[agents][None]
         delayed = self.buffer.delayed().reshape(flat)[agents][None]
         on = self.window_active.reshape(-1)[agents][None]
-        frozen = np.array([False])
-        applied, out, residual = (
-            np.empty((1, P, DOF)),
-            np.empty((1, P, STATE_WIDTH)),
-            np.empty((1, P, DOF)),
-        )
-        inputs = np.ascontiguousarray(u, dtype=float)[None]
-        advance_full(z, delayed, inputs, on, self.dt, self._vehicle, frozen, applied, out,
-                     residual)  # fmt: skip
+        applied, out = np.empty((1, P, DOF)), np.empty((1, P, STATE_WIDTH))
+        residual = np.empty((1, P, DOF))
+        advance_full(z, delayed, inputs[None], on, self.dt, self._vehicle, np.array([False]),
+                     applied, out, residual)  # fmt: skip
         if self._has_current:  # (as the step's kernel: c held over the step)
             out[0, :, POSITION] += self.current[agents // self.n_agents] * self.dt
+        frozen = np.any(self.lost_control, axis=1)[agents // self.n_agents]
+        out[0, frozen] = z[0, frozen]
         return out[0]
 
     def next_objects(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

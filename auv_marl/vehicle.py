@@ -341,7 +341,7 @@ def _first_steps_finite(
 
 def first_step_problem(
     vehicle: VehicleConfig, dt: float, u_max: float, v_max: float, low: np.ndarray, high: np.ndarray
-) -> tuple[str, float, str] | None:
+) -> tuple[str, Any, str] | None:
     """Whether the full vehicle's first physics step leaves some start in the box [low, high]
     (10,) with a state that is not finite: (the VehicleConfig field to blame, its value, what
     failed), or None.
@@ -349,8 +349,8 @@ def first_step_problem(
     Tried: every corner of the attitude and the rates (theta, psi and the five rates, 128,
     clipped at v_max as a reset clips them) and the centre, each under u = 0 and u = +/- u_max
     on every component, from a constant history (a reset's). The field blamed is the
-    coefficient, largest first, whose removal (set to 0) makes every such step finite; the
-    vehicle's mass when none does.
+    coefficient, largest first, whose removal (set to 0) makes every such step finite;
+    where no one coefficient does, the field (all of it) that holds the largest.
     """
     low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
     varied = (3, 4, 5, 6, 7, 8, 9)
@@ -379,4 +379,7 @@ def first_step_problem(
             continue
         if _first_steps_finite(candidate, dt, u_max, starts) is None:
             return (name if name == "restoring" else f"{name}[{k}]"), float(values[k]), failed
-    return "mass", vehicle.mass, failed
+    # no one coefficient is the cause: the field that holds the largest of them
+    _, name, _, values = max(candidates, key=lambda c: c[0])
+    value = float(values[0]) if name == "restoring" else tuple(values.tolist())
+    return name, value, failed

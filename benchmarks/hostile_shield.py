@@ -195,12 +195,14 @@ def run(
         applied = shield(sim, act(sim, step))
         covered = shield.episode_unguarded.sum(axis=1) == 0
         sim.step(applied)
-        in_control &= ~sim.lost_control.any(axis=1)
-        if not in_control.any():
-            break
+        # (the instant of a loss of control counts: it is a state the step reached, or,
+        # where the step would have blown the state up, the last finite one)
         clearance = _nearest(sim)[1].min(axis=1)
         np.minimum(worst, np.where(in_control, clearance, np.inf), out=worst)
         np.minimum(guarded, np.where(in_control & covered, clearance, np.inf), out=guarded)
+        in_control &= ~sim.lost_control.any(axis=1)
+        if not in_control.any():
+            break
     counts = shield.episode_counts.sum(axis=(0, 1))
     look = shield.lookahead
     return {
@@ -211,7 +213,8 @@ def run(
         "min_clearance_unbrakeable": float(worst[unbrakeable].min(initial=np.inf)),
         "relaxed": int(counts[2]),
         "fallback": int(counts[3]),
-        "unguarded": int(shield.episode_unguarded.sum()),
+        "unguarded": int(shield.episode_unguarded[~unbrakeable].sum()),
+        "unguarded_unbrakeable": int(shield.episode_unguarded[unbrakeable].sum()),
         "unbrakeable_starts": int(unbrakeable.sum()),
         "lost_control": int((~in_control).sum()),
         "relinearised": look.relinearised if look is not None else 0,
@@ -381,7 +384,8 @@ def summary(rows: list[dict[str, Any]], what: str) -> str:
         f"(up to the first unguarded step {guarded:.4f} m), {below} episodes below "
         f"D_s - {TOLERANCE:g} m; relaxed QPs {sum(r['relaxed'] for r in rows)}, fallbacks "
         f"{sum(r['fallback'] for r in rows)}, unguarded agent-steps "
-        f"{sum(r['unguarded'] for r in rows)}, episodes that lost control "
+        f"{sum(r['unguarded'] for r in rows)} (and {sum(r['unguarded_unbrakeable'] for r in rows)} "
+        f"in the episodes that started unbrakeable), episodes that lost control "
         f"{sum(r['lost_control'] for r in rows)}"
     )
 

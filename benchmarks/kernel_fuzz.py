@@ -30,7 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-CACHE = Path(tempfile.gettempdir()) / "auv_marl-numba-boundscheck"
+USER = os.getuid() if hasattr(os, "getuid") else "user"
+CACHE = Path(tempfile.gettempdir()) / f"auv_marl-numba-boundscheck-{USER}"
+"""numba's cache of the bounds-checked kernels: this user's alone (its index is pickled)."""
 NAMES = ("paper_full_dynamics", "obstacles_rl", "dense_swarm", "swarm_rl", "paper")
 
 
@@ -40,6 +42,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=1, help="the configurations' seed")
     args = parser.parse_args()
     if os.environ.get("NUMBA_BOUNDSCHECK") != "1":  # numba reads it when it is imported
+        CACHE.mkdir(mode=0o700, exist_ok=True)
         env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(CACHE))
         os.execve(sys.executable, [sys.executable, *sys.argv], env)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

@@ -296,6 +296,19 @@ def test_a_path_that_takes_a_random_field_beyond_a_centre_s_range_is_refused_whe
     auv_marl.MultiAUVEnv(dataclasses.replace(base, trajectory=near)).reset(seed=0)
 
 
+def test_a_random_field_spread_beyond_a_centre_s_range_names_the_spread():
+    import auv_marl
+    from auv_marl import scenarios
+
+    base = scenarios.make("random_field")
+    field = dataclasses.replace(base.obstacles.random_field, lateral_spread=2e5)
+    config = dataclasses.replace(
+        base, obstacles=dataclasses.replace(base.obstacles, random_field=field)
+    )
+    with pytest.raises(ConfigError, match=r"lateral_spread = 200000\.0 is invalid.*at most 124"):
+        auv_marl.MultiAUVEnv(config)
+
+
 @pytest.mark.parametrize("name", ["paper", "obstacles_rl", "paper_full_dynamics", "currents"])
 def test_a_config_s_repr_gives_the_config_back(name):
     from auv_marl import scenarios
@@ -309,6 +322,12 @@ def test_a_config_s_repr_gives_the_config_back(name):
         config_from_repr(
             repr(dataclasses.replace(config, n_agents=5)).replace("n_agents=5", "n_agents=0")
         )
-    for text in ("__import__('os').system('true')", "EnvConfig(*x)", "print(1)", "EnvConfig(x=1)"):
+    for text in (
+        "__import__('os').system('true')",
+        "EnvConfig(*x)",
+        "print(1)",
+        "EnvConfig(x=1)",
+        "EnvConfig(n_agents=2, n_agents=3)",
+    ):
         with pytest.raises(ConfigError):
             config_from_repr(text)
