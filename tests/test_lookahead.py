@@ -71,6 +71,52 @@ def test_the_control_affine_form_is_the_response_to_first_order():
     assert np.abs(J - np.eye(3)).max() > 1e-3  # (the full vehicle's response is not u)
 
 
+def test_predict_refuses_what_the_kernel_cannot_check():
+    sim = Simulation(_full("paper_full_dynamics"), 2)
+    sim.reset([np.random.default_rng(b) for b in range(2)])
+    with pytest.raises(ValueError, match=r"u has shape \(1, 5\): expected \(3, 5\)"):
+        sim.predict(np.zeros((1, 5)), np.arange(3))
+    with pytest.raises(ValueError, match=r"agents = .* flat indices b \* n \+ i in \[0, 10\)"):
+        sim.predict(np.zeros((1, 5)), np.array([10]))
+    with pytest.raises(ValueError, match="agents = "):
+        sim.predict(np.zeros((1, 5)), np.array([0.5]))
+    linearised = Simulation(auv_marl.scenarios.make("paper"), 1)
+    with pytest.raises(ValueError, match="model = 'full'"):
+        linearised.predict(np.zeros((1, 5)), np.arange(1))
+
+
+def test_a_form_taken_again_poses_the_rows_on_the_response_at_that_input():
+    """At any input u1, a row posed on a(u1) + J1 (u - u1) holds at u1 exactly when the true
+    condition does: G' u1 - g' = -n.a(u1) - (g - n.f0), f0 the drift the row was posed
+    with (the form's shift is a(u1) - J1 u1 - f0, not (I - J1) u1)."""
+    from auv_marl.shield import state_rows
+
+    config = _full("obstacles_rl")
+    sim, shield = Simulation(config, 2), Shield(config, 2)
+    sim.reset([np.random.default_rng(b) for b in range(2)])
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        sim.step(rng.uniform(-3, 3, size=(2, config.n_agents, 5)))
+    look = shield.lookahead
+    u = rng.uniform(-10, 10, size=(2, config.n_agents, 5))
+    drift = look.start(sim, u)
+    rows = state_rows(sim, shield.cbf, shield.hold, drift)
+    affine = type(rows)(*(np.array(array) for array in rows))
+    agents = np.flatnonzero(np.isfinite(rows.g).any(axis=1))
+    assert len(agents)
+    at = rng.uniform(-10, 10, size=(2 * config.n_agents, 3))
+    look._pose(sim, rows, affine, agents, at, drift.reshape(-1, 5)[:, :3].copy())
+    inputs = u.reshape(-1, 5).copy()
+    inputs[:, :3] = at
+    a, _ = affine_response(sim, inputs, agents, config.dynamics.u_max)
+    for q, p in enumerate(agents):
+        for k in np.flatnonzero(np.isfinite(rows.g[p])):
+            n = rows.direction[p, k]
+            posed = affine.G[p, k] @ at[p] - affine.g[p, k]
+            true = -n @ a[q] - (rows.g[p, k] - n @ look._base_drift[p])
+            assert posed == pytest.approx(true, rel=1e-6, abs=1e-6)
+
+
 def test_the_brakeable_margins_are_the_sampled_data_condition():
     rng = np.random.default_rng(0)
     B, n, m = 2, 3, 4
