@@ -172,3 +172,46 @@ def test_the_joint_qp_ends_in_a_status_on_degenerate_geometry(seed, n, m, geomet
         for o in range(m):
             if valid[i, o] and math.isfinite(g[i, o]):
                 assert G[i, o] @ u[i] - g[i, o] <= tolerance
+
+
+@pytest.mark.parametrize(
+    "name, model, u_max, v_max, agents, kind, seeds, steps",
+    [
+        ("paper", "full", 1000.0, 60.0, 3.0, "random", [754878, 570406, 177241, 428597], 300),
+        ("obstacles_rl", "linearised", 10.0, 20.0, 5.0, "toward", [942388, 726050, 197440,
+                                                                   853435], 200),
+    ],
+)  # fmt: skip
+def test_the_hostile_runs_that_wrote_past_the_factorisation_run_clean(
+    name, model, u_max, v_max, agents, kind, seeds, steps
+):
+    """Two runs of benchmarks/kernel_fuzz.py where the kernels before the capacity checks
+    indexed out of bounds (in the checked tier: IndexError at steps 247 and 161; unchecked,
+    a memory corruption): dt 0.005 s, AUV-AUV rows on, a hostile policy, the full vehicle
+    losing control on the way. They run to the end, the states stay finite."""
+    import dataclasses
+    import warnings
+
+    import auv_marl
+    from auv_marl.shield import Shield
+    from auv_marl.simulation import Simulation
+    from benchmarks.hostile_shield import _policy
+
+    base = auv_marl.scenarios.make(name)
+    dynamics = dataclasses.replace(base.dynamics, model=model, residual="zero", u_max=u_max,
+                                   v_max=v_max, dt=0.005, delay=0.015)  # fmt: skip
+    config = dataclasses.replace(
+        base,
+        max_time=5.0,
+        dynamics=dynamics,
+        agent_collision_distance=agents,
+        terminate_on_collision=False,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # (the full vehicle's residual-bound note)
+        sim, shield = Simulation(config, 4), Shield(config, 4)
+    sim.reset([np.random.default_rng(seed) for seed in seeds])
+    act = _policy(kind, np.random.default_rng(seeds[0]))
+    for step in range(steps):
+        sim.step(shield(sim, act(sim, step)))
+    assert np.isfinite(sim.z).all()
