@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,9 +31,23 @@ from auv_marl.shield import Shield
 from auv_marl.simulation import Simulation
 
 
-def approach(linearisation: str, heading: float, speed: float = 8.0) -> tuple[float, float, int]:
-    """(least clearance up to a loss of control, the same up to the first unguarded step,
-    unguarded agent-steps) of one run."""
+class Approach(NamedTuple):
+    """What one run gave."""
+
+    worst: float
+    """The least clearance d - D_s up to a loss of control, m."""
+    guarded: float
+    """The same up to the first unguarded step, m."""
+    unguarded: int
+    """Unguarded agent-steps."""
+    unbrakeable: int
+    """Pairs the start could not brake (0: the guarantee's premise holds at the start)."""
+    flags_agree: bool
+    """Whether ``shield_unguarded`` in the infos said what the shield counted, every step."""
+
+
+def approach(linearisation: str, heading: float, speed: float = 8.0) -> Approach:
+    """One run (see the module docstring)."""
     obstacle = ObstacleSpec(centre=(30.0, 0.0, 10.0), safety_distance=8.0)
     config = EnvConfig(
         n_agents=1,
@@ -52,18 +67,22 @@ def approach(linearisation: str, heading: float, speed: float = 8.0) -> tuple[fl
     sim.reset([np.random.default_rng(0)], initial_state=start)
     shield.reset_envs(sim=sim)
     worst = guarded = math.inf
+    agree = True
     thrust = np.zeros((1, 1, 5))
     thrust[..., 0] = config.dynamics.u_max
     for _ in range(config.steps_per_episode):
         shield.start_step()
         covered = shield.episode_unguarded.sum() == 0
+        before = int(shield.episode_unguarded.sum())
         sim.step(shield(sim, thrust))
+        agree &= shield.info()[0]["shield_unguarded"] == (shield.episode_unguarded.sum() > before)
         if sim.lost_control.any():
             break
         clearance = float(sim.obstacle_distances[0, 0, 0] - obstacle.safety_distance)
         worst = min(worst, clearance)
         guarded = min(guarded, clearance) if covered else guarded
-    return worst, guarded, int(shield.episode_unguarded.sum())
+    unguarded = int(shield.episode_unguarded.sum())
+    return Approach(worst, guarded, unguarded, int(shield.unbrakeable_start[0]), agree)
 
 
 def main() -> None:
@@ -72,8 +91,9 @@ def main() -> None:
     print("| --- | --- | --- | --- |")
     for linearisation in ("continuous", "delayed"):
         for heading, name in ((0.0, "ahead"), (0.5, "0.5 rad off"), (math.pi / 2, "sideways")):
-            worst, guarded, unguarded = approach(linearisation, heading)
-            print(f"| {linearisation}, {name} | {worst:.4f} m | {guarded:.4f} m | {unguarded} |")
+            run = approach(linearisation, heading)
+            print(f"| {linearisation}, {name} | {run.worst:.4f} m | {run.guarded:.4f} m "
+                  f"| {run.unguarded} |")  # fmt: skip
 
 
 if __name__ == "__main__":

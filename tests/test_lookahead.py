@@ -142,61 +142,29 @@ def test_the_brakeable_margins_are_the_sampled_data_condition():
             assert margins[p] == pytest.approx(expected, rel=1e-12, abs=1e-12)
 
 
-def _approach(linearisation: str, heading: float, speed: float = 8.0) -> tuple[float, float, int]:
-    """One AUV 5 m outside D_s = 8 m of an obstacle, approaching at ``speed`` (brakeable
-    at u_max 10), at full thrust towards it for 4 s, heading ``heading`` (0: the motion is
-    its surge; pi / 2: it slides sideways). Returns (least clearance up to a loss of
-    control, least clearance up to the first unguarded step, unguarded agent-steps)."""
-    obstacle = ObstacleSpec(centre=(30.0, 0.0, 10.0), safety_distance=8.0)
-    vehicle = VehicleConfig(linearisation=linearisation)
-    config = EnvConfig(
-        n_agents=1,
-        max_time=4.0,
-        dynamics=DynamicsConfig(model="full", vehicle=vehicle),
-        obstacles=ObstacleConfig(obstacles=(obstacle,)),
-        trajectory=TrajectoryConfig(kind="transect", speed=1.0, climb_rate=0.0, depth_offset=10.0),
-        terminate_on_collision=False,
-    )
-    sim, shield = Simulation(config, 1), Shield(config, 1)
-    start = np.zeros((1, 1, 10))
-    start[0, 0, :5] = (17.0, 0.0, 10.0, 0.0, heading)
-    start[0, 0, 5] = speed
-    sim.reset([np.random.default_rng(0)], initial_state=start)
-    shield.reset_envs(sim=sim)
-    assert shield.unbrakeable_start[0] == 0
-    worst = guarded = np.inf
-    thrust = np.zeros((1, 1, 5))
-    thrust[..., 0] = 10.0
-    for _ in range(config.steps_per_episode):
-        shield.start_step()
-        covered = shield.episode_unguarded.sum() == 0
-        sim.step(shield(sim, thrust))
-        if sim.lost_control.any():
-            break
-        clearance = sim.obstacle_distances[0, 0, 0] - 8.0
-        worst = min(worst, clearance)
-        guarded = min(guarded, clearance) if covered else guarded
-        assert shield.info()[0]["shield_unguarded"] == bool(shield.step_unguarded[0, 0])
-    return worst, guarded, int(shield.episode_unguarded.sum())
-
-
 @pytest.mark.parametrize("linearisation", ["continuous", "delayed"])
 @pytest.mark.parametrize("heading", [0.0, 0.5])
 def test_the_shield_keeps_the_full_vehicle_out_from_a_brakeable_approach(linearisation, heading):
     """The issue's hand-placed start (8 m/s towards an obstacle, 5 m of clearance), full
     thrust at it: the lookahead brakes the vehicle (the old shield left 13 steps unguarded
     at a heading of 0.5 rad)."""
-    worst, _, unguarded = _approach(linearisation, heading)
-    assert worst >= -1e-3 and unguarded == 0
+    from benchmarks.full_vehicle_approach import approach
+
+    run = approach(linearisation, heading)
+    assert run.unbrakeable == 0 and run.flags_agree
+    assert run.worst >= -1e-3 and run.unguarded == 0
 
 
 def test_sliding_sideways_beyond_the_residual_bound_is_reported_before_any_breach():
     """Sliding sideways at 8 m/s, the delayed linearisation misses tens of m/s^2 of sway
     drag (docs/realism.md): no input within u_max brakes the vehicle, so the exact check
     fails; those steps are counted and flagged in the infos before the AUV comes inside."""
-    _, guarded, unguarded = _approach("delayed", np.pi / 2)
-    assert unguarded > 0
-    assert guarded >= -1e-3  # nothing inside D_s before the first unguarded step
+    from benchmarks.full_vehicle_approach import approach
+
+    run = approach("delayed", np.pi / 2)
+    assert run.unbrakeable == 0 and run.flags_agree
+    assert run.unguarded > 0
+    assert run.guarded >= -1e-3  # nothing inside D_s before the first unguarded step
 
 
 def test_the_bare_hull_is_refused_under_the_shield():
