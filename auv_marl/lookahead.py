@@ -242,7 +242,7 @@ class Lookahead:
         self._base_drift = np.zeros((size, 3))  # the drift the rows were posed with
         self._jacobians = np.zeros((size, 3, 3))  # each problem's latest form (I: none)
         self._blown = np.zeros(size, dtype=bool)  # a prediction that is not finite
-        self._braking: tuple[int, np.ndarray, float] | None = None
+        self._braking: tuple[tuple[int, int], np.ndarray, float] | None = None
         self.relinearised = 0
         """Agent-steps whose rows were posed on the form again, at the QP's input (it
         failed the check), since construction."""
@@ -363,7 +363,7 @@ class Lookahead:
         """What the next instant holds (:meth:`Simulation.next_objects`), and the braking b
         of each obstacle (B, m) and of an AUV pair with the shield's hold, as the rows
         have it (computed again when a reset draws the obstacles anew)."""
-        key = sim.obstacles.version
+        key = (id(sim.obstacles), sim.obstacles.version)
         if self._braking is None or self._braking[0] != key:
             braking, _ = braking_table(self.config, sim.obstacle_acceleration_bounds,
                                        sim.obstacle_speed_bounds, sim.obstacles.safety_distances,
