@@ -18,6 +18,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -235,12 +236,24 @@ def _check_in_range(field: RandomObstacleFieldConfig, trajectory: Trajectory) ->
             changed = dataclasses.replace(cfg, **{f.name: getattr(defaults, f.name)})
             reduced[f.name] = reach - extent(changed)
     name = max(reduced, key=lambda key: reduced[key]) if reduced else "kind"
+    value = getattr(cfg, name)
+    expected = f"a path within +/- {LENGTH_LIMIT - spread:.6g} m there"
+    if isinstance(value, float) and reach - reduced[name] + spread <= LENGTH_LIMIT:
+        # (the default brings the path back: the field's own limit, by bisection)
+        inside, outside = float(getattr(defaults, name)), value
+        for _ in range(60):
+            middle: Any = 0.5 * (inside + outside)
+            if extent(dataclasses.replace(cfg, **{name: middle})) + spread <= LENGTH_LIMIT:
+                inside = middle
+            else:
+                outside = middle
+        side = "at most" if value > inside else "at least"
+        expected += f" ({name} {side} about {inside:.6g} with the other settings)"
     raise ConfigError(
-        f"TrajectoryConfig.{name} = {getattr(cfg, name)!r} is invalid with a random obstacle "
-        f"field: the leader's path within RandomObstacleFieldConfig.time_range = "
-        f"{field.time_range} s comes {reach:.6g} m from the origin, so obstacles drawn around "
-        f"it (lateral_spread = {field.lateral_spread:g} m) would fall outside {valid}; "
-        f"expected a path within +/- {LENGTH_LIMIT - spread:.6g} m there"
+        f"TrajectoryConfig.{name} = {value!r} is invalid with a random obstacle field: the "
+        f"leader's path within RandomObstacleFieldConfig.time_range = {field.time_range} s "
+        f"comes {reach:.6g} m from the origin, so obstacles drawn around it (lateral_spread = "
+        f"{field.lateral_spread:g} m) would fall outside {valid}; expected {expected}"
     )
 
 

@@ -1272,6 +1272,9 @@ class Simulation:
         (:mod:`auv_marl.lookahead`); the full model only (model (23)'s step is what the
         shield's rows already assume).
 
+        Inputs that are not finite give states that are not (the lookahead counts such a
+        prediction as a failed check).
+
         Raises:
             ValueError: model (23); ``agents`` not flat indices in [0, B n); ``u`` not
                 (P, 5).
@@ -1286,8 +1289,8 @@ class Simulation:
             or (len(agents) and (agents.min() < 0 or agents.max() >= size))
         ):
             raise ValueError(
-                f"agents = {agents!r} is invalid: expected a 1-D array of flat indices "
-                f"b * n + i in [0, {size})"
+                f"Simulation.predict: agents = {agents!r} is invalid: expected a 1-D array of "
+                f"flat indices b * n + i in [0, {size})"
             )
         agents = agents.astype(np.int64)
         P = len(agents)

@@ -362,7 +362,8 @@ def first_step_problem(
     if start is None:
         return None
     failed = (
-        f"the first physics step (dt = {dt:g} s, u in 0, +/-{u_max:g}) from the initial state "
+        f"the first physics step (dt = {dt:g} s, u = 0 or +/-{u_max:g} on every component) "
+        "from the initial state "
         f"{np.round(start, 4).tolist()} is not finite"
     )
     candidates = []

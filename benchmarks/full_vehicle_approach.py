@@ -75,7 +75,8 @@ def approach(linearisation: str, heading: float, speed: float = 8.0) -> Approach
         covered = shield.episode_unguarded.sum() == 0
         before = int(shield.episode_unguarded.sum())
         sim.step(shield(sim, thrust))
-        agree &= shield.info()[0]["shield_unguarded"] == (shield.episode_unguarded.sum() > before)
+        flag = shield.info()[0].get("shield_unguarded")  # (None: a package before the key)
+        agree &= flag is None or flag == (shield.episode_unguarded.sum() > before)
         if sim.lost_control.any():
             break
         clearance = float(sim.obstacle_distances[0, 0, 0] - obstacle.safety_distance)

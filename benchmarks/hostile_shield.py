@@ -262,7 +262,7 @@ def cases(quick: bool, max_time: float, full: bool = False) -> Iterator[Case]:
             agent_collision_distance=agents,
             terminate_on_collision=False,
         )
-        label = f"{name} u_max={u_max:g} v_max={v_max:g} agents={agents:g}"
+        label = f"{name} u_max={u_max:g} v_max={v_max:g} agent_distance={agents:g}"
         yield label, config, None
 
 
@@ -288,7 +288,7 @@ def _full_vehicle_cases(quick: bool, max_time: float) -> Iterator[Case]:
             agent_collision_distance=agents,
             terminate_on_collision=False,
         )
-        label = f"{name} (full) u_max={u_max:g} v_max={v_max:g} agents={agents:g}"
+        label = f"{name} (full) u_max={u_max:g} v_max={v_max:g} agent_distance={agents:g}"
         yield label + ("" if start is None else f" {start}"), config, start
 
 
@@ -332,8 +332,8 @@ def sweep(
             if row["lost_control"]:
                 flag += f"  ({row['lost_control']} lost control)"
             log(
-                f"{label} {kind:<9}: min clearance {row['min_clearance']:9.4f} m (guarded "
-                f"{row['min_clearance_guarded']:9.4f} m), relaxed {row['relaxed']}, fallback "
+                f"{label} {kind:<9}: min clearance {_metres(row['min_clearance'])} (guarded "
+                f"{_metres(row['min_clearance_guarded'])}), relaxed {row['relaxed']}, fallback "
                 f"{row['fallback']}, unguarded {row['unguarded']}{flag}"
             )
     breaches = [row for row in rows if row["min_clearance"] < -TOLERANCE]
@@ -370,6 +370,11 @@ def main() -> None:
             print(summary(rows, f"{rows_of}, {starts}"))
 
 
+def _metres(value: float) -> str:
+    """A clearance, or "n/a" where none was measured (every episode started unbrakeable)."""
+    return f"{value:9.4f} m" if math.isfinite(value) else "      n/a"
+
+
 def summary(rows: list[dict[str, Any]], what: str) -> str:
     """One line of totals over ``rows`` (batches of :func:`run`)."""
     starts = sum(row["unbrakeable_starts"] for row in rows)
@@ -378,10 +383,11 @@ def summary(rows: list[dict[str, Any]], what: str) -> str:
     guarded = min(row["min_clearance_guarded"] for row in rows)
     least_there = min(row["min_clearance_unbrakeable"] for row in rows)
     below = sum(row["breaching_episodes"] for row in rows)
+    there = f" (no guarantee; least clearance there {least_there:.4f} m)" if starts else ""
     return (
-        f"{what}: {episodes} episodes, {starts} started unbrakeable (no guarantee; least "
-        f"clearance there {least_there:.4f} m); in the others least clearance {least:.4f} m "
-        f"(up to the first unguarded step {guarded:.4f} m), {below} episodes below "
+        f"{what}: {episodes} episodes, {starts} started unbrakeable{there}; in the others "
+        f"least clearance {_metres(least)} (up to the first unguarded step "
+        f"{_metres(guarded)}), {below} episodes below "
         f"D_s - {TOLERANCE:g} m; relaxed QPs {sum(r['relaxed'] for r in rows)}, fallbacks "
         f"{sum(r['fallback'] for r in rows)}, unguarded agent-steps "
         f"{sum(r['unguarded'] for r in rows)} (and {sum(r['unguarded_unbrakeable'] for r in rows)} "
