@@ -69,21 +69,29 @@ SPEED_TOL = 1e-9
 
 
 def affine_response(
-    sim: Simulation, u: np.ndarray, agents: np.ndarray, u_max: float
+    sim: Simulation,
+    u: np.ndarray,
+    agents: np.ndarray,
+    u_max: float,
+    known: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """a(u) and its Jacobian for the followers ``agents`` (P,) (flat indices) under the inputs
     u (B * n, 5) (only the translational part is varied): a (P, 3) the translational
     acceleration the next step realises, (v+ - v) / dt (rates through the water), and J
-    (P, 3, 3), J[p, :, k] = (a(u + h e_k) - a(u)) / h with h = PROBE u_max."""
+    (P, 3, 3), J[p, :, k] = (a(u + h e_k) - a(u)) / h with h = PROBE u_max. ``known``
+    (P, 3): a(u), already predicted (then only the three probes are)."""
     P = len(agents)
     base = np.ascontiguousarray(u[agents], dtype=float)
     h = PROBE * u_max
-    inputs = np.concatenate([base] + [base] * 3)
+    probes = 3 if known is not None else 4
+    inputs = np.concatenate([base] * probes)
     for k in range(3):
-        inputs[(k + 1) * P : (k + 2) * P, k] += h
+        inputs[(probes - 3 + k) * P : (probes - 2 + k) * P, k] += h
     rates = sim.z.reshape(-1, 2 * DOF)[agents][:, RATES][:, POSITION]
-    predicted = sim.predict(inputs, np.tile(agents, 4))[:, RATES][:, POSITION]
-    accelerations = (predicted - np.tile(rates, (4, 1))) / sim.dt
+    predicted = sim.predict(inputs, np.tile(agents, probes))[:, RATES][:, POSITION]
+    accelerations = (predicted - np.tile(rates, (probes, 1))) / sim.dt
+    if known is not None:
+        accelerations = np.concatenate([known, accelerations])
     a = accelerations[:P]
     J = np.empty((P, 3, 3))
     for k in range(3):
@@ -238,7 +246,7 @@ class Lookahead:
         size = num_envs * config.n_agents
         self._inputs = np.zeros((size, DOF))  # the inputs of the latest predictions
         self._predicted = np.zeros((size, 2 * DOF))  # ... and the states they gave
-        self._accelerations = np.zeros((size, 3))  # a(u0) of the current step
+        self._accelerations = np.zeros((size, 3))  # a at those inputs
         self._base_drift = np.zeros((size, 3))  # the drift the rows were posed with
         self._jacobians = np.zeros((size, 3, 3))  # each problem's latest form (I: none)
         self._blown = np.zeros(size, dtype=bool)  # a prediction that is not finite
@@ -334,7 +342,11 @@ class Lookahead:
             return
         inputs = self._inputs.copy()
         inputs[:, :3] = at
-        a, J = affine_response(sim, inputs, agents, self.u_max)
+        # (at the inputs start() predicted, a is known: only the probes are predicted)
+        known = (inputs[agents] == self._inputs[agents]).all() and not self._blown[agents].any()
+        a, J = affine_response(
+            sim, inputs, agents, self.u_max, self._accelerations[agents] if known else None
+        )
         form = a - np.einsum("pck,pk->pc", J, at[agents])
         affine_rows(agents, J, form - self._base_drift[agents], self.u_max, rows.G, rows.g,
                     rows.g_safe, rows.direction, affine.G, affine.g, affine.g_safe,
@@ -354,8 +366,12 @@ class Lookahead:
             finite = np.isfinite(predicted).all(axis=1)
             self._blown[changed] = ~finite
             kept = changed[finite]
+            states = sim.z.reshape(-1, 2 * DOF)
             self._predicted[kept] = predicted[finite]
-            self._predicted[changed[~finite]] = sim.z.reshape(-1, 2 * DOF)[changed[~finite]]
+            self._accelerations[kept] = (
+                predicted[finite, DOF : DOF + 3] - states[kept, DOF : DOF + 3]
+            ) / sim.dt
+            self._predicted[changed[~finite]] = states[changed[~finite]]
             self._inputs[changed] = inputs[changed]
         return self._predicted
 
