@@ -31,6 +31,7 @@ __all__ = [
     "DELAY_STEP_LIMIT",
     "LENGTH_LIMIT",
     "OBSTACLE_LIMIT",
+    "REWARD_FORMS",
     "SPEED_LIMIT",
     "STEP_LIMIT",
     "SUB_CONFIGS",
@@ -889,16 +890,36 @@ class ObstacleConfig:
         return len(self.obstacles) + extra
 
 
+REWARD_FORMS = ("integral", "bounded")
+"""How the running terms are formed (docs/tasks.md): ``integral`` (the scenarios of
+release 0: time integrals of the raw errors, unbounded), ``bounded`` (the RL tasks of
+version 1: per-decision means, the tracking term saturating in [-1, 0])."""
+
+
 @dataclass(frozen=True)
 class RewardConfig:
     """Weights of the per-agent reward terms; each term is reported in infos["reward_<term>"].
 
-    Running terms are integrated over the decision interval (rate x seconds);
-    the broadcast cost is per broadcast and the collision penalty per event.
+    With ``form = "integral"`` running terms are integrated over the decision interval
+    (rate x seconds); with ``form = "bounded"`` they are averaged over it (rates), and the
+    tracking term is the mean of x / (1 + x), x = ||e_p|| / error_scales[0] + ||e_v|| /
+    error_scales[1] + ||e_att|| / error_scales[2], plus ``shaping`` times the
+    potential-based shaping gamma Phi(s') - Phi(s), Phi = -x (docs/tasks.md). The broadcast
+    cost is per broadcast and the collision penalty per event in both forms.
     """
 
     tracking: float = 1.0
-    """Weight of -||x_i - delta_i - x_0|| - ||v_i - v_0||, per (m or m/s) per second."""
+    """Weight of -||x_i - delta_i - x_0|| - ||v_i - v_0||, per (m or m/s) per second
+    (``bounded``: of the saturated error, per decision)."""
+    form: str = "integral"
+    """One of :data:`REWARD_FORMS`."""
+    error_scales: tuple[float, float, float] = (10.0, 5.0, 1.0)
+    """(m, m/s, rad): the errors that count as 1 in the bounded tracking term's x."""
+    shaping: float = 0.0
+    """Weight of the potential-based shaping gamma Phi(s') - Phi(s) (``bounded`` only)."""
+    shaping_gamma: float = 0.99
+    """The discount in the shaping term: the learner's own gamma keeps the optimal policy
+    unchanged (Ng, Harada & Russell 1999)."""
     control_effort: float = 0.01
     """Weight of -||u_i / u_m||^2, per second."""
     broadcast: float = 0.05
@@ -927,6 +948,21 @@ class RewardConfig:
             _set_number(self, name, 0.0, WEIGHT_LIMIT)
         _set_number(self, "margin", 0.0, LENGTH_LIMIT, low_open=True, unit="m")
         _set_flag(self, "charge_forced_broadcasts")
+        _set_choice(self, "form", REWARD_FORMS)
+        _set_vector(self, "error_scales", 3, LENGTH_LIMIT)
+        for index, scale in enumerate(self.error_scales):
+            if not scale > 0.0:
+                raise ConfigError(
+                    f"RewardConfig.error_scales[{index}] = {scale!r} is invalid: expected a "
+                    f"value in (0, {LENGTH_LIMIT:g}]"
+                )
+        _set_number(self, "shaping", 0.0, WEIGHT_LIMIT)
+        _set_number(self, "shaping_gamma", 0.0, 1.0)
+        if self.shaping and self.form != "bounded":
+            raise ConfigError(
+                f"RewardConfig.shaping = {self.shaping!r} needs form = 'bounded' "
+                f"(form = {self.form!r}): the integral form has no potential"
+            )
 
 
 @dataclass(frozen=True)

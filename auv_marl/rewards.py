@@ -19,6 +19,17 @@ tracking          broadcasts) of j's weighted tracking term (<= 0; 0 without out
 
 Running terms are time integrals, so their scale does not depend on the decision
 interval. Arrays are (B, n), batched like the core; the PettingZoo face reads row 0.
+
+``RewardConfig.form = "bounded"`` (the RL tasks of version 1, docs/tasks.md) divides
+every running term by the decision's duration (a mean rate, so the reward per decision
+does not grow with the interval either) and replaces the tracking integral by the mean of
+the saturated error x / (1 + x), with x = ||e_p|| / s_p + ||e_v|| / s_v + ||e_att|| / s_a
+(``error_scales``): in [-w, 0] per decision, near 0 for the expert and near -w for a
+team left behind. ``shaping`` adds w_s (gamma Phi(s') - Phi(s)) with Phi = -x, x at the
+decision's first and last instants: the potential-based shaping of Ng, Harada and
+Russell (1999), which leaves the optimal policy of the gamma-discounted task unchanged and
+pays for closing a gap however large it is. The raw terms (``raw``) are the integrals in
+both forms.
 """
 
 from __future__ import annotations
@@ -105,6 +116,33 @@ def _accumulate(
 
 
 @njit
+def _accumulate_bounded(
+    errors: np.ndarray,
+    inverse_scales: np.ndarray,
+    dt: float,
+    live: np.ndarray,
+    saturated: np.ndarray,
+    last_x: np.ndarray,
+    steps: np.ndarray,
+) -> None:
+    """Add one physics step of the bounded form: ``saturated`` (B, n) += dt x / (1 + x),
+    ``last_x`` (B, n) = x, ``steps`` (B,) += 1, for the ``live`` (B,) envs; x is the scaled
+    error sum_k errors[k] * inverse_scales[k] (errors (3, B, n))."""
+    for b in range(errors.shape[1]):
+        if not live[b]:
+            continue
+        steps[b] += 1
+        for i in range(errors.shape[2]):
+            x = (
+                errors[0, b, i] * inverse_scales[0]
+                + errors[1, b, i] * inverse_scales[1]
+                + errors[2, b, i] * inverse_scales[2]
+            )
+            saturated[b, i] += x / (1.0 + x) * dt
+            last_x[b, i] = x
+
+
+@njit
 def _weigh(
     raw: np.ndarray, negative_weights: np.ndarray, terms: np.ndarray, reward: np.ndarray
 ) -> None:
@@ -155,9 +193,29 @@ class RewardAccumulator:
             receives, listeners, out=np.zeros_like(receives), where=listeners > 0
         )
 
+        self.bounded = config.form == "bounded"
+        B, n = sim.num_envs, sim.n_agents
+        self._inverse_scales = 1.0 / np.array(config.error_scales, dtype=float)
+        self._saturated = np.zeros((B, n))  # integral of x / (1 + x) over the decision
+        self._first_x = np.zeros((B, n))  # x at the decision's first instant
+        self._last_x = np.zeros((B, n))  # x at its latest accumulated instant
+        self._steps = np.zeros(B, dtype=np.int64)  # physics steps accumulated per env
+        # the running terms, averaged in the bounded form
+        self._running = np.zeros(len(TERMS), dtype=np.bool_)
+        self._running[[TRACKING, EFFORT, MARGIN, SHIELD]] = True
+
+    def scaled_error(self) -> np.ndarray:
+        """x (B, n) of the bounded form at the simulation's present instant (dimensionless)."""
+        return np.tensordot(self._inverse_scales, self.sim.tracking_error_array(), axes=1)
+
     def start(self) -> None:
         """Zero the accumulators at the start of a decision."""
         self.raw.fill(0.0)
+        if self.bounded:
+            self._saturated.fill(0.0)
+            self._steps.fill(0)
+            self._first_x[:] = self.scaled_error()
+            self._last_x[:] = self._first_x
 
     def add_physics_step(
         self,
@@ -189,6 +247,16 @@ class RewardAccumulator:
             self._every_env if live is None else live,
             self.raw,
         )
+        if self.bounded:
+            _accumulate_bounded(
+                sim.tracking_error_array(),
+                self._inverse_scales,
+                sim.dt,
+                self._every_env if live is None else live,
+                self._saturated,
+                self._last_x,
+                self._steps,
+            )
 
     def weighted(self) -> tuple[np.ndarray, np.ndarray]:
         """The weighted terms of the decision, (len(TERMS), B, n) in TERMS order (all <= 0),
@@ -196,7 +264,26 @@ class RewardAccumulator:
         raw = self.raw
         terms, reward = np.empty_like(raw), np.empty(raw.shape[1:])
         _weigh(raw, self._negative_weights, terms, reward)
+        if self.bounded:
+            self._bound(terms, reward)
         if self.config.neighbour_tracking:  # (weight 0: the term is zero, nothing to add)
             terms[NEIGHBOURS] = terms[TRACKING] @ self._credit.T
             reward += terms[NEIGHBOURS]
         return terms, reward
+
+    def _bound(self, terms: np.ndarray, reward: np.ndarray) -> None:
+        """Turn the integral form's weighted ``terms`` and ``reward`` (in place) into the
+        bounded form's: running terms over the decision's duration, the saturated tracking
+        term and the shaping (see the module's docstring)."""
+        config = self.config
+        duration = self._steps * self.sim.dt
+        # an env that accumulated no step (its episode had ended) gets 0 from every term
+        inverse = np.divide(1.0, duration, out=np.zeros_like(duration), where=duration > 0)
+        terms[self._running] *= inverse[None, :, None]
+        terms[TRACKING] = -config.tracking * self._saturated * inverse[:, None]
+        if config.shaping:
+            potential_change = config.shaping_gamma * -self._last_x + self._first_x
+            terms[TRACKING] += np.where(
+                duration[:, None] > 0, config.shaping * potential_change, 0.0
+            )
+        reward[:] = terms[: len(TERMS) - 1].sum(axis=0)

@@ -17,6 +17,8 @@ random_field       5     60 s   0.01 s    the paper's helix and starts, six seed
 dense_swarm        12    60 s   0.01 s    12 AUVs through twelve random obstacles, some drifting
 paper_acoustic     5     120 s  0.01 s    paper through an acoustic channel (MICROMODEM_TDMA)
 acoustic_rl        5     30 s   0.1 s     RL: obstacles_rl through the same acoustic channel
+consensus_rl_v1    5     20 s   0.1 s     RL task v1: consensus_rl with the bounded reward
+obstacles_rl_v1    5     30 s   0.1 s     RL task v1: obstacles_rl with the bounded reward
 currents           5     120 s  0.01 s    paper in a current: 0.36 m/s mean, 0.1 m/s Gauss-Markov
 paper_full_dynamics 5    120 s  0.01 s    paper with the full 5-DOF REMUS-100 (7)-(22) linearised
 =================  ====  =====  ========  =========================================================
@@ -38,6 +40,7 @@ from auv_marl.config import (
     ObstacleConfig,
     ObstacleSpec,
     RandomObstacleFieldConfig,
+    RewardConfig,
     TrajectoryConfig,
 )
 from auv_marl.obstacles import PAPER_OBSTACLES
@@ -45,6 +48,7 @@ from auv_marl.obstacles import PAPER_OBSTACLES
 __all__ = [
     "COASTAL_CURRENT",
     "MICROMODEM_TDMA",
+    "TASK_V1_REWARD",
     "UnknownScenarioError",
     "describe",
     "make",
@@ -162,6 +166,24 @@ def _obstacles_rl() -> EnvConfig:
     )
 
 
+# The RL tasks of version 1 (docs/tasks.md): the same physics, starts and obstacles as
+# version 0 (consensus_rl, obstacles_rl), with a reward PPO and MAPPO learn from scratch:
+# per-decision means in [-1, 0] for the tracking term (the expert near -0.15, a team left
+# behind near -0.7 to -0.9), velocity errors counted at 20 m/s (the expert's own chatter
+# is 1.8 m/s), the forced window-start samples uncharged (no policy can avoid them) and
+# the shield's correction charged (a shielded policy pays for leaning on the shield).
+TASK_V1_REWARD = RewardConfig(
+    form="bounded",
+    error_scales=(10.0, 20.0, 1.0),
+    charge_forced_broadcasts=False,
+    shield_correction=1.0,
+)
+
+
+def _task_v1(config: EnvConfig) -> EnvConfig:
+    return dataclasses.replace(config, reward=TASK_V1_REWARD)
+
+
 # Wider than _RL_START, towards the spread of Table 2 (speeds up to 5 m/s, any yaw): +/- 10 m,
 # +/- 3 m/s and yaw offsets up to pi / 2 around the leader.
 _GENERALIST_START = InitialStateConfig(
@@ -264,6 +286,16 @@ register(
     "obstacles_rl",
     _obstacles_rl,
     "RL: as consensus_rl, 30 s, with four seeded random obstacles on the path",
+)
+register(
+    "consensus_rl_v1",
+    lambda: _task_v1(_consensus_rl()),
+    "RL task v1: consensus_rl with the bounded reward (per decision in [-1, 0]; docs/tasks.md)",
+)
+register(
+    "obstacles_rl_v1",
+    lambda: _task_v1(_obstacles_rl()),
+    "RL task v1: obstacles_rl with the bounded reward (per decision in [-1, 0]; docs/tasks.md)",
 )
 register(
     "generalist_rl",

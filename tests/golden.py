@@ -45,6 +45,8 @@ SCENARIOS = (
     "acoustic_rl",
     "currents",
     "paper_full_dynamics",
+    "consensus_rl_v1",
+    "obstacles_rl_v1",
 )
 """The built-in scenarios (the tests register their own, named test_...)."""
 
