@@ -17,10 +17,10 @@ random_field       5     60 s   0.01 s    the paper's helix and starts, six seed
 dense_swarm        12    60 s   0.01 s    12 AUVs through twelve random obstacles, some drifting
 paper_acoustic     5     120 s  0.01 s    paper through an acoustic channel (MICROMODEM_TDMA)
 acoustic_rl        5     30 s   0.1 s     RL: obstacles_rl through the same acoustic channel
-consensus_rl_v1    5     20 s   0.1 s     RL task v1: consensus_rl with the bounded reward
-obstacles_rl_v1    5     30 s   0.1 s     RL task v1: obstacles_rl with the bounded reward
 currents           5     120 s  0.01 s    paper in a current: 0.36 m/s mean, 0.1 m/s Gauss-Markov
 paper_full_dynamics 5    120 s  0.01 s    paper with the full 5-DOF REMUS-100 (7)-(22) linearised
+consensus_rl_v1    5     20 s   0.1 s     RL task v1: consensus_rl with the bounded reward
+obstacles_rl_v1    5     30 s   0.1 s     RL task v1: obstacles_rl with the bounded reward
 =================  ====  =====  ========  =========================================================
 """
 
@@ -288,16 +288,6 @@ register(
     "RL: as consensus_rl, 30 s, with four seeded random obstacles on the path",
 )
 register(
-    "consensus_rl_v1",
-    lambda: _task_v1(_consensus_rl()),
-    "RL task v1: consensus_rl with the bounded reward (per decision in [-1, 0]; docs/tasks.md)",
-)
-register(
-    "obstacles_rl_v1",
-    lambda: _task_v1(_obstacles_rl()),
-    "RL task v1: obstacles_rl with the bounded reward (per decision in [-1, 0]; docs/tasks.md)",
-)
-register(
     "generalist_rl",
     _generalist_rl,
     "RL: 40 s, wider starts, the paper's residual, seven random obstacles of 6-15 m, drifting",
@@ -341,4 +331,14 @@ register(
     "paper_full_dynamics",
     lambda: dataclasses.replace(_paper(), dynamics=DynamicsConfig(model="full")),
     "paper with the full 5-DOF vehicle (a REMUS-100) under the delayed feedback linearisation",
+)
+register(
+    "consensus_rl_v1",
+    lambda: _task_v1(_consensus_rl()),
+    "RL task v1: consensus_rl with the bounded reward (per decision in [-1, 0]; docs/tasks.md)",
+)
+register(
+    "obstacles_rl_v1",
+    lambda: _task_v1(_obstacles_rl()),
+    "RL task v1: obstacles_rl with the bounded reward (per decision in [-1, 0]; docs/tasks.md)",
 )

@@ -37,9 +37,9 @@ from auv_marl.runs import RunFolderError, read_manifest
 
 __all__ = ["Checkpoint", "CheckpointError", "LearnedPolicy", "load_sb3"]
 
-ALGORITHMS = ("ppo", "sac", "a2c", "td3", "ddpg")
+ALGORITHMS = ("ppo", "sac", "a2c", "td3", "ddpg", "mappo")
 """The SB3 algorithms a checkpoint may name (SB3's class of the same name, upper case)."""
-LIBRARIES = ("sb3", "rllib")
+LIBRARIES = ("sb3", "rllib", "torchrl")
 """What trained a checkpoint (config.json's ``options.library``; ``sb3`` if absent)."""
 COMM_MODES = ("event", "learned")
 """The communication modes train.py trains in."""
@@ -173,6 +173,17 @@ class Checkpoint:
                 "Algorithm.save_to_path writes (rllib_train.py: OUT/checkpoint) of PPO, "
                 f"here algo = {self.algo!r}"
             )
+        if self.library == "torchrl" and (self.algo != "mappo" or not self.path.is_file()):
+            raise CheckpointError(
+                f"checkpoint = {str(path)!r}: a TorchRL checkpoint is the actor's state dict "
+                f"torchrl_mappo.py writes (OUT/policy.pt) of MAPPO, here algo = {self.algo!r}"
+            )
+        if self.library == "torchrl":
+            needed = ("hidden", "observation_size", "action_bound")
+            missing = [key for key in needed if key not in options]
+            if missing:
+                raise CheckpointError(f"{config}: options lack {missing} (torchrl_mappo.py's)")
+        self._options = options
         if self.library == "sb3" and not self.path.is_file():
             raise CheckpointError(
                 f"checkpoint = {str(path)!r}: an SB3 checkpoint is a file (train.py writes "
@@ -275,8 +286,9 @@ class Checkpoint:
 
     @property
     def model(self) -> Any:
-        """The SB3 model, or an RLlib checkpoint's shared policy as an
-        :class:`auv_marl.integrations.rllib.RLlibModel` (loaded once, on CPU)."""
+        """The SB3 model, an RLlib checkpoint's shared policy as an
+        :class:`auv_marl.integrations.rllib.RLlibModel`, or a TorchRL MAPPO actor as an
+        :class:`auv_marl.training.mappo_model.MappoModel` (loaded once, on CPU)."""
         if self._model is None and self.library == "rllib":
             try:
                 from auv_marl.integrations.rllib import RLlibModel
@@ -289,6 +301,16 @@ class Checkpoint:
             except Exception as err:  # RLlib raises many kinds for a bad folder
                 raise CheckpointError(
                     f"checkpoint = {str(self.path)!r}: RLlib cannot load it ({err})"
+                ) from err
+        if self._model is None and self.library == "torchrl":
+            from auv_marl.training.mappo_model import MappoModel
+
+            try:
+                self._model = MappoModel(self.path, self._options)
+            except Exception as err:  # torch raises many kinds for a bad file
+                raise CheckpointError(
+                    f"checkpoint = {str(self.path)!r}: not the actor torchrl_mappo.py saves "
+                    f"({type(err).__name__}: {err})"
                 ) from err
         if self._model is None:
             try:

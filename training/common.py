@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,6 +26,7 @@ __all__ = [
     "evaluate_episodes",
     "framed",
     "library_versions",
+    "plot_learning_curve",
     "summarise_episodes",
 ]
 
@@ -242,3 +244,31 @@ def evaluate_episodes(
 def summarise_episodes(rows: list[dict[str, float]]) -> dict[str, float]:
     """Mean of each metric over episodes (collisions: the fraction that collided)."""
     return {key: float(np.mean([row[key] for row in rows])) for key in rows[0]}
+
+
+def plot_learning_curve(
+    history: list[dict[str, float]], path: Path, title: str | None = None
+) -> None:
+    """The evaluations of a run (rows with ``timesteps`` and :data:`EVALUATION_KEYS`'
+    keys, as ``evaluations.json`` holds them) in four panels, titled ``title``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(10, 6))
+    axes = figure.subplots(2, 2).ravel()
+    steps = [row["timesteps"] for row in history]
+    for ax, key, label in zip(
+        axes,
+        ("return", "mean_error", "broadcasts_per_agent_per_s", "shield_intervention_rate"),
+        ("episode return", "mean team error (m)", "broadcasts / agent / s", "shield interventions"),
+        strict=True,
+    ):
+        ax.plot(steps, [row[key] for row in history], "o-")
+        ax.set_title(label)
+        ax.set_xlabel("agent-steps")
+        ax.grid(alpha=0.3)
+    if title:
+        figure.suptitle(f"{title} (evaluation seeds 10000-)")
+    figure.tight_layout()
+    FigureCanvasAgg(figure)
+    figure.savefig(path, dpi=100)

@@ -63,6 +63,7 @@ from auv_marl.training.common import (
     evaluate_episodes,
     framed,
     library_versions,
+    plot_learning_curve,
     summarise_episodes,
 )
 from auv_marl.training.sb3_env import AUVVecEnv
@@ -287,28 +288,6 @@ class EnvMetricsCallback(BaseCallback):
         return summary
 
 
-def _plot_learning_curve(history: list[dict[str, float]], path: Path) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=(10, 6))
-    axes = figure.subplots(2, 2).ravel()
-    steps = [row["timesteps"] for row in history]
-    for ax, key, label in zip(
-        axes,
-        ("return", "mean_error", "broadcasts_per_agent_per_s", "shield_intervention_rate"),
-        ("episode return", "mean team error (m)", "broadcasts / agent / s", "shield interventions"),
-        strict=True,
-    ):
-        ax.plot(steps, [row[key] for row in history], "o-")
-        ax.set_title(label)
-        ax.set_xlabel("agent-steps")
-        ax.grid(alpha=0.3)
-    figure.tight_layout()
-    FigureCanvasAgg(figure)
-    figure.savefig(path, dpi=100)
-
-
 def hold_solved_parts(policy: Any) -> list[Any]:
     """Hold what training/imitate.py solved by least squares in a structured actor
     (:class:`baselines.networks.StructuredPolicy`) while PPO trains the rest: the
@@ -514,7 +493,12 @@ def _train(options: TrainOptions, out: Path) -> Path:
     atomic_write_text(out / "config.json", jsonio.dumps(written))
     if not metrics.history or metrics.history[-1]["timesteps"] < model.num_timesteps:
         metrics.evaluate()  # the final policy's metrics
-    _plot_learning_curve(metrics.history, out / "learning_curve.png")
+    plot_learning_curve(
+        metrics.history,
+        out / "learning_curve.png",
+        f"{options.algo.upper()} on {options.scenario}, seed {options.seed}"
+        + (", shielded" if options.shield else ""),
+    )
     env.close()
     return path
 

@@ -17,11 +17,14 @@
 One member of :class:`AUVTask` per built-in scenario; :func:`task` gives the task of
 any registered scenario (your own too: ``auv_marl.scenarios.register``). A task's config (all keys
 optional) is :data:`DEFAULT_CONFIG`'s: ``shield`` (the CBF shield on every action),
-``comm_mode`` (``"event"``/``"learned"``; None keeps the scenario's) and ``overrides``
-(``EnvConfig`` fields to replace, e.g. ``{"max_time": 60.0}``). The env is
-:func:`auv_marl.integrations.torchrl.make_env`: one group ``auv`` of every AUV, the
-global state for centralised critics (MAPPO, MASAC, QMIX-style mixers), continuous
-actions only.
+``comm_mode`` (``"event"``/``"learned"``; None keeps the scenario's), ``overrides``
+(``EnvConfig`` fields to replace, e.g. ``{"max_time": 60.0}``), ``batched`` and
+``frame``. The env is :func:`auv_marl.integrations.torchrl.make_env` (one PettingZoo env,
+which BenchMARL copies into a ``SerialEnv``), or with ``batched`` the fast
+:func:`~auv_marl.integrations.torchrl.make_vector_env` (BenchMARL's ``num_envs`` copies on
+one batched core, as VMAS gives them; ``frame``: ``"world"`` or ``"heading"``): one
+group ``auv`` of every AUV, the global state for centralised critics (MAPPO, MASAC,
+QMIX-style mixers), continuous actions only.
 """
 
 from __future__ import annotations
@@ -36,11 +39,18 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
 from auv_marl.integrations import scenario_config
-from auv_marl.integrations.torchrl import make_env
+from auv_marl.integrations.torchrl import GROUP, make_env, make_vector_env
+from auv_marl.observations import FRAMES
 
 __all__ = ["DEFAULT_CONFIG", "AUVTask", "AUVTaskClass", "task"]
 
-DEFAULT_CONFIG: dict[str, Any] = {"shield": False, "comm_mode": None, "overrides": {}}
+DEFAULT_CONFIG: dict[str, Any] = {
+    "shield": False,
+    "comm_mode": None,
+    "overrides": {},
+    "batched": False,
+    "frame": "world",
+}
 """A task's settings when none are given (and the keys a config may hold)."""
 
 
@@ -82,6 +92,10 @@ class AUVTaskClass(TaskClass):
         self.env_config = scenario_config(
             self.scenario, settings["comm_mode"], settings["overrides"]
         )
+        if not isinstance(settings["batched"], bool):
+            raise ValueError(f"batched = {settings['batched']!r} is invalid: expected a bool")
+        if settings["frame"] not in FRAMES:
+            raise ValueError(f"frame = {settings['frame']!r} is invalid: expected one of {FRAMES}")
 
     def get_env_fun(
         self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any
@@ -92,6 +106,22 @@ class AUVTaskClass(TaskClass):
                 " (accelerations; use an algorithm config with continuous actions)"
             )
         settings = copy.deepcopy(self.config)
+        if settings["batched"]:
+            return lambda: make_vector_env(
+                self.scenario,
+                num_envs,
+                shield=settings["shield"],
+                comm_mode=settings["comm_mode"],
+                frame=settings["frame"],
+                seed=seed,
+                device=str(device),
+                **settings["overrides"],
+            )
+        if settings["frame"] != "world":
+            raise ValueError(
+                f"frame = {settings['frame']!r} needs batched = True (the PettingZoo env "
+                "is in the world frame)"
+            )
         return lambda: make_env(
             self.scenario,
             shield=settings["shield"],
@@ -129,6 +159,8 @@ class AUVTaskClass(TaskClass):
         return _only(env, "observation")
 
     def info_spec(self, env: EnvBase) -> Composite | None:
+        if "info" not in env.observation_spec[GROUP]:
+            return None  # the batched env carries no per-agent infos
         return _only(env, "info")
 
     def action_spec(self, env: EnvBase) -> Composite:
@@ -161,6 +193,8 @@ class AUVTask(Task):
     ACOUSTIC_RL = None
     CURRENTS = None
     PAPER_FULL_DYNAMICS = None
+    CONSENSUS_RL_V1 = None
+    OBSTACLES_RL_V1 = None
 
     @staticmethod
     def associated_class() -> type[AUVTaskClass]:
