@@ -85,3 +85,29 @@ def test_one_mappo_iteration_of_a_benchmarl_experiment(tmp_path):
     assert experiment.n_iters_performed == 1 and experiment.total_frames == 200
     reward = experiment.replay_buffers["auv"].storage["next", "auv", "reward"]
     assert reward.shape[0] == 200 and math.isfinite(float(reward.mean()))
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+def test_the_benchmarl_recipe_runs_on_the_batched_task(tmp_path, capsys):
+    """training/benchmarl_mappo.py: a few iterations of BenchMARL's MAPPO on the batched
+    task (AUVTask's ``batched``: one VectorEnv of BenchMARL's num_envs copies), evaluated
+    on the PettingZoo face (the smoke run of docs/training.md's BenchMARL recipe)."""
+    from auv_marl.jsonio import loads
+    from auv_marl.training import benchmarl_mappo
+
+    argv = ["--timesteps", "2000", "--envs", "2", "--steps-per-env", "50", "--hidden", "16",
+            "--eval-freq", "1000", "--eval-episodes", "1",
+            "--out", str(tmp_path / "run")]  # fmt: skip
+    assert benchmarl_mappo.main(argv) == 0
+    assert "2000 agent-steps: final team error" in capsys.readouterr().out
+    history = loads((tmp_path / "run" / "evaluations.json").read_text())
+    assert [row["timesteps"] for row in history] == [1000, 2000]
+    assert (tmp_path / "run" / "learning_curve.png").is_file()
+    batched = AUVTask.CONSENSUS_RL_V1.get_task({"batched": True, "frame": "heading"})
+    env = batched.get_env_fun(3, True, 0, "cpu")()
+    assert env.batch_size == (3,) and batched.state_spec(env)["state"].shape == (110,)
+    with pytest.raises(ValueError, match="frame = 'heading' needs batched = True"):
+        AUVTask.CONSENSUS_RL_V1.get_task({"frame": "heading"}).get_env_fun(1, True, 0, "cpu")
+    with pytest.raises(ValueError, match="batched = 'yes' is invalid"):
+        AUVTask.CONSENSUS_RL_V1.get_task({"batched": "yes"})

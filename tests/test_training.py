@@ -374,3 +374,26 @@ def test_the_interrupt_note_names_the_latest_checkpoint(tmp_path):
         (tmp_path / "checkpoints" / f"model_{steps}_steps.zip").write_bytes(b"")
     note = interrupted_note(options)
     assert note.endswith(f"{tmp_path / 'checkpoints' / 'model_10000_steps.zip'} (--resume it)")
+
+
+def test_the_ppo_scratch_recipe_runs_one_iteration_on_each_task(tmp_path):
+    """The smoke run of docs/training.md's SB3 recipe: ppo_scratch.toml on the v1 tasks
+    (the obstacle task shielded, in learned communication), one rollout and update each;
+    its config.json shows no teacher, no imitation and no init."""
+    for scenario, extra in (
+        ("consensus_rl_v1", []),
+        ("obstacles_rl_v1", ["--shield", "--comm-mode", "learned"]),
+    ):
+        out = tmp_path / scenario
+        train = _run(
+            "train.py", "--algo", "ppo",
+            "--config", str(ROOT / "training/configs/ppo_scratch.toml"),
+            "--scenario", scenario, *extra, "--total-timesteps", "100", "--n-steps", "10",
+            "--batch-size", "50", "--copies", "2", "--eval-episodes", "1", "--seed", "0",
+            "--out", str(out), "--no-progress",
+        )  # fmt: skip
+        assert train.returncode == 0, train.stderr
+        written = jsonio.loads((out / "config.json").read_text())
+        assert written["options"]["init"] is None and "imitation" not in written
+        assert written["options"]["scenario"] == scenario
+        assert "form='bounded'" in written["env_config"]

@@ -55,8 +55,9 @@ DEFAULT_CONFIG: dict[str, Any] = {
 
 
 def _only(env: EnvBase, group_key: str) -> Composite:
-    """The observation spec with only ``group_key`` left in each group (and no state)."""
-    spec = env.observation_spec.clone()
+    """The observation spec with only ``group_key`` left in each group (and no state),
+    unbatched (BenchMARL's convention: a batched env's copies are not in it)."""
+    spec = env.full_observation_spec_unbatched.clone()
     for group in env.group_map:
         for key in list(spec[group].keys()):
             if key != group_key:
@@ -148,8 +149,9 @@ class AUVTaskClass(TaskClass):
         return env.group_map
 
     def state_spec(self, env: EnvBase) -> Composite | None:
-        if "state" in env.observation_spec:
-            return Composite({"state": env.observation_spec["state"].clone()})
+        spec = env.full_observation_spec_unbatched
+        if "state" in spec:
+            return Composite({"state": spec["state"].clone()})
         return None
 
     def action_mask_spec(self, env: EnvBase) -> Composite | None:
@@ -164,7 +166,7 @@ class AUVTaskClass(TaskClass):
         return _only(env, "info")
 
     def action_spec(self, env: EnvBase) -> Composite:
-        return env.full_action_spec
+        return env.full_action_spec_unbatched
 
     @staticmethod
     def env_name() -> str:

@@ -147,6 +147,11 @@ class VectorEnv(EnvBase):
         if seed is not None:
             self.set_seed(seed)
 
+    @property
+    def group_map(self) -> dict[str, list[str]]:
+        """{GROUP: the agents' names}, as TorchRL's PettingZooWrapper gives it."""
+        return {GROUP: [f"auv_{i + 1}" for i in range(self.n_agents)]}
+
     def _set_seed(self, seed: int | None) -> None:
         self._seeds = [None if seed is None else seed + b for b in range(self.batch_size[0])]
 
