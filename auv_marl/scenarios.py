@@ -168,13 +168,16 @@ def _obstacles_rl() -> EnvConfig:
 
 # The RL tasks of version 1 (docs/tasks.md): the same physics, starts and obstacles as
 # version 0 (consensus_rl, obstacles_rl), with a reward PPO and MAPPO learn from scratch:
-# per-decision means in [-1, 0] for the tracking term (the expert near -0.15, a team left
+# per-decision means in [-1, 0] for the tracking term (the expert near -0.2, a team left
 # behind near -0.7 to -0.9), velocity errors counted at 20 m/s (the expert's own chatter
-# is 1.8 m/s), the forced window-start samples uncharged (no policy can avoid them) and
-# the shield's correction charged (a shielded policy pays for leaning on the shield).
+# is 1.8 m/s), the near-miss margin at a tenth of its integral weight (at 1 per decision
+# the expert, which skirts its barriers, would score below the zero action), the forced
+# window-start samples uncharged (no policy can avoid them) and the shield's correction
+# charged (a shielded policy pays for leaning on the shield).
 TASK_V1_REWARD = RewardConfig(
     form="bounded",
     error_scales=(10.0, 20.0, 1.0),
+    safety_margin=0.1,
     charge_forced_broadcasts=False,
     shield_correction=1.0,
 )

@@ -1,6 +1,6 @@
 """The learnability study: what a from-scratch learner meets on each RL task.
 
-    python benchmarks/learnability.py                      # everything, about 15 min
+    python benchmarks/learnability.py --timesteps 1000000  # everything, about 40 min
     python benchmarks/learnability.py --part policies      # the policy table alone, 1 min
     python benchmarks/learnability.py --part ppo --timesteps 600000 --out study.json
 
@@ -284,7 +284,14 @@ def print_ppo(results: dict[str, Any]) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--part", choices=("all", "policies", "ppo"), default="all")
-    parser.add_argument("--tasks", default=",".join(TASKS), help="comma-separated scenarios")
+    parser.add_argument(
+        "--tasks", default=",".join(TASKS), help="the policy table's scenarios, comma-separated"
+    )
+    parser.add_argument(
+        "--ppo-tasks",
+        default="consensus_rl,consensus_rl_v1",
+        help="the scenarios PPO trains on (beside simple_spread), comma-separated",
+    )
     parser.add_argument("--timesteps", type=int, default=600_000, help="PPO agent-steps per env")
     parser.add_argument("--copies", type=int, default=8, help="env copies per PPO run")
     parser.add_argument("--seed", type=int, default=0, help="PPO's training seed")
@@ -292,7 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="also write the figures as JSON")
     args = parser.parse_args(argv)
     tasks = tuple(t for t in args.tasks.split(",") if t)
-    for task in tasks:
+    ppo_tasks = tuple(t for t in args.ppo_tasks.split(",") if t)
+    for task in tasks + ppo_tasks:
         auv_marl.scenarios.make(task)  # an unknown name fails before any work
     if args.timesteps < 1 or args.copies < 1:
         parser.error("--timesteps and --copies must be >= 1")
@@ -309,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         print_policies(figures["policies"])
     if args.part in ("all", "ppo"):
         results: dict[str, Any] = {}
-        for task in tasks:
+        for task in ppo_tasks:
             results[task] = ppo_auv(task, args.timesteps, args.seed, args.copies, args.settings)
             print(f"  {task}: {results[task]['after']}", flush=True)
         name = f"mpe2 {_peers.name(_peers.simple_spread())}"
