@@ -93,7 +93,14 @@ def _policy_names(requested: list[str] | None, checkpoint: str | None) -> list[s
         for name in requested:
             policies.get(name)  # an unknown name fails here, listing the known ones
         return requested
-    return [n for n in policies.names() if checkpoint is not None or not policies.get(n).learned]
+    # by default the analytic rows, and the two learned rows with --checkpoint (the
+    # shipped scratch models only when named)
+    return [
+        name
+        for name in policies.names()
+        if not policies.get(name).learned
+        or (checkpoint is not None and policies.get(name).checkpoint is None)
+    ]
 
 
 def _like_learned(names: list[str], checkpoint: str | None, suite: suites.Suite) -> list[str]:

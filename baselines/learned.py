@@ -156,6 +156,7 @@ class Checkpoint:
         shield = options.get("shield", False)
         if not isinstance(shield, bool):
             raise CheckpointError(f"{config}: shield = {shield!r}, expected true or false")
+        self.shield = shield  # whether it was trained under the CBF shield
         if self.observation_version != OBSERVATION_VERSION:
             raise CheckpointError(
                 f"{config}: trained on observation layout v{self.observation_version}, but "

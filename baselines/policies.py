@@ -17,6 +17,8 @@ apf               consensus (27) + artificial potential fields (Khatib)         
 random            uniform random actions in the action box                         scenario's
 learned           an SB3 checkpoint (``--checkpoint``), no shield                  as trained
 learned_shield    the same checkpoint under the CBF shield                         as trained
+ppo_scratch       SB3 PPO from scratch on obstacles_rl_v1 (shipped), shielded      learned
+mappo_scratch     TorchRL MAPPO from scratch on obstacles_rl_v1 (shipped), shielded learned
 ================  ===============================================================  ==========
 
 (Every benchmark scenario uses the event trigger (28).)
@@ -39,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -63,6 +66,11 @@ __all__ = [
     "names",
     "register",
 ]
+
+
+REPOSITORY = Path(__file__).resolve().parents[1]
+"""The checkout's root (baselines/ installs as auv_marl.baselines, editable, from it): the
+shipped models of the scratch entries live in its docs/training/scratch/."""
 
 
 class UnknownPolicyError(KeyError):
@@ -97,9 +105,13 @@ class PolicyEntry:
         description: one line for ``--help`` and the docs.
         comm_mode: the communication mode the env must use (None: the scenario's).
         shield: wrap the env in :class:`~auv_marl.wrappers.CBFShield`.
-        learned: needs the ``--checkpoint``; mode and decision interval come from it.
+        learned: acts from a checkpoint (``--checkpoint``, or its own ``checkpoint``);
+            mode and decision interval come from it.
         decision_interval: physics steps per decision (None: the scenario's); set by a
             ``NAME@K`` name.
+        checkpoint: a learned entry's own checkpoint (a path; a relative one is taken
+            from the repository's root), e.g. a model shipped in docs/training/; None:
+            the ``--checkpoint`` given.
     """
 
     name: str
@@ -109,6 +121,14 @@ class PolicyEntry:
     shield: bool = False
     learned: bool = False
     decision_interval: int | None = None
+    checkpoint: str | None = None
+
+    def checkpoint_path(self, given: str | None) -> str | None:
+        """The checkpoint this entry acts from: its own (resolved), else ``given``."""
+        if self.checkpoint is None:
+            return given
+        path = Path(self.checkpoint)
+        return str(path if path.is_absolute() else REPOSITORY / path)
 
     def configure(self, config: EnvConfig, checkpoint: Any = None) -> EnvConfig:
         """The scenario's config as this policy runs it."""
@@ -152,6 +172,7 @@ def register(
     comm_mode: str | None = None,
     shield: bool = False,
     learned: bool = False,
+    checkpoint: str | None = None,
 ) -> PolicyEntry:
     """Register a policy under ``name`` (see :class:`PolicyEntry`) and return its entry."""
     if not name or not isinstance(name, str) or "," in name or "@" in name:
@@ -162,7 +183,11 @@ def register(
         raise ValueError(f"policy {name!r} is already registered")
     if comm_mode is not None and comm_mode not in COMM_MODES:
         raise ValueError(f"comm_mode = {comm_mode!r} is invalid: expected one of {COMM_MODES}")
-    entry = PolicyEntry(name, make, description, comm_mode, bool(shield), bool(learned))
+    if checkpoint is not None and not learned:
+        raise ValueError(f"policy {name!r}: a checkpoint is for a learned entry (learned=True)")
+    entry = PolicyEntry(
+        name, make, description, comm_mode, bool(shield), bool(learned), checkpoint=checkpoint
+    )
     _REGISTRY[name] = entry
     return entry
 
@@ -242,4 +267,20 @@ register("random", lambda env, context: RandomPolicy(env, context.seed), "unifor
 register("learned", _learned, "an SB3 or RLlib checkpoint, unshielded", learned=True)
 register(
     "learned_shield", _learned, "the checkpoint under the CBF shield", shield=True, learned=True
+)
+register(
+    "ppo_scratch",
+    _learned,
+    "SB3 PPO from scratch on obstacles_rl_v1, shielded, learned communication (shipped)",
+    shield=True,
+    learned=True,
+    checkpoint="docs/training/scratch/ppo_obstacles/model.zip",
+)
+register(
+    "mappo_scratch",
+    _learned,
+    "TorchRL MAPPO from scratch on obstacles_rl_v1, shielded, learned communication (shipped)",
+    shield=True,
+    learned=True,
+    checkpoint="docs/training/scratch/mappo_obstacles/policy.pt",
 )

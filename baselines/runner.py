@@ -97,7 +97,8 @@ def run_episode(cell: Cell, checkpoint: str | None = None) -> dict[str, Any]:
         baselines.policies.UnknownPolicyError, baselines.learned.CheckpointError, ValueError.
     """
     entry = policies.get(cell.policy)
-    loaded = _checkpoint(checkpoint) if checkpoint is not None and entry.learned else None
+    path = entry.checkpoint_path(checkpoint)
+    loaded = _checkpoint(path) if path is not None and entry.learned else None
     config = entry.configure(cell.case.config(), loaded)
     base = MultiAUVEnv(config)
     env: Any = CBFShield(base) if entry.shield else base
@@ -232,11 +233,11 @@ def run_suite(
     entries = [policies.get(name) for name in policy_names]
     if not entries:
         raise ValueError("policies = []: expected at least one policy name")
-    if any(entry.learned for entry in entries):
-        if checkpoint is None:
-            learned = [entry.name for entry in entries if entry.learned]
-            raise ValueError(f"policies {learned} need a checkpoint (--checkpoint PATH)")
-        _ = _checkpoint(checkpoint).model  # fail here, not in every worker (and reuse it here)
+    needing = [e.name for e in entries if e.learned and e.checkpoint_path(checkpoint) is None]
+    if needing:
+        raise ValueError(f"policies {needing} need a checkpoint (--checkpoint PATH)")
+    for path in {e.checkpoint_path(checkpoint) for e in entries if e.learned}:
+        _ = _checkpoint(str(path)).model  # fail here, not in every worker (and reuse it here)
     if workers is None:
         workers = os.cpu_count() or 1
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:

@@ -5,6 +5,8 @@ suite  seeds   cases (scenario at episode length)
 =====  ======  ===================================================================
 quick  2       paper 30 s, random_field 30 s, moving_obstacles 30 s, dense_swarm 20 s
 full   20      paper 120 s, random_field 60 s, moving_obstacles 60 s, dense_swarm 60 s
+tasks  10      consensus_rl_v1 20 s, obstacles_rl_v1 30 s: the RL tasks, on the
+               evaluation seeds 10000-10009 (no training episode starts from them)
 =====  ======  ===================================================================
 
 The seed of a cell is the episode's seed: it draws the initial states and, where
@@ -121,6 +123,11 @@ SUITES: dict[str, Suite] = {
             Case("dense_swarm"),
         ),
         seeds=tuple(range(20)),
+    ),
+    "tasks": Suite(
+        "tasks",
+        (Case("consensus_rl_v1"), Case("obstacles_rl_v1")),
+        seeds=tuple(range(10_000, 10_010)),
     ),
 }
 

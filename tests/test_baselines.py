@@ -211,7 +211,7 @@ def test_like_learned_needs_a_checkpoint(capsys):
 
 
 def test_suites_and_their_errors():
-    assert suites.names() == ["quick", "full"]
+    assert suites.names() == ["quick", "full", "tasks"]
     full = suites.get("full")
     assert len(full.seeds) >= 10
     assert {"paper", "random_field", "moving_obstacles", "dense_swarm"} == {
