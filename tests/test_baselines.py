@@ -320,7 +320,12 @@ def test_cells_are_reproducible_across_processes(tiny_checkpoint):
 
 def test_quick_suite_with_every_policy_writes_the_tables(tiny_checkpoint, tmp_path, capsys):
     out = tmp_path / "bench"
-    every = [name for name in policies.names() if not name.startswith("test_")]
+    # every row but the shipped scratch models (tests/test_scratch_models.py runs those)
+    every = [
+        name
+        for name in policies.names()
+        if not name.startswith("test_") and policies.get(name).checkpoint is None
+    ]
     assert set(every) == {*ANALYTIC, "learned", "learned_shield"}
     code = cli_main(
         ["benchmark", "--suite", "quick", "--policies", ",".join(every), "--checkpoint",
