@@ -186,6 +186,7 @@ def build(options: MappoOptions) -> tuple[VectorEnv, Any, Any, Any]:
         return_log_prob=True,
         log_prob_key=(GROUP, "sample_log_prob"),
     )
+    critic_in: list[Any]
     if options.centralised_critic:
         critic_net = _Critic(state_size(config), n_agents, options.hidden, True)
         critic_in = ["state"]
