@@ -113,15 +113,27 @@ def policy_table(tasks: tuple[str, ...], seeds: tuple[int, ...]) -> dict[str, An
 
 
 # ------------------------------------------------------------------------- PPO
-class _Recorder:
-    """An SB3 logger output that keeps every dump (timesteps, key -> value)."""
+def _recorder() -> Any:
+    """An SB3 logger output that keeps every dump (rows of timesteps, key -> value)."""
+    from stable_baselines3.common.logger import KVWriter
+
+    class Recorder(_Rows, KVWriter):  # SB3's Logger writes only to KVWriter instances
+        pass
+
+    return Recorder()
+
+
+class _Rows:
+    """What :func:`_recorder` keeps."""
 
     def __init__(self) -> None:
         self.rows: list[dict[str, float]] = []
 
     def write(self, key_values: dict[str, Any], key_excluded: Any, step: int = 0) -> None:
         row = {"timesteps": float(step)}
-        row.update({k: float(v) for k, v in key_values.items() if isinstance(v, (int, float))})
+        for key, value in key_values.items():
+            if np.ndim(value) == 0 and not isinstance(value, str):
+                row[key] = float(value)  # (SB3 records numpy scalars: float32 too)
         self.rows.append(row)
 
     def close(self) -> None:
@@ -158,8 +170,8 @@ def _learn(env: Any, timesteps: int, seed: int | None, settings: Path) -> tuple[
     algo, policy = _ppo_settings(settings)
     wrapped = VecNormalize(VecMonitor(env), norm_obs=False, norm_reward=True)
     model = PPO("MlpPolicy", wrapped, seed=seed, policy_kwargs=policy, device="cpu", **algo)
-    recorder = _Recorder()
-    model.set_logger(Logger(folder=None, output_formats=[recorder]))  # type: ignore[list-item]
+    recorder = _recorder()
+    model.set_logger(Logger(folder=None, output_formats=[recorder]))
     model.learn(timesteps)
     return model, recorder.rows
 

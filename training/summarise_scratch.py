@@ -41,7 +41,12 @@ def end_slope(history: list[dict[str, float]], key: str, points: int = 3) -> flo
     return float(np.polyfit(steps, values, 1)[0])
 
 
-def _curve(histories: list[list[dict[str, float]]], path: Path, title: str) -> None:
+def _curve(
+    histories: list[list[dict[str, float]]],
+    path: Path,
+    title: str,
+    expert: dict[str, float],
+) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -56,6 +61,7 @@ def _curve(histories: list[list[dict[str, float]]], path: Path, title: str) -> N
         values = np.array([[r[key] for r in h[:length]] for h in histories], dtype=float)
         ax.plot(steps, values.mean(axis=0), "o-", label=f"mean of {len(histories)} seeds")
         ax.fill_between(steps, values.min(axis=0), values.max(axis=0), alpha=0.25, label="range")
+        ax.axhline(expert[key], color="k", ls="--", lw=1, label="expert (seeds 10000-10009)")
         ax.set_yscale("log")
         ax.set_xlabel("agent-steps (millions)")
         ax.set_title(label)
@@ -107,7 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| training wall time (s) | {np.mean(walls):.0f} | {wall_spread:.0f} | {per_wall} | | |")
     if args.curve is not None:
         title = args.runs[0].name.rsplit("_s", 1)[0]
-        _curve(histories, args.curve, title)
+        expert = {
+            key: float(np.mean([r["expert"][key] for r in results]))
+            for key in ("final_error", "mean_error")
+        }
+        _curve(histories, args.curve, title, expert)
     return 0
 
 
