@@ -26,6 +26,7 @@ __all__ = [
     "evaluate_episodes",
     "framed",
     "library_versions",
+    "parse_curriculum",
     "plot_learning_curve",
     "summarise_episodes",
 ]
@@ -272,3 +273,25 @@ def plot_learning_curve(
     figure.tight_layout()
     FigureCanvasAgg(figure)
     figure.savefig(path, dpi=100)
+
+
+def parse_curriculum(text: str, total_timesteps: int) -> tuple[str, int]:
+    """``SCENARIO:STEPS`` (``--curriculum``) as (scenario, agent-steps of the first stage).
+
+    Raises:
+        ValueError: not ``SCENARIO:STEPS``, or STEPS not in [1, total_timesteps).
+        auv_marl.scenarios.UnknownScenarioError: an unknown scenario (a KeyError).
+    """
+    scenario, colon, steps = text.rpartition(":")
+    if not colon or not scenario or not (steps.isascii() and steps.isdecimal()):
+        raise ValueError(
+            f"--curriculum {text!r} is invalid: expected SCENARIO:STEPS, e.g. "
+            "consensus_rl_v1:1000000"
+        )
+    if not 1 <= int(steps) < total_timesteps:
+        raise ValueError(
+            f"--curriculum {text!r}: STEPS = {int(steps)} is invalid: expected 1 <= STEPS < "
+            f"the run's total agent-steps ({total_timesteps})"
+        )
+    auv_marl.scenarios.make(scenario)  # an unknown name fails here, listing the known ones
+    return scenario, int(steps)

@@ -6,7 +6,8 @@
 #     RECIPE: ppo (SB3, training/configs/ppo_scratch.toml) or mappo (TorchRL,
 #             training/torchrl_mappo.py: a centralised critic on env.state())
 #     TASK:   consensus (consensus_rl_v1, 2 M agent-steps) or
-#             obstacles (obstacles_rl_v1 under the shield, learned communication, 3 M)
+#             obstacles (obstacles_rl_v1 under the shield, learned communication, 4 M: a
+#             curriculum of 1.5 M on consensus_rl_v1 first, the same spaces, then 2.5 M)
 #     OUT defaults to runs/scratch/RECIPE_TASK_sSEED
 set -euo pipefail
 recipe=${1:?usage: training/scratch.sh RECIPE TASK SEED [OUT]}
@@ -16,7 +17,8 @@ out=${4:-runs/scratch/${recipe}_${task}_s$seed}
 python=${PYTHON:-.venv/bin/python}
 case "$task" in
     consensus) env_flags=(--scenario consensus_rl_v1); steps=2000000 ;;
-    obstacles) env_flags=(--scenario obstacles_rl_v1 --shield --comm-mode learned); steps=3000000 ;;
+    obstacles) env_flags=(--scenario obstacles_rl_v1 --shield --comm-mode learned
+                          --curriculum consensus_rl_v1:1500000); steps=4000000 ;;
     *) echo "scratch.sh: TASK = '$task' is invalid: expected consensus or obstacles" >&2; exit 2 ;;
 esac
 start=$(date +%s)

@@ -67,6 +67,7 @@ from auv_marl.training.common import (
     evaluate_episodes,
     framed,
     library_versions,
+    parse_curriculum,
     plot_learning_curve,
     summarise_episodes,
 )
@@ -101,6 +102,13 @@ class MappoOptions:
     eval_freq: int = 250_000
     eval_episodes: int = 5
     seed: int = 0
+    curriculum: str | None = None  # "SCENARIO:STEPS": the first STEPS agent-steps on SCENARIO
+
+    def curriculum_stage(self) -> tuple[str, int] | None:
+        """(scenario, agent-steps) of the first stage, or None (``--curriculum``)."""
+        if self.curriculum is None:
+            return None
+        return parse_curriculum(self.curriculum, self.timesteps)
 
     def __post_init__(self) -> None:
         for name in (
@@ -136,6 +144,7 @@ class MappoOptions:
             raise ValueError(f"reward_scale = {self.reward_scale!r} is invalid: expected > 0")
         if self.entropy_coef < 0:
             raise ValueError(f"entropy_coef = {self.entropy_coef!r} is invalid: expected >= 0")
+        self.curriculum_stage()  # a bad --curriculum fails here
 
 
 class _Critic(nn.Module):
@@ -252,13 +261,42 @@ def train(options: MappoOptions, out: Path | None = None, progress: bool = True)
     n_agents = env.n_agents
     frames_per_batch = options.envs * options.steps_per_env  # env-steps of one env copy
     iterations = max(1, -(-options.timesteps // (frames_per_batch * n_agents)))
-    collector = Collector(
-        env,
-        actor,
-        frames_per_batch=frames_per_batch,
-        total_frames=frames_per_batch * iterations,
-        device="cpu",
-    )
+    phases: list[tuple[VectorEnv, int]] = [(env, iterations)]
+    stage = options.curriculum_stage()
+    if stage is not None:  # the first iterations on the stage's scenario, the rest on the task's
+        first = build_config(stage[0], env.config.comms.mode, env.config.decision_interval)
+        missing = env.config.obstacles.count - first.obstacles.count
+        first_env = VectorEnv(
+            first, options.envs, shield=options.shield, frame=options.frame,
+            seed=options.seed, pad_state_obstacles=max(missing, 0),
+        )  # fmt: skip
+        if (
+            missing < 0
+            or first_env.full_observation_spec != env.full_observation_spec
+            or (first_env.full_action_spec != env.full_action_spec)
+        ):
+            raise ValueError(
+                f"--curriculum {options.curriculum!r}: {stage[0]}'s observations or actions "
+                f"are not {options.scenario}'s: a curriculum's stages need the same spaces"
+            )
+        first_iterations = min(iterations - 1, max(1, stage[1] // (frames_per_batch * n_agents)))
+        phases = [(first_env, first_iterations), (env, iterations - first_iterations)]
+    current: list[Any] = []
+
+    def collect() -> Any:
+        """The batches of every phase in turn (one collector each)."""
+        for phase_env, count in phases:
+            collector = Collector(
+                phase_env,
+                actor,
+                frames_per_batch=frames_per_batch,
+                total_frames=frames_per_batch * count,
+                device="cpu",
+            )
+            current[:] = [collector]
+            yield from collector
+            collector.shutdown()
+
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(frames_per_batch),
         sampler=SamplerWithoutReplacement(),
@@ -301,7 +339,7 @@ def train(options: MappoOptions, out: Path | None = None, progress: bool = True)
         if out is not None:
             atomic_write_text(out / "evaluations.json", jsonio.dumps(evaluations))
 
-    for iteration, batch in enumerate(collector):
+    for iteration, batch in enumerate(collect()):
         # the team's episode ends together: the root flags, per agent for the loss
         shape = batch.get(("next", GROUP, "reward")).shape
         reward = batch.get(("next", GROUP, "reward"))
@@ -337,7 +375,7 @@ def train(options: MappoOptions, out: Path | None = None, progress: bool = True)
                     if key in terms:
                         totals[key] += float(terms[key].detach().mean())
                 updates += 1
-        collector.update_policy_weights_()
+        current[0].update_policy_weights_()
         timesteps = (iteration + 1) * frames_per_batch * n_agents
         metrics.append(
             {
@@ -359,7 +397,6 @@ def train(options: MappoOptions, out: Path | None = None, progress: bool = True)
             with atomic_path(out / "policy.pt") as temporary:
                 torch.save(network.state_dict(), temporary)
     bar.close()
-    collector.shutdown()
     if out is not None:
         atomic_write_text(out / "config.json", jsonio.dumps(written))
         title = f"MAPPO on {options.scenario}, seed {options.seed}"
@@ -396,6 +433,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--ippo", action="store_true", help="a decentralised critic (IPPO)")
     parser.add_argument(
+        "--curriculum",
+        default=None,
+        help="SCENARIO:STEPS: the first STEPS agent-steps on SCENARIO (the same spaces), the "
+        "rest on --scenario; --timesteps counts both; evaluations are on --scenario",
+    )
+    parser.add_argument(
         "--eval-freq", type=int, default=defaults.eval_freq, help="agent-steps between evaluations"
     )
     parser.add_argument(
@@ -428,6 +471,7 @@ def main(argv: list[str] | None = None) -> int:
             eval_freq=args.eval_freq,
             eval_episodes=args.eval_episodes,
             seed=args.seed,
+            curriculum=args.curriculum,
         )
         if args.out is None:
             evaluations = train(options, None, not args.no_progress)

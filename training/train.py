@@ -63,6 +63,7 @@ from auv_marl.training.common import (
     evaluate_episodes,
     framed,
     library_versions,
+    parse_curriculum,
     plot_learning_curve,
     summarise_episodes,
 )
@@ -154,6 +155,13 @@ class TrainOptions:
     frame: str = "heading"
     critic_warmup: int = 0
     hold_solved: bool = False
+    curriculum: str | None = None  # "SCENARIO:STEPS": the first STEPS agent-steps on SCENARIO
+
+    def curriculum_stage(self) -> tuple[str, int] | None:
+        """(scenario, agent-steps) of the first stage, or None (see ``--curriculum``)."""
+        if self.curriculum is None:
+            return None
+        return parse_curriculum(self.curriculum, self.total_timesteps)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -223,7 +231,24 @@ class TrainOptions:
         settings = load_settings(self.config)  # a bad file fails here, before any training
         if self.init is not None and settings["policy"]:
             raise ValueError("--init gives the policy's network: drop the file's [policy] table")
-        build_config(self.scenario, self.comm_mode, self.decision_interval, settings["reward"])
+        config = build_config(
+            self.scenario, self.comm_mode, self.decision_interval, settings["reward"]
+        )
+        stage = self.curriculum_stage()
+        if stage is not None:
+            if self.resume is not None or self.critic_warmup:
+                raise ValueError("--curriculum excludes --resume and --critic-warmup")
+            first = build_config(stage[0], self.comm_mode, self.decision_interval)
+            sizes = [
+                auv_marl.parallel_env(config=c).observation_space("auv_1").shape
+                for c in (first, config)
+            ]
+            if sizes[0] != sizes[1] or first.n_agents != config.n_agents:
+                raise ValueError(
+                    f"--curriculum {self.curriculum!r}: {stage[0]} has observations "
+                    f"{sizes[0]} for {first.n_agents} agents, {self.scenario} {sizes[1]} for "
+                    f"{config.n_agents}: a curriculum's stages need the same spaces"
+                )
 
     def settings(self) -> dict[str, dict[str, Any]]:
         """The algorithm's keyword arguments (built-in, then the file's, then the flags'),
@@ -407,6 +432,16 @@ def _train(options: TrainOptions, out: Path) -> Path:
         norm_obs=False,
         norm_reward=True,
     )
+    stage = options.curriculum_stage()
+    task_env = env
+    if stage is not None:  # the model learns on the first stage's env, then on the task's
+        first = build_config(
+            stage[0], options.comm_mode, options.decision_interval, resolved["reward"]
+        )
+        first_env = AUVVecEnv(
+            first, copies=options.copies, shield=options.shield, frame=options.frame
+        )
+        env = VecNormalize(VecMonitor(first_env), norm_obs=False, norm_reward=True)
     algorithm = ALGORITHMS[options.algo]
     if options.resume is not None:
         model = load_sb3(algorithm, options.resume, env=env, tensorboard_log=str(out / "tb"))
@@ -480,11 +515,26 @@ def _train(options: TrainOptions, out: Path) -> Path:
         warm_up_critic(
             model, options.critic_warmup, [metrics, checkpoints], options.progress, options.algo
         )
+    remaining = options.total_timesteps
+    reset = options.resume is None and not options.critic_warmup
+    if stage is not None:
+        model.learn(
+            stage[1],
+            callback=[metrics, checkpoints],
+            progress_bar=options.progress,
+            reset_num_timesteps=reset,
+            tb_log_name=options.algo,
+        )
+        remaining, reset = options.total_timesteps - model.num_timesteps, False
+        task_env.ret_rms = env.ret_rms  # the reward scale learnt so far carries over
+        task_env.seed(options.seed)
+        model.set_env(task_env)
+        env = task_env
     model.learn(
-        options.total_timesteps,
+        remaining,
         callback=[metrics, checkpoints],
         progress_bar=options.progress,
-        reset_num_timesteps=options.resume is None and not options.critic_warmup,
+        reset_num_timesteps=reset,
         tb_log_name=options.algo,
     )
     path = out / "model.zip"
@@ -543,6 +593,13 @@ def parse(argv: list[str] | None = None) -> TrainOptions:
         default=defaults.hold_solved,
         help="with --init of a structured actor: hold what imitate.py solved (the linear "
         "consensus rows, the trigger head and the broadcast row); PPO trains the rest",
+    )
+    parser.add_argument(
+        "--curriculum",
+        default=defaults.curriculum,
+        help="SCENARIO:STEPS: the first STEPS agent-steps on SCENARIO (the same spaces, "
+        "e.g. consensus_rl_v1:1000000 before obstacles_rl_v1), the rest on --scenario; "
+        "--total-timesteps counts both; the evaluations are on --scenario throughout",
     )
     add_env_arguments(parser, defaults)
     parser.add_argument(

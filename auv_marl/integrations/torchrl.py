@@ -98,6 +98,7 @@ class VectorEnv(EnvBase):
         frame: str = "world",
         seed: int | None = None,
         device: str = "cpu",
+        pad_state_obstacles: int = 0,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs = {num_envs!r} is invalid: expected an integer >= 1")
@@ -111,6 +112,13 @@ class VectorEnv(EnvBase):
         self._heading = HeadingFrame(self.vector.layout) if frame == "heading" else None
         self._world_obs: np.ndarray | None = None
         self._seeds: list[int | None] = [None] * num_envs
+        if isinstance(pad_state_obstacles, bool) or not isinstance(pad_state_obstacles, int):
+            raise ValueError(f"pad_state_obstacles = {pad_state_obstacles!r}: expected an int >= 0")
+        if pad_state_obstacles < 0:
+            raise ValueError(f"pad_state_obstacles = {pad_state_obstacles}: expected an int >= 0")
+        # absent obstacles' blocks of the state (zeros), so that a scenario with fewer
+        # obstacles has another's state size: a curriculum's stages share one critic
+        self._padding = np.zeros((num_envs, 7 * pad_state_obstacles), dtype=np.float32)
         B, n = num_envs, self.n_agents
         size, dim = self.vector.layout.size, self.vector.action_dim
         bound = torch.ones(dim)
@@ -121,7 +129,9 @@ class VectorEnv(EnvBase):
                 GROUP: Composite(
                     {"observation": Unbounded((B, n, size), dtype=torch.float32)}, shape=(B, n)
                 ),
-                "state": Unbounded((B, state_size(config)), dtype=torch.float32),
+                "state": Unbounded(
+                    (B, state_size(config) + self._padding.shape[1]), dtype=torch.float32
+                ),
             },
             shape=(B,),
         )
@@ -162,6 +172,8 @@ class VectorEnv(EnvBase):
         if rewards is not None:
             group["reward"] = torch.as_tensor(rewards[..., None], dtype=torch.float32)
         state = build_state(self.vector.sim, self.vector.layout)
+        if self._padding.size:  # (the clock's two entries stay last)
+            state = np.concatenate([state[:, :-2], self._padding, state[:, -2:]], axis=1)
         return {
             GROUP: TensorDict(group, batch_size=(self.batch_size[0], self.n_agents)),
             "state": torch.as_tensor(state, dtype=torch.float32),
