@@ -71,7 +71,8 @@ def test_the_torchrl_mappo_recipe_trains_and_writes_a_loadable_policy(tmp_path, 
     from auv_marl.runs import read_manifest
     from auv_marl.training import torchrl_mappo
 
-    argv = ["--scenario", "obstacles_rl_v1", "--timesteps", "1000", "--envs", "2",
+    argv = ["--scenario", "obstacles_rl_v1", "--curriculum", "consensus_rl_v1:400",
+            "--timesteps", "1000", "--envs", "2",
             "--steps-per-env", "20", "--minibatch-size", "20", "--epochs", "1", "--shield",
             "--comm-mode", "learned", "--eval-freq", "200", "--eval-episodes", "1",
             "--no-progress", "--out", str(tmp_path)]  # fmt: skip

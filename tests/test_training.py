@@ -382,13 +382,14 @@ def test_the_ppo_scratch_recipe_runs_one_iteration_on_each_task(tmp_path):
     its config.json shows no teacher, no imitation and no init."""
     for scenario, extra in (
         ("consensus_rl_v1", []),
-        ("obstacles_rl_v1", ["--shield", "--comm-mode", "learned"]),
-    ):
+        ("obstacles_rl_v1", ["--shield", "--comm-mode", "learned",
+                             "--curriculum", "consensus_rl_v1:100"]),
+    ):  # fmt: skip
         out = tmp_path / scenario
         train = _run(
             "train.py", "--algo", "ppo",
             "--config", str(ROOT / "training/configs/ppo_scratch.toml"),
-            "--scenario", scenario, *extra, "--total-timesteps", "100", "--n-steps", "10",
+            "--scenario", scenario, *extra, "--total-timesteps", "200", "--n-steps", "10",
             "--batch-size", "50", "--copies", "2", "--eval-episodes", "1", "--seed", "0",
             "--out", str(out), "--no-progress",
         )  # fmt: skip
@@ -397,3 +398,22 @@ def test_the_ppo_scratch_recipe_runs_one_iteration_on_each_task(tmp_path):
         assert written["options"]["init"] is None and "imitation" not in written
         assert written["options"]["scenario"] == scenario
         assert "form='bounded'" in written["env_config"]
+        history = jsonio.loads((out / "evaluations.json").read_text())
+        assert history[-1]["timesteps"] >= 200  # (a curriculum's stage counts in the total)
+
+
+@pytest.mark.parametrize(
+    ("curriculum", "needle"),
+    [
+        ("consensus_rl_v1", "expected SCENARIO:STEPS"),
+        ("consensus_rl_v1:0", "STEPS = 0 is invalid"),
+        ("consensus_rl_v1:500", "STEPS = 500 is invalid"),
+        ("atlantis:100", "atlantis"),
+        ("swarm_rl:100", "the same spaces"),
+    ],
+)
+def test_bad_curricula_are_clear_errors(curriculum, needle):
+    from auv_marl.training.train import TrainOptions
+
+    with pytest.raises((ValueError, KeyError), match=needle):
+        TrainOptions(scenario="obstacles_rl_v1", total_timesteps=500, curriculum=curriculum)
