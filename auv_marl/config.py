@@ -949,13 +949,13 @@ class RewardConfig:
         _set_number(self, "margin", 0.0, LENGTH_LIMIT, low_open=True, unit="m")
         _set_flag(self, "charge_forced_broadcasts")
         _set_choice(self, "form", REWARD_FORMS)
-        _set_vector(self, "error_scales", 3, LENGTH_LIMIT)
-        for index, scale in enumerate(self.error_scales):
-            if not scale > 0.0:
-                raise ConfigError(
-                    f"RewardConfig.error_scales[{index}] = {scale!r} is invalid: expected a "
-                    f"value in (0, {LENGTH_LIMIT:g}]"
-                )
+        valid = f"a sequence of 3 numbers in (0, {LENGTH_LIMIT:g}] (m, m/s, rad)"
+        try:
+            _set_vector(self, "error_scales", 3, LENGTH_LIMIT)
+        except ConfigError:
+            _fail("RewardConfig", "error_scales", self.error_scales, valid)
+        if not all(scale > 0.0 for scale in self.error_scales):
+            _fail("RewardConfig", "error_scales", self.error_scales, valid)
         _set_number(self, "shaping", 0.0, WEIGHT_LIMIT)
         _set_number(self, "shaping_gamma", 0.0, 1.0)
         if self.shaping and self.form != "bounded":

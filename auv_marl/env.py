@@ -350,9 +350,9 @@ class MultiAUVEnv(ParallelEnv):
                     break  # the episode ends at the collision instant
             if sim.any_lost_control:
                 break  # a full-model vehicle lost control: the episode ends there
-        terms, reward = accumulator.weighted()
-        raw = accumulator.raw
         terminated = (cfg.terminate_on_collision and collision) or sim.any_lost_control
+        terms, reward = accumulator.weighted(np.array([terminated]))
+        raw = accumulator.raw
         truncated = not terminated and steps_left <= 0
         observations = self._observations()
         # broadcasts during the decision: the raw term counts them, unless it leaves the

@@ -26,10 +26,13 @@ does not grow with the interval either) and replaces the tracking integral by th
 the saturated error x / (1 + x), with x = ||e_p|| / s_p + ||e_v|| / s_v + ||e_att|| / s_a
 (``error_scales``): in [-w, 0] per decision, near 0 for the expert and near -w for a
 team left behind. ``shaping`` adds w_s (gamma Phi(s') - Phi(s)) with Phi = -x, x at the
-decision's first and last instants: the potential-based shaping of Ng, Harada and
-Russell (1999), which leaves the optimal policy of the gamma-discounted task unchanged and
-pays for closing a gap however large it is. The raw terms (``raw``) are the integrals in
-both forms.
+decision's first and last instants (Phi = 0 at a terminal state): the potential-based
+shaping of Ng, Harada and Russell (1999), which leaves the optimal policy of the
+gamma-discounted task unchanged and pays for closing a gap however large it is. A
+collision, which ends the whole team's episode, costs every follower of the team
+w_collision + w_tracking x (the decisions the episode had left): ending the episode is
+never cheaper than finishing it at the tracking term's worst. The raw terms (``raw``) are
+the integrals in both forms.
 """
 
 from __future__ import annotations
@@ -200,6 +203,7 @@ class RewardAccumulator:
         self._first_x = np.zeros((B, n))  # x at the decision's first instant
         self._last_x = np.zeros((B, n))  # x at its latest accumulated instant
         self._steps = np.zeros(B, dtype=np.int64)  # physics steps accumulated per env
+        self._first_step = np.zeros(B, dtype=np.int64)  # the step index at the decision's start
         # the running terms, averaged in the bounded form
         self._running = np.zeros(len(TERMS), dtype=np.bool_)
         self._running[[TRACKING, EFFORT, MARGIN, SHIELD]] = True
@@ -214,6 +218,7 @@ class RewardAccumulator:
         if self.bounded:
             self._saturated.fill(0.0)
             self._steps.fill(0)
+            self._first_step[:] = self.sim.step_index
             self._first_x[:] = self.scaled_error()
             self._last_x[:] = self._first_x
 
@@ -258,32 +263,51 @@ class RewardAccumulator:
                 self._steps,
             )
 
-    def weighted(self) -> tuple[np.ndarray, np.ndarray]:
-        """The weighted terms of the decision, (len(TERMS), B, n) in TERMS order (all <= 0),
-        and the reward, their sum (B, n)."""
+    def weighted(self, terminated: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The weighted terms of the decision, (len(TERMS), B, n) in TERMS order (all <= 0;
+        the bounded form's tracking term with ``shaping`` may be positive), and the reward,
+        their sum (B, n). ``terminated`` (B,): the envs whose episode ended in this decision
+        by a collision or a loss of control (the bounded form's terminal terms)."""
         raw = self.raw
         terms, reward = np.empty_like(raw), np.empty(raw.shape[1:])
         _weigh(raw, self._negative_weights, terms, reward)
         if self.bounded:
-            self._bound(terms, reward)
+            ended = np.zeros(raw.shape[1], dtype=bool) if terminated is None else terminated
+            self._bound(terms, reward, np.asarray(ended, dtype=bool).reshape(-1))
         if self.config.neighbour_tracking:  # (weight 0: the term is zero, nothing to add)
             terms[NEIGHBOURS] = terms[TRACKING] @ self._credit.T
             reward += terms[NEIGHBOURS]
         return terms, reward
 
-    def _bound(self, terms: np.ndarray, reward: np.ndarray) -> None:
+    def _bound(self, terms: np.ndarray, reward: np.ndarray, terminated: np.ndarray) -> None:
         """Turn the integral form's weighted ``terms`` and ``reward`` (in place) into the
         bounded form's: running terms over the decision's duration, the saturated tracking
-        term and the shaping (see the module's docstring)."""
-        config = self.config
-        duration = self._steps * self.sim.dt
+        term, the shaping and the team-wide collision penalty (see the module's docstring);
+        ``terminated`` (B,): the envs whose episode ended by a collision or lost control."""
+        config, sim = self.config, self.sim
+        duration = self._steps * sim.dt
         # an env that accumulated no step (its episode had ended) gets 0 from every term
         inverse = np.divide(1.0, duration, out=np.zeros_like(duration), where=duration > 0)
         terms[self._running] *= inverse[None, :, None]
         terms[TRACKING] = -config.tracking * self._saturated * inverse[:, None]
         if config.shaping:
-            potential_change = config.shaping_gamma * -self._last_x + self._first_x
+            # Phi(s') = -x at the decision's last instant; 0 at a terminal state (a
+            # collision or lost control: Ng et al.'s condition for an unchanged optimum)
+            last = np.where(terminated[:, None], 0.0, self._last_x)
+            potential_change = config.shaping_gamma * -last + self._first_x
             terms[TRACKING] += np.where(
                 duration[:, None] > 0, config.shaping * potential_change, 0.0
             )
+        # a collision ends the whole team's episode: every follower pays the penalty plus
+        # the tracking term's bound (1) for each decision the episode had left, so ending
+        # it early is never cheaper than finishing it at the worst tracking
+        # (without terminate_on_collision the episode goes on: each collider pays w, once a
+        # decision, as in the integral form)
+        collided = (self.raw[COLLISION].max(axis=1) > 0) & terminated  # (B,)
+        if collided.any():
+            interval = sim.config.decision_interval
+            ended_at = self._first_step + self._steps
+            left = np.ceil(np.maximum(sim.config.steps_per_episode - ended_at, 0) / interval)
+            penalty = config.collision + config.tracking * left
+            terms[COLLISION] = np.where(collided[:, None], -penalty[:, None], terms[COLLISION])
         reward[:] = terms[: len(TERMS) - 1].sum(axis=0)

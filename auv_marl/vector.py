@@ -139,7 +139,7 @@ class VectorAUVEnv:
                     end(hit)
                 else:
                     live &= ~hit
-        _, reward = accumulator.weighted()
+        _, reward = accumulator.weighted(terminated)
         truncated = ~terminated & (sim.step_index >= cfg.steps_per_episode)
         observations = self._observe()
         for env, row in final.items():

@@ -108,6 +108,6 @@ def test_the_benchmarl_recipe_runs_on_the_batched_task(tmp_path, capsys):
     env = batched.get_env_fun(3, True, 0, "cpu")()
     assert env.batch_size == (3,) and batched.state_spec(env)["state"].shape == (110,)
     with pytest.raises(ValueError, match="frame = 'heading' needs batched = True"):
-        AUVTask.CONSENSUS_RL_V1.get_task({"frame": "heading"}).get_env_fun(1, True, 0, "cpu")
+        AUVTask.CONSENSUS_RL_V1.get_task({"frame": "heading"})
     with pytest.raises(ValueError, match="batched = 'yes' is invalid"):
         AUVTask.CONSENSUS_RL_V1.get_task({"batched": "yes"})

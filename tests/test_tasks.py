@@ -106,7 +106,11 @@ def test_the_vector_core_gives_the_same_bounded_rewards():
 def test_bad_reward_settings_name_the_field():
     with pytest.raises(ConfigError, match="form"):
         RewardConfig(form="squared")
-    with pytest.raises(ConfigError, match=r"error_scales\[1\]"):
+    with pytest.raises(
+        ConfigError,
+        match=r"error_scales = \(10.0, 0.0, 1.0\) is invalid: expected a sequence of 3 "
+        r"numbers in \(0, 1e\+06\]",
+    ):
         RewardConfig(form="bounded", error_scales=(10.0, 0.0, 1.0))
     with pytest.raises(ConfigError, match="shaping"):
         RewardConfig(shaping=1.0)  # the integral form has no potential
@@ -131,3 +135,90 @@ def test_the_v1_tasks_share_the_v0_physics():
         old, new = auv_marl.scenarios.make(v0), auv_marl.scenarios.make(v1)
         assert dataclasses.replace(new, reward=old.reward) == old
         assert new.reward.form == "bounded"
+
+
+def _collision_scene(reward: RewardConfig):
+    """consensus_rl_v1 with one obstacle around follower 1's start: it collides at once."""
+    from auv_marl.config import ObstacleConfig, ObstacleSpec
+
+    probe = auv_marl.parallel_env("consensus_rl_v1")
+    probe.reset(seed=0)
+    start = probe.unwrapped.simulation.x[0, 0, :3]
+    config = dataclasses.replace(
+        auv_marl.scenarios.make("consensus_rl_v1"),
+        reward=reward,
+        obstacles=ObstacleConfig(
+            obstacles=(ObstacleSpec(centre=tuple(start), safety_distance=3.0),)
+        ),
+    )
+    env = auv_marl.parallel_env(config=config)
+    env.reset(seed=0)
+    return env, config
+
+
+def test_a_collision_costs_every_follower_the_rest_of_the_episode():
+    # the bounded form: w + (decisions left) to each follower; the episode ends at once
+    env, config = _collision_scene(RewardConfig(form="bounded"))
+    _, _, terminations, *_, infos = env.step(_zero(env))
+    assert all(terminations.values()) and env.unwrapped.simulation.step_index[0] == 1
+    # from the collision instant (the first physics step) on, rounded up: 200 of 0.1 s
+    left = -(-(config.steps_per_episode - 1) // config.decision_interval)
+    for agent in env.possible_agents:
+        assert infos[agent]["reward_collision"] == pytest.approx(-(100.0 + left))
+    # the integral form: the collider alone pays w
+    env, _ = _collision_scene(RewardConfig())
+    *_, infos = env.step(_zero(env))
+    assert infos["auv_1"]["reward_collision"] == -100.0
+    assert infos["auv_2"]["reward_collision"] == 0.0
+
+
+def test_the_shaping_potential_is_zero_at_a_terminal_state():
+    reward = RewardConfig(form="bounded", shaping=1.0, shaping_gamma=0.9)
+    env, _ = _collision_scene(reward)
+    sim = env.unwrapped.simulation
+    before = sim.tracking_error_array()[:, 0, 1] @ (1 / np.array(reward.error_scales))
+    *_, infos = env.step(_zero(env))
+    after = sim.tracking_error_array()[:, 0, 1] @ (1 / np.array(reward.error_scales))
+    steps = env.unwrapped.config.decision_interval  # (the collision is at its first step)
+    assert sim.step_index[0] == 1 and steps == 10
+    # gamma * 0 - Phi(s) = x(s): the follower's one accumulated instant is its saturated part
+    expected = -after / (1 + after) + before
+    assert infos["auv_2"]["reward_tracking"] == pytest.approx(expected, rel=1e-9)
+
+
+def test_the_neighbour_credit_uses_the_bounded_tracking_term():
+    config = dataclasses.replace(
+        auv_marl.scenarios.make("consensus_rl_v1"),
+        reward=RewardConfig(form="bounded", neighbour_tracking=1.0),
+    )
+    env = auv_marl.parallel_env(config=config)
+    env.reset(seed=1)
+    *_, infos = env.step(_zero(env))
+    adjacency = env.unwrapped.simulation.graph.adjacency  # a_ij: i hears j
+    tracking = np.array([infos[a]["reward_tracking"] for a in env.possible_agents])
+    for i, agent in enumerate(env.possible_agents):
+        listeners = np.flatnonzero(adjacency[:, i])
+        expected = tracking[listeners].mean() if listeners.size else 0.0
+        assert infos[agent]["reward_neighbour_tracking"] == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("task", ["consensus_rl_v1", "obstacles_rl_v1"])
+def test_on_the_v1_tasks_the_expert_scores_best(task):
+    # no shortcut: colliding, doing nothing, random actions and the unavoiding consensus
+    # all return less than the expert on the same seeds
+    from auv_marl.baselines.policies import RandomPolicy
+    from auv_marl.episodes import run_episode
+    from auv_marl.policies import ExpertPolicy, NominalIETPolicy
+
+    def score(make):
+        returns = []
+        for seed in (10_000, 10_001):
+            env = auv_marl.parallel_env(task)
+            returns.append(run_episode(env, make(env, seed), seed=seed)["return"])
+        return np.mean(returns)
+
+    expert = score(lambda env, seed: ExpertPolicy(env))
+    assert expert > score(lambda env, seed: lambda obs: _zero(env))
+    assert expert > score(lambda env, seed: RandomPolicy(env, seed))
+    if task == "obstacles_rl_v1":
+        assert expert > score(lambda env, seed: NominalIETPolicy(env))

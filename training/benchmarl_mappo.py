@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -107,9 +108,11 @@ def build(args: argparse.Namespace, out: Path | None) -> tuple[Experiment, _Eval
     config.create_json = False
     config.checkpoint_interval = 0
     config.checkpoint_at_end = out is not None
-    config.save_folder = str(out / "benchmarl") if out is not None else None
-    if out is not None:
-        (out / "benchmarl").mkdir(parents=True, exist_ok=True)
+    # BenchMARL writes its folder even without loggers: into OUT/benchmarl, or a
+    # temporary folder without --out (None would write into the working directory)
+    folder = out / "benchmarl" if out is not None else Path(tempfile.mkdtemp(prefix="benchmarl_"))
+    folder.mkdir(parents=True, exist_ok=True)
+    config.save_folder = str(folder)
     algorithm = MappoConfig.get_from_yaml()
     algorithm.lmbda = 0.95
     algorithm.scale_mapping = "biased_softplus_0.14"

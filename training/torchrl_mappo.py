@@ -144,7 +144,48 @@ class MappoOptions:
             raise ValueError(f"reward_scale = {self.reward_scale!r} is invalid: expected > 0")
         if self.entropy_coef < 0:
             raise ValueError(f"entropy_coef = {self.entropy_coef!r} is invalid: expected >= 0")
-        self.curriculum_stage()  # a bad --curriculum fails here
+        stage = self.curriculum_stage()  # a bad --curriculum fails here, before any run
+        if stage is not None:
+            _check_stages(self, stage)
+
+
+def stage_iterations(options: MappoOptions, n_agents: int) -> tuple[int, int]:
+    """(iterations in all, of them the curriculum's first stage: rounded up, as SB3's
+    rollouts are; 0 without a curriculum)."""
+    per_iteration = options.envs * options.steps_per_env * n_agents
+    total = max(1, -(-options.timesteps // per_iteration))
+    stage = options.curriculum_stage()
+    return total, 0 if stage is None else -(-stage[1] // per_iteration)
+
+
+def _check_stages(options: MappoOptions, stage: tuple[str, int]) -> None:
+    """The curriculum's first stage: the task's spaces (but for obstacles it lacks), and at
+    least one iteration but fewer than the run's."""
+    import auv_marl
+
+    mode = options.comm_mode or _mode(options)
+    task = build_config(options.scenario, mode, None)
+    first = build_config(stage[0], mode, task.decision_interval)
+    sizes = [
+        auv_marl.parallel_env(config=c).observation_space("auv_1").shape for c in (first, task)
+    ]
+    if (
+        sizes[0] != sizes[1]
+        or first.n_agents != task.n_agents
+        or (first.obstacles.count > task.obstacles.count)
+    ):
+        raise ValueError(
+            f"--curriculum {options.curriculum!r}: {stage[0]} has observations {sizes[0]} for "
+            f"{first.n_agents} agents and {first.obstacles.count} obstacles, "
+            f"{options.scenario} {sizes[1]} for {task.n_agents} and {task.obstacles.count}: "
+            "a curriculum's stages need the same spaces (the first at most the task's obstacles)"
+        )
+    total, first_iterations = stage_iterations(options, task.n_agents)
+    if not 1 <= first_iterations < total:
+        raise ValueError(
+            f"--curriculum {options.curriculum!r}: the first stage is {first_iterations} of the "
+            f"run's {total} iterations: expected at least 1 and fewer than {total}"
+        )
 
 
 class _Critic(nn.Module):
@@ -260,7 +301,7 @@ def train(options: MappoOptions, out: Path | None = None, progress: bool = True)
     env, actor, network, critic = build(options)
     n_agents = env.n_agents
     frames_per_batch = options.envs * options.steps_per_env  # env-steps of one env copy
-    iterations = max(1, -(-options.timesteps // (frames_per_batch * n_agents)))
+    iterations, first_iterations = stage_iterations(options, n_agents)
     phases: list[tuple[VectorEnv, int]] = [(env, iterations)]
     stage = options.curriculum_stage()
     if stage is not None:  # the first iterations on the stage's scenario, the rest on the task's
@@ -279,7 +320,6 @@ def train(options: MappoOptions, out: Path | None = None, progress: bool = True)
                 f"--curriculum {options.curriculum!r}: {stage[0]}'s observations or actions "
                 f"are not {options.scenario}'s: a curriculum's stages need the same spaces"
             )
-        first_iterations = min(iterations - 1, max(1, stage[1] // (frames_per_batch * n_agents)))
         phases = [(first_env, first_iterations), (env, iterations - first_iterations)]
     current: list[Any] = []
 

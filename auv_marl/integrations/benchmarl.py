@@ -97,6 +97,11 @@ class AUVTaskClass(TaskClass):
             raise ValueError(f"batched = {settings['batched']!r} is invalid: expected a bool")
         if settings["frame"] not in FRAMES:
             raise ValueError(f"frame = {settings['frame']!r} is invalid: expected one of {FRAMES}")
+        if settings["frame"] != "world" and not settings["batched"]:
+            raise ValueError(
+                f"frame = {settings['frame']!r} needs batched = True (the PettingZoo env "
+                "is in the world frame)"
+            )
 
     def get_env_fun(
         self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any
@@ -117,11 +122,6 @@ class AUVTaskClass(TaskClass):
                 seed=seed,
                 device=str(device),
                 **settings["overrides"],
-            )
-        if settings["frame"] != "world":
-            raise ValueError(
-                f"frame = {settings['frame']!r} needs batched = True (the PettingZoo env "
-                "is in the world frame)"
             )
         return lambda: make_env(
             self.scenario,
