@@ -163,10 +163,22 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         # resolved: --resume from another folder names the same checkpoint otherwise
         "checkpoint": None if args.checkpoint is None else str(Path(args.checkpoint).resolve()),
     }
-    if args.checkpoint is not None and any(policies.get(n).learned for n in names):
-        from auv_marl.baselines import runner
+    from auv_marl.baselines import runner
 
-        _ = runner._checkpoint(args.checkpoint).model  # a bad checkpoint: refused before --out
+    learned = {policies.get(n).checkpoint_path(args.checkpoint) for n in names}
+    learned -= {None}
+    needing = [n for n in names if policies.get(n).learned]
+    if (
+        needing
+        and args.checkpoint is None
+        and any(policies.get(n).checkpoint is None for n in needing)
+    ):
+        raise ValueError(
+            f"policies {[n for n in needing if policies.get(n).checkpoint is None]} need a "
+            "checkpoint (--checkpoint PATH)"
+        )
+    for path in sorted(str(p) for p in learned):
+        _ = runner._checkpoint(path).model  # a bad checkpoint: refused before --out
     folder = RunFolder(
         args.out,
         command,

@@ -128,7 +128,14 @@ class PolicyEntry:
         if self.checkpoint is None:
             return given
         path = Path(self.checkpoint)
-        return str(path if path.is_absolute() else REPOSITORY / path)
+        resolved = path if path.is_absolute() else REPOSITORY / path
+        if not resolved.exists():
+            raise ValueError(
+                f"policy {self.name!r} acts from its shipped model {self.checkpoint}, which is "
+                f"not at {resolved}: the scratch models ship in the repository's "
+                "docs/training/scratch/ (a checkout, not a wheel)"
+            )
+        return str(resolved)
 
     def configure(self, config: EnvConfig, checkpoint: Any = None) -> EnvConfig:
         """The scenario's config as this policy runs it."""
