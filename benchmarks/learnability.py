@@ -251,7 +251,7 @@ def print_policies(table: dict[str, Any]) -> None:
     print("\n## Policies on evaluation seeds 10000-10009\n")
     shown = ("tracking", "control_effort", "broadcast", "safety_margin", "shield_correction")
     head = ["task", "policy", "return", "per decision", "final m", "mean m", "collided"]
-    head += [f"{t} /dec" for t in shown] + ["expert at bound", "median |a|"]
+    head += [f"{t} /dec" for t in shown] + ["share at the bound", "median abs(a)"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for task, rows in table.items():
