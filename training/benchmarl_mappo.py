@@ -14,6 +14,9 @@ decisions. Every ``--eval-freq`` agent-steps a callback evaluates the determinis
 policy on the PettingZoo face (seeds 10000, 10001, ...; the metrics of
 training/train.py), written to ``OUT/evaluations.json`` and ``OUT/learning_curve.png``;
 BenchMARL's own logs (csv) go to ``OUT/benchmarl``.
+
+It runs, but it does not learn the task yet: one seed ended at 396 m after 2 M
+agent-steps (docs/training.md, "From scratch"); training/torchrl_mappo.py does.
 """
 
 from __future__ import annotations
@@ -113,9 +116,12 @@ def build(args: argparse.Namespace, out: Path | None) -> tuple[Experiment, _Eval
     folder = out / "benchmarl" if out is not None else Path(tempfile.mkdtemp(prefix="benchmarl_"))
     folder.mkdir(parents=True, exist_ok=True)
     config.save_folder = str(folder)
+    config.clip_grad_norm, config.clip_grad_val = True, 0.5  # as torchrl_mappo.py's
     algorithm = MappoConfig.get_from_yaml()
     algorithm.lmbda = 0.95
     algorithm.scale_mapping = "biased_softplus_0.14"
+    algorithm.loss_critic_type = "smooth_l1"  # TorchRL's default: returns reach -100
+    algorithm.use_tanh_normal = False  # the env clips (with the tanh: NaN actions at ~230 k steps)
     model = MlpConfig.get_from_yaml()
     model.num_cells = [args.hidden, args.hidden]
     model.activation_class = torch.nn.Tanh

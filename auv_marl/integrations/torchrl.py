@@ -84,11 +84,11 @@ class VectorEnv(EnvBase):
       the team's episode ends together, as on the PettingZoo face.
 
     Env b equals a PettingZoo env reset with env b's seed, step for step (the core's
-    promise; but the state of an env whose episode ended inside a decision, by a collision,
-    is the decision's end, not the collision instant, as its observation is: no critic
-    bootstraps from a terminal state); ``set_seed(s)`` makes env b's first episode use seed s + b and later ones
-    continue env b's generator. A partial reset (the collector's ``"_reset"`` mask) starts
-    new episodes for the masked envs only.
+    promise; but the state of an env whose episode ended inside a decision, by a
+    collision, is the decision's end, not the collision instant its observation is: no
+    critic bootstraps from a terminal state). ``set_seed(s)`` makes env b's first episode
+    use seed s + b, and later ones continue env b's generator. A partial reset (the
+    collector's ``"_reset"`` mask) starts new episodes for the masked envs only.
     """
 
     def __init__(
