@@ -113,11 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| training wall time (s) | {np.mean(walls):.0f} | {wall_spread:.0f} | {per_wall} | | |")
     if args.curve is not None:
         title = args.runs[0].name.rsplit("_s", 1)[0]
-        expert = {
+        expert_errors = {
             key: float(np.mean([r["expert"][key] for r in results]))
             for key in ("final_error", "mean_error")
         }
-        _curve(histories, args.curve, title, expert)
+        _curve(histories, args.curve, title, expert_errors)
     return 0
 
 

@@ -89,6 +89,9 @@ class VectorEnv(EnvBase):
     critic bootstraps from a terminal state). ``set_seed(s)`` makes env b's first episode
     use seed s + b, and later ones continue env b's generator. A partial reset (the
     collector's ``"_reset"`` mask) starts new episodes for the masked envs only.
+    ``pad_state_obstacles``: that many absent obstacles' blocks (zeros, before the clock's
+    two entries) in the state, so that a scenario with fewer obstacles has the state size
+    of one with more (a curriculum's stages then share one centralised critic).
     """
 
     def __init__(
