@@ -1,6 +1,6 @@
 """The learnability study: what a from-scratch learner meets on each RL task.
 
-    python benchmarks/learnability.py --timesteps 1000000  # everything, about 40 min
+    python benchmarks/learnability.py --timesteps 1000000  # everything, 20-40 min
     python benchmarks/learnability.py --part policies      # the policy table alone, 1 min
     python benchmarks/learnability.py --part ppo --timesteps 600000 --out study.json
 
