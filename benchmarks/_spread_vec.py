@@ -20,7 +20,24 @@ def _spread_env() -> Any:
     )
 
 
-class SpreadVecEnv(VecEnv):
+class PlainVecEnv(VecEnv):
+    """A VecEnv with no attributes, methods or gymnasium wrappers to reach through: SB3's
+    plumbing answered once for the benchmarks' own VecEnvs."""
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [None for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        pass
+
+    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list:
+        return []
+
+    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+class SpreadVecEnv(PlainVecEnv):
     """mpe2's simple_spread as an SB3 VecEnv with one slot per agent of each copy (one
     shared policy, as :class:`auv_marl.training.sb3_env.AUVVecEnv` gives auv-marl), seeded:
     copy c's episodes are reset with seeds drawn from ``seed + c``. SuperSuit's
@@ -86,18 +103,6 @@ class SpreadVecEnv(VecEnv):
     def close(self) -> None:
         for env in self.envs:
             env.close()
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [None for _ in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        pass
-
-    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list:
-        return []
-
-    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
 
 
 def spread_return(act: Callable[[np.ndarray], np.ndarray], episodes: int) -> float:

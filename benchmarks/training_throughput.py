@@ -38,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import _peers  # benchmarks/_peers.py, beside this script
 import numpy as np
 import torch
+from _spread_vec import PlainVecEnv
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
@@ -58,7 +59,7 @@ def _rate(make_env: Callable[[], Any], timesteps: int, seed: int | None) -> floa
     return timesteps / elapsed
 
 
-class NullVecEnv(VecEnv):
+class NullVecEnv(PlainVecEnv):
     """A VecEnv that costs (almost) nothing: PPO's own cost, the ceiling of any ratio."""
 
     def __init__(self, like: VecEnv) -> None:
@@ -79,18 +80,6 @@ class NullVecEnv(VecEnv):
 
     def close(self) -> None:
         pass
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [None for _ in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        pass
-
-    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list:
-        return []
-
-    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
 
 
 def _mpe2(copies: int) -> Any:

@@ -28,6 +28,7 @@ __all__ = [
     "library_versions",
     "parse_curriculum",
     "plot_learning_curve",
+    "stage_config",
     "summarise_episodes",
 ]
 
@@ -295,3 +296,35 @@ def parse_curriculum(text: str, total_timesteps: int) -> tuple[str, int]:
         )
     auv_marl.scenarios.make(scenario)  # an unknown name fails here, listing the known ones
     return scenario, int(steps)
+
+
+def stage_config(
+    curriculum: str,
+    stage: str,
+    task: EnvConfig,
+    reward: dict[str, Any] | None = None,
+    shares_state: bool = False,
+) -> EnvConfig:
+    """The first stage's config of ``--curriculum`` (``curriculum``, its scenario
+    ``stage``): that scenario at the task's communication mode and decision interval,
+    with ``reward`` (``RewardConfig`` fields).
+
+    Raises:
+        ValueError: its observations or its team differ from the task's, or (with
+            ``shares_state``: one critic reads both stages' global state, the missing
+            obstacles padded) it has more obstacles than the task.
+    """
+    first = build_config(stage, task.comms.mode, task.decision_interval, reward)
+    sizes = [
+        auv_marl.parallel_env(config=c).observation_space("auv_1").shape for c in (first, task)
+    ]
+    more = shares_state and first.obstacles.count > task.obstacles.count
+    if sizes[0] != sizes[1] or first.n_agents != task.n_agents or more:
+        raise ValueError(
+            f"--curriculum {curriculum!r}: {stage} has observations {sizes[0]} for "
+            f"{first.n_agents} agents and {first.obstacles.count} obstacles, the task "
+            f"{sizes[1]} for {task.n_agents} and {task.obstacles.count}: a curriculum's "
+            "stages need the same spaces"
+            + (" (the first at most the task's obstacles)" if shares_state else "")
+        )
+    return first

@@ -69,6 +69,7 @@ from auv_marl.training.common import (
     library_versions,
     parse_curriculum,
     plot_learning_curve,
+    stage_config,
     summarise_episodes,
 )
 from auv_marl.training.mappo_model import SharedActor
@@ -161,25 +162,9 @@ def stage_iterations(options: MappoOptions, n_agents: int) -> tuple[int, int]:
 def _check_stages(options: MappoOptions, stage: tuple[str, int]) -> None:
     """The curriculum's first stage: the task's spaces (but for obstacles it lacks), and at
     least one iteration but fewer than the run's."""
-    import auv_marl
-
-    mode = options.comm_mode or _mode(options)
-    task = build_config(options.scenario, mode, None)
-    first = build_config(stage[0], mode, task.decision_interval)
-    sizes = [
-        auv_marl.parallel_env(config=c).observation_space("auv_1").shape for c in (first, task)
-    ]
-    if (
-        sizes[0] != sizes[1]
-        or first.n_agents != task.n_agents
-        or (first.obstacles.count > task.obstacles.count)
-    ):
-        raise ValueError(
-            f"--curriculum {options.curriculum!r}: {stage[0]} has observations {sizes[0]} for "
-            f"{first.n_agents} agents and {first.obstacles.count} obstacles, "
-            f"{options.scenario} {sizes[1]} for {task.n_agents} and {task.obstacles.count}: "
-            "a curriculum's stages need the same spaces (the first at most the task's obstacles)"
-        )
+    assert options.curriculum is not None
+    task = build_config(options.scenario, options.comm_mode or _mode(options), None)
+    stage_config(options.curriculum, stage[0], task, shares_state=True)
     total, first_iterations = stage_iterations(options, task.n_agents)
     if not 1 <= first_iterations < total:
         raise ValueError(
@@ -305,21 +290,13 @@ def train(options: MappoOptions, out: Path | None = None, progress: bool = True)
     phases: list[tuple[VectorEnv, int]] = [(env, iterations)]
     stage = options.curriculum_stage()
     if stage is not None:  # the first iterations on the stage's scenario, the rest on the task's
-        first = build_config(stage[0], env.config.comms.mode, env.config.decision_interval)
+        assert options.curriculum is not None  # (its spaces: checked by MappoOptions)
+        first = stage_config(options.curriculum, stage[0], env.config, shares_state=True)
         missing = env.config.obstacles.count - first.obstacles.count
         first_env = VectorEnv(
             first, options.envs, shield=options.shield, frame=options.frame,
-            seed=options.seed, pad_state_obstacles=max(missing, 0),
+            seed=options.seed, pad_state_obstacles=missing,
         )  # fmt: skip
-        if (
-            missing < 0
-            or first_env.full_observation_spec != env.full_observation_spec
-            or (first_env.full_action_spec != env.full_action_spec)
-        ):
-            raise ValueError(
-                f"--curriculum {options.curriculum!r}: {stage[0]}'s observations or actions "
-                f"are not {options.scenario}'s: a curriculum's stages need the same spaces"
-            )
         phases = [(first_env, first_iterations), (env, iterations - first_iterations)]
     current: list[Any] = []
 

@@ -65,6 +65,7 @@ from auv_marl.training.common import (
     library_versions,
     parse_curriculum,
     plot_learning_curve,
+    stage_config,
     summarise_episodes,
 )
 from auv_marl.training.sb3_env import AUVVecEnv
@@ -238,17 +239,8 @@ class TrainOptions:
         if stage is not None:
             if self.resume is not None or self.critic_warmup:
                 raise ValueError("--curriculum excludes --resume and --critic-warmup")
-            first = build_config(stage[0], self.comm_mode, self.decision_interval)
-            sizes = [
-                auv_marl.parallel_env(config=c).observation_space("auv_1").shape
-                for c in (first, config)
-            ]
-            if sizes[0] != sizes[1] or first.n_agents != config.n_agents:
-                raise ValueError(
-                    f"--curriculum {self.curriculum!r}: {stage[0]} has observations "
-                    f"{sizes[0]} for {first.n_agents} agents, {self.scenario} {sizes[1]} for "
-                    f"{config.n_agents}: a curriculum's stages need the same spaces"
-                )
+            assert self.curriculum is not None
+            stage_config(self.curriculum, stage[0], config)
 
     def settings(self) -> dict[str, dict[str, Any]]:
         """The algorithm's keyword arguments (built-in, then the file's, then the flags'),
@@ -435,9 +427,8 @@ def _train(options: TrainOptions, out: Path) -> Path:
     stage = options.curriculum_stage()
     task_env = env
     if stage is not None:  # the model learns on the first stage's env, then on the task's
-        first = build_config(
-            stage[0], options.comm_mode, options.decision_interval, resolved["reward"]
-        )
+        assert options.curriculum is not None
+        first = stage_config(options.curriculum, stage[0], config, resolved["reward"])
         first_env = AUVVecEnv(
             first, copies=options.copies, shield=options.shield, frame=options.frame
         )
